@@ -1,0 +1,53 @@
+cmake_minimum_required(VERSION 3.25)
+project(relight VERSION 0.1.0 LANGUAGES CXX C)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Release, Debug, RelWithDebInfo" FORCE)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+option(RELIGHT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(RELIGHT_WITH_SERVICE "Build the gRPC service and client (proto/, server/, client/)" ON)
+option(RELIGHT_WITH_BENCH "Build the Google Benchmark programs (bench/)" ON)
+option(RELIGHT_WERROR "Treat warnings as errors in project code" ON)
+
+if(RELIGHT_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# Project warnings, applied per target so generated and third-party code is not affected.
+add_library(relight_warnings INTERFACE)
+target_compile_options(relight_warnings INTERFACE -Wall -Wextra $<$<BOOL:${RELIGHT_WERROR}>:-Werror>)
+
+find_package(Threads REQUIRED)
+find_package(embree 3 REQUIRED)
+find_package(TBB REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs photo rgbd quality)
+find_package(OpenEXR REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(absl REQUIRED CONFIG)
+find_package(CGAL REQUIRED)
+find_package(GTest REQUIRED)
+
+add_subdirectory(core)
+
+if(RELIGHT_WITH_SERVICE)
+  find_package(Protobuf REQUIRED)
+  find_package(gRPC REQUIRED CONFIG)
+  add_subdirectory(proto)
+  add_subdirectory(server)
+  add_subdirectory(client)
+endif()
+
+if(RELIGHT_WITH_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()
+
+enable_testing()
+add_subdirectory(tests)

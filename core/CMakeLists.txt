@@ -1,0 +1,56 @@
+# relight_core: the library. No gRPC or protobuf in here.
+# Each concept is one file pair; add new pairs to RELIGHT_CORE_SOURCES.
+set(RELIGHT_CORE_SOURCES
+  log.cpp
+  camera.cpp
+  image_io.cpp
+  reference.cpp
+  segment.cpp
+  mesh.cpp
+  simplify.cpp
+  bvh.cpp
+  lights.cpp
+  visibility.cpp
+  shadow_map.cpp
+  warp.cpp
+  shade.cpp
+  raycast.cpp
+  scene.cpp
+  synth/shapes.cpp
+  synth/scenes.cpp
+  synth/ground_truth.cpp
+  synth/bundle.cpp
+)
+# Only list files that exist, so modules can land one at a time.
+set(_present)
+foreach(f IN LISTS RELIGHT_CORE_SOURCES)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${f})
+    list(APPEND _present ${f})
+  endif()
+endforeach()
+
+# CGAL adds -frounding-math to every file of a target that links it, so it lives in its own
+# small library (FIELD-NOTES: keep CGAL contained).
+set(_cgal_sources)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/simplify_cgal.cpp)
+  set(_cgal_sources simplify_cgal.cpp)
+endif()
+add_library(relight_cgal STATIC ${_cgal_sources} log.cpp)
+target_include_directories(relight_cgal PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(relight_cgal PRIVATE CGAL::CGAL relight_warnings
+  PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings)
+target_include_directories(relight_cgal SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+add_library(relight_core STATIC ${_present})
+target_include_directories(relight_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(relight_core PUBLIC RELIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(relight_core
+  PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings ${OpenCV_LIBS}
+  PRIVATE relight_cgal embree TBB::tbb OpenEXR::OpenEXR Threads::Threads relight_warnings)
+# Public headers include OpenCV's.
+target_include_directories(relight_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/synth/relight_synth_main.cpp)
+  add_executable(relight-synth synth/relight_synth_main.cpp)
+  target_link_libraries(relight-synth PRIVATE relight_core relight_warnings)
+endif()

@@ -1,0 +1,241 @@
+#include "core/bvh.h"
+
+#include <embree3/rtcore.h>
+#include <pmmintrin.h>
+#include <xmmintrin.h>
+
+#include <cmath>
+#include <limits>
+#include <mutex>
+
+#include "core/log.h"
+
+namespace relight {
+namespace {
+
+void ErrorCallback(void* /*user*/, RTCError code, const char* message) {
+  LogError(absl::StrCat("embree error ", static_cast<int>(code), ": ", message ? message : ""));
+}
+
+RTCBuildQuality ToEmbree(BvhQuality q) {
+  switch (q) {
+    case BvhQuality::kLow: return RTC_BUILD_QUALITY_LOW;
+    case BvhQuality::kMedium: return RTC_BUILD_QUALITY_MEDIUM;
+    case BvhQuality::kHigh: return RTC_BUILD_QUALITY_HIGH;
+  }
+  return RTC_BUILD_QUALITY_MEDIUM;
+}
+
+constexpr int kPacket = 16;
+
+}  // namespace
+
+void EnableFlushToZero() {
+  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+}
+
+StatusOr<std::shared_ptr<EmbreeDevice>> EmbreeDevice::Create(int threads) {
+  const std::string config = threads > 0 ? absl::StrCat("threads=", threads) : std::string();
+  RTCDevice device = rtcNewDevice(config.empty() ? nullptr : config.c_str());
+  if (device == nullptr)
+    return absl::InternalError(
+        absl::StrCat("embree: rtcNewDevice failed (error ", static_cast<int>(rtcGetDeviceError(nullptr)), ")"));
+  rtcSetDeviceErrorFunction(device, ErrorCallback, nullptr);
+  return std::shared_ptr<EmbreeDevice>(new EmbreeDevice(device));
+}
+
+std::shared_ptr<EmbreeDevice> EmbreeDevice::Default() {
+  static std::once_flag once;
+  static std::shared_ptr<EmbreeDevice> device;
+  std::call_once(once, [] {
+    auto d = Create(0);
+    RELIGHT_CHECK(d.ok());
+    device = *d;
+  });
+  return device;
+}
+
+EmbreeDevice::~EmbreeDevice() { rtcReleaseDevice(device_); }
+
+StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
+    const std::shared_ptr<EmbreeDevice>& device, std::span<const ComponentMesh* const> meshes,
+    const BvhOptions& options) {
+  RELIGHT_CHECK(device != nullptr);
+  std::shared_ptr<SceneBvh> bvh(new SceneBvh());
+  bvh->device_ = device;
+  bvh->origin_ = options.origin;
+  bvh->num_meshes_ = meshes.size();
+  RTCScene scene = rtcNewScene(device->handle());
+  if (scene == nullptr) return absl::InternalError("embree: rtcNewScene failed");
+  bvh->scene_ = scene;
+  rtcSetSceneBuildQuality(scene, ToEmbree(options.quality));
+  for (size_t m = 0; m < meshes.size(); ++m) {
+    const ComponentMesh& mesh = *meshes[m];
+    if (mesh.triangles.empty()) continue;
+    RTCGeometry geom = rtcNewGeometry(device->handle(), RTC_GEOMETRY_TYPE_TRIANGLE);
+    rtcSetGeometryBuildQuality(geom, ToEmbree(options.quality));
+    // Embree reads vertex buffers with 16-byte loads: one float of padding at the end.
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+        geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), mesh.vertices.size() + 1));
+    if (vb == nullptr) {
+      rtcReleaseGeometry(geom);
+      return absl::ResourceExhaustedError("embree: out of memory for a vertex buffer");
+    }
+    const Eigen::Vector3d shift = mesh.origin - options.origin;
+    const bool same_origin = shift.isZero(0.0);
+    for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+      Eigen::Vector3f p = mesh.vertices[i];
+      if (!same_origin) p = (mesh.vertices[i].cast<double>() + shift).cast<float>();
+      vb[3 * i + 0] = p.x();
+      vb[3 * i + 1] = p.y();
+      vb[3 * i + 2] = p.z();
+    }
+    auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+        geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), mesh.triangles.size()));
+    if (ib == nullptr) {
+      rtcReleaseGeometry(geom);
+      return absl::ResourceExhaustedError("embree: out of memory for an index buffer");
+    }
+    for (size_t t = 0; t < mesh.triangles.size(); ++t) {
+      for (int k = 0; k < 3; ++k) {
+        RELIGHT_CHECK(mesh.triangles[t].v[k] < mesh.vertices.size());
+        ib[3 * t + k] = mesh.triangles[t].v[k];
+      }
+    }
+    rtcCommitGeometry(geom);
+    rtcAttachGeometryByID(scene, geom, static_cast<unsigned>(m));
+    rtcReleaseGeometry(geom);
+    bvh->num_triangles_ += mesh.triangles.size();
+  }
+  rtcCommitScene(scene);
+  const RTCError err = rtcGetDeviceError(device->handle());
+  if (err != RTC_ERROR_NONE)
+    return err == RTC_ERROR_OUT_OF_MEMORY
+               ? absl::ResourceExhaustedError("embree: out of memory building the BVH")
+               : absl::InternalError(absl::StrCat("embree: scene build failed (error ", static_cast<int>(err), ")"));
+  return std::shared_ptr<const SceneBvh>(std::move(bvh));
+}
+
+SceneBvh::~SceneBvh() {
+  if (scene_ != nullptr) rtcReleaseScene(scene_);
+}
+
+void SceneBvh::Occluded(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const {
+  RELIGHT_CHECK(rays.size() == occluded.size());
+  EnableFlushToZero();
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  alignas(64) RTCRay16 packet;
+  alignas(64) int valid[kPacket];
+  for (size_t base = 0; base < rays.size(); base += kPacket) {
+    const size_t n = std::min<size_t>(kPacket, rays.size() - base);
+    for (int i = 0; i < kPacket; ++i) {
+      if (static_cast<size_t>(i) >= n) {
+        valid[i] = 0;
+        continue;
+      }
+      const ShadowRay& r = rays[base + i];
+      valid[i] = -1;
+      packet.org_x[i] = r.org[0];
+      packet.org_y[i] = r.org[1];
+      packet.org_z[i] = r.org[2];
+      packet.dir_x[i] = r.dir[0];
+      packet.dir_y[i] = r.dir[1];
+      packet.dir_z[i] = r.dir[2];
+      packet.tnear[i] = r.tnear;
+      packet.tfar[i] = r.tfar;
+      packet.time[i] = 0.0f;
+      packet.mask[i] = 0xFFFFFFFFu;  // a zero mask returns no hits in Debian's build
+      packet.id[i] = 0;
+      packet.flags[i] = 0;
+    }
+    rtcOccluded16(valid, scene_, &context, &packet);
+    // On hit Embree sets tfar to -inf.
+    for (size_t i = 0; i < n; ++i) occluded[base + i] = packet.tfar[i] < 0.0f ? 1 : 0;
+  }
+}
+
+void SceneBvh::OccludedSingle(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const {
+  RELIGHT_CHECK(rays.size() == occluded.size());
+  EnableFlushToZero();
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  for (size_t i = 0; i < rays.size(); ++i) {
+    const ShadowRay& r = rays[i];
+    RTCRay ray;
+    ray.org_x = r.org[0];
+    ray.org_y = r.org[1];
+    ray.org_z = r.org[2];
+    ray.dir_x = r.dir[0];
+    ray.dir_y = r.dir[1];
+    ray.dir_z = r.dir[2];
+    ray.tnear = r.tnear;
+    ray.tfar = r.tfar;
+    ray.time = 0.0f;
+    ray.mask = 0xFFFFFFFFu;
+    ray.id = 0;
+    ray.flags = 0;
+    rtcOccluded1(scene_, &context, &ray);
+    occluded[i] = ray.tfar < 0.0f ? 1 : 0;
+  }
+}
+
+RayHit SceneBvh::Intersect(const Eigen::Vector3f& org, const Eigen::Vector3f& dir, float tnear,
+                           float tfar) const {
+  ShadowRay r{{org.x(), org.y(), org.z()}, tnear, {dir.x(), dir.y(), dir.z()}, tfar};
+  RayHit hit;
+  Intersect(std::span<const ShadowRay>(&r, 1), std::span<RayHit>(&hit, 1));
+  return hit;
+}
+
+void SceneBvh::Intersect(std::span<const ShadowRay> rays, std::span<RayHit> hits) const {
+  RELIGHT_CHECK(rays.size() == hits.size());
+  EnableFlushToZero();
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  alignas(64) RTCRayHit16 packet;
+  alignas(64) int valid[kPacket];
+  for (size_t base = 0; base < rays.size(); base += kPacket) {
+    const size_t n = std::min<size_t>(kPacket, rays.size() - base);
+    for (int i = 0; i < kPacket; ++i) {
+      if (static_cast<size_t>(i) >= n) {
+        valid[i] = 0;
+        continue;
+      }
+      const ShadowRay& r = rays[base + i];
+      valid[i] = -1;
+      packet.ray.org_x[i] = r.org[0];
+      packet.ray.org_y[i] = r.org[1];
+      packet.ray.org_z[i] = r.org[2];
+      packet.ray.dir_x[i] = r.dir[0];
+      packet.ray.dir_y[i] = r.dir[1];
+      packet.ray.dir_z[i] = r.dir[2];
+      packet.ray.tnear[i] = r.tnear;
+      packet.ray.tfar[i] = r.tfar;
+      packet.ray.time[i] = 0.0f;
+      packet.ray.mask[i] = 0xFFFFFFFFu;
+      packet.ray.id[i] = 0;
+      packet.ray.flags[i] = 0;
+      packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+      packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    rtcIntersect16(valid, scene_, &context, &packet);
+    for (size_t i = 0; i < n; ++i) {
+      RayHit& h = hits[base + i];
+      h = RayHit{};
+      if (packet.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) continue;
+      h.hit = true;
+      h.t = packet.ray.tfar[i];
+      h.u = packet.hit.u[i];
+      h.v = packet.hit.v[i];
+      h.mesh_id = packet.hit.geomID[i];
+      h.triangle_id = packet.hit.primID[i];
+      h.geometric_normal = {packet.hit.Ng_x[i], packet.hit.Ng_y[i], packet.hit.Ng_z[i]};
+    }
+  }
+}
+
+}  // namespace relight

@@ -1,0 +1,174 @@
+#include "core/lights.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+
+namespace relight {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+bool Finite(const Eigen::Vector3d& v) { return v.allFinite(); }
+
+// Smooth cone falloff: 1 inside the inner half-angle, 0 outside the outer, smoothstep between.
+double SpotFalloff(const Light& l, const Eigen::Vector3d& from_light) {
+  const double cos_angle = l.direction.normalized().dot(from_light);
+  const double cos_inner = std::cos(l.spot_inner_deg * kPi / 180.0);
+  const double cos_outer = std::cos(l.spot_outer_deg * kPi / 180.0);
+  if (cos_angle >= cos_inner) return 1.0;
+  if (cos_angle <= cos_outer) return 0.0;
+  // Guard: inner == outer gives a hard edge (handled by the two tests above).
+  const double t = (cos_angle - cos_outer) / (cos_inner - cos_outer);
+  return t * t * (3.0 - 2.0 * t);
+}
+
+// Any unit vector orthogonal to n.
+Eigen::Vector3d Orthogonal(const Eigen::Vector3d& n) {
+  const Eigen::Vector3d a = std::abs(n.x()) < 0.9 ? Eigen::Vector3d(1, 0, 0) : Eigen::Vector3d(0, 1, 0);
+  return n.cross(a).normalized();
+}
+
+}  // namespace
+
+Status ValidateLight(const Light& l) {
+  if (!Finite(l.position)) return absl::InvalidArgumentError("light.position must be finite");
+  if (!Finite(l.direction) || !(l.direction.norm() > 0))
+    return absl::InvalidArgumentError("light.direction must be finite and non-zero");
+  if (!l.intensity.allFinite() || (l.intensity.array() < 0).any())
+    return absl::InvalidArgumentError("light.intensity must be finite and >= 0");
+  if (!(l.range > 0)) return absl::InvalidArgumentError("light.range must be > 0");
+  if (l.kind == LightKind::kSpot) {
+    if (!(l.spot_outer_deg > 0 && l.spot_outer_deg < 90))
+      return absl::InvalidArgumentError("light.spot_outer_deg must be in (0, 90)");
+    if (!(l.spot_inner_deg >= 0 && l.spot_inner_deg <= l.spot_outer_deg))
+      return absl::InvalidArgumentError("light.spot_inner_deg must be in [0, spot_outer_deg]");
+  }
+  if (l.kind == LightKind::kArea) {
+    if (l.shape == AreaShape::kRectangle) {
+      if (!l.half_size.allFinite() || (l.half_size.array() < 0).any())
+        return absl::InvalidArgumentError("light.half_size must be finite and >= 0");
+      if (!Finite(l.tangent_u) || !Finite(l.tangent_v) || !(l.tangent_u.norm() > 0) ||
+          !(l.tangent_v.norm() > 0))
+        return absl::InvalidArgumentError("light.tangent_u/tangent_v must be finite and non-zero");
+    } else if (!(std::isfinite(l.radius) && l.radius >= 0)) {
+      return absl::InvalidArgumentError("light.radius must be finite and >= 0");
+    }
+    if (l.samples < 1) return absl::InvalidArgumentError("light.samples must be >= 1");
+  }
+  return absl::OkStatus();
+}
+
+bool SameShadowGeometry(const Light& a, const Light& b) {
+  if (a.kind != b.kind) return false;
+  switch (a.kind) {
+    case LightKind::kDirectional: return a.direction.normalized() == b.direction.normalized();
+    case LightKind::kPoint: return a.position == b.position && a.range == b.range;
+    case LightKind::kSpot:
+      return a.position == b.position && a.range == b.range &&
+             a.direction.normalized() == b.direction.normalized() &&
+             a.spot_outer_deg == b.spot_outer_deg && a.spot_inner_deg == b.spot_inner_deg;
+    case LightKind::kArea:
+      return a.position == b.position && a.range == b.range && a.direction == b.direction &&
+             a.shape == b.shape && a.tangent_u == b.tangent_u && a.tangent_v == b.tangent_v &&
+             a.half_size == b.half_size && a.radius == b.radius && a.samples == b.samples;
+  }
+  return false;
+}
+
+bool IsDegenerateArea(const Light& l) {
+  if (l.kind != LightKind::kArea) return false;
+  if (l.shape == AreaShape::kRectangle) return l.half_size.x() == 0 || l.half_size.y() == 0;
+  return l.radius == 0;
+}
+
+int SampleCount(const Light& l) {
+  if (l.kind != LightKind::kArea || IsDegenerateArea(l)) return 1;
+  const int side = std::max(1, static_cast<int>(std::floor(std::sqrt(static_cast<double>(l.samples)))));
+  return side * side;
+}
+
+double DistanceToLight(const Light& l, const Eigen::Vector3d& p) {
+  if (l.kind == LightKind::kDirectional) return 0.0;
+  return (p - l.position).norm();
+}
+
+LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
+                        const Eigen::Vector2d& jitter) {
+  LightSample s;
+  if (l.kind == LightKind::kDirectional) {
+    s.wi = -l.direction.normalized();
+    s.distance = std::numeric_limits<double>::infinity();
+    s.irradiance = l.intensity;
+    return s;
+  }
+  if (DistanceToLight(l, p) > l.range) return s;  // beyond range: no contribution
+
+  if (l.kind == LightKind::kPoint || l.kind == LightKind::kSpot || IsDegenerateArea(l)) {
+    const Eigen::Vector3d d = l.position - p;
+    const double r2 = d.squaredNorm();
+    // A point exactly at the light has no direction: it receives nothing (the 1/r^2 pole is not
+    // a finite irradiance).
+    if (!(r2 > 0)) return s;
+    const double r = std::sqrt(r2);
+    s.wi = d / r;
+    s.distance = r;
+    double scale = 1.0 / r2;
+    if (l.kind == LightKind::kSpot) scale *= SpotFalloff(l, -s.wi);
+    s.irradiance = (l.intensity.cast<double>() * scale).cast<float>();
+    return s;
+  }
+
+  // Area light: stratified sample on the emitter.
+  const int side = static_cast<int>(std::lround(std::sqrt(static_cast<double>(SampleCount(l)))));
+  const int n = side * side;
+  const double a = (index % side + jitter.x()) / side;
+  const double b = (index / side + jitter.y()) / side;
+  Eigen::Vector3d q, nl;
+  double area = 0;
+  if (l.shape == AreaShape::kRectangle) {
+    const Eigen::Vector3d tu = l.tangent_u.normalized(), tv = l.tangent_v.normalized();
+    q = l.position + (2 * a - 1) * l.half_size.x() * tu + (2 * b - 1) * l.half_size.y() * tv;
+    nl = l.direction.normalized();
+    area = 4.0 * l.half_size.x() * l.half_size.y();
+  } else if (l.shape == AreaShape::kDisk) {
+    // Concentric-free polar mapping: radius sqrt(a) keeps strata of equal area.
+    nl = l.direction.normalized();
+    const Eigen::Vector3d tu = Orthogonal(nl), tv = nl.cross(tu);
+    const double rr = l.radius * std::sqrt(a), phi = 2 * kPi * b;
+    q = l.position + rr * (std::cos(phi) * tu + std::sin(phi) * tv);
+    area = kPi * l.radius * l.radius;
+  } else {
+    // Sphere: uniform in area, z = 1 - 2a, phi = 2 pi b, in a frame facing p so strata are stable.
+    Eigen::Vector3d w = p - l.position;
+    const double wn = w.norm();
+    w = wn > 0 ? Eigen::Vector3d(w / wn) : Eigen::Vector3d(0, 0, 1);
+    const Eigen::Vector3d tu = Orthogonal(w), tv = w.cross(tu);
+    const double z = 1 - 2 * a, rxy = std::sqrt(std::max(0.0, 1 - z * z)), phi = 2 * kPi * b;
+    nl = z * w + rxy * (std::cos(phi) * tu + std::sin(phi) * tv);
+    q = l.position + l.radius * nl;
+    area = 4 * kPi * l.radius * l.radius;
+  }
+  const Eigen::Vector3d d = q - p;
+  const double r2 = d.squaredNorm();
+  if (!(r2 > 0)) return s;
+  const double r = std::sqrt(r2);
+  s.wi = d / r;
+  s.distance = r;
+  const double cos_light = nl.dot(-s.wi);  // one-sided emitter
+  if (cos_light <= 0) return s;
+  s.irradiance = (l.intensity.cast<double>() * (cos_light * area / (n * r2))).cast<float>();
+  return s;
+}
+
+std::string LightKindName(LightKind kind) {
+  switch (kind) {
+    case LightKind::kPoint: return "point";
+    case LightKind::kDirectional: return "directional";
+    case LightKind::kSpot: return "spot";
+    case LightKind::kArea: return "area";
+  }
+  return "unknown";
+}
+
+}  // namespace relight

@@ -1,0 +1,1 @@
+// Keeps relight_test_support non-empty.
