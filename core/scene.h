@@ -1,0 +1,144 @@
+// Scene: the orchestration API that server/ calls. Owns the references, their preprocessing, the
+// Embree BVH of all meshes, the lights and their cached visibility, and renders frames.
+//
+// Data flows one way: ReferenceImage -> Segmentation -> ComponentMesh -> SceneBvh -> Visibility ->
+// Frame. Preprocessing happens once per reference, visibility once per light change, warping and
+// shading once per frame.
+//
+// Thread safety: all methods may be called concurrently. Renders take a shared lock on a snapshot;
+// mutations (references, lights) are serialised and swap in new state when done, so a render never
+// sees half an update.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <shared_mutex>
+#include <string>
+#include <vector>
+
+#include "core/camera.h"
+#include "core/lights.h"
+#include "core/reference.h"
+#include "core/segment.h"
+#include "core/shade.h"
+#include "core/status.h"
+
+namespace relight {
+
+enum class ViewMode {
+  kForwardWarp,  // McMillan forward warp of every reference, depth-tested, splatted
+  kRayCast,      // primary rays into the full-resolution component meshes
+};
+
+enum class HoleFill {
+  kBackground,  // holes keep the background colour
+  kNearest,     // nearest valid pixel
+  kInpaint,     // cv::inpaint (Telea)
+};
+
+struct RenderOptions {
+  ViewMode mode = ViewMode::kForwardWarp;
+  HoleFill hole_fill = HoleFill::kBackground;
+  // Use the per-reference cache of the view-independent shading (paper §4.5).
+  bool use_shading_cache = true;
+  Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
+};
+
+struct Frame {
+  Camera camera;
+  cv::Mat3f rgb;        // linear RGB
+  cv::Mat1b valid;      // 255 where a reference pixel landed (before hole filling)
+  cv::Mat1f depth;      // z in the frame's camera; +inf for holes
+  // Which reference pixel each frame pixel came from: reference index (-1 hole) and pixel index.
+  cv::Mat1i source_reference;
+  cv::Mat1i source_pixel;
+  double warp_ms = 0, shade_ms = 0, total_ms = 0;
+  int64_t specular_pixels = 0;  // pixels that ran the specular pass (0 for a diffuse scene)
+};
+
+// What a light change cost and reached.
+struct LightUpdateStats {
+  int64_t rays_traced = 0;
+  int64_t pixels_lit_tested = 0;        // foreground pixels considered
+  int64_t skipped_background = 0;
+  int64_t skipped_facing_away = 0;      // n . l <= 0
+  int64_t skipped_outside_cone = 0;     // spot
+  int64_t skipped_out_of_range = 0;
+  int64_t skipped_unchanged = 0;        // colour/intensity-only change: nothing traced
+  double milliseconds = 0;
+  double error_estimate = 0;            // area lights: mean standard error reached (0 = exact)
+  bool retraced = false;                // false when the change needed no shadow rays
+};
+
+struct VisibilityBudget {
+  double error_target = 0.0;   // area lights: stop sampling a pixel below this standard error
+  double time_budget_ms = 0.0; // area lights: stop refining when spent (0 = unlimited)
+};
+
+struct SceneOptions {
+  SegmentationOptions segmentation;
+  // Fast image-space simplification of the shadow mesh: maximum geometric error relative to the
+  // pixel footprint (0 disables simplification).
+  double simplify_error_pixels = 0.5;
+  MaterialTable materials;
+  int threads = 0;  // 0 = TBB default
+};
+
+enum class PreprocessStage { kSegment, kMesh, kNormals, kSimplify, kBvh, kVisibility, kDone };
+using ProgressFn = std::function<void(PreprocessStage stage, double fraction)>;
+
+struct ReferenceInfo {
+  std::string id;
+  int width = 0, height = 0;
+  int components = 0;
+  int64_t triangles = 0, shadow_triangles = 0;
+  double preprocess_ms = 0;
+};
+
+class SceneState;  // defined in scene.cpp
+
+class Scene {
+ public:
+  explicit Scene(SceneOptions options = {});
+  ~Scene();
+  Scene(const Scene&) = delete;
+  Scene& operator=(const Scene&) = delete;
+
+  // Validates, preprocesses and adds a reference, rebuilds the BVH and retraces every light (the
+  // new meshes can cast shadows on old references). ALREADY_EXISTS for a used id.
+  Status AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress = {});
+  Status RemoveReference(const std::string& id);
+  std::vector<ReferenceInfo> References() const;
+
+  // Adds or replaces a light. A change that keeps the shadow geometry (colour, intensity) traces
+  // nothing; otherwise only this light is retraced.
+  StatusOr<LightUpdateStats> SetLight(const std::string& id, const Light& light,
+                                      const VisibilityBudget& budget = {});
+  Status RemoveLight(const std::string& id);
+  std::map<std::string, Light> Lights() const;
+
+  StatusOr<Frame> Render(const Camera& camera, const RenderOptions& options = {}) const;
+
+  // Visibility of one reference's pixels to one light, in [0, 1]; NOT_FOUND for unknown ids.
+  StatusOr<cv::Mat1f> VisibilityMask(const std::string& reference_id,
+                                     const std::string& light_id) const;
+  // General visibility service: for each world point and each light, 1 if the light reaches the
+  // point (fraction for area lights). Result is points.size() x lights, row-major.
+  StatusOr<std::vector<float>> QueryPoints(std::span<const Eigen::Vector3d> points,
+                                           std::span<const std::string> light_ids) const;
+
+  const SceneOptions& options() const { return options_; }
+
+ private:
+  SceneOptions options_;
+  mutable std::shared_mutex mutex_;
+  std::unique_ptr<SceneState> state_;
+};
+
+std::string PreprocessStageName(PreprocessStage stage);
+
+}  // namespace relight

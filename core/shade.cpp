@@ -1,0 +1,88 @@
+#include "core/shade.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace relight {
+namespace {
+constexpr float kInvPi = 0.318309886183790671538f;
+}  // namespace
+
+bool MaterialTable::any_specular() const {
+  if (default_material.has_specular()) return true;
+  return std::any_of(by_object_id.begin(), by_object_id.end(),
+                     [](const auto& kv) { return kv.second.has_specular(); });
+}
+
+Eigen::Vector3f UnshadowedIrradiance(const Light& light, const SurfacePoint& point) {
+  Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+  const int n = SampleCount(light);
+  const Eigen::Vector3d normal = point.normal.cast<double>();
+  for (int s = 0; s < n; ++s) {
+    const LightSample ls = SampleLight(light, point.position, s);
+    const double cos_theta = normal.dot(ls.wi);
+    if (cos_theta > 0) sum += ls.irradiance * static_cast<float>(cos_theta);
+  }
+  return sum;
+}
+
+Eigen::Vector3f ShadeViewIndependent(const SurfacePoint& point, const Material& material,
+                                     std::span<const Light> lights,
+                                     std::span<const float> visibility) {
+  Eigen::Vector3f out = material.ambient * point.albedo;
+  if (point.normal.isZero(0.0f)) return out;  // no normal: ambient only
+  Eigen::Vector3f irradiance = Eigen::Vector3f::Zero();
+  for (size_t i = 0; i < lights.size(); ++i) {
+    const float v = i < visibility.size() ? visibility[i] : 1.0f;
+    if (v <= 0.0f) continue;  // fully shadowed: leave the light out
+    irradiance += v * UnshadowedIrradiance(lights[i], point);
+  }
+  out += (material.diffuse * kInvPi) * point.albedo.cwiseProduct(irradiance);
+  return out;
+}
+
+Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& material,
+                              const Eigen::Vector3d& eye, std::span<const Light> lights,
+                              std::span<const float> visibility) {
+  Eigen::Vector3f out = Eigen::Vector3f::Zero();
+  if (!material.has_specular() || point.normal.isZero(0.0f)) return out;
+  const Eigen::Vector3d to_eye = eye - point.position;
+  const double eye_dist = to_eye.norm();
+  if (!(eye_dist > 0)) return out;  // viewer on the surface: no defined view direction
+  const Eigen::Vector3d v = to_eye / eye_dist;
+  const Eigen::Vector3d n = point.normal.cast<double>();
+  for (size_t i = 0; i < lights.size(); ++i) {
+    const float vis = i < visibility.size() ? visibility[i] : 1.0f;
+    if (vis <= 0.0f) continue;
+    // Centre direction; irradiance summed over samples (equal to one sample for point lights).
+    Light centre = lights[i];
+    if (centre.kind == LightKind::kArea) centre.samples = 1;
+    const LightSample ls = SampleLight(centre, point.position, 0);
+    if (ls.irradiance.isZero(0.0f) || n.dot(ls.wi) <= 0) continue;
+    const Eigen::Vector3d h_raw = ls.wi + v;
+    const double h_norm = h_raw.norm();
+    if (!(h_norm > 0)) continue;  // light exactly behind the viewer direction: no half vector
+    const double n_dot_h = std::max(0.0, n.dot(h_raw / h_norm));
+    const float lobe = static_cast<float>(std::pow(n_dot_h, static_cast<double>(material.shininess)));
+    Eigen::Vector3f e = lights[i].kind == LightKind::kArea ? UnshadowedIrradiance(lights[i], point) /
+                                                                 std::max(1e-30f, static_cast<float>(n.dot(ls.wi)))
+                                                           : ls.irradiance;
+    out += vis * lobe * material.specular.cwiseProduct(e);
+  }
+  return out;
+}
+
+uint8_t LinearToSrgb8(float linear, float exposure_stops) {
+  float x = linear * std::exp2(exposure_stops);
+  if (!(x > 0.0f)) return 0;  // also maps NaN to black
+  if (x >= 1.0f) return 255;
+  const float s = x <= 0.0031308f ? 12.92f * x : 1.055f * std::pow(x, 1.0f / 2.4f) - 0.055f;
+  return static_cast<uint8_t>(std::lround(std::clamp(s, 0.0f, 1.0f) * 255.0f));
+}
+
+float SrgbToLinear(float s) {
+  if (s <= 0.04045f) return s / 12.92f;
+  return std::pow((s + 0.055f) / 1.055f, 2.4f);
+}
+
+}  // namespace relight
