@@ -1,0 +1,535 @@
+#include "core/warp.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/photo.hpp>
+
+#include "core/log.h"
+
+namespace relight {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double MsSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+// Warped coordinates beyond this many pixels are dropped (float keeps integers exact below 2^24).
+constexpr double kMaxWarpCoordinate = 16777216.0;
+// Barycentric tolerance for "inside a triangle": shared edges are covered by both neighbours.
+constexpr double kInsideEps = 1e-9;
+
+// One reference warped into the desired view: per desired pixel the depth and the source pixel
+// of the surface that won there (-1: nothing landed).
+struct Layer {
+  std::vector<float> depth;
+  std::vector<int32_t> source;
+};
+
+// Per reference pixel: warped desired-image position and disparity in the desired view
+// (delta2 = delta1 / y3 = 1 / z2); delta2 = 0 marks a dropped pixel.
+struct Warped {
+  std::vector<float> x, y, delta;
+};
+
+bool SamePlaneSize(const cv::Mat& m, const Camera& c) {
+  return m.rows == c.height() && m.cols == c.width();
+}
+
+inline void Write(Layer& layer, int index, float z, int32_t source) {
+  // Later writes win (occlusion-compatible order) unless clearly behind the stored surface.
+  const float stored = layer.depth[index];
+  if (z <= stored * static_cast<float>(1.0 + kBlendDepthTolerance)) {
+    layer.depth[index] = z;
+    layer.source[index] = source;
+  }
+}
+
+struct Corner {
+  double x, y, delta;
+  int32_t source;
+};
+
+// Rasterises one triangle into the layer: pixel centres inside (inclusive edges) take the nearest
+// corner's source pixel and the linearly interpolated disparity (affine in the image for a plane).
+void RasteriseTriangle(const Corner& a, const Corner& b, const Corner& c, int width, int height,
+                       Layer& layer) {
+  const double area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+  if (!(std::abs(area) > 1e-12)) return;  // degenerate: the corners' point splats cover it
+  const double min_x = std::min({a.x, b.x, c.x}), max_x = std::max({a.x, b.x, c.x});
+  const double min_y = std::min({a.y, b.y, c.y}), max_y = std::max({a.y, b.y, c.y});
+  // Coordinates are bounded by kMaxWarpCoordinate, so the casts are defined.
+  const int x0 = std::max(0, static_cast<int>(std::ceil(min_x)));
+  const int x1 = std::min(width - 1, static_cast<int>(std::floor(max_x)));
+  const int y0 = std::max(0, static_cast<int>(std::ceil(min_y)));
+  const int y1 = std::min(height - 1, static_cast<int>(std::floor(max_y)));
+  if (x0 > x1 || y0 > y1) return;
+  const double inv_area = 1.0 / area;
+  for (int py = y0; py <= y1; ++py) {
+    for (int px = x0; px <= x1; ++px) {
+      // Barycentric weights of a, b, c at the pixel centre.
+      const double wb = ((px - a.x) * (c.y - a.y) - (py - a.y) * (c.x - a.x)) * inv_area;
+      const double wc = ((b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)) * inv_area;
+      const double wa = 1.0 - wb - wc;
+      if (wa < -kInsideEps || wb < -kInsideEps || wc < -kInsideEps) continue;
+      const double delta = wa * a.delta + wb * b.delta + wc * c.delta;
+      if (!(delta > 0)) continue;  // convex combination of positive disparities; guard anyway
+      int32_t source = a.source;
+      if (wb > wa && wb >= wc)
+        source = b.source;
+      else if (wc > wa && wc > wb)
+        source = c.source;
+      Write(layer, py * width + px, static_cast<float>(1.0 / delta), source);
+    }
+  }
+}
+
+// Are reference pixels p and q (neighbours, q to the right of or below p) on one surface?
+bool Connected(const ViewSource& s, int u, int v, bool right) {
+  if (s.segmentation != nullptr) {
+    return right ? s.segmentation->connect_right(v, u) != 0
+                 : s.segmentation->connect_down(v, u) != 0;
+  }
+  const cv::Mat1f& d = s.ref->disparity;
+  const float a = d(v, u);
+  const float b = right ? d(v, u + 1) : d(v + 1, u);
+  if (!(a > 0.0f) || !(b > 0.0f)) return false;
+  return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
+}
+
+// Warps every reference pixel by the warping equation (double), rows in parallel.
+void WarpPixels(const Camera& desired, const ViewSource& source, Warped& out) {
+  const Camera& ref = source.ref->camera;
+  const int w = ref.width(), h = ref.height();
+  out.x.assign(static_cast<size_t>(w) * h, 0.0f);
+  out.y.assign(out.x.size(), 0.0f);
+  out.delta.assign(out.x.size(), 0.0f);
+  const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
+  const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
+  tbb::parallel_for(tbb::blocked_range<int>(0, h, 16), [&](const tbb::blocked_range<int>& rows) {
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      const float* disp = source.ref->disparity.ptr<float>(v);
+      const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+      for (int u = 0; u < w; ++u) {
+        const double d1 = disp[u];
+        if (!(d1 > 0)) continue;  // background / points at infinity: skipped (header)
+        const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
+        const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
+        if (!(y.z() > kMinY3 * y_norm)) continue;  // behind the desired camera or on its plane
+        const double inv = 1.0 / y.z();
+        const double x2 = y.x() * inv, v2 = y.y() * inv;
+        if (!(std::abs(x2) < kMaxWarpCoordinate && std::abs(v2) < kMaxWarpCoordinate)) continue;
+        const double delta2 = d1 * inv;  // delta2 = delta1 / y3 = 1 / z2
+        if (!(delta2 > 0) || !std::isfinite(delta2)) continue;
+        const size_t i = static_cast<size_t>(v) * w + u;
+        out.x[i] = static_cast<float>(x2);
+        out.y[i] = static_cast<float>(v2);
+        out.delta[i] = static_cast<float>(delta2);
+      }
+    }
+  });
+}
+
+// Splats one reference into its layer in occlusion-compatible order.
+void SplatReference(const Camera& desired, const ViewSource& source, const Warped& wp,
+                    Layer& layer) {
+  const int w = source.ref->width(), h = source.ref->height();
+  const int dw = desired.width(), dh = desired.height();
+  auto corner = [&](int u, int v, Corner& c) {
+    const int i = v * w + u;
+    if (!(wp.delta[i] > 0.0f)) return false;
+    c = Corner{wp.x[i], wp.y[i], wp.delta[i], i};
+    return true;
+  };
+  for (const WarpSheet& sheet : OcclusionCompatibleOrder(source.ref->camera, desired)) {
+    for (int v = sheet.row_begin; v != sheet.row_end; v += sheet.row_step) {
+      for (int u = sheet.col_begin; u != sheet.col_end; u += sheet.col_step) {
+        Corner c00;
+        if (!corner(u, v, c00)) continue;
+        // Point splat on the nearest desired pixel.
+        const long px = std::lround(c00.x), py = std::lround(c00.y);
+        if (px >= 0 && px < dw && py >= 0 && py < dh) {
+          Write(layer, static_cast<int>(py * dw + px), static_cast<float>(1.0 / c00.delta),
+                c00.source);
+        }
+        // The quad anchored here (top-left corner), as two triangles of its component.
+        if (u + 1 >= w || v + 1 >= h) continue;
+        const bool r0 = Connected(source, u, v, true), d0 = Connected(source, u, v, false);
+        const bool r1 = Connected(source, u, v + 1, true), d1 = Connected(source, u + 1, v, false);
+        Corner c10, c01, c11;
+        const bool has10 = corner(u + 1, v, c10), has01 = corner(u, v + 1, c01),
+                   has11 = corner(u + 1, v + 1, c11);
+        if (r0 && d0 && has10 && has01) RasteriseTriangle(c00, c10, c01, dw, dh, layer);
+        if (r1 && d1 && has10 && has01 && has11) RasteriseTriangle(c10, c11, c01, dw, dh, layer);
+      }
+    }
+  }
+}
+
+}  // namespace
+
+Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) {
+  const std::string name = absl::StrCat("view source ", index);
+  if (s.ref == nullptr) return absl::InvalidArgumentError(absl::StrCat(name, ": no reference"));
+  const Camera& c = s.ref->camera;
+  const std::string id = absl::StrCat(name, " (", s.ref->name, ")");
+  if (c.width() <= 0 || c.height() <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": camera has no size"));
+  }
+  if (!SamePlaneSize(s.ref->disparity, c)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(id, ": disparity plane size differs from camera"));
+  }
+  if (!SamePlaneSize(s.ref->shading_albedo(), c)) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": colour/albedo plane size differs"));
+  }
+  if (!s.ref->object_id.empty() && !SamePlaneSize(s.ref->object_id, c)) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": object_id plane size differs"));
+  }
+  const cv::Mat3f* normals = s.normals != nullptr ? s.normals : &s.ref->normals;
+  if (!normals->empty() && !SamePlaneSize(*normals, c)) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": normals plane size differs"));
+  }
+  for (size_t l = 0; l < s.visibility.size() && l < num_lights; ++l) {
+    if (s.visibility[l] != nullptr && !SamePlaneSize(*s.visibility[l], c)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(id, ": visibility plane of light ", l, " size differs"));
+    }
+  }
+  if (s.view_independent != nullptr && !s.view_independent->empty() &&
+      !SamePlaneSize(*s.view_independent, c)) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": view-independent cache size differs"));
+  }
+  if (s.segmentation != nullptr && (s.segmentation->connect_right.rows != c.height() ||
+                                    s.segmentation->connect_right.cols != c.width() ||
+                                    s.segmentation->connect_down.rows != c.height() ||
+                                    s.segmentation->connect_down.cols != c.width())) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": segmentation size differs"));
+  }
+  if (s.mesh != nullptr && s.mesh->vertices.size() != static_cast<size_t>(c.width()) * c.height()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(id, ": mesh is not full resolution (vertex count != pixel count)"));
+  }
+  return absl::OkStatus();
+}
+
+SurfacePoint SourceSurfacePoint(const ViewSource& s, int pixel) {
+  const int w = s.ref->width();
+  const int u = pixel % w, v = pixel / w;
+  SurfacePoint p;
+  const double delta = s.ref->disparity(v, u);
+  p.position = delta > 0 ? s.ref->camera.Backproject(u, v, delta) : s.ref->camera.center();
+  const cv::Mat3f& normals = s.normals != nullptr ? *s.normals : s.ref->normals;
+  if (normals.empty()) {
+    p.normal = Eigen::Vector3f::Zero();
+  } else {
+    const cv::Vec3f n = normals(v, u);
+    p.normal = Eigen::Vector3f(n[0], n[1], n[2]);
+    if (!p.normal.allFinite()) p.normal.setZero();
+  }
+  const cv::Vec3f a = s.ref->shading_albedo()(v, u);
+  p.albedo = Eigen::Vector3f(a[0], a[1], a[2]);
+  return p;
+}
+
+const Material& SourceMaterial(const ViewSource& s, const MaterialTable& materials, int pixel) {
+  if (s.ref->object_id.empty()) return materials.default_material;
+  const int w = s.ref->width();
+  return materials.For(s.ref->object_id(pixel / w, pixel % w));
+}
+
+void SourceVisibility(const ViewSource& s, int pixel, size_t num_lights, std::vector<float>& out) {
+  out.assign(num_lights, 1.0f);
+  const int w = s.ref->width();
+  for (size_t l = 0; l < num_lights && l < s.visibility.size(); ++l) {
+    if (s.visibility[l] == nullptr) continue;
+    const float v = (*s.visibility[l])(pixel / w, pixel % w);
+    out[l] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
+  }
+}
+
+cv::Mat3f ComputeViewIndependentShading(const ViewSource& s, std::span<const Light> lights,
+                                        const MaterialTable& materials) {
+  const int w = s.ref->width(), h = s.ref->height();
+  cv::Mat3f out(h, w, cv::Vec3f(0, 0, 0));
+  tbb::parallel_for(tbb::blocked_range<int>(0, h, 8), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<float> vis;
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = 0; u < w; ++u) {
+        if (!s.ref->IsForeground(u, v)) continue;
+        const int pixel = v * w + u;
+        SourceVisibility(s, pixel, lights.size(), vis);
+        const Eigen::Vector3f c = ShadeViewIndependent(
+            SourceSurfacePoint(s, pixel), SourceMaterial(s, materials, pixel), lights, vis);
+        out(v, u) = cv::Vec3f(c.x(), c.y(), c.z());
+      }
+    }
+  });
+  return out;
+}
+
+std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const Camera& desired) {
+  const int w = reference.width(), h = reference.height();
+  // Epipole: the desired centre seen from the reference, e = P1^-1 (C2 - C1).
+  const Eigen::Vector3d e = reference.P_inverse() * (desired.center() - reference.center());
+  const double scale = e.norm();
+  // Toward the epipole when e3 > 0; away from it when e3 < 0. e3 ~ 0 (or coincident centres):
+  // the epipole is at infinity in direction (e1, e2), a sweep along it.
+  double ex, ey;
+  bool toward;
+  if (!(scale > 0)) {
+    ex = -1.0;  // coincident centres: any order is compatible (a pure rotation has no parallax)
+    ey = -1.0;
+    toward = false;
+  } else if (std::abs(e.z()) > 1e-12 * scale) {
+    ex = e.x() / e.z();
+    ey = e.y() / e.z();
+    toward = e.z() > 0;
+  } else {
+    const double big = 4.0 * kMaxWarpCoordinate;
+    ex = e.x() > 0 ? big : (e.x() < 0 ? -big : -1.0);
+    ey = e.y() > 0 ? big : (e.y() < 0 ? -big : -1.0);
+    toward = true;
+  }
+  // Split column / row: pixels with index < split lie before the epipole.
+  auto split = [](double c, int n) {
+    if (!(c > -1.0)) return 0;  // also NaN
+    if (c >= n) return n;
+    return static_cast<int>(std::ceil(c));
+  };
+  const int sx = split(ex, w), sy = split(ey, h);
+  struct Range {
+    int begin, end, step;
+  };
+  // Toward the epipole: the part before it ascending, the part after it descending.
+  auto ranges = [&](int s, int n) {
+    std::vector<Range> r;
+    if (toward) {
+      if (s > 0) r.push_back({0, s, 1});
+      if (s < n) r.push_back({n - 1, s - 1, -1});
+    } else {
+      if (s > 0) r.push_back({s - 1, -1, -1});
+      if (s < n) r.push_back({s, n, 1});
+    }
+    return r;
+  };
+  std::vector<WarpSheet> sheets;
+  for (const Range& rr : ranges(sy, h)) {
+    for (const Range& cr : ranges(sx, w)) {
+      sheets.push_back({rr.begin, rr.end, rr.step, cr.begin, cr.end, cr.step});
+    }
+  }
+  return sheets;
+}
+
+void FillHoles(Frame& frame, const RenderOptions& options) {
+  const int r = options.hole_radius;
+  if (r <= 0 || options.hole_fill == HoleFill::kBackground || frame.valid.empty()) return;
+  if (cv::countNonZero(frame.valid) == 0) return;
+  cv::Mat1b closed;
+  cv::morphologyEx(frame.valid, closed, cv::MORPH_CLOSE,
+                   cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
+  cv::Mat1b holes = closed & ~frame.valid;
+  if (cv::countNonZero(holes) == 0) return;
+  if (options.hole_fill == HoleFill::kNearest) {
+    cv::Mat1b invalid = ~frame.valid;  // distanceTransform measures to the nearest zero = valid
+    cv::Mat1f dist;
+    cv::Mat1i labels;
+    cv::distanceTransform(invalid, dist, labels, cv::DIST_L2, cv::DIST_MASK_5,
+                          cv::DIST_LABEL_PIXEL);
+    double max_label = 0;
+    cv::minMaxLoc(labels, nullptr, &max_label);
+    std::vector<int> donor(static_cast<size_t>(max_label) + 1, -1);
+    const int w = frame.rgb.cols;
+    for (int v = 0; v < frame.rgb.rows; ++v) {
+      for (int u = 0; u < w; ++u) {
+        if (frame.valid(v, u)) donor[labels(v, u)] = v * w + u;
+      }
+    }
+    for (int v = 0; v < frame.rgb.rows; ++v) {
+      for (int u = 0; u < w; ++u) {
+        if (!holes(v, u)) continue;
+        const int d = donor[labels(v, u)];
+        if (d >= 0) frame.rgb(v, u) = frame.rgb(d / w, d % w);
+      }
+    }
+  } else {
+    cv::Mat1f channels[3];
+    cv::split(frame.rgb, channels);
+    for (cv::Mat1f& c : channels) {
+      cv::Mat1f filled;
+      cv::inpaint(c, holes, filled, r, cv::INPAINT_TELEA);
+      filled.copyTo(c, holes);
+    }
+    cv::merge(channels, 3, frame.rgb);
+    // Inpainting can overshoot on float data in principle; keep outputs finite and >= 0.
+    cv::patchNaNs(frame.rgb, 0.0);
+    cv::max(frame.rgb, cv::Scalar::all(0.0), frame.rgb);
+  }
+}
+
+StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
+                                  std::span<const Light> lights, const MaterialTable& materials,
+                                  const RenderOptions& options) {
+  const auto t0 = Clock::now();
+  if (desired.width() <= 0 || desired.height() <= 0) {
+    return absl::InvalidArgumentError("desired camera has no size");
+  }
+  for (size_t i = 0; i < sources.size(); ++i) {
+    RELIGHT_RETURN_IF_ERROR(ValidateViewSource(sources[i], i, lights.size()));
+  }
+  const int dw = desired.width(), dh = desired.height();
+  const size_t n_pixels = static_cast<size_t>(dw) * dh;
+  const size_t n_src = sources.size();
+
+  std::vector<Warped> warped(n_src);
+  std::vector<Layer> layers(n_src);
+  for (size_t i = 0; i < n_src; ++i) WarpPixels(desired, sources[i], warped[i]);
+  tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
+    layers[i].depth.assign(n_pixels, kInf);
+    layers[i].source.assign(n_pixels, -1);
+    SplatReference(desired, sources[i], warped[i], layers[i]);
+  });
+
+  Frame frame;
+  frame.camera = desired;
+  frame.rgb = cv::Mat3f(
+      dh, dw, cv::Vec3f(options.background.x(), options.background.y(), options.background.z()));
+  frame.valid = cv::Mat1b(dh, dw, uchar{0});
+  frame.depth = cv::Mat1f(dh, dw, kInf);
+  frame.source_reference = cv::Mat1i(dh, dw, -1);
+  frame.source_pixel = cv::Mat1i(dh, dw, -1);
+  const double warp_ms = MsSince(t0);
+  const auto t1 = Clock::now();
+
+  // Sources whose centre coincides with the desired centre take every pixel they reach alone.
+  std::vector<uint8_t> coincident(n_src, 0);
+  bool any_coincident = false;
+  for (size_t i = 0; i < n_src; ++i) {
+    const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
+    if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
+  }
+  const bool specular = materials.any_specular();
+  std::vector<uint8_t> use_cache(n_src, 0);
+  for (size_t i = 0; i < n_src; ++i) {
+    use_cache[i] = options.use_shading_cache && sources[i].view_independent != nullptr &&
+                   !sources[i].view_independent->empty();
+  }
+  const Eigen::Vector3d eye = desired.center();
+  std::atomic<int64_t> specular_pixels{0};
+
+  tbb::parallel_for(tbb::blocked_range<int>(0, dh, 8), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<float> vis;
+    int64_t spec_count = 0;
+    struct Candidate {
+      size_t ref;
+      int pixel;
+      float z;
+    };
+    std::vector<Candidate> cands;
+    cands.reserve(n_src);
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = 0; u < dw; ++u) {
+        const size_t di = static_cast<size_t>(v) * dw + u;
+        // A coincident source that reached this pixel excludes the others.
+        bool coincident_hit = false;
+        if (any_coincident) {
+          for (size_t i = 0; i < n_src; ++i) {
+            coincident_hit |= coincident[i] && layers[i].source[di] >= 0;
+          }
+        }
+        auto usable = [&](size_t i) {
+          return layers[i].source[di] >= 0 && (!coincident_hit || coincident[i]);
+        };
+        float z_min = kInf;
+        for (size_t i = 0; i < n_src; ++i) {
+          if (usable(i)) z_min = std::min(z_min, layers[i].depth[di]);
+        }
+        if (!(z_min < kInf)) continue;
+        const float z_max = z_min * static_cast<float>(1.0 + kBlendDepthTolerance);
+        cands.clear();
+        for (size_t i = 0; i < n_src; ++i) {
+          if (usable(i) && layers[i].depth[di] <= z_max) {
+            cands.push_back({i, layers[i].source[di], layers[i].depth[di]});
+          }
+        }
+        // Blend weights: one candidate needs none (exactness of the identity warp).
+        const Eigen::Vector3d ray = desired.Ray(u, v);
+        const Eigen::Vector3d X = eye + static_cast<double>(z_min) * ray;
+        const Eigen::Vector3d to_eye = -ray.normalized();
+        Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+        double weight_sum = 0, best_weight = -1;
+        size_t best = 0;
+        bool ran_specular = false;
+        for (size_t k = 0; k < cands.size(); ++k) {
+          const Candidate& c = cands[k];
+          const ViewSource& s = sources[c.ref];
+          double weight = 1.0;
+          if (cands.size() > 1) {
+            const Eigen::Vector3d b = s.ref->camera.center() - X;
+            const double d = b.norm();
+            // theta as the chord |a^ - b^| = 2 sin(theta / 2); d = 0 would put the reference's
+            // centre on the surface: give it the smallest distance a pixel can have (1e-9).
+            const double chord = d > 0 ? (to_eye - b / d).norm() : 0.0;
+            weight = 1.0 / ((chord + kBlendAngle0) * std::max(d, 1e-9));
+          }
+          Eigen::Vector3f colour;
+          if (use_cache[c.ref]) {
+            const int rw = s.ref->width();
+            const cv::Vec3f cv = (*s.view_independent)(c.pixel / rw, c.pixel % rw);
+            colour = Eigen::Vector3f(cv[0], cv[1], cv[2]);
+          } else {
+            SourceVisibility(s, c.pixel, lights.size(), vis);
+            colour = ShadeViewIndependent(SourceSurfacePoint(s, c.pixel),
+                                          SourceMaterial(s, materials, c.pixel), lights, vis);
+          }
+          if (specular) {
+            const Material& m = SourceMaterial(s, materials, c.pixel);
+            if (m.has_specular()) {
+              SourceVisibility(s, c.pixel, lights.size(), vis);
+              colour += ShadeSpecular(SourceSurfacePoint(s, c.pixel), m, eye, lights, vis);
+              ran_specular = true;
+            }
+          }
+          if (!colour.allFinite()) colour.setZero();
+          if (cands.size() == 1) {
+            sum = colour;
+            weight_sum = 1.0;
+          } else {
+            sum += static_cast<float>(weight) * colour;
+            weight_sum += weight;
+          }
+          if (weight > best_weight) {
+            best_weight = weight;
+            best = k;
+          }
+        }
+        if (ran_specular) ++spec_count;
+        const Eigen::Vector3f rgb =
+            cands.size() == 1 ? sum : sum / static_cast<float>(std::max(weight_sum, 1e-300));
+        frame.rgb(v, u) = cv::Vec3f(rgb.x(), rgb.y(), rgb.z());
+        frame.valid(v, u) = 255;
+        frame.depth(v, u) = z_min;
+        frame.source_reference(v, u) = static_cast<int>(cands[best].ref);
+        frame.source_pixel(v, u) = cands[best].pixel;
+      }
+    }
+    specular_pixels += spec_count;
+  });
+  FillHoles(frame, options);
+  frame.specular_pixels = specular_pixels.load();
+  frame.warp_ms = warp_ms;
+  frame.shade_ms = MsSince(t1);
+  frame.total_ms = MsSince(t0);
+  return frame;
+}
+
+}  // namespace relight
