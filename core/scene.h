@@ -16,7 +16,8 @@
 #include <map>
 #include <memory>
 #include <opencv2/core.hpp>
-#include <shared_mutex>
+#include <mutex>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,9 @@ struct RenderOptions {
   // Use the per-reference cache of the view-independent shading (paper §4.5).
   bool use_shading_cache = true;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
+  // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
+  // hole_fill; the rest stays background (core/warp.h). 0 disables hole filling.
+  int hole_radius = 3;
 };
 
 struct Frame {
@@ -134,9 +138,15 @@ class Scene {
   const SceneOptions& options() const { return options_; }
 
  private:
+  std::shared_ptr<const SceneState> Snapshot() const;
+  void Publish(std::shared_ptr<const SceneState> state);
+
   SceneOptions options_;
-  mutable std::shared_mutex mutex_;
-  std::unique_ptr<SceneState> state_;
+  // Mutations build a new SceneState and publish it; renders take a snapshot and never wait for a
+  // retrace. write_mutex_ serialises mutations; snapshot_mutex_ guards only the pointer swap.
+  std::mutex write_mutex_;
+  mutable std::mutex snapshot_mutex_;
+  std::shared_ptr<const SceneState> state_;
 };
 
 std::string PreprocessStageName(PreprocessStage stage);
