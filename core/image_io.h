@@ -109,6 +109,27 @@ StatusOr<std::vector<ReferenceImage>> ReadBundle(const std::string& dir,
 // start and by tests. Non-positive values mean "no OpenEXR limit" (ValidationOptions still apply).
 void SetExrLimits(int max_width, int max_height);
 
+// ---- Camera <-> OpenEXR header attributes ---------------------------------------------------
+// OpenEXR's worldToCamera / worldToNDC (M44f, row-vector convention p' = p * M, M[i][j] = m(i, j);
+// camera left-handed as in RenderMan: x right, y up, +z forward; NDC (0, 0) and (1, 1) are the
+// outer upper-left and lower-right corners of the display window). Derivation: docs/image-io.md.
+struct ExrWindows {  // inclusive pixel boxes, as in the header
+  int data_min_x = 0, data_min_y = 0, data_max_x = 0, data_max_y = 0;
+  int display_min_x = 0, display_min_y = 0, display_max_x = 0, display_max_y = 0;
+};
+// Errors (INVALID_ARGUMENT, naming `name`): non-finite entries, a non-rigid worldToCamera, a
+// worldToNDC that is not a pinhole projection of that frame (orthographic, shifted, sheared in
+// y) beyond a relative tolerance of 1e-4, or intrinsics Camera::Create rejects.
+StatusOr<Camera> CameraFromExrAttributes(const Eigen::Matrix4d& world_to_camera_rm,
+                                         const Eigen::Matrix4d& world_to_ndc,
+                                         const ExrWindows& windows, const std::string& name);
+struct ExrCameraAttributes {
+  Eigen::Matrix4d world_to_camera;  // row-vector convention, RenderMan camera
+  Eigen::Matrix4d world_to_ndc;     // NDC z = 1 / z (the generalized disparity)
+};
+// For a file whose data window = display window = [0, W-1] x [0, H-1].
+ExrCameraAttributes ExrAttributesFromCamera(const Camera& camera);
+
 // Name of a DepthKind in bundle.json / docs: "z", "range", "disparity"; and its inverse.
 const char* DepthKindName(DepthKind kind);
 StatusOr<DepthKind> DepthKindFromName(std::string_view name);

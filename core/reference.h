@@ -1,5 +1,6 @@
 // ReferenceImage: colour + generalized disparity + camera, validated once, immutable after.
-// The first stage of the pipeline (bytes -> ReferenceImage -> Segmentation -> ComponentMesh -> ...).
+// The first stage of the pipeline (bytes -> ReferenceImage -> Segmentation -> ComponentMesh ->
+// ...).
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -52,6 +53,23 @@ struct ValidationOptions {
 // RESOURCE_EXHAUSTED (size limits) and name the image, the plane and the first bad pixel.
 Status ValidateReference(ReferenceImage& ref, const ValidationOptions& options = {},
                          int* masked_pixels = nullptr);
+
+// Checks a raw depth plane of the given kind as read from a file, before conversion. `image` and
+// `plane` (the channel name) are used in messages. Policy (docs/image-io.md):
+//  - z-depth / range: 0 and +inf mean background; a negative value (a surface behind the camera)
+//    is always an error; NaN and -inf are non-finite.
+//  - disparity: 0 means background; a negative value is always an error; NaN and +-inf are
+//    non-finite.
+// Non-finite values are an error naming the pixel unless options.mask_non_finite, in which case
+// they are replaced by NaN in `depth` so that the converted disparity is NaN and ValidateReference
+// masks (and counts) the pixel. Errors are INVALID_ARGUMENT.
+Status CheckDepthPlane(cv::Mat1f& depth, DepthKind kind, const std::string& image,
+                       const std::string& plane, const ValidationOptions& options = {});
+
+// Size limits alone (RESOURCE_EXHAUSTED naming `image`): width, height > 0 and within
+// options.max_side, width * height within options.max_pixels.
+Status CheckImageSize(int64_t width, int64_t height, const std::string& image,
+                      const ValidationOptions& options = {});
 
 // Converts a depth plane of the given kind into generalized disparity, per pixel, in double.
 // z <= 0, range <= 0, +inf and disparity <= 0 become background (0). NaN is left as NaN so that
