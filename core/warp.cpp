@@ -157,8 +157,15 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Warpe
         // Point splat on the nearest desired pixel.
         const long px = std::lround(c00.x), py = std::lround(c00.y);
         if (px >= 0 && px < dw && py >= 0 && py < dh) {
-          Write(layer, static_cast<int>(py * dw + px), static_cast<float>(1.0 / c00.delta),
-                c00.source);
+          // A point's depth is its own, not the depth at the desired pixel centre: it fills an
+          // empty pixel or covers a clearly farther surface, but yields to quads of its surface
+          // (which interpolate the exact depth).
+          const int di = static_cast<int>(py * dw + px);
+          const float z = static_cast<float>(1.0 / c00.delta);
+          if (z * static_cast<float>(1.0 + kBlendDepthTolerance) < layer.depth[di]) {
+            layer.depth[di] = z;
+            layer.source[di] = c00.source;
+          }
         }
         // The quad anchored here (top-left corner), as two triangles of its component.
         if (u + 1 >= w || v + 1 >= h) continue;

@@ -19,7 +19,9 @@
 //     write wins unless it is clearly behind the stored one (depth > stored * (1 + tolerance)):
 //     the order resolves near-equal depths, the depth test guards the quads (below), whose
 //     interiors the order does not strictly cover.
-//   - splat footprint: every foreground pixel is a point splat on its nearest desired pixel, and
+//   - splat footprint: every foreground pixel is a point splat on its nearest desired pixel (it
+//     fills an empty pixel or covers a surface farther by more than the tolerance, and otherwise
+//     yields to quads, whose depth is exact at the pixel centre; isolated pixels need it), and
 //     every pixel quad whose edges lie inside one connected component (Segmentation connect_right /
 //     connect_down; without a segmentation, a relative disparity step <= kFallbackConnectStep) is
 //     rasterised in the desired view as two triangles (top-left/bottom-right split), as MPEG's RVS

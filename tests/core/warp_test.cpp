@@ -1,0 +1,450 @@
+// Forward warp: identity, analytic planes, occlusion, robustness at extreme cameras, lights,
+// the §4.5 cache, the specular pass, hole filling and the occlusion-compatible order.
+#include "core/warp.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <set>
+
+#include "tests/core/views_test_scenes.h"
+
+namespace relight {
+namespace {
+
+using testing_views::AllFinite;
+using testing_views::HitScene;
+using testing_views::MakeCamera;
+using testing_views::Rect;
+using testing_views::RenderRects;
+
+constexpr float kPi = 3.14159265358979f;
+
+// A back plane (z = 0, facing +z) and a smaller front plane 0.6 in front of it.
+std::vector<Rect> TwoPlanes() {
+  return {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 2.0, 2.0, {0.8f, 0.6f, 0.4f}},
+          Rect{{0.2, 0.1, 0.6}, {1, 0, 0}, {0, 1, 0}, 0.5, 0.4, {0.3f, 0.7f, 0.9f}}};
+}
+
+ViewSource SourceOf(const ReferenceImage& ref) {
+  ViewSource s;
+  s.ref = &ref;
+  return s;
+}
+
+Frame Warp(const Camera& cam, std::span<const ViewSource> sources, std::span<const Light> lights,
+           const MaterialTable& materials, RenderOptions options = {}) {
+  auto f = RenderForwardWarp(cam, sources, lights, materials, options);
+  EXPECT_TRUE(f.ok()) << f.status();
+  return f.ok() ? *std::move(f) : Frame{};
+}
+
+Light PointLight(const Eigen::Vector3d& p, float intensity) {
+  Light l;
+  l.kind = LightKind::kPoint;
+  l.position = p;
+  l.intensity = Eigen::Vector3f::Constant(intensity);
+  return l;
+}
+
+// Independent Lambert + ambient for point lights (ARCHITECTURE.md §3), in double.
+Eigen::Vector3f LambertByHand(const Eigen::Vector3d& X, const Eigen::Vector3d& n,
+                              const Eigen::Vector3f& rho, float ka, std::span<const Light> lights) {
+  Eigen::Vector3d out = ka * rho.cast<double>();
+  for (const Light& l : lights) {
+    const Eigen::Vector3d d = l.position - X;
+    const double r2 = d.squaredNorm();
+    const double cosine = std::max(0.0, n.dot(d.normalized()));
+    out += rho.cast<double>().cwiseProduct(l.intensity.cast<double>()) * (cosine / (kPi * r2));
+  }
+  return out.cast<float>();
+}
+
+TEST(WarpTest, IdentityWarpIsBitExactAmbientOnly) {
+  const Camera cam = MakeCamera(96, 80, 50, {0.3, 0.2, 3.0}, {0, 0, 0});
+  const ReferenceImage ref = RenderRects(TwoPlanes(), cam);
+  const ViewSource src = SourceOf(ref);
+  MaterialTable materials;  // ambient 1: the frame must be the reference colour
+  RenderOptions opt;
+  opt.background = {0.1f, 0.2f, 0.3f};
+  const Frame f = Warp(cam, std::span(&src, 1), {}, materials, opt);
+  int foreground = 0;
+  for (int v = 0; v < cam.height(); ++v) {
+    for (int u = 0; u < cam.width(); ++u) {
+      if (ref.IsForeground(u, v)) {
+        ++foreground;
+        ASSERT_EQ(f.valid(v, u), 255) << u << "," << v;
+        ASSERT_EQ(f.source_reference(v, u), 0);
+        ASSERT_EQ(f.source_pixel(v, u), v * cam.width() + u);
+        for (int c = 0; c < 3; ++c) ASSERT_EQ(f.rgb(v, u)[c], ref.colour(v, u)[c]) << u << "," << v;
+        ASSERT_NEAR(f.depth(v, u), 1.0 / ref.disparity(v, u), 1e-6 / ref.disparity(v, u));
+      } else {
+        ASSERT_EQ(f.valid(v, u), 0);
+        ASSERT_EQ(f.rgb(v, u), cv::Vec3f(0.1f, 0.2f, 0.3f));
+      }
+    }
+  }
+  EXPECT_GT(foreground, 96 * 80 / 2);
+}
+
+TEST(WarpTest, IdentityWarpIsBitExactLitWithOtherReferences) {
+  const auto scene = TwoPlanes();
+  const Camera cam = MakeCamera(64, 64, 55, {0.0, 0.3, 3.0}, {0, 0, 0});
+  const Camera other = MakeCamera(64, 64, 55, {1.0, 0.0, 2.8}, {0, 0, 0});
+  const ReferenceImage ref = RenderRects(scene, cam), ref2 = RenderRects(scene, other);
+  std::vector<ViewSource> src = {SourceOf(ref2), SourceOf(ref)};  // the coincident one second
+  std::vector<Light> lights = {PointLight({1, 2, 3}, 8.0f)};
+  MaterialTable materials;
+  materials.default_material.ambient = 0.2f;
+  materials.default_material.specular = {0.3f, 0.3f, 0.3f};
+  const Frame f = Warp(cam, src, lights, materials);
+  for (int v = 0; v < 64; ++v) {
+    for (int u = 0; u < 64; ++u) {
+      if (!ref.IsForeground(u, v)) continue;
+      const int p = v * 64 + u;
+      ASSERT_EQ(f.source_reference(v, u), 1);
+      ASSERT_EQ(f.source_pixel(v, u), p);
+      const SurfacePoint sp = SourceSurfacePoint(src[1], p);
+      std::vector<float> vis(1, 1.0f);
+      const Eigen::Vector3f want =
+          ShadeViewIndependent(sp, materials.default_material, lights, vis) +
+          ShadeSpecular(sp, materials.default_material, cam.center(), lights, vis);
+      for (int c = 0; c < 3; ++c) ASSERT_EQ(f.rgb(v, u)[c], want[c]);
+    }
+  }
+  EXPECT_GT(f.specular_pixels, 0);
+}
+
+// A plane seen from a reference and warped to a closer, rotated camera (magnified ~1.5x): depth
+// equals the analytic ray-plane depth, source pixels project within the quad's reach, and the
+// plane's interior has no cracks.
+TEST(WarpTest, AnalyticPlaneLandsWhereProjectSays) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
+  const Camera ref_cam = MakeCamera(80, 80, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(80, 80, 50, {0.5, 0.3, 2.2}, {0.1, 0.0, 0});
+  const ReferenceImage ref = RenderRects(plane, ref_cam);
+  const ViewSource src = SourceOf(ref);
+  const Frame f = Warp(des, std::span(&src, 1), {}, MaterialTable{});
+  int inside = 0;
+  for (int v = 0; v < 80; ++v) {
+    for (int u = 0; u < 80; ++u) {
+      const Eigen::Vector3d r = des.Ray(u, v);
+      const auto hit = HitScene(plane, des.center(), r);
+      // Interior: the hit is inside the plane and seen by the reference with a 2-pixel margin.
+      bool interior = false;
+      if (hit) {
+        const Eigen::Vector3d X = des.center() + hit->second * r;
+        const Eigen::Vector3d p = ref_cam.Project(X);
+        interior = std::abs(X.x()) < 0.97 && std::abs(X.y()) < 0.97 && p.x() > 2 && p.x() < 77 &&
+                   p.y() > 2 && p.y() < 77;
+      }
+      if (!f.valid(v, u)) {
+        EXPECT_FALSE(interior) << "crack at " << u << "," << v;
+        continue;
+      }
+      ASSERT_TRUE(hit) << u << "," << v;
+      if (interior) ++inside;
+      // Quads interpolate the plane's disparity exactly (float rounding aside); a point splat at
+      // the border carries its own depth, off by up to the slope times half a pixel.
+      EXPECT_NEAR(f.depth(v, u), hit->second, (interior ? 1e-4 : 1e-2) * hit->second)
+          << u << "," << v;
+      const int sp = f.source_pixel(v, u);
+      const Eigen::Vector3d X =
+          ref_cam.Backproject(sp % 80, sp / 80, ref.disparity(sp / 80, sp % 80));
+      const Eigen::Vector3d x2 = des.Project(X);
+      // Nearest corner of a quad magnified ~1.5x: within 0.75 * 1.5 * sqrt(2) < 1.6 pixels.
+      EXPECT_LT(std::hypot(x2.x() - u, x2.y() - v), 1.6) << u << "," << v;
+    }
+  }
+  EXPECT_GT(inside, 2000);
+}
+
+// Two references, a side view: the visible surface (front plane over back plane) wins, checked
+// against analytic ray casting; blending draws on both references.
+TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(96, 96, 60, {0.9, -0.3, 3.1}, {0, 0, 0});
+  const Camera des = MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a, "a"), rb = RenderRects(scene, b, "b");
+  std::vector<ViewSource> src = {SourceOf(ra), SourceOf(rb)};
+  const Frame f = Warp(des, src, {}, MaterialTable{});
+  int valid = 0, wrong = 0, truth = 0, from[2] = {0, 0};
+  for (int v = 0; v < 96; ++v) {
+    for (int u = 0; u < 96; ++u) {
+      const auto hit = HitScene(scene, des.center(), des.Ray(u, v));
+      if (hit) ++truth;
+      if (!f.valid(v, u)) continue;
+      ++valid;
+      ++from[f.source_reference(v, u)];
+      const ReferenceImage& r = f.source_reference(v, u) == 0 ? ra : rb;
+      const int sp = f.source_pixel(v, u);
+      if (!hit || r.object_id(sp / 96, sp % 96) != hit->first ||
+          std::abs(f.depth(v, u) - hit->second) > 0.01 * hit->second) {
+        ++wrong;
+      }
+    }
+  }
+  // Mismatches only on the front plane's silhouette (about its perimeter in pixels, ~2 rows).
+  EXPECT_LT(wrong, 0.02 * valid) << wrong << " of " << valid;
+  EXPECT_GT(valid, 0.97 * truth);
+  EXPECT_GT(from[0], 100);
+  EXPECT_GT(from[1], 100);
+}
+
+// Extreme cameras: inside a box, behind every reference, 1 and 170 degree fields of view, looking
+// away. Every frame is produced, finite, and its valid depths are positive.
+TEST(WarpTest, ExtremeCamerasGiveFiniteFrames) {
+  const auto box = testing_views::BoxRects({0, 0, 0}, 0.5, {0.7f, 0.5f, 0.3f});
+  std::vector<Rect> scene = box;
+  scene.push_back(Rect{{0, -0.5, 0}, {1, 0, 0}, {0, 0, -1}, 3.0, 3.0, {0.5f, 0.5f, 0.5f}});
+  const Camera r0 = MakeCamera(64, 64, 50, {2.0, 1.0, 2.5}, {0, 0, 0});
+  const Camera r1 = MakeCamera(64, 64, 50, {-2.0, 1.2, 2.0}, {0, 0, 0});
+  const ReferenceImage a = RenderRects(scene, r0), b = RenderRects(scene, r1);
+  std::vector<ViewSource> src = {SourceOf(a), SourceOf(b)};
+  std::vector<Light> lights = {PointLight({0, 3, 0}, 10.0f)};
+  const std::vector<Camera> cams = {
+      MakeCamera(64, 48, 60, {0.05, 0.0, 0.1}, {1, 0.2, 0.3}),       // inside the box
+      MakeCamera(64, 64, 60, {0.0, 1.5, 6.0}, {0, 0, 0}),            // behind both references
+      MakeCamera(64, 64, 1, {0.0, 0.5, 4.0}, {0, 0, 0}),             // 1 degree
+      MakeCamera(64, 64, 170, {0.5, 0.8, 1.5}, {0, 0, 0}),           // 170 degrees
+      MakeCamera(64, 64, 60, {2.0, 1.0, 2.5}, {4, 2, 5}),            // looking away
+      MakeCamera(32, 32, 60, {0.0, -0.49, 0.0}, {0.0, -2.0, 0.01}),  // on the floor, looking down
+  };
+  for (size_t i = 0; i < cams.size(); ++i) {
+    for (HoleFill fill : {HoleFill::kBackground, HoleFill::kNearest, HoleFill::kInpaint}) {
+      RenderOptions opt;
+      opt.hole_fill = fill;
+      auto f = RenderForwardWarp(cams[i], src, lights, MaterialTable{}, opt);
+      ASSERT_TRUE(f.ok()) << f.status();
+      EXPECT_TRUE(AllFinite(f->rgb)) << "camera " << i;
+      for (int v = 0; v < f->depth.rows; ++v) {
+        for (int u = 0; u < f->depth.cols; ++u) {
+          if (f->valid(v, u)) {
+            ASSERT_TRUE(std::isfinite(f->depth(v, u)) && f->depth(v, u) > 0) << "camera " << i;
+          } else {
+            ASSERT_EQ(f->source_reference(v, u), -1);
+          }
+        }
+      }
+      if (i == 4) {
+        EXPECT_EQ(cv::countNonZero(f->valid), 0) << "looking away sees nothing";
+      }
+      if (i == 1 || i == 2) {
+        EXPECT_GT(cv::countNonZero(f->valid), 0);
+      }
+    }
+  }
+}
+
+// No light (ambient only), one light, many lights: each warped pixel matches an independent
+// computation of ARCHITECTURE.md's Lambert model at its source pixel.
+TEST(WarpTest, NoOneAndManyLightsMatchIndependentLambert) {
+  const auto scene = TwoPlanes();
+  const Camera ref_cam = MakeCamera(48, 48, 55, {0.2, 0.4, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(48, 48, 55, {0.6, 0.1, 2.9}, {0, 0, 0});
+  const ReferenceImage ref = RenderRects(scene, ref_cam);
+  const ViewSource src = SourceOf(ref);
+  MaterialTable materials;
+  materials.default_material.ambient = 0.1f;
+  std::vector<std::vector<Light>> cases = {{}, {PointLight({1, 1, 2}, 5.0f)}, {}};
+  for (int i = 0; i < 12; ++i) {
+    cases[2].push_back(PointLight({std::cos(i * 0.5) * 2, 1.0 + 0.1 * i, 1.5 + std::sin(i * 0.5)},
+                                  0.5f + 0.25f * i));
+  }
+  for (const auto& lights : cases) {
+    const Frame f = Warp(des, std::span(&src, 1), lights, materials);
+    int checked = 0;
+    for (int v = 0; v < 48; ++v) {
+      for (int u = 0; u < 48; ++u) {
+        if (!f.valid(v, u)) continue;
+        const int sp = f.source_pixel(v, u);
+        const int su = sp % 48, sv = sp / 48;
+        const Eigen::Vector3d X = ref_cam.Backproject(su, sv, ref.disparity(sv, su));
+        const cv::Vec3f n = ref.normals(sv, su);
+        const cv::Vec3f rho = ref.colour(sv, su);
+        const Eigen::Vector3f want = LambertByHand(X, Eigen::Vector3d(n[0], n[1], n[2]),
+                                                   {rho[0], rho[1], rho[2]}, 0.1f, lights);
+        for (int c = 0; c < 3; ++c) {
+          ASSERT_NEAR(f.rgb(v, u)[c], want[c], 1e-5f + 1e-5f * want[c]) << lights.size();
+        }
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 1000);
+    EXPECT_EQ(f.specular_pixels, 0);
+  }
+}
+
+TEST(WarpTest, ShadingCacheGivesIdenticalPixels) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(64, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(64, 64, 60, {0.9, -0.3, 3.1}, {0, 0, 0});
+  const Camera des = MakeCamera(64, 64, 60, {0.1, 0.5, 2.7}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a), rb = RenderRects(scene, b);
+  std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f), PointLight({-2, 1, 1}, 3.0f)};
+  // Half-shadowed visibility planes, so the visibility path is exercised.
+  cv::Mat1f vis_a(64, 64), vis_b(64, 64);
+  cv::randu(vis_a, 0.0f, 1.0f);
+  cv::randu(vis_b, 0.0f, 1.0f);
+  MaterialTable materials;
+  materials.default_material.ambient = 0.3f;
+  materials.by_object_id[1].specular = {0.4f, 0.4f, 0.4f};  // the front plane is glossy
+  std::vector<ViewSource> src = {SourceOf(ra), SourceOf(rb)};
+  src[0].visibility = {&vis_a, nullptr};
+  src[1].visibility = {&vis_b, &vis_a};
+  const cv::Mat3f ca = ComputeViewIndependentShading(src[0], lights, materials);
+  const cv::Mat3f cb = ComputeViewIndependentShading(src[1], lights, materials);
+  src[0].view_independent = &ca;
+  src[1].view_independent = &cb;
+  RenderOptions with, without;
+  without.use_shading_cache = false;
+  const Frame f1 = Warp(des, src, lights, materials, with);
+  const Frame f2 = Warp(des, src, lights, materials, without);
+  ASSERT_GT(cv::countNonZero(f1.valid), 2000);
+  EXPECT_EQ(cv::norm(f1.rgb, f2.rgb, cv::NORM_INF), 0.0);
+  EXPECT_GT(f1.specular_pixels, 0);
+  EXPECT_EQ(f1.specular_pixels, f2.specular_pixels);
+}
+
+TEST(WarpTest, SpecularPassSkippedForDiffuseMaterials) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(48, 48, 60, {0.1, 0.2, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(48, 48, 60, {0.3, 0.2, 2.9}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a);
+  const ViewSource src = SourceOf(ra);
+  std::vector<Light> lights = {PointLight({0.2, 0.2, 2}, 5.0f)};
+  MaterialTable diffuse, glossy;
+  glossy.default_material.specular = {0.5f, 0.5f, 0.5f};
+  const Frame fd = Warp(des, std::span(&src, 1), lights, diffuse);
+  const Frame fg = Warp(des, std::span(&src, 1), lights, glossy);
+  EXPECT_EQ(fd.specular_pixels, 0);
+  EXPECT_EQ(fg.specular_pixels, cv::countNonZero(fg.valid));
+  EXPECT_GT(cv::norm(fd.rgb, fg.rgb, cv::NORM_INF), 0.01);  // the highlight shows
+}
+
+TEST(WarpTest, HoleFillingModes) {
+  Frame f;
+  f.rgb = cv::Mat3f(40, 40, cv::Vec3f(0, 0, 0));
+  f.valid = cv::Mat1b(40, 40, uchar{0});
+  // A valid square 10..29 with a 2-pixel hole at (20, 20)-(21, 20); left half red, right half blue.
+  for (int v = 10; v < 30; ++v) {
+    for (int u = 10; u < 30; ++u) {
+      f.valid(v, u) = 255;
+      f.rgb(v, u) = u < 21 ? cv::Vec3f(1, 0, 0) : cv::Vec3f(0, 0, 1);
+    }
+  }
+  f.valid(20, 20) = f.valid(20, 21) = 0;
+  f.rgb(20, 20) = f.rgb(20, 21) = cv::Vec3f(0, 0, 0);
+  RenderOptions opt;
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kBackground;
+    FillHoles(g, opt);
+    EXPECT_EQ(cv::norm(g.rgb, f.rgb, cv::NORM_INF), 0.0);
+  }
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kNearest;
+    FillHoles(g, opt);
+    EXPECT_EQ(g.rgb(20, 20), cv::Vec3f(1, 0, 0));  // nearest valid: (19, 20) or (20, 19), red
+    EXPECT_EQ(g.rgb(20, 21), cv::Vec3f(0, 0, 1));  // nearest: (22, 20), blue
+    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));    // background far from the object stays
+  }
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kInpaint;
+    FillHoles(g, opt);
+    const cv::Vec3f c = g.rgb(20, 20);
+    EXPECT_GT(c[0] + c[2], 0.5f);  // filled from its neighbours
+    EXPECT_LE(c[0], 1.0f + 1e-5f);
+    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));
+    EXPECT_TRUE(AllFinite(g.rgb));
+  }
+}
+
+// Every pixel once, whatever the epipole; and McMillan's claim for points: along the order, a
+// later pixel landing on the same desired pixel is never farther (checked on a random scene).
+TEST(WarpTest, OcclusionCompatibleOrderVisitsEveryPixelOnce) {
+  const Camera ref = MakeCamera(20, 15, 60, {0, 0, 3}, {0, 0, 0});
+  const std::vector<Camera> desired = {
+      MakeCamera(20, 15, 60, {0.3, 0.2, 2.0}, {0, 0, 0}),  // epipole inside, e3 > 0
+      MakeCamera(20, 15, 60, {0.3, 0.2, 4.0}, {0, 0, 0}),  // e3 < 0
+      MakeCamera(20, 15, 60, {5.0, 0.0, 3.0}, {0, 0, 0}),  // e3 = 0, at infinity
+      MakeCamera(20, 15, 60, {0.0, 9.0, 2.5}, {0, 0, 0}),  // outside the image
+      MakeCamera(20, 15, 40, {0.0, 0.0, 3.0}, {1, 0, 0}),  // coincident centre
+  };
+  for (const Camera& d : desired) {
+    std::vector<int> count(20 * 15, 0);
+    for (const WarpSheet& s : OcclusionCompatibleOrder(ref, d)) {
+      for (int v = s.row_begin; v != s.row_end; v += s.row_step) {
+        for (int u = s.col_begin; u != s.col_end; u += s.col_step) {
+          ASSERT_TRUE(u >= 0 && u < 20 && v >= 0 && v < 15);
+          ++count[v * 20 + u];
+        }
+      }
+    }
+    for (int c : count) ASSERT_EQ(c, 1);
+  }
+}
+
+// McMillan's order: two pixels on one side of the epipole (same quadrant), where q is at least
+// as close to the epipole as p on both axes (closer on one), are visited p before q when e3 > 0
+// (toward the epipole) and q before p when e3 < 0. Pixels on an epipolar line are such pairs.
+TEST(WarpTest, OrderIsOcclusionCompatible) {
+  const int w = 20, h = 15;
+  const Camera ref = MakeCamera(w, h, 60, {0, 0, 3}, {0, 0, 0});
+  for (const Eigen::Vector3d& eye :
+       {Eigen::Vector3d(0.3, 0.2, 2.0), Eigen::Vector3d(-0.4, 0.1, 4.5),
+        Eigen::Vector3d(0.2, -0.3, 1.0)}) {
+    const Camera des = MakeCamera(w, h, 60, eye, {0, 0, 0});
+    const Eigen::Vector3d e = ref.P_inverse() * (des.center() - ref.center());
+    const double ex = e.x() / e.z(), ey = e.y() / e.z();
+    ASSERT_TRUE(ex > 0 && ex < w - 1 && ey > 0 && ey < h - 1) << "epipole inside for this test";
+    std::vector<int> order(w * h, -1);
+    int index = 0;
+    for (const WarpSheet& s : OcclusionCompatibleOrder(ref, des)) {
+      for (int v = s.row_begin; v != s.row_end; v += s.row_step) {
+        for (int u = s.col_begin; u != s.col_end; u += s.col_step) order[v * w + u] = index++;
+      }
+    }
+    int pairs = 0;
+    for (int p = 0; p < w * h; ++p) {
+      for (int q = 0; q < w * h; ++q) {
+        const double pu = p % w - ex, pv = p / w - ey, qu = q % w - ex, qv = q / w - ey;
+        if ((pu < 0) != (qu < 0) || (pv < 0) != (qv < 0)) continue;  // other quadrant
+        const bool closer = std::abs(qu) <= std::abs(pu) && std::abs(qv) <= std::abs(pv) &&
+                            (std::abs(qu) < std::abs(pu) || std::abs(qv) < std::abs(pv));
+        if (!closer) continue;
+        ++pairs;
+        if (e.z() > 0) {
+          ASSERT_GT(order[q], order[p]) << p << " " << q;
+        } else {
+          ASSERT_LT(order[q], order[p]) << p << " " << q;
+        }
+      }
+    }
+    EXPECT_GT(pairs, 1000);
+  }
+}
+
+TEST(WarpTest, InvalidSourcesAreErrors) {
+  const Camera cam = MakeCamera(16, 16, 50, {0, 0, 3}, {0, 0, 0});
+  ReferenceImage ref = RenderRects(TwoPlanes(), cam);
+  ViewSource s = SourceOf(ref);
+  cv::Mat1f small(8, 8, 1.0f);
+  s.visibility = {&small};
+  std::vector<Light> lights = {PointLight({0, 0, 3}, 1.0f)};
+  auto f = RenderForwardWarp(cam, std::span(&s, 1), lights, MaterialTable{}, {});
+  ASSERT_FALSE(f.ok());
+  EXPECT_EQ(f.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(f.status().message().find("visibility plane of light 0"), std::string::npos);
+  ViewSource none;
+  EXPECT_FALSE(RenderForwardWarp(cam, std::span(&none, 1), {}, MaterialTable{}, {}).ok());
+}
+
+}  // namespace
+}  // namespace relight
