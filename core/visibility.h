@@ -1,0 +1,130 @@
+// Visibility: which pixels of one reference image each light reaches, by Embree shadow rays against
+// the shadow meshes of ALL references (the paper's §4.4 and Figures 6-9; SceneBvh, mesh_id =
+// reference index). docs/visibility.md explains the design and the measured figures.
+//
+// Result: cv::Mat1f, one value per reference pixel, in [0, 1], never NaN.
+//  - point, directional, spot, degenerate area light: 1 = lit, 0 = shadowed;
+//  - area light: the irradiance-weighted fraction of unblocked samples,
+//      V = sum_s w_s u_s / sum_s w_s,  w_s = |E_s| max(0, n . wi_s),  u_s in {0, 1},
+//    over SampleLight's stratum-centre samples (jitter 0.5, exactly the samples shading uses), so
+//    that rho/pi * V * sum_s E_s cos_s equals the per-sample sum of core/shade.h.
+//  - pixels left out (no ray): V = 0. Reasons, counted in LightUpdateStats: background (disparity
+//  0),
+//    beyond the light's range, outside a spot cone (falloff 0), facing away (n . wi <= 0 for every
+//    sample; also: the point is behind a one-sided emitter, or exactly at a point light).
+// Visibility never depends on the light's colour or intensity (samples are taken with unit
+// intensity), so SameShadowGeometry changes trace nothing.
+//
+// Ray origins (SpawnShadowRay, the one place that owns every offset; never a fixed epsilon):
+//   offset = footprint_factor * z / f   (pixel footprint: other references' meshes of the same
+//                                        surface deviate from this one by up to a fraction of it)
+//          + occluder_max_error         (simplified shadow meshes: the simplifier's bound)
+//          + gamma(8) * |p_local|_1     (float error of the point and of Embree's float
+//                                        intersection test, after pbrt-v4's OffsetRayOrigin)
+//   The origin moves by `offset` along the normal toward the light, tnear = offset, and the ray
+//   stops short of the light by the same bound plus the light point's float error.
+// Points: the pixel's world point in double from the disparity (Camera::Backproject), then in the
+// BVH's local frame (SceneBvh::origin()), rounded to float once.
+//
+// Throughput: 4x4 pixel tiles; for every tile and sample index the rays of its pixels are
+// contiguous (coherent packets of 16 for SceneBvh::Occluded); rows of tiles run on TBB; FTZ/DAZ is
+// enabled by SceneBvh on every tracing thread.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "core/bvh.h"
+#include "core/lights.h"
+#include "core/reference.h"
+#include "core/scene.h"  // LightUpdateStats, VisibilityBudget
+#include "core/status.h"
+
+namespace relight {
+
+// What the visibility of one reference needs. Pointers are borrowed for the call.
+struct VisibilityInput {
+  const ReferenceImage* reference = nullptr;  // camera + disparity (colour is not read)
+  // Per-pixel world-space unit normals toward the reference camera (EstimateNormals). A zero normal
+  // on a foreground pixel falls back to the unit direction toward the reference camera.
+  const cv::Mat3f* normals = nullptr;
+  // Largest ComponentMesh::max_error of the meshes in the BVH the rays are traced against (the
+  // occluders' approximation error, absolute scene units; 0 for full-resolution meshes).
+  double occluder_max_error = 0.0;
+};
+
+struct VisibilityOptions {
+  VisibilityBudget budget;  // area lights: error target / time budget (0 = all samples)
+  // Origin offset in units of the pixel footprint z / f. 0.5 keeps two references' meshes of the
+  // same surface apart (acne test at scales 1e-3..1e4) while leaking light only within half a pixel
+  // of a contact.
+  double footprint_factor = 0.5;
+  // Area lights with an error target: samples in the first batch (pixels whose first batch is all
+  // lit or all blocked stop there) and in each later batch.
+  int first_batch = 4;
+  int later_batch = 4;
+};
+
+// ---- Ray offsets -------------------------------------------------------------------------------
+// Float error bound of a point in the BVH's local frame: gamma(8) * (|x| + |y| + |z|), gamma(n) =
+// n u / (1 - n u), u = 2^-24.
+double FloatErrorBound(const Eigen::Vector3d& p_local);
+// The origin offset (scene units) of a shadow ray from a point at `p_local` whose pixel footprint
+// is `footprint` (z / f) on a scene whose occluders have error bound `occluder_max_error`.
+double ShadowRayOffset(const Eigen::Vector3d& p_local, double footprint, double occluder_max_error,
+                       double footprint_factor);
+// Builds the shadow ray from surface point `p_local` (BVH frame, double) with unit normal `n`
+// toward unit direction `wi` to a light point at `distance` (+inf: directional). `offset` from
+// ShadowRayOffset. Returns false when no ray is needed: the light point is within the offset bound
+// of the origin (nothing can lie between them that is not the surface itself; the pixel counts
+// as lit).
+bool SpawnShadowRay(const Eigen::Vector3d& p_local, const Eigen::Vector3d& n,
+                    const Eigen::Vector3d& wi, double distance, double offset, ShadowRay* ray);
+
+// ---- Full passes -------------------------------------------------------------------------------
+// Visibility of every pixel of `input.reference` to `light` against `bvh`. Fills `stats` (may be
+// null): rays traced, pixels left out by reason, time, and for area lights the mean standard error
+// reached. INVALID_ARGUMENT for a missing/mis-sized plane or an invalid light.
+StatusOr<cv::Mat1f> ComputeVisibility(const SceneBvh& bvh, const VisibilityInput& input,
+                                      const Light& light, const VisibilityOptions& options = {},
+                                      LightUpdateStats* stats = nullptr);
+
+// The shadow rays a full pass of a point-like light (point, directional, spot, degenerate area)
+// traces, in the pass's order (for the benchmark's bare-Embree comparison).
+StatusOr<std::vector<ShadowRay>> GenerateShadowRays(const SceneBvh& bvh,
+                                                    const VisibilityInput& input,
+                                                    const Light& light,
+                                                    const VisibilityOptions& options = {});
+
+// ---- Incremental updates -----------------------------------------------------------------------
+// A light edit. `previous` is the light before the edit (null for a new light) and
+// `previous_visibility` its mask. A change that keeps SameShadowGeometry returns the previous mask
+// and traces nothing (stats.retraced = false, skipped_unchanged = foreground pixels); any other
+// change retraces this light only (a full pass).
+StatusOr<cv::Mat1f> UpdateLight(const SceneBvh& bvh, const VisibilityInput& input,
+                                const Light* previous, const cv::Mat1f& previous_visibility,
+                                const Light& light, const VisibilityOptions& options = {},
+                                LightUpdateStats* stats = nullptr);
+
+// A reference was ADDED: for an OLD reference, new occluders can only darken. Pixels with V = 0 are
+// kept (skipped_unchanged); pixels with V = 1 are retested against `added_bvh` (a BVH of the new
+// reference's meshes only: they were unblocked by all the old ones); pixels with 0 < V < 1 (area
+// penumbra: which samples were blocked is not stored) are retraced against `full_bvh` (old + new).
+// The new reference's own pixels: ComputeVisibility against full_bvh.
+StatusOr<cv::Mat1f> UpdateForAddedOccluders(const SceneBvh& full_bvh, const SceneBvh& added_bvh,
+                                            const VisibilityInput& input, const Light& light,
+                                            const cv::Mat1f& previous_visibility,
+                                            const VisibilityOptions& options = {},
+                                            LightUpdateStats* stats = nullptr);
+
+// A reference was REMOVED: removed occluders can only brighten. Pixels with V = 1 are kept
+// (skipped_unchanged); pixels with V < 1 are retraced against `remaining_bvh`.
+StatusOr<cv::Mat1f> UpdateForRemovedOccluders(const SceneBvh& remaining_bvh,
+                                              const VisibilityInput& input, const Light& light,
+                                              const cv::Mat1f& previous_visibility,
+                                              const VisibilityOptions& options = {},
+                                              LightUpdateStats* stats = nullptr);
+
+}  // namespace relight

@@ -1,0 +1,648 @@
+// Visibility engine tests against exact analytic shadows (tests/core/visibility_test_scene.h).
+// Meshes come from the local mesher there (one vertex per pixel), normals are exact.
+#include "core/visibility.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "tests/core/visibility_test_scene.h"
+
+namespace relight {
+namespace {
+
+using testing::AnalyticScene;
+using testing::RenderedReference;
+using testing::Shape;
+
+constexpr int kSize = 96;
+
+// The sphere of PlaneAndSphere as a closed mesh: what the meshes of references all around it give.
+const ComponentMesh& ClosedSphere() {
+  static const ComponentMesh m = testing::SphereMesh({0, 0, 1}, 0.5);
+  return m;
+}
+
+std::shared_ptr<const SceneBvh> Bvh(std::vector<const ComponentMesh*> meshes,
+                                    const Eigen::Vector3d& origin = Eigen::Vector3d::Zero()) {
+  BvhOptions o;
+  o.origin = origin;
+  auto bvh = SceneBvh::Build(EmbreeDevice::Default(), meshes, o);
+  EXPECT_TRUE(bvh.ok()) << bvh.status();
+  return *bvh;
+}
+
+VisibilityInput Input(const RenderedReference& r, double max_error = 0.0) {
+  return VisibilityInput{&r.ref, &r.normals, max_error};
+}
+
+Camera Look(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int size = kSize,
+            double fov = 50) {
+  auto c = Camera::LookAt(size, size, fov, eye, target, Eigen::Vector3d(0, 0, 1));
+  EXPECT_TRUE(c.ok()) << c.status();
+  return *c;
+}
+
+AnalyticScene PlaneAndSphere(double scale = 1.0) {
+  AnalyticScene s;
+  Shape plane;
+  plane.kind = Shape::kPlane;
+  plane.half_extent = 3.0 * scale;
+  plane.id = 0;
+  Shape sphere;
+  sphere.kind = Shape::kSphere;
+  sphere.point = Eigen::Vector3d(0, 0, 1) * scale;
+  sphere.radius = 0.5 * scale;
+  sphere.id = 1;
+  s.shapes = {plane, sphere};
+  return s;
+}
+
+AnalyticScene PlaneOnly() {
+  AnalyticScene s;
+  s.shapes.push_back(Shape{});
+  return s;
+}
+
+Light PointLight(const Eigen::Vector3d& p) {
+  Light l;
+  l.kind = LightKind::kPoint;
+  l.position = p;
+  return l;
+}
+
+// Exact visibility of every pixel's true surface point to a point-like light position (or a
+// direction when `directional`), with light-facing mask.
+struct Truth {
+  cv::Mat1f v;
+  cv::Mat1b facing;
+};
+Truth PointTruth(const AnalyticScene& scene, const RenderedReference& r, const Eigen::Vector3d& l,
+                 bool directional = false) {
+  const int W = r.ref.width(), H = r.ref.height();
+  Truth t{cv::Mat1f(H, W, 0.0f), cv::Mat1b(H, W, uchar(0))};
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const int idx = r.shape_index(v, u);
+      if (idx < 0) continue;
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const cv::Vec3f nf = r.normals(v, u);
+      const Eigen::Vector3d n(nf[0], nf[1], nf[2]);
+      const Eigen::Vector3d target = directional ? Eigen::Vector3d(x + 1e7 * l) : l;
+      if (n.dot(target - x) <= 0) continue;
+      t.facing(v, u) = 255;
+      t.v(v, u) = scene.Visible(x, idx, target) ? 1.0f : 0.0f;
+    }
+  return t;
+}
+
+struct Wrong {
+  double edge = 0, elsewhere = 0;  // fractions of facing pixels
+  int64_t facing = 0;
+};
+Wrong CompareWithTruth(const cv::Mat1f& vis, const Truth& truth) {
+  const cv::Mat1b band = testing::EdgeBand(truth.v, truth.facing, 2);
+  Wrong w;
+  int64_t we = 0, wo = 0;
+  for (int v = 0; v < vis.rows; ++v)
+    for (int u = 0; u < vis.cols; ++u) {
+      if (!truth.facing(v, u)) continue;
+      ++w.facing;
+      if (std::abs(vis(v, u) - truth.v(v, u)) > 0.5f) (band(v, u) ? we : wo)++;
+    }
+  if (w.facing > 0) {
+    w.edge = static_cast<double>(we) / w.facing;
+    w.elsewhere = static_cast<double>(wo) / w.facing;
+  }
+  return w;
+}
+
+int64_t CountBelow(const cv::Mat1f& m, const RenderedReference& r, float x) {
+  int64_t n = 0;
+  for (int v = 0; v < m.rows; ++v)
+    for (int u = 0; u < m.cols; ++u)
+      if (r.ref.disparity(v, u) > 0 && m(v, u) < x) ++n;
+  return n;
+}
+
+int64_t Differences(const cv::Mat1f& a, const cv::Mat1f& b) {
+  int64_t n = 0;
+  for (int v = 0; v < a.rows; ++v)
+    for (int u = 0; u < a.cols; ++u)
+      if (a(v, u) != b(v, u)) ++n;
+  return n;
+}
+
+// ---- Offsets -----------------------------------------------------------------------------------
+
+TEST(SpawnShadowRay, OffsetScalesWithFootprintErrorAndMagnitude) {
+  const Eigen::Vector3d p(1, 2, 3);
+  const double a = ShadowRayOffset(p, 0.01, 0.0, 0.5);
+  const double b = ShadowRayOffset(p, 0.02, 0.0, 0.5);
+  EXPECT_NEAR(b - a, 0.005, 1e-12);
+  EXPECT_NEAR(ShadowRayOffset(p, 0.01, 0.25, 0.5) - a, 0.25, 1e-12);
+  // Float part: grows with |p|, ~ gamma(8) |p|_1 (pbrt's bound).
+  EXPECT_GT(FloatErrorBound(Eigen::Vector3d(1e4, 0, 0)), 1e4 * 4e-7);
+  EXPECT_LT(FloatErrorBound(Eigen::Vector3d(1e4, 0, 0)), 1e4 * 6e-7);
+  EXPECT_EQ(FloatErrorBound(Eigen::Vector3d::Zero()), 0.0);
+}
+
+TEST(SpawnShadowRay, StartsOffTheSurfaceAndStopsShortOfTheLight) {
+  const Eigen::Vector3d p(0.5, -0.25, 0), n(0, 0, 1);
+  const Eigen::Vector3d light(1.5, 0.75, 2);
+  const double dist = (light - p).norm();
+  const Eigen::Vector3d wi = (light - p) / dist;
+  const double off = ShadowRayOffset(p, 0.01, 0, 0.5);
+  ShadowRay ray;
+  ASSERT_TRUE(SpawnShadowRay(p, n, wi, dist, off, &ray));
+  EXPECT_NEAR(ray.org[2], off, 1e-7);  // moved along the normal toward the light
+  EXPECT_FLOAT_EQ(ray.tnear, static_cast<float>(off));
+  const Eigen::Vector3d o(ray.org[0], ray.org[1], ray.org[2]);
+  const Eigen::Vector3d end = o + Eigen::Vector3d(ray.dir[0], ray.dir[1], ray.dir[2]) * ray.tfar;
+  EXPECT_LT((end - light).norm(), 2 * off);
+  EXPECT_GT((end - light).norm(), 0.9 * off);
+  // Directional: unbounded.
+  ASSERT_TRUE(SpawnShadowRay(p, n, wi, std::numeric_limits<double>::infinity(), off, &ray));
+  EXPECT_TRUE(std::isinf(ray.tfar));
+  // A light inside the bound needs no ray.
+  EXPECT_FALSE(SpawnShadowRay(p, n, Eigen::Vector3d(0, 0, 1), 0.5 * off, off, &ray));
+  EXPECT_FALSE(SpawnShadowRay(p, n, Eigen::Vector3d(0, 0, 1), 0.0, off, &ray));
+}
+
+// ---- Correctness against analytic shadows
+// --------------------------------------------------------
+
+TEST(Visibility, PointLightMatchesAnalyticShadow) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const Eigen::Vector3d lp(1.5, 1.0, 4.0);
+  LightUpdateStats stats;
+  auto vis =
+      ComputeVisibility(*Bvh({&mesh, &ClosedSphere()}), Input(r), PointLight(lp), {}, &stats);
+  ASSERT_TRUE(vis.ok()) << vis.status();
+  EXPECT_TRUE(testing::AllFinite01(*vis));
+  const Truth truth = PointTruth(scene, r, lp);
+  const Wrong w = CompareWithTruth(*vis, truth);
+  EXPECT_LE(w.elsewhere, 0.005);
+  EXPECT_LE(w.edge, 0.05);
+  EXPECT_GT(CountBelow(*vis, r, 0.5f), 50);  // the sphere casts a shadow that the test sees
+  EXPECT_GT(stats.rays_traced, 0);
+  EXPECT_EQ(stats.pixels_lit_tested + stats.skipped_background, int64_t{kSize} * kSize);
+  EXPECT_EQ(stats.rays_traced, stats.pixels_lit_tested - stats.skipped_facing_away);
+}
+
+TEST(Visibility, LightOnASurface) {
+  // The light sits exactly on top of the sphere: every sphere pixel faces away (n.l <= 0) and the
+  // ground's shadow rays must stop short of the light without hitting the sphere there.
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const Eigen::Vector3d lp(0, 0, 1.5);
+  LightUpdateStats stats;
+  auto vis =
+      ComputeVisibility(*Bvh({&mesh, &ClosedSphere()}), Input(r), PointLight(lp), {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  EXPECT_TRUE(testing::AllFinite01(*vis));
+  int64_t sphere_pixels = 0;
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u)
+      if (r.shape_index(v, u) == 1) {
+        ++sphere_pixels;
+        EXPECT_EQ((*vis)(v, u), 0.0f);
+      }
+  EXPECT_GE(stats.skipped_facing_away, sphere_pixels - 2);  // n.l ~ 0 near the top can round
+  // Ground truth with the light point on the sphere: blocked only strictly before the light.
+  Truth truth = PointTruth(scene, r, lp);
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u)
+      if (r.shape_index(v, u) == 0 && truth.facing(v, u)) {
+        const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+        const double t = testing::IntersectShape(scene.shapes[1], x, lp - x, 0.0);
+        truth.v(v, u) = t < 1.0 - 1e-6 ? 0.0f : 1.0f;
+      } else {
+        truth.facing(v, u) = 0;
+      }
+  const Wrong w = CompareWithTruth(*vis, truth);
+  EXPECT_GT(w.facing, 1000);
+  EXPECT_LE(w.elsewhere, 0.005);
+}
+
+TEST(Visibility, LightInsideAClosedObjectBlocksEverything) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh ground = testing::MeshFromReference(r);
+  const ComponentMesh box = testing::BoxMesh({-0.3, -0.3, 1.7}, {0.3, 0.3, 2.3});
+  LightUpdateStats stats;
+  auto vis =
+      ComputeVisibility(*Bvh({&ground, &box}), Input(r), PointLight({0.05, 0.02, 2.0}), {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  EXPECT_EQ(cv::countNonZero(*vis), 0);
+  EXPECT_EQ(stats.rays_traced, int64_t{kSize} * kSize);
+  EXPECT_EQ(stats.skipped_facing_away, 0);
+}
+
+TEST(Visibility, LightAtTheReferenceCameraCentreLightsEverythingItSees) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const Camera cam = Look({0.5, -4, 4}, {0, 0, 0.3});
+  const RenderedReference r = testing::RenderReference(scene, cam);
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  LightUpdateStats stats;
+  auto vis = ComputeVisibility(*Bvh({&mesh}), Input(r), PointLight(cam.center()), {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  const int64_t fg = cv::countNonZero(r.ref.disparity > 0);
+  // Every pixel the camera sees faces it and sees it: V = 1 (<= 0.05 % may round at silhouettes).
+  EXPECT_LE(CountBelow(*vis, r, 1.0f), static_cast<int64_t>(0.0005 * fg));
+  EXPECT_EQ(stats.rays_traced + stats.skipped_facing_away, fg);
+}
+
+TEST(Visibility, VeryFarPointLightMatchesDirectionalAndTruth) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh, &ClosedSphere()});
+  const Eigen::Vector3d dir = Eigen::Vector3d(0.4, 0.3, 0.85).normalized();  // toward the light
+  const Eigen::Vector3d far = 1e6 * dir;
+  auto point = ComputeVisibility(*bvh, Input(r), PointLight(far));
+  Light d;
+  d.kind = LightKind::kDirectional;
+  d.direction = -dir;
+  auto directional = ComputeVisibility(*bvh, Input(r), d);
+  ASSERT_TRUE(point.ok() && directional.ok());
+  EXPECT_TRUE(testing::AllFinite01(*point));
+  const Wrong wp = CompareWithTruth(*point, PointTruth(scene, r, far));
+  const Wrong wd = CompareWithTruth(*directional, PointTruth(scene, r, dir, /*directional=*/true));
+  EXPECT_LE(wp.elsewhere, 0.005);
+  EXPECT_LE(wd.elsewhere, 0.005);
+  EXPECT_GT(CountBelow(*point, r, 0.5f), 50);
+  EXPECT_LE(Differences(*point, *directional), static_cast<int64_t>(0.005 * kSize * kSize));
+}
+
+TEST(Visibility, GrazingLightNoAcneAndFacingAwayTracesNothing) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference a = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const RenderedReference b = testing::RenderReference(scene, Look({2, -1, 2.5}, {0, 0.2, 0}));
+  const ComponentMesh ma = testing::MeshFromReference(a), mb = testing::MeshFromReference(b);
+  const auto bvh = Bvh({&ma, &mb});
+  for (double sign : {1.0, -1.0}) {
+    Light d;
+    d.kind = LightKind::kDirectional;
+    const double s = sign * 1e-6;  // n.l = s
+    d.direction = -Eigen::Vector3d(std::sqrt(1 - s * s), 0, s);
+    LightUpdateStats stats;
+    auto vis = ComputeVisibility(*bvh, Input(a), d, {}, &stats);
+    ASSERT_TRUE(vis.ok());
+    EXPECT_TRUE(testing::AllFinite01(*vis));
+    if (sign > 0) {
+      EXPECT_EQ(stats.rays_traced, int64_t{kSize} * kSize);
+      EXPECT_LE(CountBelow(*vis, a, 1.0f), static_cast<int64_t>(0.0005 * kSize * kSize));
+    } else {
+      EXPECT_EQ(stats.rays_traced, 0);
+      EXPECT_EQ(stats.skipped_facing_away, int64_t{kSize} * kSize);
+      EXPECT_EQ(cv::countNonZero(*vis), 0);
+    }
+  }
+}
+
+// Acne: a plane seen by two references, both meshes in the BVH, lights at 20 and 5 degrees
+// elevation: no pixel of the plane may shadow itself (<= 0.05 %), at scales 1e-3, 1 and 1e4.
+TEST(Visibility, NoAcneBetweenTwoReferencesAtAnyScale) {
+  constexpr int kAcneSize = 160;
+  for (double scale : {1e-3, 1.0, 1e4}) {
+    const AnalyticScene scene = PlaneOnly();
+    const RenderedReference a = testing::RenderReference(
+        scene, Look(scale * Eigen::Vector3d(0, -3, 3), Eigen::Vector3d::Zero(), kAcneSize));
+    const RenderedReference b =
+        testing::RenderReference(scene, Look(scale * Eigen::Vector3d(2.5, -1, 2),
+                                             scale * Eigen::Vector3d(0, 0.3, 0), kAcneSize, 60));
+    const ComponentMesh ma = testing::MeshFromReference(a), mb = testing::MeshFromReference(b);
+    const auto bvh = Bvh({&ma, &mb});
+    Light low = PointLight(scale * Eigen::Vector3d(4, 2, 1.5));
+    Light graze;
+    graze.kind = LightKind::kDirectional;
+    graze.direction = -Eigen::Vector3d(std::cos(0.087), 0.1, std::sin(0.087)).normalized();
+    for (const Light& light : {low, graze}) {
+      for (const RenderedReference* r : {&a, &b}) {
+        auto vis = ComputeVisibility(*bvh, Input(*r), light);
+        ASSERT_TRUE(vis.ok());
+        const int64_t fg = cv::countNonZero(r->ref.disparity > 0);
+        const int64_t acne = CountBelow(*vis, *r, 1.0f);
+        EXPECT_LE(acne, static_cast<int64_t>(0.0005 * fg))
+            << "scale " << scale << " light " << LightKindName(light.kind) << ": " << acne << " of "
+            << fg;
+      }
+    }
+  }
+}
+
+// ---- Lights
+// --------------------------------------------------------------------------------------
+
+TEST(Visibility, ZeroSizeAreaLightEqualsPointLight) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  const Eigen::Vector3d lp(1.5, 1.0, 4.0);
+  LightUpdateStats sp, sa;
+  auto point = ComputeVisibility(*bvh, Input(r), PointLight(lp), {}, &sp);
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = lp;
+  area.direction = {0, 0, -1};
+  area.half_size = {0, 0};
+  area.samples = 64;
+  auto rect = ComputeVisibility(*bvh, Input(r), area, {}, &sa);
+  area.shape = AreaShape::kDisk;
+  area.radius = 0;
+  auto disk = ComputeVisibility(*bvh, Input(r), area);
+  ASSERT_TRUE(point.ok() && rect.ok() && disk.ok());
+  EXPECT_EQ(Differences(*point, *rect), 0);
+  EXPECT_EQ(Differences(*point, *disk), 0);
+  EXPECT_EQ(sp.rays_traced, sa.rays_traced);
+  // A tiny (non-degenerate) area light converges to the point light.
+  area.shape = AreaShape::kSphere;
+  area.radius = 1e-6;
+  area.samples = 16;
+  auto tiny = ComputeVisibility(*bvh, Input(r), area);
+  ASSERT_TRUE(tiny.ok());
+  EXPECT_LE(Differences(*point, *tiny), static_cast<int64_t>(0.002 * kSize * kSize));
+}
+
+// Area light: the irradiance-weighted fraction over SampleLight's stratum centres, with exact
+// analytic occlusion per sample as the truth.
+TEST(Visibility, AreaLightSoftShadowMatchesAnalytic) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = {1.0, 0.5, 3.0};
+  area.direction = {0, 0, -1};
+  area.half_size = {0.4, 0.4};
+  area.samples = 36;
+  area.intensity = {5, 2, 1};  // colour must not matter
+  LightUpdateStats stats;
+  auto vis = ComputeVisibility(*Bvh({&mesh, &ClosedSphere()}), Input(r), area, {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  EXPECT_TRUE(testing::AllFinite01(*vis));
+  EXPECT_EQ(stats.error_estimate, 0.0);  // all strata traced: exact
+  double err = 0;
+  int64_t n = 0, penumbra = 0;
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) {
+      const int idx = r.shape_index(v, u);
+      if (idx < 0) continue;
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const cv::Vec3f nf = r.normals(v, u);
+      const Eigen::Vector3d nn(nf[0], nf[1], nf[2]);
+      double sw = 0, swu = 0;
+      for (int s = 0; s < SampleCount(area); ++s) {
+        const LightSample ls = SampleLight(area, x, s);
+        const double w = ls.irradiance.sum() * std::max(0.0, nn.dot(ls.wi));
+        if (!(w > 0)) continue;
+        sw += w;
+        if (scene.Visible(x, idx, x + ls.wi * ls.distance)) swu += w;
+      }
+      if (!(sw > 0)) continue;
+      const double truth = swu / sw;
+      if (truth > 0.02 && truth < 0.98) ++penumbra;
+      err += std::abs(truth - (*vis)(v, u));
+      ++n;
+    }
+  ASSERT_GT(n, 1000);
+  EXPECT_GT(penumbra, 100);
+  EXPECT_LE(err / n, 0.01);
+}
+
+TEST(Visibility, AreaLightAdaptiveSamplingStopsEarlyAndReportsError) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  Light area;
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kDisk;
+  area.position = {1.0, 0.5, 3.0};
+  area.direction = {0, 0, -1};
+  area.radius = 0.5;
+  area.samples = 64;
+  LightUpdateStats full_stats, adaptive_stats, budget_stats;
+  auto full = ComputeVisibility(*bvh, Input(r), area, {}, &full_stats);
+  VisibilityOptions adaptive;
+  adaptive.budget.error_target = 0.05;
+  auto fast = ComputeVisibility(*bvh, Input(r), area, adaptive, &adaptive_stats);
+  ASSERT_TRUE(full.ok() && fast.ok());
+  EXPECT_TRUE(testing::AllFinite01(*fast));
+  // Fully lit / blocked pixels stop after the first batch of 4: far fewer rays.
+  EXPECT_LT(adaptive_stats.rays_traced, full_stats.rays_traced / 3);
+  EXPECT_GT(adaptive_stats.error_estimate, 0.0);
+  EXPECT_LE(adaptive_stats.error_estimate, 0.05);
+  double diff = 0;
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) diff += std::abs((*full)(v, u) - (*fast)(v, u));
+  // Penumbra pixels whose first 4 samples agree stop early: a small bias, bounded here.
+  EXPECT_LE(diff / (kSize * kSize), 0.02);
+  // A spent time budget stops after the first batch: at most 4 rays per traced pixel.
+  VisibilityOptions budget;
+  budget.budget.time_budget_ms = 1e-6;
+  auto quick = ComputeVisibility(*bvh, Input(r), area, budget, &budget_stats);
+  ASSERT_TRUE(quick.ok());
+  EXPECT_TRUE(testing::AllFinite01(*quick));
+  EXPECT_LE(budget_stats.rays_traced,
+            4 * (budget_stats.pixels_lit_tested - budget_stats.skipped_facing_away));
+  EXPECT_GE(budget_stats.error_estimate, adaptive_stats.error_estimate);
+}
+
+TEST(Visibility, SpotConeAndRangeAreLeftOutWithoutRays) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  Light spot;
+  spot.kind = LightKind::kSpot;
+  spot.position = {0.2, 0.1, 2.0};
+  spot.direction = {0, 0, -1};
+  spot.spot_inner_deg = 10;
+  spot.spot_outer_deg = 20;
+  LightUpdateStats stats;
+  auto vis = ComputeVisibility(*bvh, Input(r), spot, {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  int64_t outside = 0;
+  const double cos_outer = std::cos(20.0 * std::numbers::pi / 180.0);
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) {
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const bool out = (x - spot.position).normalized().dot(spot.direction) <= cos_outer;
+      outside += out;
+      if (out)
+        EXPECT_EQ((*vis)(v, u), 0.0f);
+      else
+        EXPECT_EQ((*vis)(v, u), 1.0f);
+    }
+  EXPECT_GT(outside, 1000);
+  EXPECT_NEAR(static_cast<double>(stats.skipped_outside_cone), static_cast<double>(outside), 2.0);
+  EXPECT_EQ(stats.rays_traced, int64_t{kSize} * kSize - stats.skipped_outside_cone);
+
+  Light ranged = PointLight({0.2, 0.1, 1.0});
+  ranged.range = 1.6;
+  auto vr = ComputeVisibility(*bvh, Input(r), ranged, {}, &stats);
+  ASSERT_TRUE(vr.ok());
+  int64_t beyond = 0;
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) {
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      beyond += (x - ranged.position).norm() > ranged.range;
+    }
+  EXPECT_GT(beyond, 500);
+  EXPECT_NEAR(static_cast<double>(stats.skipped_out_of_range), static_cast<double>(beyond), 2.0);
+  EXPECT_EQ(stats.rays_traced, int64_t{kSize} * kSize - stats.skipped_out_of_range);
+}
+
+TEST(Visibility, AllBackgroundReferenceTracesNothing) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference ground = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh mesh = testing::MeshFromReference(ground);
+  // A camera looking at the sky sees no surface.
+  const RenderedReference sky = testing::RenderReference(scene, Look({0, 0, 1}, {0, 1, 5}));
+  ASSERT_EQ(cv::countNonZero(sky.ref.disparity), 0);
+  LightUpdateStats stats;
+  auto vis = ComputeVisibility(*Bvh({&mesh}), Input(sky), PointLight({0, 0, 3}), {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  EXPECT_EQ(cv::countNonZero(*vis), 0);
+  EXPECT_EQ(stats.rays_traced, 0);
+  EXPECT_EQ(stats.skipped_background, int64_t{kSize} * kSize);
+  EXPECT_EQ(stats.pixels_lit_tested, 0);
+}
+
+TEST(Visibility, FacingAwayPixelsTraceNoRay) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  LightUpdateStats stats;
+  auto vis = ComputeVisibility(*Bvh({&mesh}), Input(r), PointLight({0, 0, -2}), {}, &stats);
+  ASSERT_TRUE(vis.ok());
+  EXPECT_EQ(stats.rays_traced, 0);
+  EXPECT_EQ(stats.skipped_facing_away, int64_t{kSize} * kSize);
+  EXPECT_EQ(cv::countNonZero(*vis), 0);
+}
+
+// ---- Incremental updates -----------------------------------------------------------------------
+
+TEST(VisibilityUpdate, ColourOnlyChangeTracesNothing) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  const Light a = PointLight({1.5, 1.0, 4.0});
+  auto first = UpdateLight(*bvh, Input(r), nullptr, cv::Mat1f(), a);
+  ASSERT_TRUE(first.ok());
+  Light brighter = a;
+  brighter.intensity = {3, 0.5, 7};
+  LightUpdateStats stats;
+  auto second = UpdateLight(*bvh, Input(r), &a, *first, brighter, {}, &stats);
+  ASSERT_TRUE(second.ok());
+  EXPECT_EQ(stats.rays_traced, 0);
+  EXPECT_FALSE(stats.retraced);
+  EXPECT_EQ(stats.skipped_unchanged, cv::countNonZero(r.ref.disparity > 0));
+  EXPECT_EQ(Differences(*first, *second), 0);
+}
+
+TEST(VisibilityUpdate, LightMovedBackAndForthGivesTheSameResult) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  for (LightKind kind : {LightKind::kPoint, LightKind::kArea}) {
+    Light l1 = PointLight({1.5, 1.0, 4.0});
+    l1.kind = kind;
+    l1.half_size = {0.3, 0.3};
+    l1.samples = 16;
+    Light l2 = l1;
+    l2.position = {-1.5, 0.5, 3.0};
+    LightUpdateStats s1, s2, s3;
+    auto v1 = UpdateLight(*bvh, Input(r), nullptr, cv::Mat1f(), l1, {}, &s1);
+    ASSERT_TRUE(v1.ok());
+    auto v2 = UpdateLight(*bvh, Input(r), &l1, *v1, l2, {}, &s2);
+    ASSERT_TRUE(v2.ok());
+    auto v3 = UpdateLight(*bvh, Input(r), &l2, *v2, l1, {}, &s3);
+    ASSERT_TRUE(v3.ok());
+    EXPECT_TRUE(s2.retraced && s3.retraced);
+    EXPECT_GT(Differences(*v1, *v2), 100);  // the move changed the shadows
+    EXPECT_EQ(Differences(*v1, *v3), 0);    // and moving back restores them exactly
+    EXPECT_EQ(s1.rays_traced, s3.rays_traced);
+  }
+}
+
+// Reference A sees ground only; reference B (added later) sees the sphere, whose shadow falls into
+// A's view. The incremental update must equal a full retrace and trace only what can change.
+struct AddRemoveFixture {
+  AnalyticScene scene = PlaneAndSphere();
+  RenderedReference a = testing::RenderReference(scene, Look({2.5, 0, 2}, {1.5, 0, 0}));
+  RenderedReference b = testing::RenderReference(scene, Look({0, -3, 2}, {0, 0, 0.8}));
+  ComponentMesh ma = testing::MeshFromReference(a), mb = testing::MeshFromReference(b);
+  ComponentMesh empty;  // keeps mesh_id 1 = reference B in the added-only BVH
+};
+
+TEST(VisibilityUpdate, ReferenceAddedAfterLightsExistIsRetracedCorrectly) {
+  AddRemoveFixture f;
+  ASSERT_EQ(cv::countNonZero(f.a.shape_index == 1), 0);  // A does not see the sphere
+  const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = {-3, 0, 3};
+  area.direction = Eigen::Vector3d(3, 0, -3).normalized();
+  area.tangent_u = Eigen::Vector3d(1, 0, 1).normalized();
+  area.tangent_v = {0, 1, 0};
+  area.half_size = {0.2, 0.2};
+  area.samples = 16;
+  for (const Light& light : {PointLight({-3, 0, 3}), area}) {
+    auto before = ComputeVisibility(*only_a, Input(f.a), light);
+    ASSERT_TRUE(before.ok());
+    LightUpdateStats stats;
+    auto updated = UpdateForAddedOccluders(*both, *only_b, Input(f.a), light, *before, {}, &stats);
+    auto full = ComputeVisibility(*both, Input(f.a), light);
+    ASSERT_TRUE(updated.ok() && full.ok()) << updated.status();
+    EXPECT_TRUE(testing::AllFinite01(*updated));
+    EXPECT_EQ(Differences(*updated, *full), 0);
+    EXPECT_GT(CountBelow(*updated, f.a, 0.5f), CountBelow(*before, f.a, 0.5f) + 50);  // new shadow
+    // Only pixels the light reached were retested (SampleCount rays each at most).
+    const int64_t reached = cv::countNonZero(*before > 0.0f);
+    EXPECT_LE(stats.rays_traced, reached * SampleCount(light));
+    EXPECT_EQ(stats.skipped_unchanged, cv::countNonZero(f.a.ref.disparity > 0) - reached);
+    // The new reference's own pixels: a full pass.
+    auto own = ComputeVisibility(*both, Input(f.b), light);
+    ASSERT_TRUE(own.ok());
+    EXPECT_TRUE(testing::AllFinite01(*own));
+
+    // Removing B again restores A's old visibility, retracing only V < 1 pixels.
+    LightUpdateStats rstats;
+    auto removed = UpdateForRemovedOccluders(*only_a, Input(f.a), light, *updated, {}, &rstats);
+    ASSERT_TRUE(removed.ok());
+    EXPECT_EQ(Differences(*removed, *before), 0);
+    const int64_t dark = CountBelow(*updated, f.a, 1.0f);
+    EXPECT_LE(rstats.rays_traced, dark * SampleCount(light));
+    EXPECT_EQ(rstats.skipped_unchanged, cv::countNonZero(f.a.ref.disparity > 0) - dark);
+  }
+}
+
+TEST(Visibility, InvalidInputIsAnErrorNamingThePlane) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  cv::Mat3f small(4, 4, cv::Vec3f(0, 0, 1));
+  VisibilityInput bad{&r.ref, &small, 0};
+  auto v = ComputeVisibility(*bvh, bad, PointLight({0, 0, 1}));
+  EXPECT_EQ(v.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(v.status().message().find("normals"), std::string::npos);
+  Light l = PointLight({0, 0, 1});
+  l.kind = LightKind::kArea;
+  l.samples = 0;
+  EXPECT_EQ(ComputeVisibility(*bvh, Input(r), l).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace relight
