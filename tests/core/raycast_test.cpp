@@ -1,0 +1,195 @@
+// Ray-cast view mode: analytic plane depth and coverage, identity, occlusion between references,
+// extreme cameras, the cache, and input errors.
+#include "core/raycast.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "tests/core/views_test_scenes.h"
+
+namespace relight {
+namespace {
+
+using testing_views::AllFinite;
+using testing_views::HitScene;
+using testing_views::MakeCamera;
+using testing_views::MeshOf;
+using testing_views::Rect;
+using testing_views::RenderRects;
+
+struct Fixture {
+  std::vector<ReferenceImage> refs;
+  std::vector<ComponentMesh> meshes;
+  std::vector<ViewSource> sources;
+  std::shared_ptr<const SceneBvh> bvh;
+};
+
+// References of `scene` from `cams`, their meshes and the BVH (mesh i = source i).
+std::unique_ptr<Fixture> Build(const std::vector<Rect>& scene, const std::vector<Camera>& cams) {
+  auto f = std::make_unique<Fixture>();
+  for (const Camera& c : cams) f->refs.push_back(RenderRects(scene, c));
+  for (const ReferenceImage& r : f->refs) f->meshes.push_back(MeshOf(r));
+  std::vector<const ComponentMesh*> ptrs;
+  for (size_t i = 0; i < f->refs.size(); ++i) {
+    ViewSource s;
+    s.ref = &f->refs[i];
+    s.mesh = &f->meshes[i];
+    f->sources.push_back(s);
+    ptrs.push_back(&f->meshes[i]);
+  }
+  auto bvh = SceneBvh::Build(EmbreeDevice::Default(), ptrs);
+  EXPECT_TRUE(bvh.ok()) << bvh.status();
+  f->bvh = *bvh;
+  return f;
+}
+
+std::vector<Rect> TwoPlanes() {
+  return {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 2.0, 2.0, {0.8f, 0.6f, 0.4f}},
+          Rect{{0.2, 0.1, 0.6}, {1, 0, 0}, {0, 1, 0}, 0.5, 0.4, {0.3f, 0.7f, 0.9f}}};
+}
+
+Light PointLight(const Eigen::Vector3d& p, float intensity) {
+  Light l;
+  l.position = p;
+  l.intensity = Eigen::Vector3f::Constant(intensity);
+  return l;
+}
+
+TEST(RaycastTest, PlaneDepthExactAndNoCracks) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
+  const Camera ref_cam = MakeCamera(64, 64, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(80, 80, 40, {0.6, 0.3, 2.0}, {0.1, 0.0, 0});  // magnified
+  auto fx = Build(plane, {ref_cam});
+  auto f = RenderRayCast(des, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  int interior = 0;
+  for (int v = 0; v < 80; ++v) {
+    for (int u = 0; u < 80; ++u) {
+      const auto hit = HitScene(plane, des.center(), des.Ray(u, v));
+      bool inside = false;
+      if (hit) {
+        const Eigen::Vector3d p = ref_cam.Project(des.center() + hit->second * des.Ray(u, v));
+        inside = p.x() > 0.5 && p.x() < 62.5 && p.y() > 0.5 && p.y() < 62.5;
+      }
+      if (inside) {
+        ++interior;
+        ASSERT_EQ(f->valid(v, u), 255) << u << "," << v;
+      }
+      if (f->valid(v, u)) {
+        ASSERT_TRUE(hit);
+        // The mesh of a plane is the plane: depth to float precision of the vertices.
+        EXPECT_NEAR(f->depth(v, u), hit->second, 1e-4 * hit->second) << u << "," << v;
+      }
+    }
+  }
+  EXPECT_GT(interior, 3000);
+  EXPECT_TRUE(AllFinite(f->rgb));
+}
+
+TEST(RaycastTest, ReferenceCameraReproducesReference) {
+  const Camera cam = MakeCamera(64, 48, 55, {0.3, 0.2, 3.0}, {0, 0, 0});
+  auto fx = Build(TwoPlanes(), {cam});
+  auto f = RenderRayCast(cam, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  const ReferenceImage& ref = fx->refs[0];
+  int checked = 0;
+  for (int v = 0; v < 48; ++v) {
+    for (int u = 0; u < 64; ++u) {
+      if (!f->valid(v, u)) continue;
+      // The ray of a pixel centre hits its own vertex: barycentric weight 1 up to float error.
+      EXPECT_EQ(f->source_pixel(v, u), v * 64 + u);
+      for (int c = 0; c < 3; ++c) EXPECT_NEAR(f->rgb(v, u)[c], ref.colour(v, u)[c], 1e-3f);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 2000);
+}
+
+TEST(RaycastTest, NearestSurfaceWinsAcrossReferences) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(96, 96, 60, {0.9, -0.3, 3.1}, {0, 0, 0});
+  const Camera des = MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0});
+  auto fx = Build(scene, {a, b});
+  auto f = RenderRayCast(des, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  int truth = 0, valid = 0, wrong = 0;
+  for (int v = 0; v < 96; ++v) {
+    for (int u = 0; u < 96; ++u) {
+      const auto hit = HitScene(scene, des.center(), des.Ray(u, v));
+      if (hit) ++truth;
+      if (!f->valid(v, u)) continue;
+      ++valid;
+      if (!hit || std::abs(f->depth(v, u) - hit->second) > 1e-3 * hit->second) ++wrong;
+    }
+  }
+  EXPECT_LT(wrong, 0.01 * valid) << wrong << " of " << valid;  // silhouette pixels only
+  EXPECT_GT(valid, 0.97 * truth);
+}
+
+TEST(RaycastTest, ExtremeCamerasGiveFiniteFrames) {
+  auto scene = testing_views::BoxRects({0, 0, 0}, 0.5, {0.7f, 0.5f, 0.3f});
+  scene.push_back(Rect{{0, -0.5, 0}, {1, 0, 0}, {0, 0, -1}, 3.0, 3.0, {0.5f, 0.5f, 0.5f}});
+  auto fx = Build(scene, {MakeCamera(48, 48, 50, {2.0, 1.0, 2.5}, {0, 0, 0}),
+                          MakeCamera(48, 48, 50, {-2.0, 1.2, 2.0}, {0, 0, 0})});
+  std::vector<Light> lights = {PointLight({0, 3, 0}, 10.0f)};
+  MaterialTable glossy;
+  glossy.default_material.specular = {0.3f, 0.3f, 0.3f};
+  for (const Camera& cam : {MakeCamera(48, 32, 60, {0.05, 0.0, 0.1}, {1, 0.2, 0.3}),
+                            MakeCamera(48, 48, 60, {0.0, 1.5, 6.0}, {0, 0, 0}),
+                            MakeCamera(48, 48, 1, {0.0, 0.5, 4.0}, {0, 0, 0}),
+                            MakeCamera(48, 48, 170, {0.5, 0.8, 1.5}, {0, 0, 0}),
+                            MakeCamera(48, 48, 60, {2.0, 1.0, 2.5}, {4, 2, 5})}) {
+    auto f = RenderRayCast(cam, *fx->bvh, fx->sources, lights, glossy, {});
+    ASSERT_TRUE(f.ok()) << f.status();
+    EXPECT_TRUE(AllFinite(f->rgb));
+    for (int v = 0; v < f->depth.rows; ++v) {
+      for (int u = 0; u < f->depth.cols; ++u) {
+        if (f->valid(v, u)) {
+          ASSERT_TRUE(f->depth(v, u) > 0 && std::isfinite(f->depth(v, u)));
+        }
+      }
+    }
+  }
+}
+
+// With the cache the three corners' cached shading is interpolated; without it the interpolated
+// point is shaded. On a plane lit from far away the two agree closely; the specular count is 0
+// for diffuse materials.
+TEST(RaycastTest, CacheCloseToFullShadingAndSpecularSkipped) {
+  const auto scene = TwoPlanes();
+  auto fx = Build(scene, {MakeCamera(64, 64, 60, {-0.3, 0.2, 3.0}, {0, 0, 0})});
+  std::vector<Light> lights = {PointLight({1, 2, 4}, 20.0f), PointLight({-3, 1, 2}, 10.0f)};
+  MaterialTable materials;
+  materials.default_material.ambient = 0.2f;
+  const cv::Mat3f cache = ComputeViewIndependentShading(fx->sources[0], lights, materials);
+  fx->sources[0].view_independent = &cache;
+  const Camera des = MakeCamera(64, 64, 60, {0.2, 0.1, 2.9}, {0, 0, 0});
+  RenderOptions without;
+  without.use_shading_cache = false;
+  auto f1 = RenderRayCast(des, *fx->bvh, fx->sources, lights, materials, {});
+  auto f2 = RenderRayCast(des, *fx->bvh, fx->sources, lights, materials, without);
+  ASSERT_TRUE(f1.ok() && f2.ok());
+  ASSERT_GT(cv::countNonZero(f1->valid), 2000);
+  EXPECT_LT(cv::norm(f1->rgb, f2->rgb, cv::NORM_INF), 2e-3);
+  EXPECT_EQ(f1->specular_pixels, 0);
+  EXPECT_EQ(f2->specular_pixels, 0);
+}
+
+TEST(RaycastTest, InputErrors) {
+  const Camera cam = MakeCamera(16, 16, 50, {0, 0, 3}, {0, 0, 0});
+  auto fx = Build(TwoPlanes(), {cam});
+  std::vector<ViewSource> two = {fx->sources[0], fx->sources[0]};
+  auto f = RenderRayCast(cam, *fx->bvh, two, {}, MaterialTable{}, {});
+  ASSERT_FALSE(f.ok());
+  EXPECT_EQ(f.status().code(), absl::StatusCode::kInvalidArgument);
+  ViewSource no_mesh = fx->sources[0];
+  no_mesh.mesh = nullptr;
+  f = RenderRayCast(cam, *fx->bvh, std::span(&no_mesh, 1), {}, MaterialTable{}, {});
+  ASSERT_FALSE(f.ok());
+  EXPECT_NE(f.status().message().find("mesh"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace relight
