@@ -35,8 +35,8 @@ struct MeshOptions {
 
 struct PreprocessedReference {
   Segmentation segmentation;
-  ComponentMesh mesh;          // full resolution: vertex index = pixel index
-  cv::Mat3f normals;           // per-pixel world-space unit normal toward the camera; 0 for background
+  ComponentMesh mesh;  // full resolution: vertex index = pixel index
+  cv::Mat3f normals;   // per-pixel world-space unit normal toward the camera; 0 for background
 };
 
 // Builds the full-resolution mesh: one vertex per pixel (background pixels get a vertex at the
@@ -47,12 +47,22 @@ ComponentMesh BuildComponentMesh(const ReferenceImage& ref, const Segmentation& 
                                  const MeshOptions& options = {});
 
 // Per-pixel normals: area-weighted average of the normals of the pixel's triangles of its own
-// component, oriented toward the reference camera. Fallback for pixels with no triangle: see
-// mesh.cpp (documented in docs/preprocessing.md). Never NaN: background pixels get (0, 0, 0).
+// component, oriented toward the reference camera. Triangle normals are recomputed in double from
+// the disparity (camera frame), not from the float vertices. Fallback for a pixel with no
+// triangle (docs/preprocessing.md): the cross product of its row and column tangents to connected
+// neighbours; with only one tangent, the direction toward the camera made perpendicular to it;
+// with none (an isolated pixel, a dropped component), the direction toward the camera. Never
+// NaN: background pixels get (0, 0, 0). `mesh` must be the full-resolution mesh of `seg`.
 cv::Mat3f EstimateNormals(const ReferenceImage& ref, const Segmentation& seg,
                           const ComponentMesh& mesh);
 
-// PLY export for inspection: one colour per component.
+// Segmentation + full-resolution mesh + normals of one reference (the preprocessing stage).
+PreprocessedReference Preprocess(const ReferenceImage& ref,
+                                 const SegmentationOptions& segmentation_options = {},
+                                 const MeshOptions& mesh_options = {});
+
+// PLY export for inspection (binary little-endian, only the vertices that triangles use): one
+// colour per component. Errors name the path.
 Status WritePly(const ComponentMesh& mesh, const std::string& path);
 
 }  // namespace relight

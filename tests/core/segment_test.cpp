@@ -1,0 +1,294 @@
+// Segmentation against analytically rendered depth maps: every expected component count is
+// derived from the geometry that was rendered, not from the segmenter.
+#include "core/segment.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <random>
+
+namespace relight {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// Depth z along the camera's optical axis of the first hit of the ray C + z * r (r has camera-z
+// 1), or +inf for no hit.
+using DepthFn =
+    std::function<double(const Eigen::Vector3d& C, const Eigen::Vector3d& r, int u, int v)>;
+
+Camera MakeCamera(int w, int h, double fov = 60.0,
+                  const Eigen::Vector3d& eye = Eigen::Vector3d::Zero(),
+                  const Eigen::Vector3d& target = Eigen::Vector3d(0, 0, 1)) {
+  auto cam = Camera::LookAt(w, h, fov, eye, target, Eigen::Vector3d(0, -1, 0));
+  EXPECT_TRUE(cam.ok()) << cam.status();
+  return *cam;
+}
+
+ReferenceImage Render(const Camera& cam, const DepthFn& depth) {
+  ReferenceImage ref;
+  ref.name = "analytic";
+  ref.camera = cam;
+  ref.colour = cv::Mat3f::zeros(cam.height(), cam.width());
+  ref.disparity = cv::Mat1f::zeros(cam.height(), cam.width());
+  for (int v = 0; v < cam.height(); ++v)
+    for (int u = 0; u < cam.width(); ++u) {
+      const double z = depth(cam.center(), cam.Ray(u, v), u, v);
+      ref.disparity(v, u) = static_cast<float>(Camera::DisparityFromDepth(z));
+    }
+  return ref;
+}
+
+// Depth of the plane n . X = c along the ray (inf when parallel or behind).
+double PlaneDepth(const Eigen::Vector3d& n, double c, const Eigen::Vector3d& C,
+                  const Eigen::Vector3d& r) {
+  const double den = n.dot(r);
+  if (den == 0.0) return kInf;
+  const double z = (c - n.dot(C)) / den;
+  return z > 0 ? z : kInf;
+}
+
+int CountForeground(const ReferenceImage& ref) { return cv::countNonZero(ref.disparity > 0.0f); }
+
+// A plane through (0, 0, 3) whose normal makes `angle_deg` with the view axis, tilted about `axis`.
+ReferenceImage SlantedPlane(int w, int h, double angle_deg, const Eigen::Vector3d& axis) {
+  const Eigen::Vector3d n =
+      Eigen::AngleAxisd(angle_deg * M_PI / 180.0, axis.normalized()) * Eigen::Vector3d(0, 0, -1);
+  const double c = n.dot(Eigen::Vector3d(0, 0, 3));
+  return Render(MakeCamera(w, h),
+                [&](const auto& C, const auto& r, int, int) { return PlaneDepth(n, c, C, r); });
+}
+
+TEST(DisparityEdgeTest, PlaneCreaseAndJump) {
+  // Linear disparity: any slope connects.
+  EXPECT_TRUE(DisparityEdgeConnected(1.0, 1.5, 2.0, 2.5, true, true, 0.05));
+  // Crease: slope changes from 0.1 to 0.5, the secant 0.3 lies between.
+  EXPECT_TRUE(DisparityEdgeConnected(1.0, 1.1, 1.4, 1.9, true, true, 0.05));
+  // Jump: flat on both sides, 20 % step.
+  EXPECT_FALSE(DisparityEdgeConnected(1.0, 1.0, 1.2, 1.2, true, true, 0.05));
+  // Small first difference (4 %) connects even without neighbours.
+  EXPECT_TRUE(DisparityEdgeConnected(0, 1.0, 1.04, 0, false, false, 0.05));
+  EXPECT_FALSE(DisparityEdgeConnected(0, 1.0, 1.06, 0, false, false, 0.05));
+  // Background or NaN never connects.
+  EXPECT_FALSE(DisparityEdgeConnected(1, 0.0, 1.0, 1, true, true, 0.05));
+  EXPECT_FALSE(DisparityEdgeConnected(1, std::nan(""), 1.0, 1, true, true, 0.05));
+  // Scale invariance: the same relative geometry at 1e-9.
+  EXPECT_TRUE(DisparityEdgeConnected(1e-9, 1.5e-9, 2e-9, 2.5e-9, true, true, 0.05));
+  EXPECT_FALSE(DisparityEdgeConnected(1e-9, 1e-9, 1.2e-9, 1.2e-9, true, true, 0.05));
+}
+
+TEST(SegmentTest, SlantedPlanesAtManyAnglesAreOneComponent) {
+  for (double angle : {0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 80.0, 85.0, 88.0, 89.0}) {
+    for (const Eigen::Vector3d& axis : {Eigen::Vector3d(0, 1, 0), Eigen::Vector3d(1, 0, 0),
+                                        Eigen::Vector3d(1, 1, 0), Eigen::Vector3d(1, -2, 0)}) {
+      const ReferenceImage ref = SlantedPlane(64, 48, angle, axis);
+      const Segmentation seg = Segment(ref);
+      const int fg = CountForeground(ref);
+      ASSERT_GT(fg, 64) << angle;
+      EXPECT_EQ(seg.num_components(), 1) << "angle " << angle << " axis " << axis.transpose();
+      if (seg.num_components() == 1) {
+        EXPECT_EQ(seg.component_sizes[0], fg);
+      }
+    }
+  }
+}
+
+TEST(SegmentTest, StepIsTwoComponents) {
+  // Left half at z = 2, right half at z = 2.5 (25 % jump), both fronto-parallel.
+  const ReferenceImage ref =
+      Render(MakeCamera(40, 30), [](const auto& C, const auto& r, int u, int) {
+        return PlaneDepth({0, 0, 1}, u < 20 ? 2.0 : 2.5, C, r);
+      });
+  const Segmentation seg = Segment(ref);
+  ASSERT_EQ(seg.num_components(), 2);
+  EXPECT_EQ(seg.component_sizes[0], 20 * 30);
+  for (int v = 0; v < 30; ++v) {
+    EXPECT_EQ(seg.connect_right(v, 19), 0);
+    EXPECT_EQ(seg.labels(v, 0), 0);
+    EXPECT_EQ(seg.labels(v, 39), 1);
+  }
+  // A step on a slanted plane (a staircase riser seen from the side) splits too.
+  const Eigen::Vector3d n = Eigen::Vector3d(0.5, 0, -1).normalized();
+  const ReferenceImage ref2 =
+      Render(MakeCamera(40, 30), [&](const auto& C, const auto& r, int u, int) {
+        return PlaneDepth(n, n.dot(Eigen::Vector3d(0, 0, u < 20 ? 2.0 : 2.6)), C, r);
+      });
+  EXPECT_EQ(Segment(ref2).num_components(), 2);
+}
+
+TEST(SegmentTest, CreasesStayConnected) {
+  // Concave (floor meets wall, seen from inside: nearest of the two planes) and convex (box edge:
+  // farthest of the two half-space boundaries), at several slants, including a grazing face.
+  struct Case {
+    Eigen::Vector3d n1, n2;
+    bool convex;
+  };
+  const Case cases[] = {
+      {{0, -1, 0}, {0, 0, -1}, false},  // floor + back wall
+      {Eigen::Vector3d(1, 0, -1).normalized(), Eigen::Vector3d(-1, 0, -1).normalized(), true},
+      {Eigen::Vector3d(1, 0, -1).normalized(), Eigen::Vector3d(-1, 0, -1).normalized(), false},
+      {Eigen::Vector3d(3, 0, -1).normalized(), Eigen::Vector3d(-0.2, 0, -1).normalized(), true},
+      // (A face so steep that it covers only two pixels is indistinguishable from a jump.)
+      {Eigen::Vector3d(0, 6, -1).normalized(), Eigen::Vector3d(0, -0.3, -1).normalized(), true},
+      {Eigen::Vector3d(40, 0, -1).normalized(), Eigen::Vector3d(-1, 0, -1).normalized(), false},
+  };
+  const Eigen::Vector3d p(0.05, 0.03, 3.0);  // the crease passes through p
+  for (const Case& cs : cases) {
+    const ReferenceImage ref =
+        Render(MakeCamera(64, 64), [&](const auto& C, const auto& r, int, int) {
+          const double z1 = PlaneDepth(cs.n1, cs.n1.dot(p), C, r);
+          const double z2 = PlaneDepth(cs.n2, cs.n2.dot(p), C, r);
+          if (cs.convex) return std::isinf(z1) || std::isinf(z2) ? kInf : std::max(z1, z2);
+          return std::min(z1, z2);
+        });
+    const Segmentation seg = Segment(ref);
+    EXPECT_EQ(seg.num_components(), 1) << cs.n1.transpose() << " | " << cs.n2.transpose();
+    if (seg.num_components() >= 1) {
+      EXPECT_EQ(seg.component_sizes[0], CountForeground(ref));
+    }
+  }
+}
+
+TEST(SegmentTest, ThinPolesSurvive) {
+  // A wall at z = 5 and a vertical pole of width w pixels at z = 2 in front of it.
+  for (int w : {1, 2, 3}) {
+    const ReferenceImage ref =
+        Render(MakeCamera(48, 32), [&](const auto& C, const auto& r, int u, int) {
+          return PlaneDepth({0, 0, 1}, (u >= 20 && u < 20 + w) ? 2.0 : 5.0, C, r);
+        });
+    const Segmentation seg = Segment(ref);
+    ASSERT_EQ(seg.num_components(), 3) << w;  // left wall, pole, right wall
+    const int pole = seg.labels(0, 20);
+    EXPECT_EQ(seg.component_sizes[pole], w * 32);
+    for (int v = 0; v < 32; ++v)
+      for (int u = 20; u < 20 + w; ++u) EXPECT_EQ(seg.labels(v, u), pole);
+    EXPECT_NE(seg.labels(0, 19), pole);
+    EXPECT_NE(seg.labels(0, 20 + w), pole);
+  }
+}
+
+TEST(SegmentTest, TinyDisparitiesAreScaleInvariant) {
+  // The same slanted plane and step as above, 1e9 times farther away (delta ~ 1e-9).
+  const Eigen::Vector3d n = Eigen::Vector3d(0.7, 0.2, -1).normalized();
+  const ReferenceImage ref =
+      Render(MakeCamera(40, 30), [&](const auto& C, const auto& r, int u, int) {
+        return PlaneDepth(n, n.dot(Eigen::Vector3d(0, 0, u < 20 ? 1e9 : 1.3e9)), C, r);
+      });
+  double max_d = 0;
+  cv::minMaxLoc(ref.disparity, nullptr, &max_d);
+  ASSERT_LT(max_d, 2e-9);
+  const Segmentation seg = Segment(ref);
+  EXPECT_EQ(seg.num_components(), 2);
+}
+
+TEST(SegmentTest, QuantisedDepthDoesNotShatterPlanes) {
+  // 16-bit PNG depth at 1000 levels per metre (1 mm steps), on planes slanted up to 80°.
+  for (double angle : {0.0, 40.0, 70.0, 80.0}) {
+    const Eigen::Vector3d n =
+        Eigen::AngleAxisd(angle * M_PI / 180.0, Eigen::Vector3d(0.3, 1, 0).normalized()) *
+        Eigen::Vector3d(0, 0, -1);
+    const double c = n.dot(Eigen::Vector3d(0, 0, 2.0));
+    const ReferenceImage ref =
+        Render(MakeCamera(128, 96), [&](const auto& C, const auto& r, int, int) {
+          const double z = PlaneDepth(n, c, C, r);
+          if (!(z < 65.535)) return kInf;  // beyond the 16-bit range: no depth
+          const double q = std::round(z * 1000.0) / 1000.0;
+          return q > 0 ? q : kInf;
+        });
+    const Segmentation seg = Segment(ref);
+    ASSERT_GE(seg.num_components(), 1);
+    EXPECT_EQ(seg.num_components(), 1) << angle;
+    EXPECT_EQ(seg.component_sizes[0], CountForeground(ref)) << angle;
+  }
+}
+
+TEST(SegmentTest, OnePixelAndAllBackground) {
+  const ReferenceImage one =
+      Render(MakeCamera(1, 1), [](const auto&, const auto&, int, int) { return 2.0; });
+  const Segmentation s1 = Segment(one);
+  ASSERT_EQ(s1.num_components(), 1);
+  EXPECT_EQ(s1.labels(0, 0), 0);
+  EXPECT_EQ(s1.component_sizes[0], 1);
+  EXPECT_EQ(s1.connect_right(0, 0), 0);
+  EXPECT_EQ(s1.connect_down(0, 0), 0);
+
+  const ReferenceImage bg =
+      Render(MakeCamera(17, 9), [](const auto&, const auto&, int, int) { return kInf; });
+  const Segmentation s2 = Segment(bg);
+  EXPECT_EQ(s2.num_components(), 0);
+  EXPECT_EQ(cv::countNonZero(s2.labels >= 0), 0);
+  EXPECT_EQ(cv::countNonZero(s2.connect_right), 0);
+  EXPECT_EQ(cv::countNonZero(s2.connect_down), 0);
+}
+
+TEST(SegmentTest, BackgroundSplitsAndBelongsToNoComponent) {
+  // Two plane patches separated by a background column: two components, background -1.
+  const ReferenceImage ref =
+      Render(MakeCamera(21, 10), [](const auto& C, const auto& r, int u, int) {
+        return u == 10 ? kInf : PlaneDepth({0, 0, 1}, 3.0, C, r);
+      });
+  const Segmentation seg = Segment(ref);
+  EXPECT_EQ(seg.num_components(), 2);
+  for (int v = 0; v < 10; ++v) {
+    EXPECT_EQ(seg.labels(v, 10), -1);
+    EXPECT_EQ(seg.connect_right(v, 9), 0);
+    EXPECT_EQ(seg.connect_right(v, 10), 0);
+  }
+}
+
+TEST(SegmentTest, MinimumComponentSizeDropsSmallComponents) {
+  // Random isolated specks at z = 1 on a wall at z = 4: dropped when below the minimum size.
+  std::mt19937 rng(7);
+  cv::Mat1b speck = cv::Mat1b::zeros(30, 30);
+  for (int k = 0; k < 12; ++k) speck(2 + 2 * (rng() % 13), 2 + 2 * (rng() % 13)) = 1;
+  const ReferenceImage ref =
+      Render(MakeCamera(30, 30), [&](const auto& C, const auto& r, int u, int v) {
+        return PlaneDepth({0, 0, 1}, speck(v, u) ? 1.0 : 4.0, C, r);
+      });
+  const int specks = cv::countNonZero(speck);
+  EXPECT_EQ(Segment(ref).num_components(), 1 + specks);
+  SegmentationOptions opt;
+  opt.min_component_pixels = 2;
+  const Segmentation seg = Segment(ref, opt);
+  ASSERT_EQ(seg.num_components(), 1);
+  EXPECT_EQ(seg.component_sizes[0], 900 - specks);
+  for (int v = 0; v < 30; ++v)
+    for (int u = 0; u < 30; ++u)
+      if (speck(v, u)) {
+        EXPECT_EQ(seg.labels(v, u), -1);
+        EXPECT_EQ(seg.connect_right(v, u), 0);
+        if (u > 0) {
+          EXPECT_EQ(seg.connect_right(v, u - 1), 0);
+        }
+      }
+}
+
+TEST(SegmentTest, ConnectedEdgesJoinOneComponent) {
+  // Invariant on a cluttered scene: a connected edge joins equal labels.
+  std::mt19937 rng(3);
+  cv::Mat1d zmap(40, 40);
+  for (int v = 0; v < 40; ++v)
+    for (int u = 0; u < 40; ++u)
+      zmap(v, u) = 1.0 + ((u / 7 + v / 5) % 3) * 0.7 + 0.01 * (rng() % 3);
+  const ReferenceImage ref = Render(
+      MakeCamera(40, 40), [&](const auto&, const auto&, int u, int v) { return zmap(v, u); });
+  const Segmentation seg = Segment(ref);
+  for (int v = 0; v < 40; ++v)
+    for (int u = 0; u < 40; ++u) {
+      if (u + 1 < 40 && seg.connect_right(v, u)) {
+        EXPECT_EQ(seg.labels(v, u), seg.labels(v, u + 1));
+      }
+      if (v + 1 < 40 && seg.connect_down(v, u)) {
+        EXPECT_EQ(seg.labels(v, u), seg.labels(v + 1, u));
+      }
+    }
+  int total = 0;
+  for (int s : seg.component_sizes) total += s;
+  EXPECT_EQ(total, 1600);
+}
+
+}  // namespace
+}  // namespace relight
