@@ -28,7 +28,7 @@ enum Mode : uint8_t {
 };
 
 // Why a pixel traced no ray.
-enum class Skip : uint8_t { kNone, kBackground, kFacingAway, kOutsideCone, kOutOfRange };
+using Skip = PixelSkip;
 
 struct Counters {
   int64_t rays = 0, tested = 0, background = 0, facing = 0, cone = 0, range = 0, unchanged = 0;
@@ -105,13 +105,13 @@ std::vector<int> StratumOrder(int strata) {
   return order;
 }
 
-LightPlan MakePlan(const Light& light) {
+LightPlan MakePlan(const Light& light, bool with_order = true) {
   LightPlan plan;
   plan.unit = light;
   plan.unit.intensity = Eigen::Vector3f::Ones();
   plan.strata = SampleCount(light);
   plan.area = light.kind == LightKind::kArea && !IsDegenerateArea(light);
-  plan.order = StratumOrder(plan.strata);
+  if (with_order) plan.order = StratumOrder(plan.strata);
   if (plan.area) {
     plan.bound_radius =
         light.shape == AreaShape::kRectangle ? light.half_size.norm() : light.radius;
@@ -453,6 +453,26 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
 }
 
 }  // namespace
+
+bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p_world,
+                  Eigen::Vector3d* n, double* footprint) {
+  PixelGeom g;
+  if (!Geometry(input, Eigen::Vector3d::Zero(), u, v, &g)) return false;
+  *p_world = g.p_world;
+  *n = g.n;
+  *footprint = g.footprint;
+  return true;
+}
+
+PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
+                        const Eigen::Vector3d& n) {
+  const LightPlan plan = MakePlan(light, /*with_order=*/false);
+  PixelGeom g;
+  g.p_world = g.p_local = p_world;
+  g.n = n;
+  g.footprint = 0;
+  return Classify(light, plan, g);
+}
 
 double FloatErrorBound(const Eigen::Vector3d& p_local) {
   return Gamma(8) * p_local.cwiseAbs().sum();

@@ -83,6 +83,19 @@ double ShadowRayOffset(const Eigen::Vector3d& p_local, double footprint, double 
 bool SpawnShadowRay(const Eigen::Vector3d& p_local, const Eigen::Vector3d& n,
                     const Eigen::Vector3d& wi, double distance, double offset, ShadowRay* ray);
 
+// ---- Per-pixel building blocks (shared with core/shadow_map) ------------------------------------
+// World point (double, from the disparity), unit normal (toward the camera; zero normals fall back
+// to the direction toward the camera) and footprint z / f of pixel (u, v). False for background.
+bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p_world,
+                  Eigen::Vector3d* n, double* footprint);
+
+// Why a pass leaves a point out (no ray): kNone means it is sampled. For area lights this is the
+// conservative pixel-level test (bounding sphere of the emitter, one-sided emitters); a pixel
+// whose every sample then carries no light also counts as facing away.
+enum class PixelSkip { kNone, kBackground, kFacingAway, kOutsideCone, kOutOfRange };
+PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
+                        const Eigen::Vector3d& n);
+
 // ---- Full passes -------------------------------------------------------------------------------
 // Visibility of every pixel of `input.reference` to `light` against `bvh`. Fills `stats` (may be
 // null): rays traced, pixels left out by reason, time, and for area lights the mean standard error
