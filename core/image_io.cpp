@@ -1103,6 +1103,9 @@ StatusOr<std::vector<ReferenceImage>> ReadBundle(const std::string& dir,
             absl::StrCat(index_path, ": \"references\"[", i, "] is not a string"));
       names.push_back(static_cast<std::string>(n));
     }
+    if (names.empty())
+      return absl::InvalidArgumentError(
+          absl::StrCat(index_path, ": \"references\" must be a non-empty array of names"));
     const cv::FileNode kind = root["depth_kind"];
     if (kind.empty() || !kind.isString())
       return absl::InvalidArgumentError(absl::StrCat(
