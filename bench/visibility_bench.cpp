@@ -1,0 +1,418 @@
+// Visibility benchmarks (docs/visibility.md).
+//
+//   visibility_bench                 Google Benchmark: service pass vs bare Embree loop vs one ray
+//                                    per call over the same rays, then a ratio summary (medians of
+//                                    interleaved repetitions, one run).
+//   visibility_bench --move          light-move update time with 4 x 1024^2 references (tabletop)
+//   visibility_bench --table [size]  accuracy/time table -> docs/results/visibility.csv
+//
+// Scenes come from core/synth (MakeScene, ReferenceCameras, GroundTruth); the pipeline's own
+// preprocessing (core/mesh Preprocess: segmentation, meshes, normals) makes the shadow meshes.
+#include <benchmark/benchmark.h>
+#include <embree3/rtcore.h>
+#include <pmmintrin.h>
+#include <tbb/parallel_for.h>
+#include <xmmintrin.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/bvh.h"
+#include "core/mesh.h"
+#include "core/shadow_map.h"
+#include "core/synth/ground_truth.h"
+#include "core/synth/scenes.h"
+#include "core/visibility.h"
+
+namespace relight {
+namespace {
+
+double NowMs() {
+  return std::chrono::duration<double, std::milli>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+struct Prepared {
+  SynthScene scene;
+  std::vector<ReferenceImage> refs;
+  std::vector<PreprocessedReference> pre;
+  std::shared_ptr<const SceneBvh> bvh;
+  std::unique_ptr<GroundTruth> truth;
+  Eigen::Vector3d origin;
+};
+
+Prepared Prepare(const std::string& name, int count, int size, bool with_truth = true) {
+  Prepared p;
+  auto scene = MakeScene(name);
+  if (!scene.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(scene.status().message()).c_str());
+    std::exit(1);
+  }
+  p.scene = *scene;
+  auto gt = GroundTruth::Create(p.scene);
+  if (!gt.ok()) std::exit(1);
+  p.truth = std::make_unique<GroundTruth>(std::move(*gt));
+  p.origin = p.scene.bounds.center();
+  MeshOptions mo;
+  mo.origin = p.origin;
+  for (const Camera& c : ReferenceCameras(p.scene, count, size, size)) {
+    p.refs.push_back(p.truth->RenderReference(c));
+    p.pre.push_back(Preprocess(p.refs.back(), SegmentationOptions{}, mo));
+  }
+  std::vector<const ComponentMesh*> meshes;
+  for (const auto& q : p.pre) meshes.push_back(&q.mesh);
+  BvhOptions bo;
+  bo.origin = p.origin;
+  p.bvh = *SceneBvh::Build(EmbreeDevice::Default(), meshes, bo);
+  if (!with_truth) p.truth.reset();
+  return p;
+}
+
+// Lights derived from the scene's bounds (same for every scene, scale-free).
+std::vector<Light> BenchLights(const SynthScene& s) {
+  const Eigen::Vector3d c = s.bounds.center();
+  const double d = s.bounds.diagonal().norm();
+  const Eigen::Vector3d pos = c + d * Eigen::Vector3d(0.35, -0.25, 0.6);
+  Light point;
+  point.position = pos;
+  Light dir;
+  dir.kind = LightKind::kDirectional;
+  dir.direction = (c - pos).normalized();
+  Light spot;
+  spot.kind = LightKind::kSpot;
+  spot.position = pos;
+  spot.direction = (c - pos).normalized();
+  spot.spot_inner_deg = 15;
+  spot.spot_outer_deg = 25;
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = pos;
+  area.direction = (c - pos).normalized();
+  area.tangent_u = area.direction.cross(Eigen::Vector3d(0, 0, 1)).normalized();
+  area.tangent_v = area.direction.cross(area.tangent_u).normalized();
+  area.half_size = {0.04 * d, 0.04 * d};
+  area.samples = 16;
+  return {point, dir, spot, area};
+}
+
+// ---- Throughput: the same rays three ways
+// --------------------------------------------------------
+
+struct Throughput {
+  Prepared p;
+  Light light;
+  std::vector<ShadowRay> rays;
+  RTCDevice device = nullptr;
+  RTCScene raw = nullptr;  // a bare Embree scene of the same meshes, same build quality
+  int chunk = 0;           // rays per task: one tile row's worth
+};
+
+Throughput* g_tp = nullptr;
+
+Throughput* Tp() {
+  if (g_tp != nullptr) return g_tp;
+  g_tp = new Throughput;
+  g_tp->p = Prepare("tabletop", 4, 512, false);
+  Throughput& t = *g_tp;
+  t.light = BenchLights(t.p.scene)[0];
+  VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
+  t.rays = *GenerateShadowRays(*t.p.bvh, in, t.light);
+  t.chunk = 4 * t.p.refs[0].width();
+  t.device = rtcNewDevice(nullptr);
+  t.raw = rtcNewScene(t.device);
+  rtcSetSceneBuildQuality(t.raw, RTC_BUILD_QUALITY_MEDIUM);
+  for (size_t m = 0; m < t.p.pre.size(); ++m) {
+    const ComponentMesh& mesh = t.p.pre[m].mesh;
+    if (mesh.triangles.empty()) continue;
+    RTCGeometry g = rtcNewGeometry(t.device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, mesh.vertices.size() + 1));
+    for (size_t i = 0; i < mesh.vertices.size(); ++i)
+      std::memcpy(vb + 3 * i, mesh.vertices[i].data(), 12);
+    auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+        g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, mesh.triangles.size()));
+    std::memcpy(ib, mesh.triangles.data(), 12 * mesh.triangles.size());
+    rtcCommitGeometry(g);
+    rtcAttachGeometry(t.raw, g);
+    rtcReleaseGeometry(g);
+  }
+  rtcCommitScene(t.raw);
+  return g_tp;
+}
+
+int64_t RunService(Throughput& t) {
+  VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
+  LightUpdateStats stats;
+  auto v = ComputeVisibility(*t.p.bvh, in, t.light, {}, &stats);
+  benchmark::DoNotOptimize(v);
+  return stats.rays_traced;
+}
+
+int64_t RunBare(Throughput& t) {
+  const size_t n = t.rays.size(), chunk = static_cast<size_t>(t.chunk);
+  std::vector<uint8_t> occ(n);
+  tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
+    _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+    _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    alignas(64) RTCRay16 r;
+    alignas(64) int valid[16];
+    const size_t end = std::min(n, (c + 1) * chunk);
+    for (size_t b = c * chunk; b < end; b += 16) {
+      for (int i = 0; i < 16; ++i) {
+        valid[i] = b + i < end ? -1 : 0;
+        if (!valid[i]) continue;
+        const ShadowRay& s = t.rays[b + i];
+        r.org_x[i] = s.org[0], r.org_y[i] = s.org[1], r.org_z[i] = s.org[2];
+        r.dir_x[i] = s.dir[0], r.dir_y[i] = s.dir[1], r.dir_z[i] = s.dir[2];
+        r.tnear[i] = s.tnear, r.tfar[i] = s.tfar, r.time[i] = 0, r.mask[i] = 0xFFFFFFFFu;
+        r.id[i] = 0, r.flags[i] = 0;
+      }
+      rtcOccluded16(valid, t.raw, &ctx, &r);
+      for (size_t i = 0; i < 16 && b + i < end; ++i) occ[b + i] = r.tfar[i] < 0;
+    }
+  });
+  benchmark::DoNotOptimize(occ.data());
+  return static_cast<int64_t>(n);
+}
+
+int64_t RunSingle(Throughput& t) {
+  const size_t n = t.rays.size(), chunk = static_cast<size_t>(t.chunk);
+  std::vector<uint8_t> occ(n);
+  tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
+    const size_t b = c * chunk, e = std::min(n, b + chunk);
+    t.p.bvh->OccludedSingle(std::span<const ShadowRay>(t.rays.data() + b, e - b),
+                            std::span<uint8_t>(occ.data() + b, e - b));
+  });
+  benchmark::DoNotOptimize(occ.data());
+  return static_cast<int64_t>(n);
+}
+
+template <int64_t (*F)(Throughput&)>
+void BM_Rays(benchmark::State& state) {
+  Throughput& t = *Tp();
+  int64_t rays = 0;
+  for (auto _ : state) rays += F(t);
+  state.counters["rays/s"] =
+      benchmark::Counter(static_cast<double>(rays), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_Rays<RunService>)
+    ->Name("VisibilityPass/service")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK(BM_Rays<RunBare>)
+    ->Name("VisibilityPass/bare_embree_rtcOccluded16")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK(BM_Rays<RunSingle>)
+    ->Name("VisibilityPass/one_ray_per_call")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void PrintRatios() {
+  Throughput& t = *Tp();
+  std::vector<double> svc, bare, single;
+  for (int rep = 0; rep < 9; ++rep) {
+    double t0 = NowMs();
+    const int64_t rs = RunService(t);
+    double t1 = NowMs();
+    const int64_t rb = RunBare(t);
+    double t2 = NowMs();
+    const int64_t r1 = RunSingle(t);
+    double t3 = NowMs();
+    svc.push_back(rs / (t1 - t0) * 1e-3);
+    bare.push_back(rb / (t2 - t1) * 1e-3);
+    single.push_back(r1 / (t3 - t2) * 1e-3);
+  }
+  auto med = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  auto mx = [](const std::vector<double>& v) { return *std::max_element(v.begin(), v.end()); };
+  std::printf(
+      "\nthroughput (tabletop, 4 refs 512^2, point light, %zu rays, median/max of 9, Mrays/s):\n",
+      t.rays.size());
+  std::printf("  service pass      %.2f / %.2f\n", med(svc), mx(svc));
+  std::printf("  bare rtcOccluded16 %.2f / %.2f\n", med(bare), mx(bare));
+  std::printf("  one ray per call  %.2f / %.2f\n", med(single), mx(single));
+  std::printf("  service / bare = %.3f (target >= 0.90), service / single = %.2f (target >= 2)\n",
+              med(svc) / med(bare), med(svc) / med(single));
+}
+
+// ---- Light move with 4 x 1024^2 references ---------------------------------------------------
+
+void LightMove() {
+  const double t0 = NowMs();
+  Prepared p = Prepare("tabletop", 4, 1024, false);
+  std::printf("prepared 4 x 1024^2 tabletop references, %zu BVH triangles, in %.0f ms\n",
+              p.bvh->num_triangles(), NowMs() - t0);
+  Light a = BenchLights(p.scene)[0];
+  Light b = a;
+  b.position += 0.1 * p.scene.bounds.diagonal().norm() * Eigen::Vector3d(1, 0.5, 0);
+  std::vector<cv::Mat1f> masks(p.refs.size());
+  std::vector<double> times;
+  for (int rep = 0; rep < 7; ++rep) {
+    const Light& from = rep % 2 ? b : a;
+    const Light& to = rep % 2 ? a : b;
+    const double s = NowMs();
+    int64_t rays = 0;
+    for (size_t i = 0; i < p.refs.size(); ++i) {
+      VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
+      LightUpdateStats st;
+      masks[i] = *UpdateLight(*p.bvh, in, rep == 0 ? nullptr : &from, masks[i], to, {}, &st);
+      rays += st.rays_traced;
+    }
+    times.push_back(NowMs() - s);
+    std::printf("  move %d: %.1f ms, %lld rays\n", rep, times.back(), static_cast<long long>(rays));
+  }
+  std::sort(times.begin(), times.end());
+  std::printf("light move, 4 x 1024^2: median %.1f ms, min %.1f ms (target <= 150 ms on 2 cores)\n",
+              times[times.size() / 2], times.front());
+}
+
+// ---- Accuracy table -----------------------------------------------------------------------------
+
+cv::Mat1b EdgeBand(const cv::Mat1f& truth, const cv::Mat1b& valid, int radius) {
+  const int H = truth.rows, W = truth.cols;
+  cv::Mat1b edge(H, W, uchar(0)), band(H, W, uchar(0));
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (!valid(v, u)) continue;
+      const bool lit = truth(v, u) > 0.5f;
+      if ((u + 1 < W && valid(v, u + 1) && (truth(v, u + 1) > 0.5f) != lit) ||
+          (v + 1 < H && valid(v + 1, u) && (truth(v + 1, u) > 0.5f) != lit)) {
+        edge(v, u) = 255;
+        if (u + 1 < W && (truth(v, u + 1) > 0.5f) != lit) edge(v, u + 1) = 255;
+        if (v + 1 < H && (truth(v + 1, u) > 0.5f) != lit) edge(v + 1, u) = 255;
+      }
+    }
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u)
+      if (edge(v, u))
+        for (int y = std::max(0, v - radius); y <= std::min(H - 1, v + radius); ++y)
+          for (int x = std::max(0, u - radius); x <= std::min(W - 1, u + radius); ++x)
+            band(y, x) = 255;
+  return band;
+}
+
+struct Score {
+  int64_t facing = 0, wrong_edge = 0, wrong_else = 0;
+};
+
+void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& truth,
+              const Light& light, Score* s) {
+  const int H = ref.height(), W = ref.width();
+  cv::Mat1b facing(H, W, uchar(0));
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (!(ref.disparity(v, u) > 0) || ref.normals.empty()) continue;
+      const Eigen::Vector3d p = ref.camera.Backproject(u, v, ref.disparity(v, u));
+      const cv::Vec3f nf = ref.normals(v, u);  // true normals of the synthetic render
+      if (ClassifyPoint(light, p, Eigen::Vector3d(nf[0], nf[1], nf[2])) == PixelSkip::kNone)
+        facing(v, u) = 255;
+    }
+  const cv::Mat1b band = EdgeBand(truth, facing, 2);
+  const float tol = light.kind == LightKind::kArea ? 0.25f : 0.5f;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (!facing(v, u)) continue;
+      ++s->facing;
+      if (std::abs(vis(v, u) - truth(v, u)) > tol) (band(v, u) ? s->wrong_edge : s->wrong_else)++;
+    }
+}
+
+void Table(int size) {
+  if (std::system("mkdir -p docs/results") != 0) std::fprintf(stderr, "cannot create docs/results\n");
+  std::ofstream csv("docs/results/visibility.csv");
+  csv << "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
+         "facing_pixels,rays\n";
+  for (const std::string& name :
+       {std::string("teapot"), std::string("tabletop"), std::string("maze")}) {
+    for (int count : {1, 2, 4}) {
+      Prepared p = Prepare(name, count, size);
+      std::vector<const ComponentMesh*> meshes;
+      for (const auto& q : p.pre) meshes.push_back(&q.mesh);
+      for (const Light& light : BenchLights(p.scene)) {
+        std::vector<cv::Mat1f> truth;
+        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
+        auto emit = [&](const char* method, int res, const Score& s, double ms, int64_t rays) {
+          const double f = s.facing > 0 ? 1.0 / s.facing : 0.0;
+          csv << name << ',' << LightKindName(light.kind) << ',' << method << ',' << count << ",0,"
+              << res << ',' << s.wrong_edge * f << ',' << s.wrong_else * f << ',' << ms << ','
+              << s.facing << ',' << rays << '\n';
+          std::printf(
+              "%-8s %-11s %-11s refs=%d res=%4d wrong_edge=%.4f wrong_elsewhere=%.4f time=%.1f "
+              "ms\n",
+              name.c_str(), LightKindName(light.kind).c_str(), method, count, res, s.wrong_edge * f,
+              s.wrong_else * f, ms);
+        };
+        Score rs;
+        double ms = 0;
+        int64_t rays = 0;
+        for (size_t i = 0; i < p.refs.size(); ++i) {
+          VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
+          LightUpdateStats st;
+          const double t0 = NowMs();
+          auto v = ComputeVisibility(*p.bvh, in, light, {}, &st);
+          ms += NowMs() - t0;
+          rays += st.rays_traced;
+          AddScore(p.refs[i], *v, truth[i], light, &rs);
+        }
+        emit("shadow_rays", 0, rs, ms, rays);
+        for (int res : {256, 512, 1024, 2048, 4096}) {
+          ShadowMapOptions o;
+          o.resolution = res;
+          const double t0 = NowMs();
+          auto map = ShadowMap::Build(meshes, light, o);
+          Score ss;
+          double lookup = 0;
+          for (size_t i = 0; i < p.refs.size(); ++i) {
+            VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
+            const double t1 = NowMs();
+            auto v = ShadowMapVisibility(*map, in, light);
+            lookup += NowMs() - t1;
+            AddScore(p.refs[i], *v, truth[i], light, &ss);
+          }
+          emit("shadow_map", res, ss, map->build_ms() + lookup, 0);
+          (void)t0;
+        }
+        csv.flush();
+      }
+    }
+  }
+  std::printf("wrote docs/results/visibility.csv\n");
+}
+
+}  // namespace
+}  // namespace relight
+
+int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--table") == 0) {
+      relight::Table(i + 1 < argc ? std::atoi(argv[i + 1]) : 256);
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--move") == 0) {
+      relight::LightMove();
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--ratios") == 0) {
+      relight::PrintRatios();
+      return 0;
+    }
+  }
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  relight::PrintRatios();
+  return 0;
+}
