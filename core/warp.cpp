@@ -498,14 +498,6 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             colour = ShadeViewIndependent(SourceSurfacePoint(s, c.pixel),
                                           SourceMaterial(s, materials, c.pixel), lights, vis);
           }
-          if (specular) {
-            const Material& m = SourceMaterial(s, materials, c.pixel);
-            if (m.has_specular()) {
-              SourceVisibility(s, c.pixel, lights.size(), vis);
-              colour += ShadeSpecular(SourceSurfacePoint(s, c.pixel), m, eye, lights, vis);
-              ran_specular = true;
-            }
-          }
           if (!colour.allFinite()) colour.setZero();
           if (cands.size() == 1) {
             sum = colour;
@@ -519,9 +511,22 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             best = k;
           }
         }
-        if (ran_specular) ++spec_count;
-        const Eigen::Vector3f rgb =
+        Eigen::Vector3f rgb =
             cands.size() == 1 ? sum : sum / static_cast<float>(std::max(weight_sum, 1e-300));
+        // The view-dependent specular comes from the highest-weight candidate alone (one
+        // evaluation per desired pixel; the view-independent part is what blending smooths).
+        if (specular) {
+          const ViewSource& s = sources[cands[best].ref];
+          const Material& m = SourceMaterial(s, materials, cands[best].pixel);
+          if (m.has_specular()) {
+            SourceVisibility(s, cands[best].pixel, lights.size(), vis);
+            Eigen::Vector3f spec =
+                ShadeSpecular(SourceSurfacePoint(s, cands[best].pixel), m, eye, lights, vis);
+            if (spec.allFinite()) rgb += spec;
+            ran_specular = true;
+          }
+        }
+        if (ran_specular) ++spec_count;
         frame.rgb(v, u) = cv::Vec3f(rgb.x(), rgb.y(), rgb.z());
         frame.valid(v, u) = 255;
         frame.depth(v, u) = z_min;

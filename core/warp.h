@@ -38,7 +38,8 @@
 // more finely), as RVS/TMIV weigh by ray angle and distance. When a reference's centre coincides
 // with the desired centre (|C_ref - C_des| <= 1e-9 (1 + |C_des|)), its candidates alone are used,
 // so a desired camera equal to a reference reproduces it exactly. The frame's source_* name the
-// highest-weight candidate.
+// highest-weight candidate. The view-independent shading (ambient + diffuse, cached or not) is
+// blended; the view-dependent specular is evaluated once, at the highest-weight candidate.
 //
 // Holes: the validity mask marks pixels where a reference pixel landed. Invalid pixels inside the
 // morphological closing of the valid mask with a (2 r + 1)^2 square, r = RenderOptions.hole_radius,

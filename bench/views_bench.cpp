@@ -1,0 +1,284 @@
+// Views benchmark: frame times of the forward warp and the ray-cast view mode (Google Benchmark),
+// and with --table[=path] the error-against-time table docs/results/views.csv: per scene, mode,
+// reference count (1, 2, 4), resolution (256, 512, 1024; references and frame alike), view (near:
+// azimuth fraction 0.03 of the ring, 10.8 degrees from reference 0; far: 0.125, halfway between
+// references 0 and 1 of the 4-camera ring) and cache (the §4.5 view-independent cache on/off):
+//   psnr      over the frame's valid pixels against GroundTruth::RenderRelit, peak = the largest
+//             true value over the true foreground (linear RGB);
+//   ssim      cv::quality::QualitySSIM over the whole frame (holes show the black background),
+//             both images scaled by 255 / peak (its constants assume 8-bit), channel mean;
+//   coverage  valid frame pixels / true foreground pixels (among the true foreground);
+//   ms_per_frame  median wall time of RenderForwardWarp / RenderRayCast (cache built beforehand:
+//             it is recomputed per light change, not per frame).
+// Inputs: references rendered by GroundTruth (true normals, true albedo), segmentation and full-
+// resolution meshes from core/segment + core/mesh, visibility GroundTruth::TrueVisibility (16 area
+// samples), the scene's two default lights. Reference subsets: the first k of ReferenceCameras(4).
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <opencv2/quality.hpp>
+#include <string>
+#include <vector>
+
+#include "core/bvh.h"
+#include "core/mesh.h"
+#include "core/raycast.h"
+#include "core/segment.h"
+#include "core/synth/ground_truth.h"
+#include "core/synth/scenes.h"
+#include "core/warp.h"
+
+namespace relight {
+namespace {
+
+constexpr int kAreaSamples = 16;
+constexpr double kNearView = 0.03, kFarView = 0.125;
+
+struct Setup {
+  SynthScene scene;
+  std::unique_ptr<GroundTruth> gt;
+  std::vector<Light> lights;
+  int resolution = 0;
+  std::vector<ReferenceImage> refs;
+  std::vector<Segmentation> segs;
+  std::vector<ComponentMesh> meshes;
+  std::vector<std::vector<cv::Mat1f>> vis;  // [ref][light]
+  std::vector<cv::Mat3f> cache;
+  std::map<int, std::shared_ptr<const SceneBvh>> bvh;  // by reference count (first k meshes)
+
+  std::vector<ViewSource> Sources(int k) const {
+    std::vector<ViewSource> out;
+    for (int i = 0; i < k; ++i) {
+      ViewSource s;
+      s.ref = &refs[i];
+      s.segmentation = &segs[i];
+      s.mesh = &meshes[i];
+      for (const cv::Mat1f& v : vis[i]) s.visibility.push_back(&v);
+      s.view_independent = &cache[i];
+      out.push_back(s);
+    }
+    return out;
+  }
+};
+
+std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
+  auto s = std::make_unique<Setup>();
+  auto scene = MakeScene(name);
+  if (!scene.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(scene.status().message()).c_str());
+    return nullptr;
+  }
+  s->scene = *std::move(scene);
+  auto gt = GroundTruth::Create(s->scene);
+  if (!gt.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(gt.status().message()).c_str());
+    return nullptr;
+  }
+  s->gt = std::make_unique<GroundTruth>(*std::move(gt));
+  s->lights = s->scene.default_lights;
+  if (s->lights.size() > 2) s->lights.resize(2);
+  for (Light& l : s->lights) l.samples = kAreaSamples;
+  s->resolution = res;
+  for (const Camera& c : ReferenceCameras(s->scene, 4, res, res)) {
+    s->refs.push_back(s->gt->RenderReference(c));
+  }
+  for (ReferenceImage& r : s->refs) {
+    s->segs.push_back(Segment(r));
+    s->meshes.push_back(BuildComponentMesh(r, s->segs.back()));
+    std::vector<cv::Mat1f> v;
+    for (const Light& l : s->lights) v.push_back(s->gt->TrueVisibility(r, l, kAreaSamples));
+    s->vis.push_back(std::move(v));
+  }
+  for (size_t i = 0; i < s->refs.size(); ++i) {
+    ViewSource src;
+    src.ref = &s->refs[i];
+    for (const cv::Mat1f& v : s->vis[i]) src.visibility.push_back(&v);
+    s->cache.push_back(ComputeViewIndependentShading(src, s->lights, s->scene.materials));
+  }
+  for (int k : {1, 2, 4}) {
+    std::vector<const ComponentMesh*> ptrs;
+    for (int i = 0; i < k; ++i) ptrs.push_back(&s->meshes[i]);
+    auto bvh = SceneBvh::Build(EmbreeDevice::Default(), ptrs);
+    if (!bvh.ok()) return nullptr;
+    s->bvh[k] = *bvh;
+  }
+  return s;
+}
+
+StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam) {
+  RenderOptions opt;
+  opt.mode = mode;
+  opt.use_shading_cache = cache;
+  const std::vector<ViewSource> src = s.Sources(k);
+  if (mode == ViewMode::kRayCast) {
+    return RenderRayCast(cam, *s.bvh.at(k), src, s.lights, s.scene.materials, opt);
+  }
+  return RenderForwardWarp(cam, src, s.lights, s.scene.materials, opt);
+}
+
+Setup& Shared512() {
+  static std::unique_ptr<Setup> s = MakeSetup("teapot", 512);
+  if (!s) std::abort();
+  return *s;
+}
+
+void BM_Frame(benchmark::State& state, ViewMode mode, bool cache) {
+  Setup& s = Shared512();
+  const Camera cam = ViewBetween(s.scene, kFarView, 512, 512);
+  for (auto _ : state) {
+    auto f = RenderFrame(s, mode, static_cast<int>(state.range(0)), cache, cam);
+    if (!f.ok()) state.SkipWithError("render failed");
+    benchmark::DoNotOptimize(f);
+  }
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK_CAPTURE(BM_Frame, forward_cache, ViewMode::kForwardWarp, true)
+    ->Arg(4)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_Frame, forward_nocache, ViewMode::kForwardWarp, false)
+    ->Arg(4)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_Frame, raycast_cache, ViewMode::kRayCast, true)
+    ->Arg(4)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_Frame, raycast_nocache, ViewMode::kRayCast, false)
+    ->Arg(4)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+struct Score {
+  double psnr = 0, ssim = 0, coverage = 0;
+};
+
+Score ScoreFrame(const Frame& f, const cv::Mat3f& truth, const cv::Mat1b& true_fg) {
+  Score out;
+  double peak = 0, sse = 0;
+  int64_t n = 0, fg = 0, covered = 0;
+  for (int v = 0; v < truth.rows; ++v) {
+    for (int u = 0; u < truth.cols; ++u) {
+      const cv::Vec3f t = truth(v, u);
+      if (true_fg(v, u)) {
+        ++fg;
+        if (f.valid(v, u)) ++covered;
+        peak = std::max<double>({peak, t[0], t[1], t[2]});
+      }
+      if (!f.valid(v, u)) continue;
+      const cv::Vec3f d = f.rgb(v, u) - t;
+      sse += d.dot(d);
+      n += 3;
+    }
+  }
+  const double mse = n > 0 ? sse / static_cast<double>(n) : 0.0;
+  out.psnr = mse > 0 && peak > 0 ? 10.0 * std::log10(peak * peak / mse) : 99.0;
+  out.coverage = fg > 0 ? static_cast<double>(covered) / static_cast<double>(fg) : 1.0;
+  // QualitySSIM's constants assume an 8-bit range: scale so that the peak maps to 255.
+  const double scale = peak > 0 ? 255.0 / peak : 1.0;
+  cv::Mat3f a = f.rgb * scale, b = truth * scale;
+  const cv::Scalar ssim = cv::quality::QualitySSIM::compute(a, b, cv::noArray());
+  out.ssim = (ssim[0] + ssim[1] + ssim[2]) / 3.0;
+  return out;
+}
+
+int RunTable(const std::string& path, const std::vector<std::string>& scenes,
+             const std::vector<int>& resolutions) {
+  std::ofstream csv(path);
+  if (!csv) {
+    std::fprintf(stderr, "cannot write %s\n", path.c_str());
+    return 1;
+  }
+  csv << "scene,mode,refs,resolution,view,cache,psnr,ssim,coverage,ms_per_frame\n";
+  for (const std::string& name : scenes) {
+    for (int res : resolutions) {
+      auto s = MakeSetup(name, res);
+      if (!s) return 1;
+      for (const auto& [view_name, fraction] :
+           std::vector<std::pair<std::string, double>>{{"near", kNearView}, {"far", kFarView}}) {
+        const Camera cam = ViewBetween(s->scene, fraction, res, res);
+        const cv::Mat3f truth = s->gt->RenderRelit(cam, s->lights, kAreaSamples);
+        cv::Mat1b fg(res, res, uchar{0});
+        for (int v = 0; v < res; ++v) {
+          for (int u = 0; u < res; ++u) fg(v, u) = s->gt->TracePixel(cam, u, v).hit ? 255 : 0;
+        }
+        for (ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
+          for (int k : {1, 2, 4}) {
+            for (bool cache : {false, true}) {
+              auto f = RenderFrame(*s, mode, k, cache, cam);  // warm-up and the scored frame
+              if (!f.ok()) return 1;
+              const int reps = res >= 1024 ? 3 : (res >= 512 ? 7 : 15);
+              std::vector<double> ms;
+              for (int r = 0; r < reps; ++r) {
+                const auto t0 = std::chrono::steady_clock::now();
+                auto g = RenderFrame(*s, mode, k, cache, cam);
+                ms.push_back(
+                    std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                        .count());
+                benchmark::DoNotOptimize(g);
+              }
+              std::nth_element(ms.begin(), ms.begin() + reps / 2, ms.end());
+              const Score sc = ScoreFrame(*f, truth, fg);
+              char line[256];
+              std::snprintf(line, sizeof(line), "%s,%s,%d,%d,%s,%d,%.3f,%.4f,%.5f,%.3f\n",
+                            name.c_str(), mode == ViewMode::kRayCast ? "raycast" : "forward", k,
+                            res, view_name.c_str(), cache ? 1 : 0, sc.psnr, sc.ssim, sc.coverage,
+                            ms[reps / 2]);
+              csv << line;
+              std::fputs(line, stdout);
+              std::fflush(stdout);
+            }
+          }
+        }
+      }
+    }
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace relight
+
+int main(int argc, char** argv) {
+  // --table[=path] [--scenes=a,b] [--resolutions=256,512]: the CSV table instead of benchmarks.
+  std::string table;
+  std::vector<std::string> scenes = {"teapot"};
+  std::vector<int> resolutions = {256, 512, 1024};
+  auto split = [](const std::string& s) {
+    std::vector<std::string> out;
+    size_t start = 0;
+    while (start <= s.size()) {
+      const size_t comma = s.find(',', start);
+      out.push_back(
+          s.substr(start, comma == std::string::npos ? std::string::npos : comma - start));
+      if (comma == std::string::npos) break;
+      start = comma + 1;
+    }
+    return out;
+  };
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--table") table = std::string(RELIGHT_SOURCE_DIR) + "/docs/results/views.csv";
+    if (a.rfind("--table=", 0) == 0) table = a.substr(8);
+    if (a.rfind("--scenes=", 0) == 0) scenes = split(a.substr(9));
+    if (a.rfind("--resolutions=", 0) == 0) {
+      resolutions.clear();
+      for (const std::string& r : split(a.substr(14))) resolutions.push_back(std::stoi(r));
+    }
+  }
+  if (!table.empty()) return relight::RunTable(table, scenes, resolutions);
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
