@@ -78,9 +78,9 @@ std::string TeapotPath();
 
 // The Utah teapot, upright (+z up: the data set's own up axis, checked by its extent), with its
 // body's axis on the z axis and its lowest point on z = 0 (it sits on the ground plane). Native
-// size: about 6.4 (handle to spout tip, x in [-3, 3.43]) by 4.0 (y) by 3.15 (z) units. `path` empty means
-// TeapotPath(). A missing or unreadable file is NOT_FOUND naming the path and RELIGHT_TEAPOT; a
-// malformed one INVALID_ARGUMENT (see ParseBezierPatches).
+// size: about 6.4 (handle to spout tip, x in [-3, 3.43]) by 4.0 (y) by 3.15 (z) units. `path` empty
+// means TeapotPath(). A missing or unreadable file is NOT_FOUND naming the path and RELIGHT_TEAPOT;
+// a malformed one INVALID_ARGUMENT (see ParseBezierPatches).
 StatusOr<TriangleMesh> MakeTeapot(int resolution = 8, const std::string& path = "");
 // Number of patches in the teapot file (for tests: the tessellation must cover all of them).
 StatusOr<int> TeapotPatchCount(const std::string& path = "");

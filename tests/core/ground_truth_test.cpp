@@ -285,6 +285,12 @@ TEST(GroundTruthTest, AreaLightPenumbraMatchesADenseEstimate) {
       if (ref.object_id(v, u) != 0) continue;
       const TrueHit h = gt->TracePixel(cam, u, v);
       const Eigen::Vector2d p = h.position.head<2>();
+      if (p.cwiseAbs().maxCoeff() > 1.2) {
+        // Beyond (1.5 + 1.1 a) / 2 < 1.2 in the max norm no segment to the light meets the box.
+        EXPECT_EQ(vis(v, u), 1.0f) << u << "," << v;
+        ++n_lit;
+        continue;
+      }
       int blocked_grid = 0, blocked_wide = 0;
       for (int i = 0; i < kGrid; ++i)
         for (int j = 0; j < kGrid; ++j) {
@@ -315,6 +321,8 @@ TEST(GroundTruthTest, AreaLightPenumbraMatchesADenseEstimate) {
   // 64 jittered strata against a 41^2 unweighted grid (the cosine weights vary by < 5 % over this
   // small light): a few percent on average, never a whole stratum row.
   EXPECT_LT(sum_err / n_pen, 0.03);
+  RecordProperty("penumbra_mean_abs_error", std::to_string(sum_err / n_pen));
+  RecordProperty("penumbra_max_abs_error", std::to_string(max_err));
   EXPECT_LT(max_err, 0.15);
 }
 
