@@ -1,0 +1,456 @@
+#include "core/scene.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "core/bvh.h"
+#include "core/log.h"
+#include "core/mesh.h"
+#include "core/raycast.h"
+#include "core/visibility.h"
+#include "core/warp.h"
+
+namespace relight {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double MillisecondsSince(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+// The §4.5 cache of one reference for the lights of one SceneState: computed on first use by a
+// render, then shared by every frame until the lights or the references change.
+struct ShadingCacheSlot {
+  std::once_flag once;
+  cv::Mat3f view_independent;
+};
+
+}  // namespace
+
+// One reference and everything preprocessing derived from it. Immutable once built.
+struct ReferenceEntry {
+  std::string id;
+  std::shared_ptr<const ReferenceImage> image;
+  std::shared_ptr<const PreprocessedReference> prep;  // segmentation, full mesh, normals
+  std::shared_ptr<const ComponentMesh> shadow_mesh;   // simplified (or the full mesh)
+  ReferenceInfo info;
+};
+
+struct LightEntry {
+  Light light;
+  // Visibility per reference id: one value per reference pixel in [0, 1].
+  std::map<std::string, cv::Mat1f> visibility;
+};
+
+// An immutable snapshot of the scene. Mutations copy it (cheap: shared pointers and reference-
+// counted cv::Mat headers; planes are never written after publication) and publish a new one.
+class SceneState {
+ public:
+  std::vector<ReferenceEntry> references;
+  std::map<std::string, LightEntry> lights;
+  // Shadow BVH over every reference's shadow mesh, primary BVH over the full-resolution meshes;
+  // mesh_id = index into `references`. Null when there are no references.
+  std::shared_ptr<const SceneBvh> shadow_bvh;
+  std::shared_ptr<const SceneBvh> primary_bvh;
+  // The local float frame of both BVHs: fixed by the first reference, kept while any remains.
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  bool has_origin = false;
+  // Per reference (same index): the §4.5 cache for these lights.
+  std::vector<std::shared_ptr<ShadingCacheSlot>> shading_cache;
+
+  double OccluderMaxError() const {
+    double e = 0;
+    for (const auto& r : references) e = std::max(e, r.shadow_mesh->max_error);
+    return e;
+  }
+  int IndexOf(const std::string& id) const {
+    for (size_t i = 0; i < references.size(); ++i)
+      if (references[i].id == id) return static_cast<int>(i);
+    return -1;
+  }
+  VisibilityInput InputFor(size_t i) const {
+    VisibilityInput in;
+    in.reference = references[i].image.get();
+    in.normals = &references[i].prep->normals;
+    in.occluder_max_error = OccluderMaxError();
+    return in;
+  }
+  void ResetShadingCache() {
+    shading_cache.clear();
+    for (size_t i = 0; i < references.size(); ++i)
+      shading_cache.push_back(std::make_shared<ShadingCacheSlot>());
+  }
+};
+
+namespace {
+
+void Accumulate(const LightUpdateStats& s, LightUpdateStats& total) {
+  total.rays_traced += s.rays_traced;
+  total.pixels_lit_tested += s.pixels_lit_tested;
+  total.skipped_background += s.skipped_background;
+  total.skipped_facing_away += s.skipped_facing_away;
+  total.skipped_outside_cone += s.skipped_outside_cone;
+  total.skipped_out_of_range += s.skipped_out_of_range;
+  total.skipped_unchanged += s.skipped_unchanged;
+  total.error_estimate = std::max(total.error_estimate, s.error_estimate);
+  total.retraced = total.retraced || s.retraced;
+}
+
+// The origin of a reference's float frame: the centroid of a subsample of its foreground points,
+// in double, so vertices stay small relative numbers at any scene offset.
+Eigen::Vector3d ForegroundCentroid(const ReferenceImage& ref) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  int64_t n = 0;
+  const int step = std::max(1, std::min(ref.width(), ref.height()) / 64);
+  for (int v = 0; v < ref.height(); v += step)
+    for (int u = 0; u < ref.width(); u += step)
+      if (ref.disparity(v, u) > 0) {
+        sum += ref.camera.Backproject(u, v, ref.disparity(v, u));
+        ++n;
+      }
+  return n > 0 ? Eigen::Vector3d(sum / static_cast<double>(n)) : ref.camera.center();
+}
+
+// Median pixel footprint z / f of a reference's foreground (scene units), 0 when all background.
+double MedianFootprint(const ReferenceImage& ref) {
+  std::vector<float> d;
+  d.reserve(static_cast<size_t>(ref.width()) * ref.height() / 4 + 1);
+  for (int v = 0; v < ref.height(); v += 2)
+    for (int u = 0; u < ref.width(); u += 2)
+      if (ref.disparity(v, u) > 0) d.push_back(ref.disparity(v, u));
+  if (d.empty()) return 0.0;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return 1.0 / (static_cast<double>(d[d.size() / 2]) * ref.camera.focal_pixels());
+}
+
+StatusOr<std::shared_ptr<const SceneBvh>> BuildBvh(const std::vector<const ComponentMesh*>& meshes,
+                                                   const Eigen::Vector3d& origin) {
+  BvhOptions options;
+  options.origin = origin;
+  return SceneBvh::Build(EmbreeDevice::Default(), meshes, options);
+}
+
+// Rebuilds both BVHs of `state` from its references.
+Status RebuildBvhs(SceneState& state) {
+  if (state.references.empty()) {
+    state.shadow_bvh.reset();
+    state.primary_bvh.reset();
+    state.has_origin = false;
+    return absl::OkStatus();
+  }
+  std::vector<const ComponentMesh*> shadow, primary;
+  for (const auto& r : state.references) {
+    shadow.push_back(r.shadow_mesh.get());
+    primary.push_back(&r.prep->mesh);
+  }
+  RELIGHT_ASSIGN_OR_RETURN(state.shadow_bvh, BuildBvh(shadow, state.origin));
+  if (std::equal(shadow.begin(), shadow.end(), primary.begin())) {
+    state.primary_bvh = state.shadow_bvh;  // no simplification: one BVH serves both
+  } else {
+    RELIGHT_ASSIGN_OR_RETURN(state.primary_bvh, BuildBvh(primary, state.origin));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+Scene::Scene(SceneOptions options)
+    : options_(std::move(options)), state_(std::make_shared<SceneState>()) {}
+
+Scene::~Scene() = default;
+
+std::shared_ptr<const SceneState> Scene::Snapshot() const {
+  std::lock_guard<std::mutex> lock(snapshot_mutex_);
+  return state_;
+}
+
+void Scene::Publish(std::shared_ptr<const SceneState> state) {
+  std::lock_guard<std::mutex> lock(snapshot_mutex_);
+  state_ = std::move(state);
+}
+
+Status Scene::AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress) {
+  const auto start = Clock::now();
+  auto report = [&](PreprocessStage stage, double fraction) {
+    if (progress) progress(stage, fraction);
+  };
+  if (id.empty()) return absl::InvalidArgumentError("reference id must not be empty");
+  if (ref.name.empty()) ref.name = id;
+  RELIGHT_RETURN_IF_ERROR(ValidateReference(ref));
+  if (Snapshot()->IndexOf(id) >= 0)
+    return absl::AlreadyExistsError(absl::StrCat("reference \"", id, "\" already exists"));
+
+  // Preprocessing needs no lock: it reads only the new reference.
+  MeshOptions mesh_options;
+  mesh_options.origin = ForegroundCentroid(ref);
+  report(PreprocessStage::kSegment, 0.0);
+  auto prep =
+      std::make_shared<PreprocessedReference>(Preprocess(ref, options_.segmentation, mesh_options));
+  report(PreprocessStage::kNormals, 1.0);
+  std::shared_ptr<const ComponentMesh> shadow_mesh;
+  const double footprint = MedianFootprint(ref);
+  if (false && options_.simplify_error_pixels > 0 && footprint > 0) {  // SIMPLIFY-PENDING
+  } else {
+    shadow_mesh = std::shared_ptr<const ComponentMesh>(prep, &prep->mesh);
+  }
+  report(PreprocessStage::kSimplify, 1.0);
+
+  std::lock_guard<std::mutex> write(write_mutex_);
+  const std::shared_ptr<const SceneState> old = Snapshot();
+  if (old->IndexOf(id) >= 0)
+    return absl::AlreadyExistsError(absl::StrCat("reference \"", id, "\" already exists"));
+  auto next = std::make_shared<SceneState>(*old);
+  if (!next->has_origin) {
+    next->origin = mesh_options.origin;
+    next->has_origin = true;
+  }
+  ReferenceEntry entry;
+  entry.id = id;
+  entry.image = std::make_shared<const ReferenceImage>(std::move(ref));
+  entry.prep = prep;
+  entry.shadow_mesh = shadow_mesh;
+  entry.info.id = id;
+  entry.info.width = entry.image->width();
+  entry.info.height = entry.image->height();
+  entry.info.components = prep->segmentation.num_components();
+  entry.info.triangles = static_cast<int64_t>(prep->mesh.num_triangles());
+  entry.info.shadow_triangles = static_cast<int64_t>(shadow_mesh->num_triangles());
+  next->references.push_back(entry);
+  const size_t added = next->references.size() - 1;
+
+  report(PreprocessStage::kBvh, 0.0);
+  RELIGHT_RETURN_IF_ERROR(RebuildBvhs(*next));
+  report(PreprocessStage::kBvh, 1.0);
+
+  // Visibility: the new reference's pixels against everything; the old references' lit pixels
+  // only against the new meshes (new occluders can only darken).
+  if (!next->lights.empty()) {
+    std::shared_ptr<const SceneBvh> added_bvh;
+    RELIGHT_ASSIGN_OR_RETURN(added_bvh, BuildBvh({shadow_mesh.get()}, next->origin));
+    size_t done = 0;
+    for (auto& [light_id, light_entry] : next->lights) {
+      report(PreprocessStage::kVisibility, static_cast<double>(done++) / next->lights.size());
+      for (size_t i = 0; i < next->references.size(); ++i) {
+        const std::string& ref_id = next->references[i].id;
+        StatusOr<cv::Mat1f> mask =
+            i == added ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light)
+                       : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
+                                                 light_entry.light, light_entry.visibility[ref_id]);
+        if (!mask.ok()) return mask.status();
+        light_entry.visibility[ref_id] = *std::move(mask);
+      }
+    }
+  }
+  next->references[added].info.preprocess_ms = MillisecondsSince(start);
+  next->ResetShadingCache();
+  Publish(std::move(next));
+  report(PreprocessStage::kDone, 1.0);
+  return absl::OkStatus();
+}
+
+Status Scene::RemoveReference(const std::string& id) {
+  std::lock_guard<std::mutex> write(write_mutex_);
+  const std::shared_ptr<const SceneState> old = Snapshot();
+  const int index = old->IndexOf(id);
+  if (index < 0) return absl::NotFoundError(absl::StrCat("reference \"", id, "\" not found"));
+  auto next = std::make_shared<SceneState>(*old);
+  next->references.erase(next->references.begin() + index);
+  RELIGHT_RETURN_IF_ERROR(RebuildBvhs(*next));
+  for (auto& [light_id, light_entry] : next->lights) {
+    light_entry.visibility.erase(id);
+    // Removed occluders can only brighten: retrace the shadowed pixels only.
+    for (size_t i = 0; i < next->references.size(); ++i) {
+      const std::string& ref_id = next->references[i].id;
+      auto mask = UpdateForRemovedOccluders(*next->shadow_bvh, next->InputFor(i), light_entry.light,
+                                            light_entry.visibility[ref_id]);
+      if (!mask.ok()) return mask.status();
+      light_entry.visibility[ref_id] = *std::move(mask);
+    }
+  }
+  next->ResetShadingCache();
+  Publish(std::move(next));
+  return absl::OkStatus();
+}
+
+std::vector<ReferenceInfo> Scene::References() const {
+  std::vector<ReferenceInfo> out;
+  for (const auto& r : Snapshot()->references) out.push_back(r.info);
+  return out;
+}
+
+StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& light,
+                                           const VisibilityBudget& budget) {
+  if (id.empty()) return absl::InvalidArgumentError("light id must not be empty");
+  RELIGHT_RETURN_IF_ERROR(ValidateLight(light));
+  const auto start = Clock::now();
+  std::lock_guard<std::mutex> write(write_mutex_);
+  const std::shared_ptr<const SceneState> old = Snapshot();
+  auto next = std::make_shared<SceneState>(*old);
+  const auto previous = old->lights.find(id);
+  const Light* previous_light = previous == old->lights.end() ? nullptr : &previous->second.light;
+  LightEntry entry;
+  entry.light = light;
+  LightUpdateStats total;
+  VisibilityOptions options;
+  options.budget = budget;
+  for (size_t i = 0; i < next->references.size(); ++i) {
+    const std::string& ref_id = next->references[i].id;
+    cv::Mat1f previous_mask;
+    if (previous_light != nullptr) {
+      auto it = previous->second.visibility.find(ref_id);
+      if (it != previous->second.visibility.end()) previous_mask = it->second;
+    }
+    LightUpdateStats stats;
+    auto mask = UpdateLight(*next->shadow_bvh, next->InputFor(i),
+                            previous_mask.empty() ? nullptr : previous_light, previous_mask, light,
+                            options, &stats);
+    if (!mask.ok()) return mask.status();
+    entry.visibility[ref_id] = *std::move(mask);
+    Accumulate(stats, total);
+  }
+  next->lights[id] = std::move(entry);
+  next->ResetShadingCache();  // colour changes still change the cached shading
+  Publish(std::move(next));
+  total.milliseconds = MillisecondsSince(start);
+  return total;
+}
+
+Status Scene::RemoveLight(const std::string& id) {
+  std::lock_guard<std::mutex> write(write_mutex_);
+  const std::shared_ptr<const SceneState> old = Snapshot();
+  if (old->lights.find(id) == old->lights.end())
+    return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
+  auto next = std::make_shared<SceneState>(*old);
+  next->lights.erase(id);
+  next->ResetShadingCache();
+  Publish(std::move(next));
+  return absl::OkStatus();
+}
+
+std::map<std::string, Light> Scene::Lights() const {
+  std::map<std::string, Light> out;
+  for (const auto& [id, entry] : Snapshot()->lights) out[id] = entry.light;
+  return out;
+}
+
+StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options) const {
+  const std::shared_ptr<const SceneState> state = Snapshot();
+  std::vector<Light> lights;
+  std::vector<const LightEntry*> entries;
+  for (const auto& [id, entry] : state->lights) {
+    lights.push_back(entry.light);
+    entries.push_back(&entry);
+  }
+  std::vector<ViewSource> sources(state->references.size());
+  for (size_t i = 0; i < state->references.size(); ++i) {
+    const ReferenceEntry& r = state->references[i];
+    ViewSource& s = sources[i];
+    s.ref = r.image.get();
+    s.normals = &r.prep->normals;
+    s.segmentation = &r.prep->segmentation;
+    s.mesh = &r.prep->mesh;
+    for (const LightEntry* e : entries) {
+      auto it = e->visibility.find(r.id);
+      s.visibility.push_back(it == e->visibility.end() ? nullptr : &it->second);
+    }
+  }
+  if (options.use_shading_cache) {
+    for (size_t i = 0; i < sources.size(); ++i) {
+      ShadingCacheSlot& slot = *state->shading_cache[i];
+      std::call_once(slot.once, [&] {
+        slot.view_independent =
+            ComputeViewIndependentShading(sources[i], lights, options_.materials);
+      });
+      sources[i].view_independent = &slot.view_independent;
+    }
+  }
+  if (options.mode == ViewMode::kRayCast && state->primary_bvh != nullptr)
+    return RenderRayCast(camera, *state->primary_bvh, sources, lights, options_.materials, options);
+  return RenderForwardWarp(camera, sources, lights, options_.materials, options);
+}
+
+StatusOr<cv::Mat1f> Scene::VisibilityMask(const std::string& reference_id,
+                                          const std::string& light_id) const {
+  const std::shared_ptr<const SceneState> state = Snapshot();
+  const int index = state->IndexOf(reference_id);
+  if (index < 0)
+    return absl::NotFoundError(absl::StrCat("reference \"", reference_id, "\" not found"));
+  auto light = state->lights.find(light_id);
+  if (light == state->lights.end())
+    return absl::NotFoundError(absl::StrCat("light \"", light_id, "\" not found"));
+  auto mask = light->second.visibility.find(reference_id);
+  if (mask == light->second.visibility.end())
+    return absl::InternalError("visibility missing for an existing reference and light");
+  return mask->second.clone();
+}
+
+StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d> points,
+                                                std::span<const std::string> light_ids) const {
+  const std::shared_ptr<const SceneState> state = Snapshot();
+  std::vector<const Light*> lights;
+  for (const std::string& id : light_ids) {
+    auto it = state->lights.find(id);
+    if (it == state->lights.end())
+      return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
+    lights.push_back(&it->second.light);
+  }
+  for (size_t i = 0; i < points.size(); ++i)
+    if (!points[i].allFinite())
+      return absl::InvalidArgumentError(absl::StrCat("points[", i, "] is not finite"));
+  std::vector<float> out(points.size() * lights.size(), 1.0f);
+  if (state->shadow_bvh == nullptr) return out;  // nothing can block
+  const double max_error = state->OccluderMaxError();
+  std::vector<ShadowRay> rays;
+  std::vector<uint8_t> occluded;
+  for (size_t p = 0; p < points.size(); ++p) {
+    const Eigen::Vector3d local = points[p] - state->origin;
+    for (size_t l = 0; l < lights.size(); ++l) {
+      // A free point has no surface and no footprint: the offset covers float error and the
+      // occluders' approximation error only. Samples are equally weighted.
+      const int n = SampleCount(*lights[l]);
+      rays.clear();
+      int no_ray_lit = 0;
+      for (int s = 0; s < n; ++s) {
+        const LightSample ls = SampleLight(*lights[l], points[p], s);
+        // Outside a cone, beyond range, behind a one-sided emitter: this sample does not reach.
+        if (ls.irradiance.isZero(0.0f)) continue;
+        ShadowRay ray;
+        const double offset = ShadowRayOffset(local, 0.0, max_error, 0.0);
+        if (SpawnShadowRay(local, ls.wi, ls.wi, ls.distance, offset, &ray))
+          rays.push_back(ray);
+        else
+          ++no_ray_lit;
+      }
+      occluded.assign(rays.size(), 0);
+      state->shadow_bvh->Occluded(rays, occluded);
+      int lit = no_ray_lit;
+      for (uint8_t o : occluded) lit += o == 0;
+      out[p * lights.size() + l] = static_cast<float>(lit) / static_cast<float>(n);
+    }
+  }
+  return out;
+}
+
+std::string PreprocessStageName(PreprocessStage stage) {
+  switch (stage) {
+    case PreprocessStage::kSegment:
+      return "segment";
+    case PreprocessStage::kMesh:
+      return "mesh";
+    case PreprocessStage::kNormals:
+      return "normals";
+    case PreprocessStage::kSimplify:
+      return "simplify";
+    case PreprocessStage::kBvh:
+      return "bvh";
+    case PreprocessStage::kVisibility:
+      return "visibility";
+    case PreprocessStage::kDone:
+      return "done";
+  }
+  return "unknown";
+}
+
+}  // namespace relight

@@ -1,0 +1,250 @@
+// Scene orchestration: incremental visibility equals a from-scratch pass, counters prove what was
+// left out, renders are valid while lights change.
+#include "core/scene.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <thread>
+
+#include "core/synth/ground_truth.h"
+#include "core/synth/scenes.h"
+
+namespace relight {
+namespace {
+
+constexpr int kSize = 96;
+
+struct Fixture {
+  SynthScene scene;
+  std::vector<ReferenceImage> refs;
+};
+
+const Fixture& Teapot() {
+  static const Fixture* f = [] {
+    auto* out = new Fixture;
+    auto scene = MakeScene("teapot");
+    EXPECT_TRUE(scene.ok()) << scene.status();
+    out->scene = *scene;
+    auto gt = GroundTruth::Create(out->scene);
+    EXPECT_TRUE(gt.ok()) << gt.status();
+    for (const Camera& c : ReferenceCameras(out->scene, 3, kSize, kSize))
+      out->refs.push_back(gt->RenderReference(c));
+    return out;
+  }();
+  return *f;
+}
+
+Light PointAbove(const SynthScene& s, double x_shift = 0.0) {
+  Light l;
+  l.kind = LightKind::kPoint;
+  const Eigen::Vector3d c = s.bounds.center();
+  const double d = s.bounds.diagonal().norm();
+  l.position = c + Eigen::Vector3d(0.3 * d + x_shift, 0.2 * d, 0.8 * d);
+  l.intensity = Eigen::Vector3f::Constant(static_cast<float>(d * d));
+  return l;
+}
+
+double MaxAbsDiff(const cv::Mat1f& a, const cv::Mat1f& b) { return cv::norm(a, b, cv::NORM_INF); }
+
+TEST(SceneTest, AddReferenceRejectsDuplicatesAndBadInput) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("a", f.refs[0]).ok());
+  const Status dup = scene.AddReference("a", f.refs[1]);
+  EXPECT_EQ(dup.code(), absl::StatusCode::kAlreadyExists);
+  ReferenceImage bad = f.refs[1];
+  bad.disparity = bad.disparity.clone();
+  bad.disparity(3, 4) = NAN;
+  const Status nan = scene.AddReference("b", bad);
+  EXPECT_EQ(nan.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(nan.message().find("(4, 3)"), std::string::npos) << nan.message();
+  // The failed upload changed nothing.
+  ASSERT_EQ(scene.References().size(), 1u);
+  EXPECT_EQ(scene.References()[0].id, "a");
+}
+
+TEST(SceneTest, ColourChangeTracesNothingAndMoveBackRestoresTheMask) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  Light light = PointAbove(f.scene);
+  auto first = scene.SetLight("key", light);
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_TRUE(first->retraced);
+  EXPECT_GT(first->rays_traced, 0);
+  EXPECT_GT(first->skipped_background, 0);
+  auto mask0 = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(mask0.ok());
+
+  Light recoloured = light;
+  recoloured.intensity = Eigen::Vector3f(5, 1, 1);
+  auto colour = scene.SetLight("key", recoloured);
+  ASSERT_TRUE(colour.ok());
+  EXPECT_FALSE(colour->retraced);
+  EXPECT_EQ(colour->rays_traced, 0);
+  EXPECT_GT(colour->skipped_unchanged, 0);
+
+  Light moved = PointAbove(f.scene, 0.5 * f.scene.bounds.diagonal().norm());
+  auto move = scene.SetLight("key", moved);
+  ASSERT_TRUE(move.ok());
+  EXPECT_TRUE(move->retraced);
+  auto moved_mask = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(moved_mask.ok());
+  EXPECT_GT(MaxAbsDiff(*moved_mask, *mask0), 0.5) << "moving the light changed no shadow";
+
+  ASSERT_TRUE(scene.SetLight("key", light).ok());
+  auto back = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(MaxAbsDiff(*back, *mask0), 0.0) << "stale cache after moving the light back";
+}
+
+TEST(SceneTest, IncrementalReferenceChangesEqualFromScratch) {
+  const Fixture& f = Teapot();
+  const Light light = PointAbove(f.scene);
+  // From scratch: all references first, then the light.
+  Scene full;
+  for (size_t i = 0; i < 3; ++i)
+    ASSERT_TRUE(full.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(full.SetLight("key", light).ok());
+  // Incremental: the light first, then references one by one.
+  Scene incremental;
+  ASSERT_TRUE(incremental.SetLight("key", light).ok());
+  for (size_t i = 0; i < 3; ++i)
+    ASSERT_TRUE(incremental.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  for (int i = 0; i < 3; ++i) {
+    const std::string id = absl::StrCat("r", i);
+    auto a = full.VisibilityMask(id, "key"), b = incremental.VisibilityMask(id, "key");
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(MaxAbsDiff(*a, *b), 0.0) << id;
+  }
+  // Removing a reference equals never having added it.
+  Scene two;
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(two.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(two.SetLight("key", light).ok());
+  ASSERT_TRUE(full.RemoveReference("r2").ok());
+  for (int i = 0; i < 2; ++i) {
+    const std::string id = absl::StrCat("r", i);
+    auto a = full.VisibilityMask(id, "key"), b = two.VisibilityMask(id, "key");
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(MaxAbsDiff(*a, *b), 0.0) << id;
+  }
+  EXPECT_EQ(full.VisibilityMask("r2", "key").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(full.RemoveReference("r2").code(), absl::StatusCode::kNotFound);
+}
+
+TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
+  const Fixture& f = Teapot();
+  SceneOptions options;
+  options.materials = f.scene.materials;
+  Scene scene(options);
+  for (size_t i = 0; i < 3; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  const Light light = PointAbove(f.scene);
+  ASSERT_TRUE(scene.SetLight("key", light).ok());
+  auto gt = GroundTruth::Create(f.scene);
+  ASSERT_TRUE(gt.ok());
+  const Camera& cam = f.refs[0].camera;
+  const cv::Mat3f truth = gt->RenderRelit(cam, std::span<const Light>(&light, 1), 1);
+  for (ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
+    RenderOptions options;
+    options.mode = mode;
+    auto frame = scene.Render(cam, options);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    ASSERT_EQ(frame->rgb.size(), truth.size());
+    // Relative L1 error over pixels both cover; NaN would fail the finiteness check.
+    double err = 0, sum = 0;
+    int64_t covered = 0, fg = 0;
+    for (int v = 0; v < kSize; ++v)
+      for (int u = 0; u < kSize; ++u) {
+        const cv::Vec3f a = frame->rgb(v, u), b = truth(v, u);
+        ASSERT_TRUE(std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]));
+        if (f.refs[0].disparity(v, u) <= 0) continue;
+        ++fg;
+        if (!frame->valid(v, u)) continue;
+        ++covered;
+        for (int c = 0; c < 3; ++c) {
+          err += std::abs(a[c] - b[c]);
+          sum += std::abs(b[c]);
+        }
+      }
+    // Ray casting misses pixel centres on a component's outer border (the mesh spans pixel
+    // centres, so border centres lie on its edge): about 4 % of the foreground at 96^2.
+    const double min_coverage = mode == ViewMode::kForwardWarp ? 0.99 : 0.95;
+    EXPECT_GE(static_cast<double>(covered) / fg, min_coverage) << "mode " << static_cast<int>(mode);
+    // Tolerance: estimated normals and shadow edges differ from the truth on a 96^2 image.
+    EXPECT_LE(err / sum, 0.08) << "mode " << static_cast<int>(mode);
+  }
+}
+
+TEST(SceneTest, RendersStayValidWhileLightsChange) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene)).ok());
+  std::atomic<bool> stop{false};
+  std::atomic<int> bad{0}, frames{0};
+  std::thread viewer([&] {
+    while (!stop) {
+      auto frame = scene.Render(f.refs[1].camera);
+      if (!frame.ok() || cv::checkRange(frame->rgb) == false) ++bad;
+      ++frames;
+    }
+  });
+  // Interleave: each edit waits until the viewer has finished another frame, so renders and
+  // retraces overlap on every round.
+  for (int k = 0; k < 6; ++k) {
+    while (frames.load() <= k) std::this_thread::yield();
+    EXPECT_TRUE(scene.SetLight("key", PointAbove(f.scene, 0.1 * k)).ok());  // no ASSERT: join first
+  }
+  stop = true;
+  viewer.join();
+  EXPECT_EQ(bad.load(), 0);
+  EXPECT_GT(frames.load(), 0);
+}
+
+TEST(SceneTest, QueryPointsAnswersShadowAndLight) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  for (size_t i = 0; i < 3; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  Light overhead;
+  overhead.kind = LightKind::kDirectional;
+  overhead.direction = Eigen::Vector3d(0, 0, -1);  // straight down (+z is up)
+  ASSERT_TRUE(scene.SetLight("sun", overhead).ok());
+  const Eigen::Vector3d c = f.scene.bounds.center();
+  const double h = f.scene.bounds.max().z();
+  // Just above the ground under the teapot's centre: shadowed by the teapot. High above: lit.
+  const std::vector<Eigen::Vector3d> points = {
+      Eigen::Vector3d(c.x(), c.y(),
+                      f.scene.bounds.min().z() + 0.01 * (h - f.scene.bounds.min().z())),
+      Eigen::Vector3d(c.x(), c.y(), h + 1.0)};
+  const std::vector<std::string> ids = {"sun"};
+  auto answer = scene.QueryPoints(points, ids);
+  ASSERT_TRUE(answer.ok()) << answer.status();
+  ASSERT_EQ(answer->size(), 2u);
+  EXPECT_EQ((*answer)[0], 0.0f);
+  EXPECT_EQ((*answer)[1], 1.0f);
+  const std::vector<std::string> unknown = {"nope"};
+  EXPECT_EQ(scene.QueryPoints(points, unknown).status().code(), absl::StatusCode::kNotFound);
+  const std::vector<Eigen::Vector3d> nan = {Eigen::Vector3d(NAN, 0, 0)};
+  EXPECT_EQ(scene.QueryPoints(nan, ids).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(SceneTest, EmptySceneRendersBackground) {
+  Scene scene;
+  auto cam = Camera::LookAt(32, 24, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
+  ASSERT_TRUE(cam.ok());
+  Light l;
+  ASSERT_TRUE(scene.SetLight("l", l).ok());
+  auto frame = scene.Render(*cam);
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  EXPECT_EQ(cv::countNonZero(frame->valid), 0);
+}
+
+}  // namespace
+}  // namespace relight
