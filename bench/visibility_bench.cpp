@@ -119,9 +119,12 @@ Throughput* g_tp = nullptr;
 Throughput* Tp() {
   if (g_tp != nullptr) return g_tp;
   g_tp = new Throughput;
-  g_tp->p = Prepare("tabletop", 4, 512, false);
+  g_tp->p = Prepare("tabletop", 4, 1024, false);
   Throughput& t = *g_tp;
+  // A light high above the scene, so that most pixels face it: the benchmark measures tracing.
   t.light = BenchLights(t.p.scene)[0];
+  t.light.position = t.p.scene.bounds.center() +
+                     t.p.scene.bounds.diagonal().norm() * Eigen::Vector3d(0.1, -0.1, 1.0);
   VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
   t.rays = *GenerateShadowRays(*t.p.bvh, in, t.light);
   t.chunk = 4 * t.p.refs[0].width();
@@ -239,7 +242,7 @@ void PrintRatios() {
   };
   auto mx = [](const std::vector<double>& v) { return *std::max_element(v.begin(), v.end()); };
   std::printf(
-      "\nthroughput (tabletop, 4 refs 512^2, point light, %zu rays, median/max of 9, Mrays/s):\n",
+      "\nthroughput (tabletop, 4 refs 1024^2, point light, %zu rays, median/max of 9, Mrays/s):\n",
       t.rays.size());
   std::printf("  service pass      %.2f / %.2f\n", med(svc), mx(svc));
   std::printf("  bare rtcOccluded16 %.2f / %.2f\n", med(bare), mx(bare));
@@ -331,7 +334,8 @@ void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& 
 }
 
 void Table(int size) {
-  if (std::system("mkdir -p docs/results") != 0) std::fprintf(stderr, "cannot create docs/results\n");
+  if (std::system("mkdir -p docs/results") != 0)
+    std::fprintf(stderr, "cannot create docs/results\n");
   std::ofstream csv("docs/results/visibility.csv");
   csv << "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
          "facing_pixels,rays\n";

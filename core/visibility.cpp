@@ -144,11 +144,14 @@ bool Geometry(const VisibilityInput& in, const Eigen::Vector3d& origin, int u, i
 }
 
 // Pixel-level reasons for no ray (before sampling). kNone: sample it.
-Skip Classify(const Light& light, const LightPlan& plan, const PixelGeom& g) {
+// Point-like lights: `sample` (optional) receives the one sample, reused for the ray.
+Skip Classify(const Light& light, const LightPlan& plan, const PixelGeom& g,
+              LightSample* sample = nullptr) {
   if (light.kind != LightKind::kDirectional && DistanceToLight(light, g.p_world) > light.range)
     return Skip::kOutOfRange;
   if (!plan.area) {
     const LightSample s = SampleLight(plan.unit, g.p_world, 0);
+    if (sample != nullptr) *sample = s;
     if (s.irradiance.isZero(0.0f)) {
       const bool at_light = !(s.distance > 0);
       return light.kind == LightKind::kSpot && !at_light ? Skip::kOutsideCone : Skip::kFacingAway;
@@ -219,6 +222,7 @@ void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
   int pix[kTile * kTile];
   Mode pmode[kTile * kTile];
   double offset[kTile * kTile];
+  LightSample first_sample[kTile * kTile];  // point-like lights: the classifying sample
   for (int u0 = 0; u0 < pass.width; u0 += kTile) {
     const int u1 = std::min(pass.width, u0 + kTile);
     int count = 0;
@@ -243,7 +247,7 @@ void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
             continue;
           }
           ++c->tested;
-          const Skip skip = Classify(*pass.light, plan, g);
+          const Skip skip = Classify(*pass.light, plan, g, &first_sample[count]);
           if (skip != Skip::kNone) {
             (*pass.out)(v, u) = 0.0f;
             (*pass.active)[p] = 0;
@@ -273,7 +277,9 @@ void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
       const int stratum = plan.order[s];
       for (int i = 0; i < count; ++i) {
         const PixelGeom& g = geom[i];
-        const LightSample ls = SampleLight(plan.unit, g.p_world, stratum);
+        const LightSample ls = !plan.area && pass.first_pass
+                                   ? first_sample[i]
+                                   : SampleLight(plan.unit, g.p_world, stratum);
         const double cos_theta = g.n.dot(ls.wi);
         double w = 1.0;
         if (plan.area) {
@@ -286,6 +292,10 @@ void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
         ShadowRay ray;
         if (!SpawnShadowRay(g.p_local, g.n, ls.wi, ls.distance, offset[i], &ray)) {
           // The light point is within the offset bound: unblocked without a ray.
+          if (!plan.area) {
+            (*pass.out)(pix[i] / pass.width, pix[i] % pass.width) = 1.0f;
+            continue;
+          }
           Accum& a = (*pass.accum)[pix[i]];
           a.sum_w += w;
           a.sum_wu += w;
@@ -309,6 +319,12 @@ void TraceRow(const Pass& pass, int tile_row, Counters* c) {
     occluded.assign(rays[m].size(), 0);
     pass.bvh[m]->Occluded(rays[m], occluded);
     c->rays += static_cast<int64_t>(rays[m].size());
+    if (!pass.plan->area) {
+      // One sample per pixel: the result is the ray's answer (no accumulators).
+      float* out = pass.out->ptr<float>(0);
+      for (size_t i = 0; i < refs[m].size(); ++i) out[refs[m][i].pixel] = occluded[i] ? 0.0f : 1.0f;
+      continue;
+    }
     for (size_t i = 0; i < refs[m].size(); ++i) {
       Accum& a = (*pass.accum)[refs[m][i].pixel];
       const double w = refs[m][i].weight;
@@ -354,7 +370,8 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   const int W = in.reference->width(), H = in.reference->height();
   const LightPlan plan = MakePlan(light);
   cv::Mat1f out = previous != nullptr ? previous->clone() : cv::Mat1f(H, W, 0.0f);
-  std::vector<Accum> accum(static_cast<size_t>(W) * H);
+  // Accumulators only for area lights (point-like lights write each ray's answer directly).
+  std::vector<Accum> accum(plan.area ? static_cast<size_t>(W) * H : 0);
   // 0 = no sampling (kept, background, skipped), 1 = sampling, 2 = converged early.
   std::vector<uint8_t> active(static_cast<size_t>(W) * H, 0);
   std::vector<float> stopped_se(plan.area ? static_cast<size_t>(W) * H : 0, 0.0f);
@@ -418,7 +435,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   // Resolve: V = sum w u / sum w. Area pixels whose every sample carried no light face away.
   double se_sum = 0;
   int64_t se_count = 0, all_dark = 0;
-  for (int v = 0; v < H; ++v) {
+  for (int v = 0; v < (plan.area ? H : 0); ++v) {
     for (int u = 0; u < W; ++u) {
       const size_t p = static_cast<size_t>(v) * W + u;
       if (active[p] == 0) continue;  // kept, background or skipped: already written
