@@ -80,8 +80,8 @@ const Eigen::Vector3f kPiF(static_cast<float>(kPi), static_cast<float>(kPi),
 StatusOr<SynthScene> TeapotScene() {
   SynthScene s;
   s.name = "teapot";
-  AddObject(s, MakePlane(3.6, 3.6), {0.70f, 0.70f, 0.68f});
-  RELIGHT_ASSIGN_OR_RETURN(TriangleMesh teapot, MakeTeapot(8));
+  AddObject(s, MakePlane(3.0, 3.0), {0.70f, 0.70f, 0.68f});
+  RELIGHT_ASSIGN_OR_RETURN(TriangleMesh teapot, MakeTeapot(12));
   Scale(teapot, 1.0 / 3.0);  // height 1.05, about 2 long
   AddObject(s, std::move(teapot), {0.80f, 0.36f, 0.24f});
   s.default_lights.push_back(PointLight({1.6, -1.2, 2.4}, {0, 0, 0}, 0.6f * kPiF));
@@ -95,8 +95,9 @@ SynthScene MazeScene() {
   s.name = "maze";
   AddObject(s, MakePlane(4.0, 4.0), {0.75f, 0.74f, 0.70f});
   // Walls on the lines of a 4 x 4 grid of 0.8 cells covering [-1.6, 1.6]^2, given in grid units.
-  // Walls along x run the full length plus half the thickness at both ends; walls along y stop
-  // half a thickness short, so no two walls overlap (no coplanar faces of different objects).
+  // Where walls meet they interpenetrate (walls along x extend 0.4 thickness past their end
+  // points, walls along y 0.25 thickness, and walls along y are 10 % lower), so no two objects
+  // have overlapping coplanar faces: every visible junction is an honest crease, not z-fighting.
   constexpr double kCell = 0.8, kOrigin = -1.6, kThick = 0.08, kHeight = 0.35;
   struct Segment {
     int x0, y0, x1, y1;
@@ -111,11 +112,11 @@ SynthScene MazeScene() {
     const double bx = kOrigin + kCell * w.x1, by = kOrigin + kCell * w.y1;
     Eigen::Vector3d lo, hi;
     if (w.y0 == w.y1) {  // along x
-      lo = {std::min(ax, bx) - kThick / 2, ay - kThick / 2, 0};
-      hi = {std::max(ax, bx) + kThick / 2, ay + kThick / 2, kHeight};
+      lo = {std::min(ax, bx) - 0.4 * kThick, ay - kThick / 2, 0};
+      hi = {std::max(ax, bx) + 0.4 * kThick, ay + kThick / 2, kHeight};
     } else {  // along y
-      lo = {ax - kThick / 2, std::min(ay, by) + kThick / 2, 0};
-      hi = {ax + kThick / 2, std::max(ay, by) - kThick / 2, kHeight};
+      lo = {ax - kThick / 2, std::min(ay, by) - 0.25 * kThick, 0};
+      hi = {ax + kThick / 2, std::max(ay, by) + 0.25 * kThick, 0.9 * kHeight};
     }
     // Distinct albedos: hues around the colour wheel, moderate saturation.
     const double hue = 2 * kPi * k / 10.0;
