@@ -1,14 +1,19 @@
 // Shapes, the Utah teapot, the built-in scenes and their cameras (core/synth/shapes.h, scenes.h).
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <set>
 #include <string>
 #include <utility>
 
+#include "core/image_io.h"
+#include "core/synth/bundle.h"
+#include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 #include "core/synth/shapes.h"
 
@@ -397,6 +402,53 @@ TEST(CamerasTest, ScaledSceneGivesScaledCameras) {
     const Eigen::Vector3d expect = 1e-3 * ca[i].center() + Eigen::Vector3d(1e5, 1e5, 0);
     EXPECT_LE((cb[i].center() - expect).norm(), 1e-9);
   }
+}
+
+TEST(SynthBundleTest, WritesABundleThatReadsBackWithItsTruth) {
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / ("synth_bundle_test_" + std::to_string(getpid())))
+          .string();
+  std::filesystem::remove_all(dir);
+  SynthBundleOptions o;
+  o.scene = "maze";
+  o.references = 2;
+  o.width = 40;
+  o.height = 30;
+  o.truth_views = 1;
+  o.area_samples = 4;
+  auto written = WriteSynthBundle(dir, o);
+  ASSERT_TRUE(written.ok()) << written.status();
+  for (const std::string& f : *written) EXPECT_TRUE(std::filesystem::exists(f)) << f;
+  for (const char* f :
+       {"truth/truth.json", "truth/view0.exr", "truth/view0.png", "truth/view0.json",
+        "truth/relit_ref1.exr", "truth/vis_ref1_light1.png", "bundle.json"})
+    EXPECT_TRUE(std::filesystem::exists(std::filesystem::path(dir) / f)) << f;
+
+  auto refs = ReadBundle(dir);
+  ASSERT_TRUE(refs.ok()) << refs.status();
+  ASSERT_EQ(refs->size(), 2u);
+  auto scene = MakeScene("maze");
+  auto gt = GroundTruth::Create(*scene);
+  ASSERT_TRUE(gt.ok());
+  const auto cams = ReferenceCameras(*scene, 2, 40, 30);
+  for (int i = 0; i < 2; ++i) {
+    const ReferenceImage& r = (*refs)[i];
+    const ReferenceImage truth = gt->RenderReference(cams[i]);
+    EXPECT_TRUE(r.camera.K().isApprox(cams[i].K(), 1e-12));
+    EXPECT_TRUE(r.camera.R().isApprox(cams[i].R(), 1e-12));
+    ASSERT_FALSE(r.object_id.empty());
+    EXPECT_EQ(cv::countNonZero(r.object_id != truth.object_id), 0);
+    EXPECT_LE(cv::norm(r.disparity, truth.disparity, cv::NORM_INF), 1e-6);
+    EXPECT_LE(cv::norm(r.colour, truth.colour, cv::NORM_INF), 1e-6);
+  }
+  EXPECT_EQ(ValidateSynthBundleOptions([] {
+              SynthBundleOptions bad;
+              bad.references = 0;
+              return bad;
+            }())
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
