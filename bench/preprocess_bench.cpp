@@ -1,0 +1,396 @@
+// Preprocessing (segmentation, component meshes, normals, simplification) against the ground truth
+// of the synthetic scenes. Two modes:
+//   preprocess_bench            Google Benchmark timings (one core) of each stage at 256^2 / 1024^2
+//   preprocess_bench --table    accuracy + timing table -> docs/results/preprocess.csv
+//
+// Ground truth per 4-neighbour edge (both pixels hit a surface; docs/preprocessing.md):
+//   continuous  the true points are no farther apart than kJumpFactor x the spacing a continuous
+//               surface would give there: footprint z/f divided by |cos| of the true normal to the
+//               ray (clamped at cos 89.4°), the larger of the two pixels';
+//   jump        not continuous (must split);
+//   contact     continuous but different object ids (an object resting on another): reported, not
+//               scored (a split there is harmless, a connection there is physically right);
+//   crease      continuous, same object, true normals differing by > kCreaseDeg: must stay
+//               connected (counted separately).
+#include <benchmark/benchmark.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/rgbd.hpp>
+#include <string>
+#include <vector>
+
+#include "core/mesh.h"
+#include "core/segment.h"
+#include "core/simplify.h"
+#include "core/synth/ground_truth.h"
+#include "core/synth/scenes.h"
+
+namespace relight {
+namespace {
+
+constexpr double kJumpFactor = 3.0;
+constexpr double kCreaseDeg = 20.0;
+double g_epsilon = SegmentationOptions{}.epsilon;  // --epsilon X
+std::vector<int> g_sizes = {256, 1024};            // --sizes 256
+constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
+
+double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+struct Percentiles {
+  double median = NAN, p95 = NAN;
+  size_t n = 0;
+};
+Percentiles Stats(std::vector<double> v) {
+  Percentiles p;
+  p.n = v.size();
+  if (v.empty()) return p;
+  std::sort(v.begin(), v.end());
+  p.median = v[v.size() / 2];
+  p.p95 = v[std::min(v.size() - 1, size_t(0.95 * v.size()))];
+  return p;
+}
+
+double AngleDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / M_PI;
+}
+
+struct RefCase {
+  std::string scene;
+  int res;
+  int index;
+  ReferenceImage ref;
+};
+
+std::vector<RefCase> LoadCases(const std::vector<std::string>& scenes,
+                               const std::vector<int>& sizes, int refs) {
+  std::vector<RefCase> out;
+  for (const std::string& name : scenes) {
+    auto scene = MakeScene(name);
+    if (!scene.ok()) {
+      std::fprintf(stderr, "scene %s: %s\n", name.c_str(),
+                   std::string(scene.status().message()).c_str());
+      continue;
+    }
+    auto gt = GroundTruth::Create(*scene);
+    if (!gt.ok()) {
+      std::fprintf(stderr, "ground truth %s: %s\n", name.c_str(),
+                   std::string(gt.status().message()).c_str());
+      continue;
+    }
+    for (int res : sizes) {
+      const std::vector<Camera> cams = ReferenceCameras(*scene, refs, res, res);
+      for (int i = 0; i < int(cams.size()); ++i)
+        out.push_back({name, res, i, gt->RenderReference(cams[i])});
+    }
+  }
+  return out;
+}
+
+// Camera-frame normals of an RgbdNormals method on the reference's depth, oriented to the camera.
+cv::Mat3f OpenCvNormals(const ReferenceImage& ref, int method) {
+  const int H = ref.height(), W = ref.width();
+  cv::Mat1f depth(H, W);
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const float d = ref.disparity(v, u);
+      depth(v, u) = d > 0 ? 1.0f / d : 0.0f;
+    }
+  cv::Mat Kf;
+  cv::Mat(cv::Matx33d(ref.camera.K()(0, 0), ref.camera.K()(0, 1), ref.camera.K()(0, 2), 0,
+                      ref.camera.K()(1, 1), ref.camera.K()(1, 2), 0, 0, 1))
+      .convertTo(Kf, CV_32F);
+  cv::rgbd::RgbdNormals normals;
+  normals.setRows(H);
+  normals.setCols(W);
+  normals.setK(Kf);
+  normals.setWindowSize(5);
+  normals.setMethod(method);
+  cv::Mat out;
+  if (method == cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_LINEMOD) {
+    // LINEMOD wants 16-bit depth in millimetres (FIELD-NOTES); the scenes are in metres.
+    cv::Mat1w mm(H, W);
+    for (int v = 0; v < H; ++v)
+      for (int u = 0; u < W; ++u)
+        mm(v, u) = cv::saturate_cast<uint16_t>(std::lround(depth(v, u) * 1000.0));
+    normals.setDepth(CV_32F);
+    normals.initialize();
+    normals(mm, out);
+  } else {
+    cv::Mat points;
+    cv::rgbd::depthTo3d(depth, Kf, points);
+    normals.setDepth(CV_32F);
+    normals.initialize();
+    normals(points, out);
+  }
+  cv::Mat3f n;
+  out.convertTo(n, CV_32FC3);
+  return n;
+}
+
+struct Row {
+  RefCase* c;
+  long tp = 0, fp = 0, fn = 0, tn = 0, contact = 0, contact_split = 0, crease = 0, crease_split = 0;
+  Percentiles ours_int, ours_all, ours_bnd;
+  Percentiles cv_int[3], cv_all[3], cv_bnd[3];
+  double seg_ms = 0, mesh_ms = 0, normals_ms = 0;
+  size_t tri_full = 0, tri_grid = 0;
+  double grid_bound = 0, grid_error = 0, grid_ms = 0;
+  int components = 0;
+};
+
+Row Evaluate(RefCase& c) {
+  Row row;
+  row.c = &c;
+  const ReferenceImage& ref = c.ref;
+  const int W = ref.width(), H = ref.height();
+  const Camera& cam = ref.camera;
+  // Preprocess, timed per stage (one thread).
+  const auto t0 = std::chrono::steady_clock::now();
+  SegmentationOptions so;
+  so.epsilon = g_epsilon;
+  const Segmentation seg = Segment(ref, so);
+  const auto t1 = std::chrono::steady_clock::now();
+  const ComponentMesh mesh = BuildComponentMesh(ref, seg);
+  const auto t2 = std::chrono::steady_clock::now();
+  const cv::Mat3f normals = EstimateNormals(ref, seg, mesh);
+  const auto t3 = std::chrono::steady_clock::now();
+  row.seg_ms = Ms(t0, t1);
+  row.mesh_ms = Ms(t1, t2);
+  row.normals_ms = Ms(t2, t3);
+  row.components = seg.num_components();
+  row.tri_full = mesh.num_triangles();
+
+  // Ground truth points and edge classes.
+  std::vector<Eigen::Vector3d> X(size_t(W) * H);
+  std::vector<Eigen::Vector3d> N(size_t(W) * H);
+  std::vector<double> zs;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const float d = ref.disparity(v, u);
+      if (!(d > 0)) continue;
+      X[size_t(v) * W + u] = cam.Backproject(u, v, d);
+      const cv::Vec3f n = ref.normals(v, u);
+      N[size_t(v) * W + u] = Eigen::Vector3d(n[0], n[1], n[2]);
+      zs.push_back(1.0 / d);
+    }
+  std::sort(zs.begin(), zs.end());
+  const double f = cam.focal_pixels();
+  cv::Mat1b near_boundary = cv::Mat1b::ones(H, W);  // 0 at pixels touching a discontinuity
+  auto spacing = [&](size_t i, int u, int v) {
+    const Eigen::Vector3d ray = (X[i] - cam.center()).normalized();
+    const double cosang = std::max(std::fabs(N[i].dot(ray)), std::cos(89.4 * M_PI / 180));
+    return (1.0 / ref.disparity(v, u)) / f / cosang;
+  };
+  auto classify = [&](int u0, int v0, int u1, int v1, bool connected) {
+    const size_t a = size_t(v0) * W + u0, b = size_t(v1) * W + u1;
+    const bool fa = ref.disparity(v0, u0) > 0, fb = ref.disparity(v1, u1) > 0;
+    if (!fa || !fb) {
+      if (fa != fb) near_boundary(v0, u0) = near_boundary(v1, u1) = 0;
+      return;
+    }
+    const double dist = (X[a] - X[b]).norm();
+    const double lim = kJumpFactor * std::max(spacing(a, u0, v0), spacing(b, u1, v1));
+    const bool continuous = dist <= lim;
+    const bool same_object = ref.object_id(v0, u0) == ref.object_id(v1, u1);
+    if (!continuous || !same_object) near_boundary(v0, u0) = near_boundary(v1, u1) = 0;
+    if (continuous && !same_object) {
+      ++row.contact;
+      row.contact_split += !connected;
+      return;
+    }
+    if (!continuous) {
+      connected ? ++row.fn : ++row.tp;
+    } else {
+      connected ? ++row.tn : ++row.fp;
+      if (AngleDeg(N[a], N[b]) > kCreaseDeg) {
+        ++row.crease;
+        row.crease_split += !connected;
+      }
+    }
+  };
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (u + 1 < W) classify(u, v, u + 1, v, seg.connect_right(v, u));
+      if (v + 1 < H) classify(u, v, u, v + 1, seg.connect_down(v, u));
+    }
+  // Distance (px) to the nearest discontinuity pixel.
+  cv::Mat1f dist;
+  cv::distanceTransform(near_boundary, dist, cv::DIST_L2, 3);
+
+  // Normal errors: ours (world) and OpenCV's (camera frame -> world).
+  const int methods[3] = {cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_LINEMOD,
+                          cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_FALS,
+                          cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_SRI};
+  cv::Mat3f cvn[3];
+  for (int m = 0; m < 3; ++m) cvn[m] = OpenCvNormals(ref, methods[m]);
+  const Eigen::Matrix3d Rt = cam.R().transpose();
+  std::vector<double> e_int, e_all, e_bnd, c_int[3], c_all[3], c_bnd[3];
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (!(ref.disparity(v, u) > 0)) continue;
+      const size_t i = size_t(v) * W + u;
+      const cv::Vec3f n = normals(v, u);
+      const double e = AngleDeg(Eigen::Vector3d(n[0], n[1], n[2]), N[i]);
+      const bool interior = dist(v, u) >= 2.0f;
+      e_all.push_back(e);
+      (interior ? e_int : e_bnd).push_back(e);
+      const Eigen::Vector3d to_cam = (cam.center() - X[i]).normalized();
+      for (int m = 0; m < 3; ++m) {
+        const cv::Vec3f q = cvn[m](v, u);
+        Eigen::Vector3d w = Rt * Eigen::Vector3d(q[0], q[1], q[2]);
+        double ce = 180.0;  // invalid (NaN / zero) normals count as the worst error
+        if (w.allFinite() && w.norm() > 0) {
+          if (w.dot(to_cam) < 0) w = -w;
+          ce = AngleDeg(w, N[i]);
+        }
+        c_all[m].push_back(ce);
+        (interior ? c_int[m] : c_bnd[m]).push_back(ce);
+      }
+    }
+  row.ours_int = Stats(e_int);
+  row.ours_all = Stats(e_all);
+  row.ours_bnd = Stats(e_bnd);
+  for (int m = 0; m < 3; ++m) {
+    row.cv_int[m] = Stats(c_int[m]);
+    row.cv_all[m] = Stats(c_all[m]);
+    row.cv_bnd[m] = Stats(c_bnd[m]);
+  }
+  // Fast simplifier at k x the median footprint.
+  row.grid_bound = kGridErrorFootprints * (zs.empty() ? 0.0 : zs[zs.size() / 2] / f);
+  const auto s0 = std::chrono::steady_clock::now();
+  const ComponentMesh grid = SimplifyGrid(mesh, seg, ref, row.grid_bound);
+  const auto s1 = std::chrono::steady_clock::now();
+  row.grid_ms = Ms(s0, s1);
+  row.tri_grid = grid.num_triangles();
+  row.grid_error = grid.max_error;
+  return row;
+}
+
+int RunTable(const std::string& path) {
+  std::vector<RefCase> cases = LoadCases(SceneNames(), g_sizes, 4);
+  std::ofstream out(path);
+  if (!out) {
+    std::fprintf(stderr, "cannot write %s\n", path.c_str());
+    return 1;
+  }
+  out << "scene,resolution,reference,components,split_tp,split_fp,split_fn,precision,recall,f1,"
+         "contact_edges,contact_split,crease_edges,crease_split,"
+         "ours_med_interior,ours_p95_interior,ours_med_all,ours_p95_all,ours_med_boundary,ours_p95_"
+         "boundary,"
+         "linemod_med_interior,linemod_p95_interior,linemod_med_boundary,linemod_p95_boundary,"
+         "fals_med_interior,fals_p95_interior,fals_med_boundary,fals_p95_boundary,"
+         "sri_med_interior,sri_p95_interior,sri_med_boundary,sri_p95_boundary,"
+         "segment_ms,mesh_ms,normals_ms,preprocess_ms,triangles_full,grid_bound,triangles_grid,"
+         "grid_error,grid_ms\n";
+  for (RefCase& c : cases) {
+    const Row r = Evaluate(c);
+    const double prec = r.tp + r.fp ? double(r.tp) / (r.tp + r.fp) : 1.0;
+    const double rec = r.tp + r.fn ? double(r.tp) / (r.tp + r.fn) : 1.0;
+    const double f1 = prec + rec > 0 ? 2 * prec * rec / (prec + rec) : 0.0;
+    char buf[4096];
+    std::snprintf(
+        buf, sizeof(buf),
+        "%s,%d,%d,%d,%ld,%ld,%ld,%.4f,%.4f,%.4f,%ld,%ld,%ld,%ld,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,"
+        "%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.2f,%.2f,%.2f,%.2f,%zu,%.3g,%"
+        "zu,"
+        "%.3g,%.2f\n",
+        c.scene.c_str(), c.res, c.index, r.components, r.tp, r.fp, r.fn, prec, rec, f1, r.contact,
+        r.contact_split, r.crease, r.crease_split, r.ours_int.median, r.ours_int.p95,
+        r.ours_all.median, r.ours_all.p95, r.ours_bnd.median, r.ours_bnd.p95, r.cv_int[0].median,
+        r.cv_int[0].p95, r.cv_bnd[0].median, r.cv_bnd[0].p95, r.cv_int[1].median, r.cv_int[1].p95,
+        r.cv_bnd[1].median, r.cv_bnd[1].p95, r.cv_int[2].median, r.cv_int[2].p95,
+        r.cv_bnd[2].median, r.cv_bnd[2].p95, r.seg_ms, r.mesh_ms, r.normals_ms,
+        r.seg_ms + r.mesh_ms + r.normals_ms, r.tri_full, r.grid_bound, r.tri_grid, r.grid_error,
+        r.grid_ms);
+    out << buf;
+    std::fputs(buf, stdout);
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+// ---- Google Benchmark: one core, per stage -------------------------------------------------
+const ReferenceImage& CachedReference(const std::string& scene, int res) {
+  static std::vector<RefCase> cache;
+  for (RefCase& c : cache)
+    if (c.scene == scene && c.res == res) return c.ref;
+  std::vector<RefCase> one = LoadCases({scene}, {res}, 1);
+  cache.push_back(one.at(0));
+  return cache.back().ref;
+}
+
+void BM_Segment(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  for (auto _ : st) benchmark::DoNotOptimize(Segment(ref));
+}
+void BM_Mesh(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  const Segmentation seg = Segment(ref);
+  for (auto _ : st) benchmark::DoNotOptimize(BuildComponentMesh(ref, seg));
+}
+void BM_Normals(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  const Segmentation seg = Segment(ref);
+  const ComponentMesh mesh = BuildComponentMesh(ref, seg);
+  for (auto _ : st) benchmark::DoNotOptimize(EstimateNormals(ref, seg, mesh));
+}
+void BM_Preprocess(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  for (auto _ : st) benchmark::DoNotOptimize(Preprocess(ref));
+}
+void BM_SimplifyGrid(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  const PreprocessedReference pre = Preprocess(ref);
+  const double bound = 1.0 / ref.disparity(res / 2, res / 2) / ref.camera.focal_pixels();
+  size_t tris = 0;
+  for (auto _ : st) tris = SimplifyGrid(pre.mesh, pre.segmentation, ref, bound).num_triangles();
+  st.counters["triangles_full"] = double(pre.mesh.num_triangles());
+  st.counters["triangles"] = double(tris);
+}
+
+}  // namespace
+}  // namespace relight
+
+int main(int argc, char** argv) {
+  for (int i = 1; i + 1 < argc; ++i) {
+    if (std::strcmp(argv[i], "--epsilon") == 0) relight::g_epsilon = std::atof(argv[i + 1]);
+    if (std::strcmp(argv[i], "--sizes") == 0) relight::g_sizes = {std::atoi(argv[i + 1])};
+  }
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--table") == 0) {
+      const std::string path =
+          i + 1 < argc ? argv[i + 1]
+                       : std::string(RELIGHT_SOURCE_DIR) + "/docs/results/preprocess.csv";
+      return relight::RunTable(path);
+    }
+  }
+  using namespace relight;
+  for (const char* scene : {"teapot", "maze", "tabletop"})
+    for (int res : {256, 1024}) {
+      const std::string tag = std::string(scene) + "/" + std::to_string(res);
+      benchmark::RegisterBenchmark(("Segment/" + tag).c_str(), BM_Segment, scene, res)
+          ->Unit(benchmark::kMillisecond);
+      benchmark::RegisterBenchmark(("Mesh/" + tag).c_str(), BM_Mesh, scene, res)
+          ->Unit(benchmark::kMillisecond);
+      benchmark::RegisterBenchmark(("Normals/" + tag).c_str(), BM_Normals, scene, res)
+          ->Unit(benchmark::kMillisecond);
+      benchmark::RegisterBenchmark(("Preprocess/" + tag).c_str(), BM_Preprocess, scene, res)
+          ->Unit(benchmark::kMillisecond);
+      benchmark::RegisterBenchmark(("SimplifyGrid/" + tag).c_str(), BM_SimplifyGrid, scene, res)
+          ->Unit(benchmark::kMillisecond);
+    }
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
