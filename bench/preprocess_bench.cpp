@@ -40,7 +40,7 @@ constexpr double kJumpFactor = 3.0;
 constexpr double kCreaseDeg = 20.0;
 double g_epsilon = SegmentationOptions{}.epsilon;  // --epsilon X
 std::vector<int> g_sizes = {256, 1024};            // --sizes 256
-constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
+constexpr double kGridErrorFootprints = 1.0;       // SimplifyGrid bound: k x median pixel footprint
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
