@@ -1,0 +1,506 @@
+#include "server/scene_store.h"
+
+#include <chrono>
+
+#include "core/log.h"
+#include "server/convert.h"
+#include "server/names.h"
+#include "server/upload_decode.h"
+
+namespace relight::server {
+namespace {
+
+int64_t NowUnixUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+Status SceneNotFound(const std::string& id) {
+  return absl::NotFoundError(absl::StrCat("scene \"", SceneName(id), "\" not found"));
+}
+
+}  // namespace
+
+int64_t EstimateReferenceBytes(int width, int height) { return int64_t{256} * width * height; }
+
+SceneStore::SceneStore(Limits limits, SceneOptions scene_options, DataDir data_dir)
+    : limits_(limits), scene_options_(std::move(scene_options)), data_dir_(std::move(data_dir)) {}
+
+std::shared_ptr<SceneEntry> SceneStore::NewEntry(const std::string& id,
+                                                 const std::string& display_name,
+                                                 int64_t create_time,
+                                                 const SceneOptions& options) const {
+  auto entry = std::make_shared<SceneEntry>();
+  entry->id = id;
+  entry->scene = std::make_unique<Scene>(options);
+  entry->meta.set_name(SceneName(id));
+  entry->meta.set_display_name(display_name);
+  entry->meta.set_create_time_unix(create_time);
+  return entry;
+}
+
+Status SceneStore::Load() {
+  RELIGHT_ASSIGN_OR_RETURN(std::vector<LoadedScene> loaded, data_dir_.Load());
+  for (LoadedScene& ls : loaded) {
+    StatusOr<std::string> id = ParseSceneName(ls.scene.scene().name(), "scene.name");
+    if (!id.ok()) continue;
+    auto entry = NewEntry(*id, ls.scene.scene().display_name(), ls.scene.scene().create_time_unix(),
+                          scene_options_);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      scenes_[*id] = entry;
+    }
+    for (LoadedReference& lr : ls.references) {
+      const v1::UploadHeader& header = lr.stored.header();
+      StatusOr<UploadPlan> plan = ValidateUploadHeader(header, Limits{});
+      Status s = plan.status();
+      if (s.ok()) {
+        StatusOr<ReferenceImage> image =
+            DecodeUpload(*plan, header, lr.bytes, ReferenceName(*id, plan->reference));
+        s = image.status();
+        if (s.ok()) {
+          StatusOr<v1::Reference> ref =
+              AddReference(entry, plan->reference, std::move(*image), 0, {});
+          s = ref.status();
+          if (s.ok()) {
+            std::lock_guard<std::mutex> lock(entry->mu);
+            entry->stored[plan->reference] = lr.stored;
+            if (!header.request_id().empty())
+              entry->request_ids[header.request_id()] = plan->reference;
+          }
+        }
+      }
+      if (!s.ok())
+        LogWarning(absl::StrCat("reload: scene ", *id, ": reference ", header.reference_id(),
+                                " skipped: ", s.message()));
+    }
+    for (const v1::Light& light : ls.lights.lights()) {
+      StatusOr<ChildName> name = ParseChildName(light.name(), "lights", "light.name");
+      StatusOr<Light> core = LightFromProto(light, "light");
+      if (!name.ok() || !core.ok()) continue;
+      LightEditPlan plan{*id, name->id, *core, {}};
+      std::lock_guard<std::mutex> lock(entry->mutation_mu);
+      Status s = ApplyLight(*entry, plan).status();
+      if (!s.ok())
+        LogWarning(absl::StrCat("reload: light ", light.name(), " skipped: ", s.message()));
+    }
+    LogInfo(absl::StrCat("reloaded scene ", *id, ": ", entry->references.size(), " references, ",
+                         entry->lights.size(), " lights"));
+  }
+  return absl::OkStatus();
+}
+
+StatusOr<v1::Scene> SceneStore::CreateScene(const std::string& id,
+                                            const std::string& display_name) {
+  const int64_t now = std::chrono::duration_cast<std::chrono::seconds>(
+                          std::chrono::system_clock::now().time_since_epoch())
+                          .count();
+  auto entry = NewEntry(id, display_name, now, scene_options_);
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (scenes_.count(id))
+      return absl::AlreadyExistsError(absl::StrCat("scene \"", SceneName(id), "\" already exists"));
+    if (limits_.max_scenes > 0 && static_cast<int>(scenes_.size()) >= limits_.max_scenes)
+      return absl::ResourceExhaustedError(
+          absl::StrCat("scene_id: the server holds --max-scenes ", limits_.max_scenes, " scenes"));
+    v1::StoredScene stored;
+    *stored.mutable_scene() = entry->meta;
+    RELIGHT_RETURN_IF_ERROR(data_dir_.SaveScene(stored));
+    scenes_[id] = entry;
+  }
+  return Describe(*entry);
+}
+
+StatusOr<std::shared_ptr<SceneEntry>> SceneStore::CreateBuiltinScene(
+    const std::string& id, const std::string& display_name, const SceneOptions& options) {
+  auto entry = NewEntry(id, display_name, 0, options);
+  entry->persistent = false;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (scenes_.count(id))
+    return absl::AlreadyExistsError(absl::StrCat("scene \"", SceneName(id), "\" already exists"));
+  scenes_[id] = entry;
+  return entry;
+}
+
+StatusOr<std::shared_ptr<SceneEntry>> SceneStore::Find(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = scenes_.find(id);
+  if (it == scenes_.end()) return SceneNotFound(id);
+  return it->second;
+}
+
+v1::Scene SceneStore::Describe(const SceneEntry& entry) const {
+  std::lock_guard<std::mutex> lock(entry.mu);
+  v1::Scene out = entry.meta;
+  out.set_reference_count(static_cast<int>(entry.references.size()));
+  out.set_light_count(static_cast<int>(entry.lights.size()));
+  out.set_viewer_count(entry.viewers);
+  return out;
+}
+
+std::vector<v1::Scene> SceneStore::List() const {
+  std::vector<std::shared_ptr<SceneEntry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, e] : scenes_) entries.push_back(e);
+  }
+  std::vector<v1::Scene> out;
+  for (const auto& e : entries) out.push_back(Describe(*e));
+  return out;
+}
+
+Status SceneStore::DeleteScene(const std::string& id) {
+  std::shared_ptr<SceneEntry> entry;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = scenes_.find(id);
+    if (it == scenes_.end()) return SceneNotFound(id);
+    entry = it->second;
+    if (entry->persistent) RELIGHT_RETURN_IF_ERROR(data_dir_.DeleteScene(id));
+    scenes_.erase(it);
+  }
+  {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    entry->deleted = true;
+  }
+  Emit(*entry, v1::SceneEvent::KIND_SCENE_DELETED, SceneName(id), nullptr);
+  return absl::OkStatus();
+}
+
+int64_t SceneStore::MemoryBytes() const {
+  std::vector<std::shared_ptr<SceneEntry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, e] : scenes_) entries.push_back(e);
+  }
+  int64_t total = 0;
+  for (const auto& e : entries) {
+    std::lock_guard<std::mutex> lock(e->mu);
+    for (const auto& [r, bytes] : e->memory) total += bytes;
+  }
+  return total;
+}
+
+StatusOr<SceneStore::Reservation> SceneStore::ReserveUpload(const UploadPlan& plan,
+                                                            const v1::UploadHeader& header) {
+  Reservation r;
+  RELIGHT_ASSIGN_OR_RETURN(r.entry, Find(plan.scene));
+  r.reference = plan.reference;
+  std::lock_guard<std::mutex> lock(r.entry->mu);
+  if (!header.request_id().empty()) {
+    auto it = r.entry->request_ids.find(header.request_id());
+    if (it != r.entry->request_ids.end()) {
+      if (it->second != plan.reference)
+        return absl::AlreadyExistsError(absl::StrCat("header.request_id: \"", header.request_id(),
+                                                     "\" already created reference \"",
+                                                     ReferenceName(plan.scene, it->second), "\""));
+      r.existing = r.entry->references.at(it->second);
+      return r;
+    }
+  }
+  if (r.entry->references.count(plan.reference) || r.entry->uploading.count(plan.reference))
+    return absl::AlreadyExistsError(absl::StrCat(
+        "reference \"", ReferenceName(plan.scene, plan.reference), "\" already exists"));
+  const int count = static_cast<int>(r.entry->references.size() + r.entry->uploading.size());
+  if (limits_.max_references > 0 && count >= limits_.max_references)
+    return absl::ResourceExhaustedError(absl::StrCat("scene \"", SceneName(plan.scene),
+                                                     "\" holds --max-references ",
+                                                     limits_.max_references, " references"));
+  r.entry->uploading.insert(plan.reference);
+  r.reserved = true;
+  return r;
+}
+
+void SceneStore::ReleaseUpload(Reservation& r) {
+  if (!r.reserved || !r.entry) return;
+  std::lock_guard<std::mutex> lock(r.entry->mu);
+  r.entry->uploading.erase(r.reference);
+  r.reserved = false;
+}
+
+StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPlan& plan,
+                                                 const v1::UploadHeader& header, std::string bytes,
+                                                 const ProgressFn& progress) {
+  if (r.existing) return *r.existing;
+  auto release = [&](Status s) {
+    ReleaseUpload(r);
+    return s;
+  };
+  StatusOr<ReferenceImage> image =
+      DecodeUpload(plan, header, bytes, ReferenceName(plan.scene, plan.reference));
+  if (!image.ok()) return release(image.status());
+  const int64_t need = EstimateReferenceBytes(image->width(), image->height());
+  if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
+    return release(absl::ResourceExhaustedError(absl::StrCat(
+        "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
+        need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
+  std::lock_guard<std::mutex> mutation(r.entry->mutation_mu);
+  {
+    std::lock_guard<std::mutex> lock(r.entry->mu);
+    if (r.entry->deleted) return release(SceneNotFound(plan.scene));
+  }
+  StatusOr<v1::Reference> ref =
+      AddReference(r.entry, plan.reference, std::move(*image), 0, progress);
+  if (!ref.ok()) return release(ref.status());
+  v1::StoredReference stored;
+  *stored.mutable_header() = header;
+  if (r.entry->persistent) {
+    Status s = data_dir_.SaveReference(plan.scene, plan.reference, stored, bytes);
+    if (!s.ok()) {
+      (void)r.entry->scene->RemoveReference(plan.reference);
+      std::lock_guard<std::mutex> lock(r.entry->mu);
+      r.entry->references.erase(plan.reference);
+      r.entry->memory.erase(plan.reference);
+      r.entry->uploading.erase(plan.reference);
+      r.reserved = false;
+      return s;
+    }
+  }
+  {
+    std::lock_guard<std::mutex> lock(r.entry->mu);
+    r.entry->stored[plan.reference] = stored;
+    if (!header.request_id().empty()) r.entry->request_ids[header.request_id()] = plan.reference;
+    r.entry->uploading.erase(plan.reference);
+    r.reserved = false;
+  }
+  return ref;
+}
+
+StatusOr<v1::Reference> SceneStore::AddReference(const std::shared_ptr<SceneEntry>& entry,
+                                                 const std::string& id, ReferenceImage image,
+                                                 int64_t masked_pixels,
+                                                 const ProgressFn& progress) {
+  const int w = image.width(), h = image.height();
+  const Camera camera = image.camera;
+  RELIGHT_RETURN_IF_ERROR(entry->scene->AddReference(id, std::move(image), progress));
+  v1::Reference ref;
+  ref.set_name(ReferenceName(entry->id, id));
+  *ref.mutable_camera() = CameraToProto(camera);
+  ref.set_masked_pixels(masked_pixels);
+  for (const ReferenceInfo& info : entry->scene->References()) {
+    if (info.id != id) continue;
+    ref.set_components(info.components);
+    ref.set_triangles(info.triangles);
+    ref.set_shadow_triangles(info.shadow_triangles);
+    ref.set_preprocess_ms(info.preprocess_ms);
+  }
+  {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    entry->references[id] = ref;
+    entry->memory[id] = EstimateReferenceBytes(w, h);
+  }
+  Emit(*entry, v1::SceneEvent::KIND_REFERENCE_ADDED, ref.name(), nullptr);
+  return ref;
+}
+
+Status SceneStore::DeleteReference(const ReferenceId& id) {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id.scene));
+  std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+  {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    if (!entry->references.count(id.reference))
+      return absl::NotFoundError(
+          absl::StrCat("reference \"", ReferenceName(id.scene, id.reference), "\" not found"));
+  }
+  if (entry->persistent) RELIGHT_RETURN_IF_ERROR(data_dir_.DeleteReference(id.scene, id.reference));
+  RELIGHT_RETURN_IF_ERROR(entry->scene->RemoveReference(id.reference));
+  {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    entry->references.erase(id.reference);
+    entry->memory.erase(id.reference);
+    auto it = entry->stored.find(id.reference);
+    if (it != entry->stored.end()) {
+      entry->request_ids.erase(it->second.header().request_id());
+      entry->stored.erase(it);
+    }
+  }
+  Emit(*entry, v1::SceneEvent::KIND_REFERENCE_REMOVED, ReferenceName(id.scene, id.reference),
+       nullptr);
+  return absl::OkStatus();
+}
+
+StatusOr<std::vector<v1::Reference>> SceneStore::ListReferences(const std::string& scene) const {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(scene));
+  std::lock_guard<std::mutex> lock(entry->mu);
+  std::vector<v1::Reference> out;
+  for (const auto& [id, ref] : entry->references) out.push_back(ref);
+  return out;
+}
+
+Status SceneStore::PersistLights(SceneEntry& entry) {
+  if (!entry.persistent) return absl::OkStatus();
+  v1::StoredLights stored;
+  {
+    std::lock_guard<std::mutex> lock(entry.mu);
+    for (const auto& [id, light] : entry.lights) *stored.add_lights() = light;
+  }
+  return data_dir_.SaveLights(entry.id, stored);
+}
+
+// Caller holds entry.mutation_mu.
+StatusOr<v1::LightChange> SceneStore::ApplyLight(SceneEntry& entry, const LightEditPlan& plan) {
+  RELIGHT_ASSIGN_OR_RETURN(LightUpdateStats stats,
+                           entry.scene->SetLight(plan.light_id, plan.light, plan.budget));
+  v1::LightChange change;
+  *change.mutable_light() = LightToProto(plan.light, LightName(plan.scene, plan.light_id));
+  *change.mutable_stats() = StatsToProto(stats);
+  std::lock_guard<std::mutex> lock(entry.mu);
+  entry.lights[plan.light_id] = change.light();
+  return change;
+}
+
+StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
+  v1::LightChange change;
+  {
+    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    {
+      std::lock_guard<std::mutex> lock(entry->mu);
+      if (entry->lights.count(plan.light_id))
+        return absl::AlreadyExistsError(
+            absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" already exists"));
+    }
+    RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
+    RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+  }
+  Emit(*entry, v1::SceneEvent::KIND_LIGHT_CREATED, change.light().name(), &change.light());
+  return change;
+}
+
+StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
+  v1::LightChange change;
+  {
+    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    {
+      std::lock_guard<std::mutex> lock(entry->mu);
+      if (!entry->lights.count(plan.light_id))
+        return absl::NotFoundError(
+            absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" not found"));
+    }
+    RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
+    RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+  }
+  Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, change.light().name(), &change.light());
+  return change;
+}
+
+Status SceneStore::DeleteLight(const LightId& id) {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id.scene));
+  {
+    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    {
+      std::lock_guard<std::mutex> lock(entry->mu);
+      if (!entry->lights.count(id.light))
+        return absl::NotFoundError(
+            absl::StrCat("light \"", LightName(id.scene, id.light), "\" not found"));
+    }
+    RELIGHT_RETURN_IF_ERROR(entry->scene->RemoveLight(id.light));
+    {
+      std::lock_guard<std::mutex> lock(entry->mu);
+      entry->lights.erase(id.light);
+    }
+    RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+  }
+  Emit(*entry, v1::SceneEvent::KIND_LIGHT_DELETED, LightName(id.scene, id.light), nullptr);
+  return absl::OkStatus();
+}
+
+StatusOr<std::vector<v1::Light>> SceneStore::ListLights(const std::string& scene) const {
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(scene));
+  std::lock_guard<std::mutex> lock(entry->mu);
+  std::vector<v1::Light> out;
+  for (const auto& [id, light] : entry->lights) out.push_back(light);
+  return out;
+}
+
+StatusOr<Frame> SceneStore::Render(const SceneEntry& entry, const Camera& camera,
+                                   const RenderOptions& options) const {
+  {
+    std::lock_guard<std::mutex> lock(entry.mu);
+    if (entry.deleted) return SceneNotFound(entry.id);
+    if (entry.references.empty())
+      return absl::FailedPreconditionError(absl::StrCat(
+          "scene \"", SceneName(entry.id), "\" has no references yet: upload one first"));
+  }
+  return entry.scene->Render(camera, options);
+}
+
+void SceneStore::Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer) {
+  std::lock_guard<std::mutex> lock(entry.mu);
+  entry.observers.push_back(std::move(observer));
+}
+
+void SceneStore::Unsubscribe(SceneEntry& entry, const SceneObserver* observer) {
+  std::lock_guard<std::mutex> lock(entry.mu);
+  auto& obs = entry.observers;
+  obs.erase(std::remove_if(obs.begin(), obs.end(),
+                           [&](const std::weak_ptr<SceneObserver>& w) {
+                             auto s = w.lock();
+                             return !s || s.get() == observer;
+                           }),
+            obs.end());
+}
+
+void SceneStore::Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,
+                      const v1::Light* light) {
+  v1::SceneEvent event;
+  std::vector<std::shared_ptr<SceneObserver>> targets;
+  {
+    std::lock_guard<std::mutex> lock(entry.mu);
+    event.set_sequence(++entry.event_sequence);
+    for (const auto& w : entry.observers)
+      if (auto s = w.lock()) targets.push_back(std::move(s));
+  }
+  event.set_kind(kind);
+  event.set_resource(resource);
+  event.set_time_unix_us(NowUnixUs());
+  if (light) *event.mutable_light() = *light;
+  for (const auto& t : targets) t->OnSceneEvent(event);
+}
+
+Status SceneStore::AcquireViewer() {
+  const int now = ++active_viewers_;
+  if (limits_.max_viewers > 0 && now > limits_.max_viewers) {
+    --active_viewers_;
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the server streams to --max-viewers ", limits_.max_viewers, " viewers"));
+  }
+  return absl::OkStatus();
+}
+
+void SceneStore::ReleaseViewer() { --active_viewers_; }
+
+void SceneStore::ViewerJoined(SceneEntry& entry, int delta) {
+  std::lock_guard<std::mutex> lock(entry.mu);
+  entry.viewers += delta;
+}
+
+v1::ServerStats SceneStore::Stats() const {
+  v1::ServerStats s;
+  std::vector<std::shared_ptr<SceneEntry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, e] : scenes_) entries.push_back(e);
+  }
+  s.set_scenes(static_cast<int>(entries.size()));
+  int refs = 0, lights = 0;
+  for (const auto& e : entries) {
+    std::lock_guard<std::mutex> lock(e->mu);
+    refs += static_cast<int>(e->references.size());
+    lights += static_cast<int>(e->lights.size());
+  }
+  s.set_references(refs);
+  s.set_lights(lights);
+  s.set_active_viewers(active_viewers_.load());
+  s.set_active_watchers(active_watchers.load());
+  s.set_active_uploads(active_uploads.load());
+  s.set_frames_sent(frames_sent.load());
+  s.set_frames_dropped(frames_dropped.load());
+  s.set_memory_bytes(MemoryBytes());
+  s.set_uptime_s(std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count());
+  return s;
+}
+
+}  // namespace relight::server

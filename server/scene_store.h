@@ -1,0 +1,148 @@
+// SceneStore: the server's sessions. Owns every scene (a core relight::Scene plus its wire-level
+// records), enforces the limits, persists changes through DataDir and tells observers (viewers,
+// watchers) about every change. server/ never computes anything itself: the core Scene does.
+//
+// Locking: `mu_` guards the scene map; each SceneEntry's `mu` guards its records and observers;
+// `mutation_mu` serialises one scene's mutations (light edits, references) together with their
+// persistence, so the data directory always matches the order the core Scene applied them in.
+// Observer callbacks run outside every lock and must not block.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "core/scene.h"
+#include "relight/v1/relight.pb.h"
+#include "server/data_dir.h"
+#include "server/limits.h"
+#include "server/validation.h"
+
+namespace relight::server {
+
+class SceneObserver {
+ public:
+  virtual ~SceneObserver() = default;
+  // Any thread; must not block.
+  virtual void OnSceneEvent(const v1::SceneEvent& event) = 0;
+};
+
+struct SceneEntry {
+  std::string id;
+  std::unique_ptr<Scene> scene;
+  bool persistent = true;  // false for the built-in demo scene
+
+  std::mutex mutation_mu;
+
+  mutable std::mutex mu;  // guards what follows
+  v1::Scene meta;         // name, display name, create time (counts filled by Describe)
+  std::map<std::string, v1::Light> lights;
+  std::map<std::string, v1::Reference> references;
+  std::map<std::string, v1::StoredReference> stored;  // as persisted, by reference id
+  std::map<std::string, std::string> request_ids;     // idempotency key -> reference id
+  std::set<std::string> uploading;                    // reference ids being uploaded
+  std::map<std::string, int64_t> memory;              // estimated bytes per reference
+  std::vector<std::weak_ptr<SceneObserver>> observers;
+  int64_t event_sequence = 0;
+  int viewers = 0;
+  bool deleted = false;
+};
+
+class SceneStore {
+ public:
+  SceneStore(Limits limits, SceneOptions scene_options, DataDir data_dir);
+
+  // Reads the data directory and rebuilds every scene (preprocessing each reference again).
+  Status Load();
+
+  StatusOr<v1::Scene> CreateScene(const std::string& id, const std::string& display_name);
+  // A scene that is not persisted (the --demo scene), filled by the caller through AddReference /
+  // SetLight below.
+  StatusOr<std::shared_ptr<SceneEntry>> CreateBuiltinScene(const std::string& id,
+                                                           const std::string& display_name,
+                                                           const SceneOptions& options);
+  // NOT_FOUND 'scene "x" not found'.
+  StatusOr<std::shared_ptr<SceneEntry>> Find(const std::string& id) const;
+  v1::Scene Describe(const SceneEntry& entry) const;
+  std::vector<v1::Scene> List() const;
+  Status DeleteScene(const std::string& id);
+
+  // ---- Uploads: Reserve, then Commit or Release ----
+  struct Reservation {
+    std::shared_ptr<SceneEntry> entry;
+    std::string reference;
+    std::optional<v1::Reference> existing;  // idempotent repeat: the answer, nothing to do
+    bool reserved = false;
+  };
+  // NOT_FOUND scene, ALREADY_EXISTS id (unless the same request id completed it),
+  // RESOURCE_EXHAUSTED beyond --max-references.
+  StatusOr<Reservation> ReserveUpload(const UploadPlan& plan, const v1::UploadHeader& header);
+  // Decodes, preprocesses, persists and publishes the reference. On error the reservation is
+  // released and nothing stays behind.
+  StatusOr<v1::Reference> CommitUpload(Reservation& reservation, const UploadPlan& plan,
+                                       const v1::UploadHeader& header, std::string bytes,
+                                       const ProgressFn& progress);
+  void ReleaseUpload(Reservation& reservation);
+  // Adds an already decoded reference (demo scenes, reload).
+  StatusOr<v1::Reference> AddReference(const std::shared_ptr<SceneEntry>& entry,
+                                       const std::string& id, ReferenceImage image,
+                                       int64_t masked_pixels, const ProgressFn& progress);
+  Status DeleteReference(const ReferenceId& id);
+  StatusOr<std::vector<v1::Reference>> ListReferences(const std::string& scene) const;
+
+  // ---- Lights ----
+  StatusOr<v1::LightChange> CreateLight(const LightEditPlan& plan);  // ALREADY_EXISTS
+  StatusOr<v1::LightChange> UpdateLight(const LightEditPlan& plan);  // NOT_FOUND
+  Status DeleteLight(const LightId& id);                             // NOT_FOUND
+  StatusOr<std::vector<v1::Light>> ListLights(const std::string& scene) const;
+
+  // ---- Queries ----
+  // FAILED_PRECONDITION when the scene has no references yet.
+  StatusOr<Frame> Render(const SceneEntry& entry, const Camera& camera,
+                         const RenderOptions& options) const;
+
+  // ---- Observers and gauges ----
+  void Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer);
+  void Unsubscribe(SceneEntry& entry, const SceneObserver* observer);
+  // Viewer admission against --max-viewers; every successful Acquire needs one Release.
+  Status AcquireViewer();
+  void ReleaseViewer();
+  void ViewerJoined(SceneEntry& entry, int delta);
+
+  const Limits& limits() const { return limits_; }
+  v1::ServerStats Stats() const;
+  std::atomic<int64_t> frames_sent{0};
+  std::atomic<int64_t> frames_dropped{0};
+  std::atomic<int> active_watchers{0};
+  std::atomic<int> active_uploads{0};
+
+ private:
+  std::shared_ptr<SceneEntry> NewEntry(const std::string& id, const std::string& display_name,
+                                       int64_t create_time, const SceneOptions& options) const;
+  void Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,
+            const v1::Light* light);
+  Status PersistLights(SceneEntry& entry);
+  int64_t MemoryBytes() const;
+  StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan);
+
+  Limits limits_;
+  SceneOptions scene_options_;
+  DataDir data_dir_;
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+
+  mutable std::mutex mu_;
+  std::map<std::string, std::shared_ptr<SceneEntry>> scenes_;
+  std::atomic<int> active_viewers_{0};
+};
+
+// Estimated bytes a reference of this size holds once preprocessed (colour, disparity, normals,
+// meshes, BVH): 256 bytes per pixel. Used for --max-memory-mb.
+int64_t EstimateReferenceBytes(int width, int height);
+
+}  // namespace relight::server

@@ -1,0 +1,216 @@
+#include "server/service.h"
+
+#include <chrono>
+#include <cstring>
+
+#include "server/frame_encoder.h"
+#include "server/status_mapping.h"
+#include "server/upload_stream.h"
+#include "server/view_stream.h"
+#include "server/watch_stream.h"
+
+namespace relight::server {
+namespace {
+
+// Runs `work` on the pool and finishes the unary call with its status.
+template <typename Work>
+grpc::ServerUnaryReactor* OnPool(grpc::CallbackServerContext* ctx, WorkerPool* pool, Work work) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  pool->Submit([reactor, ctx, work = std::move(work)]() mutable {
+    if (ctx->IsCancelled()) {
+      reactor->Finish(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client"));
+      return;
+    }
+    reactor->Finish(ToGrpcStatus(work()));
+  });
+  return reactor;
+}
+
+int64_t NowUnixUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+}  // namespace
+
+grpc::ServerUnaryReactor* RelightService::CreateScene(grpc::CallbackServerContext* ctx,
+                                                      const v1::CreateSceneRequest* request,
+                                                      v1::Scene* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_RETURN_IF_ERROR(ValidateCreateScene(*request));
+    RELIGHT_ASSIGN_OR_RETURN(*response,
+                             store_->CreateScene(request->scene_id(), request->display_name()));
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::GetScene(grpc::CallbackServerContext* ctx,
+                                                   const v1::GetSceneRequest* request,
+                                                   v1::Scene* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateGetScene(*request));
+    RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(id));
+    *response = store_->Describe(*entry);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::ListScenes(grpc::CallbackServerContext* ctx,
+                                                     const v1::ListScenesRequest*,
+                                                     v1::ListScenesResponse* response) {
+  return OnPool(ctx, pool_, [this, response]() -> Status {
+    for (v1::Scene& s : store_->List()) *response->add_scenes() = std::move(s);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::DeleteScene(grpc::CallbackServerContext* ctx,
+                                                      const v1::DeleteSceneRequest* request,
+                                                      v1::DeleteSceneResponse*) {
+  return OnPool(ctx, pool_, [this, request]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateDeleteScene(*request));
+    return store_->DeleteScene(id);
+  });
+}
+
+grpc::ServerBidiReactor<v1::UploadReferenceRequest, v1::UploadReferenceResponse>*
+RelightService::UploadReference(grpc::CallbackServerContext* ctx) {
+  return NewUploadReactor(ctx, store_, pool_);
+}
+
+grpc::ServerUnaryReactor* RelightService::ListReferences(grpc::CallbackServerContext* ctx,
+                                                         const v1::ListReferencesRequest* request,
+                                                         v1::ListReferencesResponse* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateListReferences(*request));
+    RELIGHT_ASSIGN_OR_RETURN(std::vector<v1::Reference> refs, store_->ListReferences(id));
+    for (auto& r : refs) *response->add_references() = std::move(r);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::DeleteReference(grpc::CallbackServerContext* ctx,
+                                                          const v1::DeleteReferenceRequest* request,
+                                                          v1::DeleteReferenceResponse*) {
+  return OnPool(ctx, pool_, [this, request]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(ReferenceId id, ValidateDeleteReference(*request));
+    return store_->DeleteReference(id);
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::CreateLight(grpc::CallbackServerContext* ctx,
+                                                      const v1::CreateLightRequest* request,
+                                                      v1::LightChange* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(LightEditPlan plan, ValidateCreateLight(*request));
+    RELIGHT_ASSIGN_OR_RETURN(*response, store_->CreateLight(plan));
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::UpdateLight(grpc::CallbackServerContext* ctx,
+                                                      const v1::UpdateLightRequest* request,
+                                                      v1::LightChange* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(LightEditPlan plan, ValidateUpdateLight(*request));
+    RELIGHT_ASSIGN_OR_RETURN(*response, store_->UpdateLight(plan));
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::DeleteLight(grpc::CallbackServerContext* ctx,
+                                                      const v1::DeleteLightRequest* request,
+                                                      v1::DeleteLightResponse*) {
+  return OnPool(ctx, pool_, [this, request]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(LightId id, ValidateDeleteLight(*request));
+    return store_->DeleteLight(id);
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::ListLights(grpc::CallbackServerContext* ctx,
+                                                     const v1::ListLightsRequest* request,
+                                                     v1::ListLightsResponse* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateListLights(*request));
+    RELIGHT_ASSIGN_OR_RETURN(std::vector<v1::Light> lights, store_->ListLights(id));
+    for (auto& l : lights) *response->add_lights() = std::move(l);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::GetVisibilityMask(
+    grpc::CallbackServerContext* ctx, const v1::GetVisibilityMaskRequest* request,
+    v1::VisibilityMask* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(MaskPlan plan, ValidateGetVisibilityMask(*request));
+    RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
+    RELIGHT_ASSIGN_OR_RETURN(cv::Mat1f mask,
+                             entry->scene->VisibilityMask(plan.reference, plan.light));
+    response->set_width(mask.cols);
+    response->set_height(mask.rows);
+    std::string values(static_cast<size_t>(mask.total()) * sizeof(float), '\0');
+    char* out = values.data();
+    for (int v = 0; v < mask.rows; ++v) {
+      std::memcpy(out, mask.ptr<float>(v), sizeof(float) * mask.cols);  // little-endian host
+      out += sizeof(float) * mask.cols;
+    }
+    response->set_values(std::move(values));
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerContext* ctx,
+                                                          const v1::QueryVisibilityRequest* request,
+                                                          v1::QueryVisibilityResponse* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(QueryPlan plan, ValidateQueryVisibility(*request));
+    RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
+    if (plan.light_ids.empty())
+      for (const auto& [id, light] : entry->scene->Lights()) plan.light_ids.push_back(id);
+    RELIGHT_ASSIGN_OR_RETURN(std::vector<float> vis,
+                             entry->scene->QueryPoints(plan.points, plan.light_ids));
+    for (const auto& id : plan.light_ids)
+      response->add_lights(absl::StrCat("scenes/", plan.scene, "/lights/", id));
+    response->mutable_visibility()->Assign(vis.begin(), vis.end());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* RelightService::RenderView(grpc::CallbackServerContext* ctx,
+                                                     const v1::RenderViewRequest* request,
+                                                     v1::Frame* response) {
+  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+    RELIGHT_ASSIGN_OR_RETURN(ViewPlan plan, ValidateRenderView(*request, store_->limits()));
+    RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
+    EncodedFrameInfo info;
+    info.render_start_unix_us = NowUnixUs();
+    info.jpeg_quality = plan.render.jpeg_quality;
+    RELIGHT_ASSIGN_OR_RETURN(Frame frame, store_->Render(*entry, plan.camera, plan.render.options));
+    RELIGHT_ASSIGN_OR_RETURN(std::vector<v1::Frame> chunks,
+                             EncodeFrame(frame, plan.render, info, 0));
+    *response = std::move(chunks[0]);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerBidiReactor<v1::ViewRequest, v1::ViewResponse>* RelightService::StreamViews(
+    grpc::CallbackServerContext* ctx) {
+  return NewViewReactor(ctx, store_, pool_);
+}
+
+grpc::ServerWriteReactor<v1::SceneEvent>* RelightService::WatchScene(
+    grpc::CallbackServerContext* ctx, const v1::WatchSceneRequest* request) {
+  return NewWatchReactor(ctx, request, store_, pool_);
+}
+
+grpc::ServerUnaryReactor* RelightService::GetServerStats(grpc::CallbackServerContext* ctx,
+                                                         const v1::GetServerStatsRequest*,
+                                                         v1::ServerStats* response) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  *response = store_->Stats();  // counters only: cheap, no pool needed
+  reactor->Finish(grpc::Status::OK);
+  return reactor;
+}
+
+}  // namespace relight::server

@@ -1,0 +1,223 @@
+#include "server/upload_stream.h"
+
+#include <chrono>
+#include <deque>
+#include <mutex>
+#include <optional>
+
+#include "core/log.h"
+#include "server/checksum.h"
+#include "server/convert.h"
+#include "server/status_mapping.h"
+
+namespace relight::server {
+namespace {
+
+using Reactor = grpc::ServerBidiReactor<v1::UploadReferenceRequest, v1::UploadReferenceResponse>;
+
+// Shared by the reactor and pool tasks; `reactor` is cleared in OnDone, under `mu`, so a pool
+// task never touches a finished call.
+struct UploadSession : std::enable_shared_from_this<UploadSession> {
+  SceneStore* store = nullptr;
+  WorkerPool* pool = nullptr;
+  std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
+
+  std::mutex mu;
+  Reactor* reactor = nullptr;
+  v1::UploadReferenceRequest in;
+  bool have_header = false;
+  v1::UploadHeader header;
+  UploadPlan plan;
+  SceneStore::Reservation reservation;
+  std::string bytes;
+  uint32_t crc = 0;
+  bool committing = false;
+
+  v1::UploadReferenceResponse out;
+  bool write_in_flight = false;
+  std::optional<v1::UploadReferenceResponse> pending_progress;  // newest wins
+  std::optional<v1::UploadReferenceResponse> final_message;
+  std::optional<grpc::Status> finish;  // requested; sent when no write is in flight
+  bool finished = false;
+
+  // Caller holds mu.
+  void Pump() {
+    if (!reactor || write_in_flight || finished) return;
+    if (pending_progress && !finish) {
+      out = std::move(*pending_progress);
+      pending_progress.reset();
+    } else if (final_message) {
+      out = std::move(*final_message);
+      final_message.reset();
+    } else if (finish) {
+      finished = true;
+      reactor->Finish(*finish);
+      return;
+    } else {
+      return;
+    }
+    write_in_flight = true;
+    reactor->StartWrite(&out);
+  }
+
+  void Fail(const Status& s) {  // caller holds mu
+    if (!finish) finish = ToGrpcStatus(s);
+    pending_progress.reset();
+    final_message.reset();
+    Pump();
+  }
+
+  void OnRead(bool ok) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (finish) return;
+    if (!ok) {
+      Complete();
+      return;
+    }
+    if (!have_header) {
+      if (!in.has_header()) {
+        Fail(absl::InvalidArgumentError("header: the first message must carry the header"));
+        return;
+      }
+      header = in.header();
+      StatusOr<UploadPlan> p = ValidateUploadHeader(header, store->limits());
+      if (!p.ok()) return Fail(p.status());
+      plan = std::move(*p);
+      StatusOr<SceneStore::Reservation> r = store->ReserveUpload(plan, header);
+      if (!r.ok()) return Fail(r.status());
+      reservation = std::move(*r);
+      have_header = true;
+      if (!reservation.existing) bytes.reserve(static_cast<size_t>(header.size_bytes()));
+    } else {
+      if (!in.has_chunk())
+        return Fail(
+            absl::InvalidArgumentError("chunk: every message after the header carries bytes"));
+      if (in.chunk().size() > 4u * 1024 * 1024)
+        return Fail(absl::InvalidArgumentError("chunk: at most 4 MiB per message"));
+      if (static_cast<int64_t>(bytes.size() + in.chunk().size()) > header.size_bytes())
+        return Fail(absl::DataLossError(
+            absl::StrCat("chunk: more bytes than header.size_bytes ", header.size_bytes())));
+      if (header.checksum_kind() == v1::CHECKSUM_KIND_CRC32C) crc = Crc32cExtend(crc, in.chunk());
+      bytes.append(in.chunk());
+    }
+    reactor->StartRead(&in);
+  }
+
+  // The client half-closed: verify, then hand the bytes to the pool. Caller holds mu.
+  void Complete() {
+    if (!have_header)
+      return Fail(absl::InvalidArgumentError("header: the stream ended before the header"));
+    if (reservation.existing) {  // idempotent repeat
+      v1::UploadReferenceResponse msg;
+      *msg.mutable_reference() = *reservation.existing;
+      final_message = std::move(msg);
+      finish = grpc::Status::OK;
+      Pump();
+      return;
+    }
+    if (static_cast<int64_t>(bytes.size()) != header.size_bytes()) {
+      store->ReleaseUpload(reservation);
+      return Fail(absl::DataLossError(absl::StrCat(
+          "header.size_bytes: declared ", header.size_bytes(), ", received ", bytes.size())));
+    }
+    const std::string actual =
+        header.checksum_kind() == v1::CHECKSUM_KIND_CRC32C ? Crc32cBytes(crc) : Sha256(bytes);
+    if (actual != header.checksum()) {
+      store->ReleaseUpload(reservation);
+      return Fail(absl::DataLossError("header.checksum: the received bytes do not match"));
+    }
+    committing = true;
+    Progress(v1::PREPROCESS_STAGE_RECEIVED, 1.0);
+    pool->Submit([self = shared_from_this()] { self->Commit(); });
+  }
+
+  void Progress(v1::PreprocessStage stage, double fraction) {  // caller holds mu
+    v1::UploadReferenceResponse msg;
+    auto* p = msg.mutable_progress();
+    p->set_stage(stage);
+    p->set_fraction(fraction);
+    p->set_elapsed_ms(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+            .count());
+    pending_progress = std::move(msg);
+    Pump();
+  }
+
+  void Commit() {  // on the pool
+    ProgressFn progress = [this](PreprocessStage stage, double fraction) {
+      std::lock_guard<std::mutex> lock(mu);
+      Progress(StageToProto(stage), fraction);
+    };
+    StatusOr<v1::Reference> ref =
+        store->CommitUpload(reservation, plan, header, std::move(bytes), progress);
+    std::lock_guard<std::mutex> lock(mu);
+    committing = false;
+    if (!ref.ok()) {
+      LogWarning(absl::StrCat("upload ", header.parent(), "/references/", header.reference_id(),
+                              " failed: ", ref.status().message()));
+      return Fail(ref.status());
+    }
+    LogInfo(absl::StrCat("uploaded ", ref->name(), " (", header.size_bytes(), " bytes, ",
+                         ref->preprocess_ms(), " ms preprocessing)"));
+    Progress(v1::PREPROCESS_STAGE_DONE, 1.0);
+    v1::UploadReferenceResponse msg;
+    *msg.mutable_reference() = *ref;
+    final_message = std::move(msg);
+    finish = grpc::Status::OK;
+    Pump();
+  }
+
+  void OnWrite(bool ok) {
+    std::lock_guard<std::mutex> lock(mu);
+    write_in_flight = false;
+    if (!ok && !finish) finish = grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+    if (!ok) {
+      pending_progress.reset();
+      final_message.reset();
+    }
+    Pump();
+  }
+
+  void OnCancelled() {
+    std::lock_guard<std::mutex> lock(mu);
+    if (committing) return;  // Commit finishes the call when it is done
+    if (have_header) store->ReleaseUpload(reservation);
+    Fail(absl::CancelledError("upload cancelled by the client"));
+  }
+};
+
+class UploadReactor final : public Reactor {
+ public:
+  UploadReactor(SceneStore* store, WorkerPool* pool) : session_(std::make_shared<UploadSession>()) {
+    session_->store = store;
+    session_->pool = pool;
+    session_->reactor = this;
+    ++store->active_uploads;
+    std::lock_guard<std::mutex> lock(session_->mu);
+    StartRead(&session_->in);
+  }
+  void OnReadDone(bool ok) override { session_->OnRead(ok); }
+  void OnWriteDone(bool ok) override { session_->OnWrite(ok); }
+  void OnCancel() override { session_->OnCancelled(); }
+  void OnDone() override {
+    {
+      std::lock_guard<std::mutex> lock(session_->mu);
+      session_->reactor = nullptr;
+      if (!session_->committing) session_->store->ReleaseUpload(session_->reservation);
+    }
+    --session_->store->active_uploads;
+    delete this;
+  }
+
+ private:
+  std::shared_ptr<UploadSession> session_;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::UploadReferenceRequest, v1::UploadReferenceResponse>* NewUploadReactor(
+    grpc::CallbackServerContext*, SceneStore* store, WorkerPool* pool) {
+  return new UploadReactor(store, pool);
+}
+
+}  // namespace relight::server

@@ -1,0 +1,344 @@
+#include "server/view_stream.h"
+
+#include <atomic>
+#include <chrono>
+#include <deque>
+#include <mutex>
+#include <optional>
+
+#include "core/log.h"
+#include "server/frame_encoder.h"
+#include "server/status_mapping.h"
+
+namespace relight::server {
+namespace {
+
+using Reactor = grpc::ServerBidiReactor<v1::ViewRequest, v1::ViewResponse>;
+using Clock = std::chrono::steady_clock;
+
+int64_t NowUnixUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+std::atomic<int64_t> g_next_viewer_id{1};
+
+class ViewSession final : public SceneObserver, public std::enable_shared_from_this<ViewSession> {
+ public:
+  ViewSession(SceneStore* store, WorkerPool* pool, Reactor* reactor)
+      : store_(store), pool_(pool), id_(g_next_viewer_id++), reactor_(reactor) {}
+
+  void Start() {
+    std::lock_guard<std::mutex> lock(mu_);
+    reactor_->StartRead(&in_);
+  }
+
+  void OnRead(bool ok) {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (finish_) return;
+    if (!ok) {  // the client half-closed: stop after the write in flight
+      RequestFinish(grpc::Status::OK);
+      return;
+    }
+    const bool first = !started_;
+    StatusOr<ViewUpdate> update = ValidateViewRequest(in_, first, store_->limits());
+    if (!update.ok()) return RequestFinish(ToGrpcStatus(update.status()));
+    if (first) {
+      StatusOr<std::shared_ptr<SceneEntry>> entry = store_->Find(update->scene);
+      if (!entry.ok()) return RequestFinish(ToGrpcStatus(entry.status()));
+      Status admitted = store_->AcquireViewer();
+      if (!admitted.ok()) return RequestFinish(ToGrpcStatus(admitted));
+      admitted_ = true;
+      entry_ = *entry;
+      store_->ViewerJoined(*entry_, +1);
+      store_->Subscribe(*entry_, weak_from_this());
+      started_ = true;
+      LogInfo(absl::StrCat("viewer ", id_, " opened on ", entry_->meta.name()));
+    }
+    sequence_ = in_.sequence() != 0 ? in_.sequence() : sequence_ + 1;
+    bool changed = false;
+    if (update->camera) {
+      camera_ = *update->camera;
+      camera_sequence_ = sequence_;
+      changed = true;
+    }
+    if (update->settings) {
+      plan_ = *update->settings;
+      changed = true;
+    }
+    if (changed) BumpLocked();
+    if (in_.light_edits_size() == 0) {
+      reactor_->StartRead(&in_);
+      return;
+    }
+    // Light edits trace shadow rays: on the pool, in order; the next read starts when they are
+    // applied, so edits of one stream never reorder.
+    auto edits = std::make_shared<v1::ViewRequest>(in_);
+    pool_->Submit([self = shared_from_this(), edits] { self->ApplyEdits(*edits); });
+  }
+
+  void OnWrite(bool ok) {
+    std::lock_guard<std::mutex> lock(mu_);
+    write_in_flight_ = false;
+    if (!ok) {
+      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "viewer went away"));
+      return;
+    }
+    if (out_.has_frame() && out_.frame().chunk_index() + 1 == out_.frame().chunk_count()) {
+      ++frames_sent_;
+      ++store_->frames_sent;
+    }
+    Pump();
+  }
+
+  void OnCancelled() {
+    std::lock_guard<std::mutex> lock(mu_);
+    RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "viewer cancelled"));
+  }
+
+  void OnDone() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      reactor_ = nullptr;
+      pending_.clear();
+      current_.clear();
+    }
+    if (entry_) {
+      store_->Unsubscribe(*entry_, this);
+      store_->ViewerJoined(*entry_, -1);
+    }
+    if (admitted_) store_->ReleaseViewer();
+    LogInfo(absl::StrCat("viewer ", id_, " closed: ", frames_sent_, " frames sent, ",
+                         frames_dropped_, " dropped"));
+  }
+
+  void OnSceneEvent(const v1::SceneEvent& event) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (event.kind() == v1::SceneEvent::KIND_SCENE_DELETED) {
+      RequestFinish(grpc::Status(grpc::StatusCode::ABORTED,
+                                 absl::StrCat("scene \"", event.resource(), "\" was deleted")));
+      return;
+    }
+    BumpLocked();
+  }
+
+ private:
+  // ---- everything below: caller holds mu_ ----
+  void BumpLocked() {
+    ++generation_;
+    change_time_ = Clock::now();
+    MaybeRender();
+  }
+
+  void MaybeRender() {
+    if (finish_ || !started_ || render_running_ || !reactor_) return;
+    if (rendered_generation_ != generation_) {
+      LaunchRender(false);
+      return;
+    }
+    const bool lossy = plan_.encoding == ImageEncoding::kJpeg;
+    if (plan_.refine_delay_ms >= 0 && lossy && refined_generation_ != generation_ &&
+        refine_timer_generation_ != generation_) {
+      refine_timer_generation_ = generation_;
+      const int64_t gen = generation_;
+      pool_->SubmitAfter(std::chrono::milliseconds(plan_.refine_delay_ms),
+                         [weak = weak_from_this(), gen] {
+                           if (auto self = weak.lock()) self->OnRefineTimer(gen);
+                         });
+    }
+  }
+
+  void OnRefineTimer(int64_t gen) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (gen != generation_ || render_running_ || finish_ || refined_generation_ == gen) return;
+    LaunchRender(true);
+  }
+
+  void LaunchRender(bool refined) {
+    render_running_ = true;
+    RenderJob job{camera_, plan_, camera_sequence_, generation_, change_time_, refined};
+    pool_->Submit([self = shared_from_this(), job] { self->Render(job); });
+  }
+
+  struct RenderJob {
+    Camera camera;
+    RenderPlan plan;
+    int64_t camera_sequence;
+    int64_t generation;
+    Clock::time_point change_time;
+    bool refined;
+  };
+
+  // On the pool, without the lock.
+  void Render(const RenderJob& job) {
+    EncodedFrameInfo info;
+    info.camera_sequence = job.camera_sequence;
+    info.refined = job.refined;
+    info.jpeg_quality = job.refined ? std::max(job.plan.jpeg_quality, 98) : job.plan.jpeg_quality;
+    info.render_start_unix_us = NowUnixUs();
+    StatusOr<std::vector<v1::Frame>> chunks = absl::UnknownError("not rendered");
+    {
+      StatusOr<Frame> frame = store_->Render(*entry_, job.camera, job.plan.options);
+      if (frame.ok()) {
+        std::lock_guard<std::mutex> lock(mu_);
+        info.frame_number = ++frame_counter_;
+      }
+      chunks = frame.ok() ? EncodeFrame(*frame, job.plan, info, job.plan.max_message_bytes)
+                          : StatusOr<std::vector<v1::Frame>>(frame.status());
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    render_running_ = false;
+    if (!chunks.ok()) {
+      RequestFinish(ToGrpcStatus(chunks.status()));
+      return;
+    }
+    rendered_generation_ = std::max(rendered_generation_, job.generation);
+    if (job.refined) refined_generation_ = job.generation;
+    if (finish_ || !reactor_) return;
+    if (!pending_.empty()) {
+      ++frames_dropped_;
+      ++store_->frames_dropped;
+    }
+    pending_.clear();
+    for (v1::Frame& c : *chunks) {
+      v1::ViewResponse r;
+      *r.mutable_frame() = std::move(c);
+      pending_.push_back(std::move(r));
+    }
+    pending_change_time_ = job.change_time;
+    Pump();
+    MaybeRender();
+  }
+
+  void ApplyEdits(const v1::ViewRequest& request) {  // on the pool, without the lock
+    std::vector<v1::ViewResponse> results;
+    Status failed;
+    for (int i = 0; i < request.light_edits_size() && failed.ok(); ++i) {
+      const v1::LightEdit& e = request.light_edits(i);
+      const std::string field = absl::StrCat("light_edits[", i, "]");
+      v1::ViewResponse r;
+      if (e.has_create()) {
+        StatusOr<LightEditPlan> plan = ValidateCreateLight(e.create(), field + ".create");
+        StatusOr<v1::LightChange> c =
+            plan.ok() ? store_->CreateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
+        if (c.ok())
+          *r.mutable_light_change() = std::move(*c);
+        else
+          failed = c.status();
+      } else if (e.has_update()) {
+        StatusOr<LightEditPlan> plan = ValidateUpdateLight(e.update(), field + ".update");
+        StatusOr<v1::LightChange> c =
+            plan.ok() ? store_->UpdateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
+        if (c.ok())
+          *r.mutable_light_change() = std::move(*c);
+        else
+          failed = c.status();
+      } else if (e.has_remove()) {
+        StatusOr<LightId> id = ValidateDeleteLight(e.remove(), field + ".remove");
+        failed = id.ok() ? store_->DeleteLight(*id) : id.status();
+        if (failed.ok()) r.mutable_light_change()->mutable_light()->set_name(e.remove().name());
+      } else {
+        failed = absl::InvalidArgumentError(field + ": one of create, update, remove must be set");
+      }
+      if (failed.ok()) results.push_back(std::move(r));
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto& r : results) control_.push_back(std::move(r));
+    if (!failed.ok()) {
+      RequestFinish(ToGrpcStatus(failed));
+      return;
+    }
+    Pump();
+    if (!finish_ && reactor_) reactor_->StartRead(&in_);
+  }
+
+  void RequestFinish(grpc::Status status) {
+    if (!finish_) finish_ = std::move(status);
+    pending_.clear();
+    Pump();
+  }
+
+  // Starts the next write: the rest of the frame being written, then light-change results, then
+  // the newest pending frame; or finishes when asked and nothing is in flight.
+  void Pump() {
+    if (!reactor_ || write_in_flight_ || finished_) return;
+    if (current_.empty() && control_.empty() && !pending_.empty() && !finish_) {
+      current_ = std::move(pending_);
+      pending_.clear();
+      current_change_time_ = pending_change_time_;
+    }
+    if (!control_.empty() && (current_.empty() || current_.front().frame().chunk_index() == 0)) {
+      out_ = std::move(control_.front());
+      control_.pop_front();
+    } else if (!current_.empty() && !finish_) {
+      out_ = std::move(current_.front());
+      current_.pop_front();
+      if (out_.frame().chunk_index() == 0) {
+        out_.mutable_frame()->mutable_timings()->set_latency_ms(
+            std::chrono::duration<double, std::milli>(Clock::now() - current_change_time_).count());
+      }
+    } else if (finish_) {
+      finished_ = true;
+      reactor_->Finish(*finish_);
+      return;
+    } else {
+      return;
+    }
+    write_in_flight_ = true;
+    reactor_->StartWrite(&out_);
+  }
+
+  SceneStore* const store_;
+  WorkerPool* const pool_;
+  const int64_t id_;
+  std::shared_ptr<SceneEntry> entry_;  // set once by the first message
+  bool admitted_ = false;
+
+  std::mutex mu_;
+  Reactor* reactor_;
+  v1::ViewRequest in_;
+  v1::ViewResponse out_;
+  bool started_ = false;
+  Camera camera_;
+  RenderPlan plan_;
+  int64_t sequence_ = 0, camera_sequence_ = 0;
+  int64_t generation_ = 0, rendered_generation_ = 0, refined_generation_ = 0,
+          refine_timer_generation_ = 0;
+  Clock::time_point change_time_ = Clock::now(), pending_change_time_, current_change_time_;
+  bool render_running_ = false;
+  int64_t frame_counter_ = 0, frames_sent_ = 0, frames_dropped_ = 0;
+  std::deque<v1::ViewResponse> pending_;  // the newest rendered frame, not started
+  std::deque<v1::ViewResponse> current_;  // the rest of the frame being written
+  std::deque<v1::ViewResponse> control_;  // light-change results: never dropped
+  bool write_in_flight_ = false;
+  std::optional<grpc::Status> finish_;
+  bool finished_ = false;
+};
+
+class ViewReactor final : public Reactor {
+ public:
+  ViewReactor(SceneStore* store, WorkerPool* pool)
+      : session_(std::make_shared<ViewSession>(store, pool, this)) {
+    session_->Start();
+  }
+  void OnReadDone(bool ok) override { session_->OnRead(ok); }
+  void OnWriteDone(bool ok) override { session_->OnWrite(ok); }
+  void OnCancel() override { session_->OnCancelled(); }
+  void OnDone() override {
+    session_->OnDone();
+    delete this;
+  }
+
+ private:
+  std::shared_ptr<ViewSession> session_;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::ViewRequest, v1::ViewResponse>* NewViewReactor(
+    grpc::CallbackServerContext*, SceneStore* store, WorkerPool* pool) {
+  return new ViewReactor(store, pool);
+}
+
+}  // namespace relight::server

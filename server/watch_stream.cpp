@@ -1,0 +1,126 @@
+#include "server/watch_stream.h"
+
+#include <deque>
+#include <mutex>
+#include <optional>
+
+#include "server/status_mapping.h"
+#include "server/validation.h"
+
+namespace relight::server {
+namespace {
+
+using Reactor = grpc::ServerWriteReactor<v1::SceneEvent>;
+constexpr size_t kMaxQueued = 256;
+
+class WatchSession final : public SceneObserver, public std::enable_shared_from_this<WatchSession> {
+ public:
+  WatchSession(SceneStore* store, Reactor* reactor) : store_(store), reactor_(reactor) {}
+
+  void Start(const v1::WatchSceneRequest& request) {
+    StatusOr<std::string> id = ValidateWatchScene(request);
+    StatusOr<std::shared_ptr<SceneEntry>> entry =
+        id.ok() ? store_->Find(*id) : StatusOr<std::shared_ptr<SceneEntry>>(id.status());
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!entry.ok()) {
+      finish_ = ToGrpcStatus(entry.status());
+      Pump();
+      return;
+    }
+    entry_ = *entry;
+    store_->Subscribe(*entry_, weak_from_this());
+  }
+
+  void OnSceneEvent(const v1::SceneEvent& event) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (finish_) return;
+    if (queue_.size() >= kMaxQueued) {
+      queue_.clear();
+      finish_ = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                             "watcher fell more than 256 events behind");
+    } else {
+      queue_.push_back(event);
+      if (event.kind() == v1::SceneEvent::KIND_SCENE_DELETED) finish_ = grpc::Status::OK;
+    }
+    Pump();
+  }
+
+  void OnWrite(bool ok) {
+    std::lock_guard<std::mutex> lock(mu_);
+    write_in_flight_ = false;
+    if (!ok && !finish_) {
+      queue_.clear();
+      finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "watcher went away");
+    }
+    Pump();
+  }
+
+  void OnCancelled() {
+    std::lock_guard<std::mutex> lock(mu_);
+    queue_.clear();
+    if (!finish_) finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "watcher cancelled");
+    Pump();
+  }
+
+  void OnDone() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      reactor_ = nullptr;
+    }
+    if (entry_) store_->Unsubscribe(*entry_, this);
+  }
+
+ private:
+  void Pump() {  // caller holds mu_
+    if (!reactor_ || write_in_flight_ || finished_) return;
+    if (!queue_.empty()) {
+      out_ = std::move(queue_.front());
+      queue_.pop_front();
+      write_in_flight_ = true;
+      reactor_->StartWrite(&out_);
+    } else if (finish_) {
+      finished_ = true;
+      reactor_->Finish(*finish_);
+    }
+  }
+
+  SceneStore* const store_;
+  std::shared_ptr<SceneEntry> entry_;
+  std::mutex mu_;
+  Reactor* reactor_;
+  std::deque<v1::SceneEvent> queue_;
+  v1::SceneEvent out_;
+  bool write_in_flight_ = false;
+  std::optional<grpc::Status> finish_;
+  bool finished_ = false;
+};
+
+class WatchReactor final : public Reactor {
+ public:
+  WatchReactor(SceneStore* store, const v1::WatchSceneRequest& request)
+      : store_(store), session_(std::make_shared<WatchSession>(store, this)) {
+    ++store_->active_watchers;
+    session_->Start(request);
+  }
+  void OnWriteDone(bool ok) override { session_->OnWrite(ok); }
+  void OnCancel() override { session_->OnCancelled(); }
+  void OnDone() override {
+    session_->OnDone();
+    --store_->active_watchers;
+    delete this;
+  }
+
+ private:
+  SceneStore* store_;
+  std::shared_ptr<WatchSession> session_;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::SceneEvent>* NewWatchReactor(grpc::CallbackServerContext*,
+                                                          const v1::WatchSceneRequest* request,
+                                                          SceneStore* store, WorkerPool*) {
+  return new WatchReactor(store, *request);
+}
+
+}  // namespace relight::server
