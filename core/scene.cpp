@@ -8,6 +8,7 @@
 #include "core/log.h"
 #include "core/mesh.h"
 #include "core/raycast.h"
+#include "core/simplify.h"
 #include "core/visibility.h"
 #include "core/warp.h"
 
@@ -191,7 +192,10 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   report(PreprocessStage::kNormals, 1.0);
   std::shared_ptr<const ComponentMesh> shadow_mesh;
   const double footprint = MedianFootprint(ref);
-  if (false && options_.simplify_error_pixels > 0 && footprint > 0) {  // SIMPLIFY-PENDING
+  if (options_.simplify_error_pixels > 0 && footprint > 0) {
+    report(PreprocessStage::kSimplify, 0.0);
+    shadow_mesh = std::make_shared<ComponentMesh>(SimplifyGrid(
+        prep->mesh, prep->segmentation, ref, options_.simplify_error_pixels * footprint));
   } else {
     shadow_mesh = std::shared_ptr<const ComponentMesh>(prep, &prep->mesh);
   }
