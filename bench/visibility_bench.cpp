@@ -396,6 +396,84 @@ void Table(int size) {
   std::printf("wrote docs/results/visibility.csv\n");
 }
 
+// ---- Diagnosis: which meshes cast the false shadows ---------------------------------------------
+// For every light-facing pixel that the pass shadows but the truth lights, re-trace its ray with
+// Intersect and report who was hit: its own reference's mesh or another's, the hit distance in
+// units of the pixel's footprint, and how stretched the hit triangle is (longest edge over the
+// hit reference's footprint at the hit point).
+void Diagnose(const std::string& name, int count, int size) {
+  Prepared p = Prepare(name, count, size);
+  const Light light = BenchLights(p.scene)[0];
+  int64_t facing = 0, false_shadow = 0, false_lit = 0, own = 0, other = 0, nohit = 0;
+  std::vector<double> t_fp, stretch;
+  std::vector<int64_t> by_mesh(p.refs.size(), 0);
+  for (size_t i = 0; i < p.refs.size(); ++i) {
+    VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
+    const cv::Mat1f vis = *ComputeVisibility(*p.bvh, in, light);
+    const cv::Mat1f truth = p.truth->TrueVisibility(p.refs[i], light, 16);
+    const ReferenceImage& ref = p.refs[i];
+    for (int v = 0; v < ref.height(); ++v)
+      for (int u = 0; u < ref.width(); ++u) {
+        Eigen::Vector3d x, n;
+        double fp;
+        if (!PixelSurface(in, u, v, &x, &n, &fp)) continue;
+        const cv::Vec3f tn = ref.normals(v, u);
+        if (ClassifyPoint(light, x, Eigen::Vector3d(tn[0], tn[1], tn[2])) != PixelSkip::kNone)
+          continue;
+        ++facing;
+        if (vis(v, u) > 0.5f && truth(v, u) < 0.5f) ++false_lit;
+        if (!(vis(v, u) < 0.5f && truth(v, u) > 0.5f)) continue;
+        ++false_shadow;
+        const Eigen::Vector3d pl = x - p.bvh->origin();
+        const LightSample ls = SampleLight(light, x, 0);
+        ShadowRay r;
+        if (!SpawnShadowRay(pl, n, ls.wi, ls.distance, ShadowRayOffset(pl, fp, 0.0, 0.5), &r))
+          continue;
+        const RayHit h =
+            p.bvh->Intersect(Eigen::Vector3f(r.org[0], r.org[1], r.org[2]),
+                             Eigen::Vector3f(r.dir[0], r.dir[1], r.dir[2]), r.tnear, r.tfar);
+        if (!h.hit) {
+          ++nohit;
+          continue;
+        }
+        (h.mesh_id == i ? own : other)++;
+        ++by_mesh[h.mesh_id];
+        t_fp.push_back(h.t / fp);
+        const ComponentMesh& m = p.pre[h.mesh_id].mesh;
+        const Triangle& tri = m.triangles[h.triangle_id];
+        double longest = 0;
+        Eigen::Vector3d c = Eigen::Vector3d::Zero();
+        for (int k = 0; k < 3; ++k) {
+          const Eigen::Vector3d a = m.vertices[tri.v[k]].cast<double>();
+          const Eigen::Vector3d b = m.vertices[tri.v[(k + 1) % 3]].cast<double>();
+          longest = std::max(longest, (a - b).norm());
+          c += a / 3.0;
+        }
+        const Camera& cb = p.refs[h.mesh_id].camera;
+        const double zb = cb.Project(c + m.origin).z();
+        stretch.push_back(longest / std::max(1e-30, zb / cb.focal_pixels()));
+      }
+  }
+  auto q = [](std::vector<double> v, double f) {
+    if (v.empty()) return 0.0;
+    std::sort(v.begin(), v.end());
+    return v[static_cast<size_t>(f * (v.size() - 1))];
+  };
+  std::printf(
+      "%s refs=%d size=%d facing=%lld false_shadow=%lld (%.3f%%) false_lit=%lld\n", name.c_str(),
+      count, size, static_cast<long long>(facing), static_cast<long long>(false_shadow),
+      100.0 * false_shadow / std::max<int64_t>(1, facing), static_cast<long long>(false_lit));
+  std::printf("  hit own mesh %lld, other meshes %lld, no hit on re-trace %lld; by mesh:",
+              static_cast<long long>(own), static_cast<long long>(other),
+              static_cast<long long>(nohit));
+  for (int64_t b : by_mesh) std::printf(" %lld", static_cast<long long>(b));
+  std::printf(
+      "\n  hit t / footprint: p10 %.2f p50 %.2f p90 %.2f; triangle longest edge / its "
+      "footprint: p10 %.2f p50 %.2f p90 %.2f max %.1f\n",
+      q(t_fp, 0.1), q(t_fp, 0.5), q(t_fp, 0.9), q(stretch, 0.1), q(stretch, 0.5), q(stretch, 0.9),
+      q(stretch, 1.0));
+}
+
 }  // namespace
 }  // namespace relight
 
@@ -403,6 +481,10 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--table") == 0) {
       relight::Table(i + 1 < argc ? std::atoi(argv[i + 1]) : 256);
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--diagnose") == 0 && i + 3 < argc) {
+      relight::Diagnose(argv[i + 1], std::atoi(argv[i + 2]), std::atoi(argv[i + 3]));
       return 0;
     }
     if (std::strcmp(argv[i], "--move") == 0) {

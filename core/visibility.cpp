@@ -1,6 +1,7 @@
 #include "core/visibility.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -8,6 +9,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numbers>
+#include <optional>
 
 #include "core/log.h"
 
@@ -57,12 +60,11 @@ struct AtomicCounters {
   }
 };
 
-// Light-independent geometry of one foreground pixel.
+// Light-independent geometry of one foreground pixel (double; PixelSurface, ClassifyPoint).
 struct PixelGeom {
   Eigen::Vector3d p_world;
-  Eigen::Vector3d p_local;  // p_world - bvh origin, double
-  Eigen::Vector3d n;        // unit
-  double footprint;         // z / f, scene units per pixel
+  Eigen::Vector3d n;  // unit
+  double footprint;   // z / f, scene units per pixel
 };
 
 // Light-dependent constants of a pass.
@@ -72,6 +74,13 @@ struct LightPlan {
   bool area = false;        // non-degenerate area light (fractional visibility)
   std::vector<int> order;   // stratum visiting order, coarse to fine
   double bound_radius = 0;  // area: radius of a sphere around `position` holding the emitter
+  // Point-like lights, in the BVH frame: light position (point, spot, degenerate area) or the
+  // direction toward the light (directional); spot axis and cone cosines.
+  bool directional = false, spot = false;
+  Eigen::Vector3d local_position = Eigen::Vector3d::Zero();
+  Eigen::Vector3d to_light = Eigen::Vector3d::Zero();
+  Eigen::Vector3d axis = Eigen::Vector3d::Zero();
+  double cos_outer = -1;
 };
 
 // Greedy farthest-point order of the side x side stratum centres, so that any prefix covers the
@@ -105,7 +114,7 @@ std::vector<int> StratumOrder(int strata) {
   return order;
 }
 
-LightPlan MakePlan(const Light& light, bool with_order = true) {
+LightPlan MakePlan(const Light& light, const Eigen::Vector3d& origin, bool with_order = true) {
   LightPlan plan;
   plan.unit = light;
   plan.unit.intensity = Eigen::Vector3f::Ones();
@@ -116,16 +125,23 @@ LightPlan MakePlan(const Light& light, bool with_order = true) {
     plan.bound_radius =
         light.shape == AreaShape::kRectangle ? light.half_size.norm() : light.radius;
   }
+  plan.directional = light.kind == LightKind::kDirectional;
+  plan.spot = light.kind == LightKind::kSpot;
+  plan.local_position = light.position - origin;
+  // ValidateLight guarantees a finite non-zero direction.
+  if (plan.directional) plan.to_light = -light.direction.normalized();
+  if (plan.spot) {
+    plan.axis = light.direction.normalized();
+    plan.cos_outer = std::cos(light.spot_outer_deg * std::numbers::pi / 180.0);
+  }
   return plan;
 }
 
-bool Geometry(const VisibilityInput& in, const Eigen::Vector3d& origin, int u, int v,
-              PixelGeom* g) {
+bool Geometry(const VisibilityInput& in, int u, int v, PixelGeom* g) {
   const float delta = in.reference->disparity(v, u);
-  if (!(delta > 0.0f)) return false;
+  if (!(delta > 0.0f) || !std::isfinite(delta)) return false;
   const Camera& cam = in.reference->camera;
   g->p_world = cam.Backproject(u, v, delta);
-  g->p_local = g->p_world - origin;
   // focal_pixels() > 0 for every valid camera (fx, fy > 0).
   g->footprint = (1.0 / static_cast<double>(delta)) / cam.focal_pixels();
   const cv::Vec3f nf = (*in.normals)(v, u);
@@ -143,32 +159,52 @@ bool Geometry(const VisibilityInput& in, const Eigen::Vector3d& origin, int u, i
   return true;
 }
 
-// Pixel-level reasons for no ray (before sampling). kNone: sample it.
-// Point-like lights: `sample` (optional) receives the one sample, reused for the ray.
-Skip Classify(const Light& light, const LightPlan& plan, const PixelGeom& g,
-              LightSample* sample = nullptr) {
-  if (light.kind != LightKind::kDirectional && DistanceToLight(light, g.p_world) > light.range)
+// Pixel-level reasons for no ray (before sampling), general form (any light; world point).
+Skip Classify(const Light& light, const LightPlan& plan, const Eigen::Vector3d& p_world,
+              const Eigen::Vector3d& n) {
+  if (light.kind != LightKind::kDirectional && DistanceToLight(light, p_world) > light.range)
     return Skip::kOutOfRange;
   if (!plan.area) {
-    const LightSample s = SampleLight(plan.unit, g.p_world, 0);
-    if (sample != nullptr) *sample = s;
+    const LightSample s = SampleLight(plan.unit, p_world, 0);
     if (s.irradiance.isZero(0.0f)) {
       const bool at_light = !(s.distance > 0);
       return light.kind == LightKind::kSpot && !at_light ? Skip::kOutsideCone : Skip::kFacingAway;
     }
-    return g.n.dot(s.wi) > 0 ? Skip::kNone : Skip::kFacingAway;
+    return n.dot(s.wi) > 0 ? Skip::kNone : Skip::kFacingAway;
   }
   // Area light: every emitter point q lies within bound_radius of the centre c, so n.(q - p) <=
   // n.(c - p) + bound_radius: when that is <= 0 no sample can face the point.
-  if (g.n.dot(light.position - g.p_world) + plan.bound_radius <= 0) return Skip::kFacingAway;
+  if (n.dot(light.position - p_world) + plan.bound_radius <= 0) return Skip::kFacingAway;
   // One-sided flat emitters light only the half-space in front of them.
   if (light.shape != AreaShape::kSphere &&
-      light.direction.normalized().dot(g.p_world - light.position) <= 0)
+      light.direction.normalized().dot(p_world - light.position) <= 0)
     return Skip::kFacingAway;
   return Skip::kNone;
 }
 
-// Per-pixel accumulators of the (area light) estimator.
+// The same decisions as Classify + SampleLight for a point-like light, in the BVH frame, from a
+// surface point (the light pass's inner loop). On kNone, *wi and *distance are the sample.
+// Matches SampleLight: range first; a point exactly at the light receives nothing (facing away);
+// spot: falloff 0 at and beyond the outer cone; then n . wi > 0.
+inline Skip ClassifyPointLike(const LightPlan& plan, const Eigen::Vector3d& p,
+                              const Eigen::Vector3d& n, Eigen::Vector3d* wi, double* distance) {
+  if (plan.directional) {
+    *wi = plan.to_light;
+    *distance = kInf;
+    return n.dot(*wi) > 0 ? Skip::kNone : Skip::kFacingAway;
+  }
+  const Eigen::Vector3d d = plan.local_position - p;
+  const double r2 = d.squaredNorm();
+  const double r = std::sqrt(r2);
+  if (r > plan.unit.range) return Skip::kOutOfRange;
+  if (!(r2 > 0)) return Skip::kFacingAway;  // at the light: no direction, no irradiance
+  *wi = d / r;
+  *distance = r;
+  if (plan.spot && !(plan.axis.dot(-*wi) > plan.cos_outer)) return Skip::kOutsideCone;
+  return n.dot(*wi) > 0 ? Skip::kNone : Skip::kFacingAway;
+}
+
+// Per-point accumulators of the (area light) estimator.
 struct Accum {
   double sum_w = 0, sum_wu = 0, sum_w2 = 0;
 };
@@ -186,156 +222,195 @@ double StandardError(const Accum& a, int n, int strata) {
 }
 
 struct RayRef {
-  int32_t pixel;  // v * W + u
+  int32_t index;  // point-like lights: the pixel; area lights: the surface point
   float weight;   // w_s (area) or 1
 };
 
-// State shared by every row of a pass.
+// State shared by every tile row of a pass.
 struct Pass {
-  const VisibilityInput* in;
+  const VisibilitySurface* surface;
   const Light* light;
   const LightPlan* plan;
-  const VisibilityOptions* options;
   const SceneBvh* bvh[3];  // indexed by Mode (kKeep unused)
   const cv::Mat1b* mode;   // null: every pixel kTracePrimary
-  int width, height;
-  // Output / state, indexed by pixel.
-  cv::Mat1f* out;
-  std::vector<Accum>* accum;     // per pixel
-  std::vector<uint8_t>* active;  // per pixel: 1 = sample in this pass
+  double footprint_factor;
+  double occluder_max_error;
+  float* out;                    // W * H, row-major
+  std::vector<Accum>* accum;     // area lights: per surface point
+  std::vector<uint8_t>* active;  // area lights: per surface point, 1 = sample in this batch
   bool first_pass;
-  int s_begin, s_end;  // stratum-order positions traced in this pass
+  int s_begin, s_end;  // stratum-order positions traced in this batch (area lights)
 };
 
-Mode PixelMode(const Pass& pass, int u, int v) {
-  return pass.mode == nullptr ? kTracePrimary : static_cast<Mode>((*pass.mode)(v, u));
+inline Mode PointMode(const Pass& pass, const VisibilityPoint& sp) {
+  return pass.mode == nullptr ? kTracePrimary
+                              : static_cast<Mode>(pass.mode->ptr<uint8_t>(0)[sp.pixel]);
 }
 
-// Builds the rays of one row of tiles for `pass` in tile order (per tile: sample-major, then the
-// tile's pixels row-major) into rays[m] / refs[m] for each mode m. Pixels fully decided without a
-// ray are written to the output directly; counters go to `c`.
-void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
-              std::vector<RayRef> refs[3], Counters* c) {
-  const int v0 = tile_row * kTile, v1 = std::min(pass.height, v0 + kTile);
-  const LightPlan& plan = *pass.plan;
-  PixelGeom geom[kTile * kTile];
-  int pix[kTile * kTile];
-  Mode pmode[kTile * kTile];
-  double offset[kTile * kTile];
-  LightSample first_sample[kTile * kTile];  // point-like lights: the classifying sample
-  for (int u0 = 0; u0 < pass.width; u0 += kTile) {
-    const int u1 = std::min(pass.width, u0 + kTile);
-    int count = 0;
-    for (int v = v0; v < v1; ++v) {
-      for (int u = u0; u < u1; ++u) {
-        const int p = v * pass.width + u;
-        const Mode m = PixelMode(pass, u, v);
-        if (pass.first_pass) {
-          if (m == kKeep) {
-            if (pass.in->reference->disparity(v, u) > 0.0f)
-              ++c->unchanged;
-            else
-              ++c->background;
-            (*pass.active)[p] = 0;
-            continue;
-          }
-          PixelGeom& g = geom[count];
-          if (!Geometry(*pass.in, pass.bvh[m]->origin(), u, v, &g)) {
-            ++c->background;
-            (*pass.out)(v, u) = 0.0f;
-            (*pass.active)[p] = 0;
-            continue;
-          }
-          ++c->tested;
-          const Skip skip = Classify(*pass.light, plan, g, &first_sample[count]);
-          if (skip != Skip::kNone) {
-            (*pass.out)(v, u) = 0.0f;
-            (*pass.active)[p] = 0;
-            if (skip == Skip::kFacingAway)
-              ++c->facing;
-            else if (skip == Skip::kOutsideCone)
-              ++c->cone;
-            else
-              ++c->range;
-            continue;
-          }
-          (*pass.active)[p] = 1;
-        } else {
-          if ((*pass.active)[p] != 1) continue;
-          Geometry(*pass.in, pass.bvh[m]->origin(), u, v, &geom[count]);
-        }
-        const PixelGeom& g = geom[count];
-        pix[count] = p;
-        pmode[count] = m;
-        offset[count] = ShadowRayOffset(g.p_local, g.footprint, pass.in->occluder_max_error,
-                                        pass.options->footprint_factor);
-        ++count;
-      }
+inline Eigen::Vector3d P(const VisibilityPoint& sp) { return {sp.p[0], sp.p[1], sp.p[2]}; }
+inline Eigen::Vector3d N(const VisibilityPoint& sp) { return {sp.n[0], sp.n[1], sp.n[2]}; }
+
+inline double Offset(const Pass& pass, const VisibilityPoint& sp) {
+  return pass.footprint_factor * sp.footprint + pass.occluder_max_error +
+         Gamma(8) *
+             (std::abs(double{sp.p[0]}) + std::abs(double{sp.p[1]}) + std::abs(double{sp.p[2]}));
+}
+
+void CountSkip(Skip skip, Counters* c) {
+  if (skip == Skip::kFacingAway)
+    ++c->facing;
+  else if (skip == Skip::kOutsideCone)
+    ++c->cone;
+  else
+    ++c->range;
+}
+
+// Point-like lights: classifies the points of one tile row and builds their rays (tile order)
+// into rays[m] / refs[m] per mode m; pixels decided without a ray are written directly.
+void BuildRowPointLike(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
+                       std::vector<RayRef> refs[3], Counters* c) {
+  const std::vector<VisibilityPoint>& pts = pass.surface->points();
+  const int64_t b = pass.surface->row_begin()[tile_row],
+                e = pass.surface->row_begin()[tile_row + 1];
+  for (int64_t i = b; i < e; ++i) {
+    const VisibilityPoint& sp = pts[i];
+    const Mode m = PointMode(pass, sp);
+    if (m == kKeep) {
+      ++c->unchanged;
+      continue;
     }
-    if (count == 0) continue;
+    ++c->tested;
+    const Eigen::Vector3d p = P(sp), n = N(sp);
+    Eigen::Vector3d wi;
+    double distance;
+    const Skip skip = ClassifyPointLike(*pass.plan, p, n, &wi, &distance);
+    if (skip != Skip::kNone) {
+      pass.out[sp.pixel] = 0.0f;
+      CountSkip(skip, c);
+      continue;
+    }
+    ShadowRay ray;
+    if (!SpawnShadowRay(p, n, wi, distance, Offset(pass, sp), &ray)) {
+      pass.out[sp.pixel] = 1.0f;  // the light is within the offset bound: unblocked
+      continue;
+    }
+    rays[m].push_back(ray);
+    refs[m].push_back({sp.pixel, 1.0f});
+  }
+}
+
+// Area lights: one batch of strata for the active points of one tile row; per tile, sample-major
+// then the tile's points (coherent packets).
+void BuildRowArea(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
+                  std::vector<RayRef> refs[3], Counters* c) {
+  const std::vector<VisibilityPoint>& pts = pass.surface->points();
+  const int W = pass.surface->width();
+  const LightPlan& plan = *pass.plan;
+  const Eigen::Vector3d& origin = pass.surface->origin();
+  const int64_t b = pass.surface->row_begin()[tile_row],
+                e = pass.surface->row_begin()[tile_row + 1];
+  int64_t tile_start = b;
+  int32_t idx[kTile * kTile];
+  while (tile_start < e) {
+    // One tile: the run of points with the same tile column.
+    const int tile_col = (pts[tile_start].pixel % W) / kTile;
+    int64_t tile_end = tile_start;
+    int count = 0;
+    while (tile_end < e && (pts[tile_end].pixel % W) / kTile == tile_col) {
+      const int64_t i = tile_end++;
+      const VisibilityPoint& sp = pts[i];
+      const Mode m = PointMode(pass, sp);
+      if (pass.first_pass) {
+        if (m == kKeep) {
+          ++c->unchanged;
+          (*pass.active)[i] = 0;
+          continue;
+        }
+        ++c->tested;
+        const Skip skip = Classify(*pass.light, plan, P(sp) + origin, N(sp));
+        if (skip != Skip::kNone) {
+          pass.out[sp.pixel] = 0.0f;
+          (*pass.active)[i] = 0;
+          CountSkip(skip, c);
+          continue;
+        }
+        (*pass.active)[i] = 1;
+      } else if ((*pass.active)[i] != 1) {
+        continue;
+      }
+      idx[count++] = static_cast<int32_t>(i);
+    }
+    tile_start = tile_end;
     for (int s = pass.s_begin; s < pass.s_end; ++s) {
       const int stratum = plan.order[s];
-      for (int i = 0; i < count; ++i) {
-        const PixelGeom& g = geom[i];
-        const LightSample ls = !plan.area && pass.first_pass
-                                   ? first_sample[i]
-                                   : SampleLight(plan.unit, g.p_world, stratum);
-        const double cos_theta = g.n.dot(ls.wi);
-        double w = 1.0;
-        if (plan.area) {
-          w = cos_theta > 0 ? static_cast<double>(ls.irradiance.sum()) * cos_theta : 0.0;
-          if (!(w > 0) || !std::isfinite(w)) {
-            // This sample carries no light: it neither adds nor needs a ray.
-            continue;
-          }
-        }
+      for (int k = 0; k < count; ++k) {
+        const VisibilityPoint& sp = pts[idx[k]];
+        const Eigen::Vector3d p = P(sp), n = N(sp);
+        const LightSample ls = SampleLight(plan.unit, p + origin, stratum);
+        const double cos_theta = n.dot(ls.wi);
+        const double w = cos_theta > 0 ? static_cast<double>(ls.irradiance.sum()) * cos_theta : 0.0;
+        // This sample carries no light: it neither adds nor needs a ray.
+        if (!(w > 0) || !std::isfinite(w)) continue;
         ShadowRay ray;
-        if (!SpawnShadowRay(g.p_local, g.n, ls.wi, ls.distance, offset[i], &ray)) {
+        if (!SpawnShadowRay(p, n, ls.wi, ls.distance, Offset(pass, sp), &ray)) {
           // The light point is within the offset bound: unblocked without a ray.
-          if (!plan.area) {
-            (*pass.out)(pix[i] / pass.width, pix[i] % pass.width) = 1.0f;
-            continue;
-          }
-          Accum& a = (*pass.accum)[pix[i]];
+          Accum& a = (*pass.accum)[idx[k]];
           a.sum_w += w;
           a.sum_wu += w;
           a.sum_w2 += w * w;
           continue;
         }
-        rays[pmode[i]].push_back(ray);
-        refs[pmode[i]].push_back({pix[i], static_cast<float>(w)});
+        const Mode m = PointMode(pass, sp);
+        rays[m].push_back(ray);
+        refs[m].push_back({idx[k], static_cast<float>(w)});
       }
     }
   }
 }
 
-void TraceRow(const Pass& pass, int tile_row, Counters* c) {
+void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
+              std::vector<RayRef> refs[3], Counters* c) {
+  if (pass.plan->area)
+    BuildRowArea(pass, tile_row, rays, refs, c);
+  else
+    BuildRowPointLike(pass, tile_row, rays, refs, c);
+}
+
+// Reusable per-thread buffers of a pass (no allocation per tile row once warm).
+struct RowBuffers {
   std::vector<ShadowRay> rays[3];
   std::vector<RayRef> refs[3];
-  BuildRow(pass, tile_row, rays, refs, c);
   std::vector<uint8_t> occluded;
+};
+
+void TraceRow(const Pass& pass, int tile_row, RowBuffers* buf, Counters* c) {
+  for (auto& r : buf->rays) r.clear();
+  for (auto& r : buf->refs) r.clear();
+  BuildRow(pass, tile_row, buf->rays, buf->refs, c);
   for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
-    if (rays[m].empty()) continue;
-    occluded.assign(rays[m].size(), 0);
-    pass.bvh[m]->Occluded(rays[m], occluded);
-    c->rays += static_cast<int64_t>(rays[m].size());
+    const std::vector<ShadowRay>& rays = buf->rays[m];
+    const std::vector<RayRef>& refs = buf->refs[m];
+    if (rays.empty()) continue;
+    buf->occluded.resize(rays.size());
+    pass.bvh[m]->Occluded(rays, buf->occluded);
+    c->rays += static_cast<int64_t>(rays.size());
     if (!pass.plan->area) {
       // One sample per pixel: the result is the ray's answer (no accumulators).
-      float* out = pass.out->ptr<float>(0);
-      for (size_t i = 0; i < refs[m].size(); ++i) out[refs[m][i].pixel] = occluded[i] ? 0.0f : 1.0f;
+      for (size_t i = 0; i < refs.size(); ++i)
+        pass.out[refs[i].index] = buf->occluded[i] ? 0.0f : 1.0f;
       continue;
     }
-    for (size_t i = 0; i < refs[m].size(); ++i) {
-      Accum& a = (*pass.accum)[refs[m][i].pixel];
-      const double w = refs[m][i].weight;
+    for (size_t i = 0; i < refs.size(); ++i) {
+      Accum& a = (*pass.accum)[refs[i].index];
+      const double w = refs[i].weight;
       a.sum_w += w;
-      if (!occluded[i]) a.sum_wu += w;
+      if (!buf->occluded[i]) a.sum_wu += w;
       a.sum_w2 += w * w;
     }
   }
 }
 
-Status CheckInput(const VisibilityInput& in, const Light& light) {
+Status CheckPlanes(const VisibilityInput& in) {
   if (in.reference == nullptr) return absl::InvalidArgumentError("visibility: no reference image");
   const ReferenceImage& ref = *in.reference;
   const int w = ref.camera.width(), h = ref.camera.height();
@@ -348,6 +423,11 @@ Status CheckInput(const VisibilityInput& in, const Light& light) {
   if (in.normals == nullptr || in.normals->rows != h || in.normals->cols != w)
     return absl::InvalidArgumentError(absl::StrCat("visibility: reference ", ref.name,
                                                    ": normals plane missing or not ", w, "x", h));
+  return absl::OkStatus();
+}
+
+Status CheckInput(const VisibilityInput& in, const Light& light) {
+  RELIGHT_RETURN_IF_ERROR(CheckPlanes(in));
   if (!(in.occluder_max_error >= 0) || !std::isfinite(in.occluder_max_error))
     return absl::InvalidArgumentError("visibility: occluder_max_error must be finite and >= 0");
   return ValidateLight(light);
@@ -360,32 +440,56 @@ Status CheckPrevious(const VisibilityInput& in, const cv::Mat1f& previous) {
   return absl::OkStatus();
 }
 
+// The surface a pass uses: the caller's (checked against the BVH frame) or a temporary one.
+StatusOr<const VisibilitySurface*> SurfaceFor(const VisibilityInput& in, const SceneBvh& bvh,
+                                              std::optional<VisibilitySurface>* temp) {
+  if (in.surface != nullptr) {
+    const VisibilitySurface& s = *in.surface;
+    if (s.width() != in.reference->width() || s.height() != in.reference->height())
+      return absl::InvalidArgumentError(absl::StrCat("visibility: surface of reference ",
+                                                     in.reference->name, " has the wrong size"));
+    if (s.origin() != bvh.origin())
+      return absl::InvalidArgumentError(
+          absl::StrCat("visibility: surface of reference ", in.reference->name,
+                       " was built for another BVH frame (origin differs)"));
+    return in.surface;
+  }
+  RELIGHT_ASSIGN_OR_RETURN(VisibilitySurface s, VisibilitySurface::Build(in, bvh.origin()));
+  temp->emplace(std::move(s));
+  return &**temp;
+}
+
 // The one engine behind every entry point. `mode` null = full pass against `primary`.
 StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
                         const VisibilityInput& in, const Light& light,
                         const VisibilityOptions& options, const cv::Mat1b* mode,
                         const cv::Mat1f* previous, LightUpdateStats* stats) {
   RELIGHT_RETURN_IF_ERROR(CheckInput(in, light));
+  if (secondary != nullptr && secondary->origin() != primary.origin())
+    return absl::InvalidArgumentError(
+        "visibility: the two BVHs of an update have different frames");
   const auto start = std::chrono::steady_clock::now();
+  std::optional<VisibilitySurface> temp;
+  RELIGHT_ASSIGN_OR_RETURN(const VisibilitySurface* surface, SurfaceFor(in, primary, &temp));
   const int W = in.reference->width(), H = in.reference->height();
-  const LightPlan plan = MakePlan(light);
+  const LightPlan plan = MakePlan(light, primary.origin());
   cv::Mat1f out = previous != nullptr ? previous->clone() : cv::Mat1f(H, W, 0.0f);
+  const size_t npts = surface->points().size();
   // Accumulators only for area lights (point-like lights write each ray's answer directly).
-  std::vector<Accum> accum(plan.area ? static_cast<size_t>(W) * H : 0);
-  // 0 = no sampling (kept, background, skipped), 1 = sampling, 2 = converged early.
-  std::vector<uint8_t> active(static_cast<size_t>(W) * H, 0);
-  std::vector<float> stopped_se(plan.area ? static_cast<size_t>(W) * H : 0, 0.0f);
+  std::vector<Accum> accum(plan.area ? npts : 0);
+  // Area lights, per surface point: 0 = no sampling (kept, skipped), 1 = sampling, 2 = converged.
+  std::vector<uint8_t> active(plan.area ? npts : 0, 0);
+  std::vector<float> stopped_se(plan.area ? npts : 0, 0.0f);
   AtomicCounters counters;
 
-  Pass pass{&in,
+  Pass pass{surface,
             &light,
             &plan,
-            &options,
             {nullptr, &primary, secondary != nullptr ? secondary : &primary},
             mode,
-            W,
-            H,
-            &out,
+            options.footprint_factor,
+            in.occluder_max_error,
+            out.ptr<float>(0),
             &accum,
             &active,
             true,
@@ -397,11 +501,12 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   const bool adaptive = plan.area && (target > 0 || budget_ms > 0);
   const int first = adaptive ? std::clamp(options.first_batch, 1, strata) : strata;
   const int later = std::max(1, options.later_batch);
-  const int tile_rows = (H + kTile - 1) / kTile;
+  const int tile_rows = static_cast<int>(surface->row_begin().size()) - 1;
   auto elapsed_ms = [&] {
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
         .count();
   };
+  tbb::enumerable_thread_specific<RowBuffers> buffers;
 
   int taken = 0;
   while (true) {
@@ -410,21 +515,23 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
                       [&](const tbb::blocked_range<int>& r) {
                         Counters c;
-                        for (int row = r.begin(); row < r.end(); ++row) TraceRow(pass, row, &c);
+                        RowBuffers& buf = buffers.local();
+                        for (int row = r.begin(); row < r.end(); ++row)
+                          TraceRow(pass, row, &buf, &c);
                         counters.Add(c);
                       });
     taken = pass.s_end;
     pass.first_pass = false;
-    if (taken >= strata) break;
+    if (!plan.area || taken >= strata) break;
     if (budget_ms > 0 && elapsed_ms() >= budget_ms) break;
-    // Pixels below the error target stop; a target of 0 with only a time budget refines all.
+    // Points below the error target stop; a target of 0 with only a time budget refines all.
     int64_t remaining = 0;
-    for (size_t p = 0; p < active.size(); ++p) {
-      if (active[p] != 1) continue;
-      const double se = StandardError(accum[p], taken, strata);
+    for (size_t i = 0; i < npts; ++i) {
+      if (active[i] != 1) continue;
+      const double se = StandardError(accum[i], taken, strata);
       if (target > 0 && se <= target) {
-        active[p] = 2;  // converged: stops sampling
-        stopped_se[p] = static_cast<float>(se);
+        active[i] = 2;  // converged: stops sampling
+        stopped_se[i] = static_cast<float>(se);
       } else {
         ++remaining;
       }
@@ -432,24 +539,21 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     if (remaining == 0) break;
   }
 
-  // Resolve: V = sum w u / sum w. Area pixels whose every sample carried no light face away.
+  // Resolve (area lights): V = sum w u / sum w; points whose every sample carried no light face
+  // away.
   double se_sum = 0;
   int64_t se_count = 0, all_dark = 0;
-  for (int v = 0; v < (plan.area ? H : 0); ++v) {
-    for (int u = 0; u < W; ++u) {
-      const size_t p = static_cast<size_t>(v) * W + u;
-      if (active[p] == 0) continue;  // kept, background or skipped: already written
-      const Accum& a = accum[p];
-      if (a.sum_w > 0) {
-        out(v, u) = static_cast<float>(std::clamp(a.sum_wu / a.sum_w, 0.0, 1.0));
-        if (plan.area) {
-          se_sum += active[p] == 1 ? StandardError(a, taken, strata) : stopped_se[p];
-          ++se_count;
-        }
-      } else {
-        out(v, u) = 0.0f;
-        ++all_dark;
-      }
+  for (size_t i = 0; i < (plan.area ? npts : 0); ++i) {
+    if (active[i] == 0) continue;  // kept or skipped: already written
+    const Accum& a = accum[i];
+    float& o = out.ptr<float>(0)[surface->points()[i].pixel];
+    if (a.sum_w > 0) {
+      o = static_cast<float>(std::clamp(a.sum_wu / a.sum_w, 0.0, 1.0));
+      se_sum += active[i] == 1 ? StandardError(a, taken, strata) : stopped_se[i];
+      ++se_count;
+    } else {
+      o = 0.0f;
+      ++all_dark;
     }
   }
   counters.facing += all_dark;
@@ -457,7 +561,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     *stats = LightUpdateStats{};
     stats->rays_traced = counters.rays;
     stats->pixels_lit_tested = counters.tested;
-    stats->skipped_background = counters.background;
+    stats->skipped_background = surface->background_pixels();
     stats->skipped_facing_away = counters.facing;
     stats->skipped_outside_cone = counters.cone;
     stats->skipped_out_of_range = counters.range;
@@ -474,7 +578,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
 bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p_world,
                   Eigen::Vector3d* n, double* footprint) {
   PixelGeom g;
-  if (!Geometry(input, Eigen::Vector3d::Zero(), u, v, &g)) return false;
+  if (!Geometry(input, u, v, &g)) return false;
   *p_world = g.p_world;
   *n = g.n;
   *footprint = g.footprint;
@@ -483,12 +587,55 @@ bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p
 
 PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
                         const Eigen::Vector3d& n) {
-  const LightPlan plan = MakePlan(light, /*with_order=*/false);
-  PixelGeom g;
-  g.p_world = g.p_local = p_world;
-  g.n = n;
-  g.footprint = 0;
-  return Classify(light, plan, g);
+  const LightPlan plan = MakePlan(light, Eigen::Vector3d::Zero(), /*with_order=*/false);
+  return Classify(light, plan, p_world, n);
+}
+
+StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& input,
+                                                     const Eigen::Vector3d& bvh_origin) {
+  RELIGHT_RETURN_IF_ERROR(CheckPlanes(input));
+  if (!bvh_origin.allFinite())
+    return absl::InvalidArgumentError("VisibilitySurface: BVH origin must be finite");
+  VisibilitySurface s;
+  s.width_ = input.reference->width();
+  s.height_ = input.reference->height();
+  s.origin_ = bvh_origin;
+  const int W = s.width_, H = s.height_;
+  const int tile_rows = (H + kTile - 1) / kTile;
+  s.row_begin_.assign(tile_rows + 1, 0);
+  // Count per tile row, then fill each row in parallel (tile order inside a row).
+  for (int r = 0; r < tile_rows; ++r) {
+    int64_t n = 0;
+    for (int v = r * kTile; v < std::min(H, (r + 1) * kTile); ++v) {
+      const float* d = input.reference->disparity.ptr<float>(v);
+      for (int u = 0; u < W; ++u) n += d[u] > 0.0f && std::isfinite(d[u]);
+    }
+    s.row_begin_[r + 1] = s.row_begin_[r] + n;
+  }
+  s.points_.resize(static_cast<size_t>(s.row_begin_.back()));
+  tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
+                    [&](const tbb::blocked_range<int>& rr) {
+                      for (int r = rr.begin(); r < rr.end(); ++r) {
+                        int64_t k = s.row_begin_[r];
+                        const int v0 = r * kTile, v1 = std::min(H, v0 + kTile);
+                        for (int u0 = 0; u0 < W; u0 += kTile)
+                          for (int v = v0; v < v1; ++v)
+                            for (int u = u0; u < std::min(W, u0 + kTile); ++u) {
+                              PixelGeom g;
+                              if (!Geometry(input, u, v, &g)) continue;
+                              VisibilityPoint& sp = s.points_[k++];
+                              const Eigen::Vector3d pl = g.p_world - bvh_origin;
+                              for (int a = 0; a < 3; ++a) {
+                                sp.p[a] = static_cast<float>(pl[a]);
+                                sp.n[a] = static_cast<float>(g.n[a]);
+                              }
+                              sp.footprint = static_cast<float>(g.footprint);
+                              sp.pixel = v * W + u;
+                            }
+                        RELIGHT_CHECK(k == s.row_begin_[r + 1]);
+                      }
+                    });
+  return s;
 }
 
 double FloatErrorBound(const Eigen::Vector3d& p_local) {
@@ -540,20 +687,31 @@ StatusOr<std::vector<ShadowRay>> GenerateShadowRays(const SceneBvh& bvh,
                                                     const Light& light,
                                                     const VisibilityOptions& options) {
   RELIGHT_RETURN_IF_ERROR(CheckInput(input, light));
-  const LightPlan plan = MakePlan(light);
+  const LightPlan plan = MakePlan(light, bvh.origin());
   if (plan.area)
     return absl::InvalidArgumentError("GenerateShadowRays: point-like lights only (not area)");
+  std::optional<VisibilitySurface> temp;
+  RELIGHT_ASSIGN_OR_RETURN(const VisibilitySurface* surface, SurfaceFor(input, bvh, &temp));
   const int W = input.reference->width(), H = input.reference->height();
   cv::Mat1f out(H, W, 0.0f);
-  std::vector<Accum> accum(static_cast<size_t>(W) * H);
-  std::vector<uint8_t> active(static_cast<size_t>(W) * H, 0);
-  Pass pass{&input,  &light, &plan, &options, {nullptr, &bvh, &bvh}, nullptr, W, H, &out, &accum,
-            &active, true,   0,     1};
+  Pass pass{surface,
+            &light,
+            &plan,
+            {nullptr, &bvh, &bvh},
+            nullptr,
+            options.footprint_factor,
+            input.occluder_max_error,
+            out.ptr<float>(0),
+            nullptr,
+            nullptr,
+            true,
+            0,
+            1};
   std::vector<ShadowRay> all;
   std::vector<ShadowRay> rays[3];
   std::vector<RayRef> refs[3];
   Counters c;
-  for (int row = 0; row < (H + kTile - 1) / kTile; ++row) {
+  for (int row = 0; row + 1 < static_cast<int>(surface->row_begin().size()); ++row) {
     for (auto& r : rays) r.clear();
     for (auto& r : refs) r.clear();
     BuildRow(pass, row, rays, refs, &c);

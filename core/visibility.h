@@ -44,6 +44,8 @@
 
 namespace relight {
 
+class VisibilitySurface;
+
 // What the visibility of one reference needs. Pointers are borrowed for the call.
 struct VisibilityInput {
   const ReferenceImage* reference = nullptr;  // camera + disparity (colour is not read)
@@ -53,6 +55,48 @@ struct VisibilityInput {
   // Largest ComponentMesh::max_error of the meshes in the BVH the rays are traced against (the
   // occluders' approximation error, absolute scene units; 0 for full-resolution meshes).
   double occluder_max_error = 0.0;
+  // Optional: the reference's light-independent surface data, built once (VisibilitySurface::
+  // Build) in the frame of the BVH the pass traces against and reused by every pass. Null: the
+  // pass builds a temporary one (back-projects every pixel). A surface of another size or BVH
+  // frame is INVALID_ARGUMENT.
+  const VisibilitySurface* surface = nullptr;
+};
+
+// One foreground pixel, light-independent (32 bytes).
+struct VisibilityPoint {
+  float p[3];       // BVH-frame point (world - origin), from double, rounded once
+  float n[3];       // unit normal toward the camera's side (zero normals: toward the camera)
+  float footprint;  // z / f, scene units per pixel (> 0)
+  int32_t pixel;    // v * width + u
+};
+
+// The light-independent part of a visibility pass for one reference: the foreground pixels in
+// 4x4-tile order (tile rows top to bottom, tiles left to right, pixels row-major inside a tile),
+// each with its point, normal and footprint. Build once per reference (it depends on the
+// reference's disparity, normals and the BVH frame only, not on lights or other references); a
+// light pass then visits only these points.
+class VisibilitySurface {
+ public:
+  // INVALID_ARGUMENT for a missing or mis-sized plane (as ComputeVisibility).
+  static StatusOr<VisibilitySurface> Build(const VisibilityInput& input,
+                                           const Eigen::Vector3d& bvh_origin);
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+  const Eigen::Vector3d& origin() const { return origin_; }
+  // Foreground points in tile order; those of tile row r are
+  // points()[row_begin()[r] .. row_begin()[r + 1]).
+  const std::vector<VisibilityPoint>& points() const { return points_; }
+  const std::vector<int64_t>& row_begin() const { return row_begin_; }
+  int64_t background_pixels() const {
+    return static_cast<int64_t>(width_) * height_ - static_cast<int64_t>(points_.size());
+  }
+
+ private:
+  int width_ = 0, height_ = 0;
+  Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
+  std::vector<VisibilityPoint> points_;
+  std::vector<int64_t> row_begin_;
 };
 
 struct VisibilityOptions {
