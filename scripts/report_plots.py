@@ -73,14 +73,12 @@ def recommend(points, tol_abs=0.0, tol_rel=0.0, higher_is_better=False, time_tie
     tmin = min(points[i][0] for i in cand)
     fast = [i for i in cand if points[i][0] <= tmin * (1.0 + time_tie)]
     pick = min(fast, key=lambda i: (sign * points[i][1], points[i][0]))
-    parts = []
-    if tol_abs:
-        parts.append("%g" % tol_abs)
-    if tol_rel:
-        parts.append("%g%% of it" % (100 * tol_rel))
-    tol_text = " or ".join(parts) if parts else "0"
-    rule = ("fastest point within %s (the larger) of the best %s; times within %d%% count as ties, "
-            "broken by the better value" % (tol_text, "value", round(100 * time_tie)))
+    terms = ([("%g" % tol_abs)] if tol_abs else []) + (
+        ["%g%% of the best" % (100 * tol_rel)] if tol_rel else [])
+    tol_text = ("max(%s)" % ", ".join(terms)) if len(terms) > 1 else (terms[0] if terms else "0")
+    rule = ("the fastest point whose value is within %s of the best value; times within %d%% of "
+            "that fastest count as ties, broken by the better value" %
+            (tol_text, round(100 * time_tie)))
     return pick, rule
 
 
@@ -103,6 +101,32 @@ def group_mean(rows, keys, fields):
             vals = [r.get(f) for r in g if _finite(r.get(f))]
             agg[f] = sum(vals) / len(vals) if vals else float("nan")
         out.append((k, agg))
+    return out
+
+
+def knob_effects(groups, knobs, pick, value, time, higher_is_better=False):
+    """What changing one knob of the recommended configuration costs or buys.
+
+    groups: list of (key_tuple, aggregates) as group_mean returns; pick: index of the recommended
+    group. For each knob and each other value of it, the configuration equal to the pick except
+    for that knob is looked up; returns {knob: [(other_value, delta_value, time_ratio)]} where
+    delta_value = other - pick (positive = better when higher_is_better) and time_ratio =
+    other / pick (inf when the pick's time is 0). Missing combinations are skipped.
+    """
+    base_key, base = groups[pick]
+    out = {}
+    for ki, knob in enumerate(knobs):
+        eff = []
+        for k, g in groups:
+            if k[ki] == base_key[ki] or any(k[j] != base_key[j] for j in range(len(knobs))
+                                            if j != ki):
+                continue
+            if not (_finite(g[value]) and _finite(base[value]) and _finite(g[time])):
+                continue
+            ratio = g[time] / base[time] if base[time] > 0 else float("inf")
+            eff.append((k[ki], g[value] - base[value], ratio))
+        if eff:
+            out[knob] = eff
     return out
 
 
@@ -147,7 +171,7 @@ def self_test():
     pts = [(1, 5.0), (2, 3.0), (4, 1.05), (6, 1.0)]
     i, rule = recommend(pts, tol_rel=0.10)
     assert i == 2, i
-    assert "10%" in rule, rule
+    assert "10% of the best" in rule, rule
     # Time ties: t=4.0 and t=4.3 are within 10 %: the lower error wins.
     i, _ = recommend([(4.0, 1.08), (4.3, 1.0), (9, 0.99)], tol_rel=0.10)
     assert i == 1, i
@@ -172,6 +196,11 @@ def self_test():
     assert knobs == ["k"] and ignored == [], (knobs, ignored)
     knobs, ignored = infer_knobs(rows, ["a", "k", "t", "z"], ["a", "k"], ["t"])
     assert knobs == [] and ignored == ["z"], (knobs, ignored)
+    # Knob effects: pick (a=x, c=1); c -> 0 costs 2 and takes 3x the time; a -> y gains 1 at 4x.
+    groups = [(("x", 1), {"v": 30.0, "t": 10.0}), (("x", 0), {"v": 28.0, "t": 30.0}),
+              (("y", 1), {"v": 31.0, "t": 40.0}), (("y", 0), {"v": 0.0, "t": 1.0})]
+    eff = knob_effects(groups, ["a", "c"], 0, "v", "t", higher_is_better=True)
+    assert eff == {"a": [("y", 1.0, 4.0)], "c": [(0, -2.0, 3.0)]}, eff
     # CSV parsing: numbers become floats, text stays text, empty cells become None.
     assert _parse("1.5") == 1.5 and _parse("nan") != _parse("nan") and _parse("ab") == "ab"
     assert _parse("") is None
@@ -304,6 +333,15 @@ VIS_KEYS = ["scene", "light", "method", "references", "resolution"]
 VIS_OPTIONAL_KNOBS = ["simplify", "samples", "area_samples", "error_target", "target"]
 VIS_METRICS = ["wrong_edge", "wrong_elsewhere", "time_ms", "facing_pixels", "rays"]
 SHADOW_TOL = dict(tol_rel=0.10, tol_abs=0.001)  # 10 % of the best or 0.1 percentage point
+SHADOW_UNITS = " (value: wrong-pixel fraction; 0.001 = 0.1 percentage point)"
+
+
+def _effects_text(eff, unit, scale=1.0):
+    parts = []
+    for knob, lst in eff.items():
+        for val, dv, ratio in lst:
+            parts.append("%s=%s: %+.3g %s, time x%.2g" % (knob, fmt(val), scale * dv, unit, ratio))
+    return "; ".join(parts)
 
 
 def shadows(t, outdir, issues, recs):
@@ -313,16 +351,19 @@ def shadows(t, outdir, issues, recs):
         return md + ["_No data._", ""]
     for r in t.rows:
         r["wrong"] = (r["wrong_edge"] or 0.0) + (r["wrong_elsewhere"] or 0.0)
-    extra, ignored = infer_knobs(t.rows, t.columns, VIS_KEYS + [c for c in VIS_OPTIONAL_KNOBS
-                                                                if c in t.columns], VIS_METRICS)
-    knobs = ["method", "resolution"] + [c for c in VIS_OPTIONAL_KNOBS if c in t.columns] + extra
-    varying = [k for k in knobs if len(t.values(k)) > 1 or k in ("method", "resolution")]
+    opt = [c for c in VIS_OPTIONAL_KNOBS if c in t.columns]
+    extra, ignored = infer_knobs(t.rows, t.columns, VIS_KEYS + opt, VIS_METRICS)
     if ignored:
         issues.append("`%s`: extra column(s) %s not plotted." %
                       (t.name, ", ".join("`%s`" % c for c in ignored)))
     if extra:
         issues.append("`%s`: column(s) %s vary between otherwise equal rows: treated as knobs." %
                       (t.name, ", ".join("`%s`" % c for c in extra)))
+    ours_knobs = opt + extra  # settings of the shadow-ray pass (simplification, area samples, ...)
+    rays = [r for r in t.rows if r["method"] == "shadow_rays"]
+    varied = [k for k in ours_knobs if len(set(r.get(k) for r in rays)) > 1]
+    knobs = ["method", "resolution"] + ours_knobs
+    label_knobs = ["method", "resolution"] + varied
     lights, scenes, refs = t.values("light"), t.values("scene"), t.values("references")
     plt = _plt()
     fig, axes = plt.subplots(len(lights), len(scenes), figsize=(5.2 * len(scenes),
@@ -330,64 +371,96 @@ def shadows(t, outdir, issues, recs):
     for li, light in enumerate(lights):
         for si, scene in enumerate(scenes):
             ax = axes[li][si]
-            rows = [r for r in t.rows if r["light"] == light and r["scene"] == scene]
-            pts = [(r["time_ms"], 100 * r["wrong"]) for r in rows]
-            for r, p in zip(rows, pts):
-                c = COLORS[refs.index(r["references"]) % len(COLORS)]
-                m = "o" if r["method"] == "shadow_rays" else "s"
-                others = [k for k in varying if k not in ("method", "resolution")]
-                lab = "%s, %d refs" % ("rays" if r["method"] == "shadow_rays" else "map",
-                                       r["references"])
-                ax.scatter([p[0]], [p[1]], color=c, marker=m, s=30, zorder=2, label=lab)
-                txt = ("%d" % r["resolution"]) if r["method"] != "shadow_rays" else ""
-                txt += "".join(" %s=%s" % (k[:4], fmt(r.get(k))) for k in others)
-                if txt.strip():
-                    ax.annotate(txt.strip(), p, fontsize=6, xytext=(3, 2),
-                                textcoords="offset points")
-            draw_front(ax, pts)
+            for ci, count in enumerate(refs):
+                c = COLORS[ci % len(COLORS)]
+                rows = [r for r in t.rows if r["light"] == light and r["scene"] == scene and
+                        r["references"] == count]
+                pts = [(r["time_ms"], 100 * r["wrong"]) for r in rows]
+                for r, p in zip(rows, pts):
+                    ray = r["method"] == "shadow_rays"
+                    ax.scatter([p[0]], [p[1]], color=c, marker="o" if ray else "s", s=30,
+                               zorder=2, label="%s, %s refs" % ("rays" if ray else "map", count))
+                    txt = "" if ray else "%d" % r["resolution"]
+                    txt += "".join(" %s=%s" % (k[:4], fmt(r.get(k))) for k in varied if ray)
+                    if txt.strip():
+                        ax.annotate(txt.strip(), p, fontsize=6, xytext=(3, 2),
+                                    textcoords="offset points")
+                f = pareto_front(pts)
+                if f:
+                    ax.step([pts[i][0] for i in f], [pts[i][1] for i in f], where="post",
+                            color=c, lw=1.0, alpha=0.8, zorder=1,
+                            label="Pareto front, %s refs" % count)
+                    ax.scatter([pts[i][0] for i in f], [pts[i][1] for i in f], s=110,
+                               facecolors="none", edgecolors="black", lw=1.0, zorder=3)
             ax.set_xscale("log")
             ax.set_title("%s, %s light" % (scene, light), fontsize=10)
             ax.set_xlabel("time (ms, all references)")
             ax.set_ylabel("wrong lit/shadowed pixels (%)")
             ax.grid(True, which="both", alpha=0.3)
             if li == 0 and si == 0:
-                dedup_legend(ax, fontsize=7)
-    fig.suptitle("Shadows: wrong-pixel fraction vs time (circles: shadow rays, squares: shadow "
-                 "map, labelled by map resolution; black: Pareto front)", fontsize=11)
+                dedup_legend(ax, fontsize=6)
+    fig.suptitle("Shadows: wrong-pixel fraction vs time (circles: shadow rays, squares: shadow-map "
+                 "baseline labelled by map resolution; colour: reference count; ringed: Pareto "
+                 "front per reference count)", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(os.path.join(outdir, "shadows.png"), dpi=90)
     plt.close(fig)
 
     md += ["Error: fraction of light-facing reference pixels whose visibility differs from the "
            "ground truth (`wrong_edge + wrong_elsewhere`); time: the whole pass over all "
-           "references (shadow map: build + lookups). Pareto front per panel.", "",
-           "![shadows](shadows.png)", ""]
-    # Per light kind: configurations averaged over scenes and reference counts.
+           "references (shadow map: build + lookups). The shadow map is the baseline; the "
+           "Pareto front is drawn per reference count.", "", "![shadows](shadows.png)", ""]
     md += ["### Averaged over scenes and reference counts", ""]
     for light in lights:
         rows = [r for r in t.rows if r["light"] == light]
         groups = group_mean(rows, knobs, ["wrong", "time_ms"])
         pts = [(g["time_ms"], g["wrong"]) for _, g in groups]
         front = set(pareto_front(pts))
-        pick, rule = recommend(pts, **SHADOW_TOL)
         table = []
         for i, (k, g) in enumerate(groups):
-            table.append([config_label(varying, [dict(zip(knobs, k))[v] for v in varying]),
-                          100 * g["wrong"], g["time_ms"], g["_n"],
-                          ("front" if i in front else "") + (" **recommended**" if i == pick
-                                                             else "")])
+            kv = dict(zip(knobs, k))
+            table.append([config_label(label_knobs, [kv[v] for v in label_knobs]),
+                          100 * g["wrong"], g["time_ms"], g["_n"], "front" if i in front else ""])
         md += ["**%s light**" % light, "",
                md_table(["configuration", "wrong (%)", "time (ms)", "rows", ""], table), ""]
-        if pick is not None:
-            k, g = groups[pick]
-            kv = dict(zip(knobs, k))
-            best = min(x[1] for x in pts if _finite(x[1]))
-            recs.append(("shadows, %s light" % light,
-                         config_label(varying, [kv[v] for v in varying]),
-                         "%.3f %% wrong at %.1f ms (best %.3f %%); rule: %s; averaged over %d "
-                         "scene(s) x %d reference count(s)" %
-                         (100 * g["wrong"], g["time_ms"], 100 * best, rule, len(scenes),
-                          len(refs))))
+        ray_i = [i for i, (k, _) in enumerate(groups) if k[0] == "shadow_rays"]
+        map_i = [i for i, (k, _) in enumerate(groups) if k[0] == "shadow_map"]
+        ray_best = None
+        if ray_i:
+            sub = [pts[i] for i in ray_i]
+            j, rule = recommend(sub, **SHADOW_TOL)
+            ray_best = ray_i[j]
+            g = groups[ray_best][1]
+            if varied:
+                kv = dict(zip(knobs, groups[ray_best][0]))
+                sub_groups = [groups[i] for i in ray_i]
+                eff = knob_effects(sub_groups, knobs, j, "wrong", "time_ms")
+                recs.append(("shadow rays, %s light: %s" % (light, ", ".join(varied)),
+                             config_label(varied, [kv[v] for v in varied]),
+                             "%.3f %% wrong at %.1f ms; other values: %s" %
+                             (100 * g["wrong"], g["time_ms"],
+                              _effects_text(eff, "pp wrong", 100) or "none matched"),
+                             rule + SHADOW_UNITS))
+        if map_i:
+            sub = [pts[i] for i in map_i]
+            j, rule = recommend(sub, **SHADOW_TOL)
+            g = groups[map_i[j]][1]
+            kv = dict(zip(knobs, groups[map_i[j]][0]))
+            cmp = ""
+            if ray_best is not None:
+                gr = groups[ray_best][1]
+                cmp = ("; shadow rays: %.3f %% wrong at %.1f ms (%s)" %
+                       (100 * gr["wrong"], gr["time_ms"],
+                        "on the front" if ray_best in front else "dominated by a shadow map"))
+            recs.append(("shadow-map baseline, %s light: resolution" % light,
+                         "%d" % kv["resolution"],
+                         "%.3f %% wrong at %.1f ms%s" % (100 * g["wrong"], g["time_ms"], cmp),
+                         rule + SHADOW_UNITS))
+    if not varied:
+        have = ", ".join("`%s`" % c for c in ours_knobs) or "none"
+        recs.append(("shadow rays: simplification bound, area-light samples / error target", "—",
+                     "not varied in `%s` (setting columns present: %s; none varies across the "
+                     "shadow-ray rows): nothing to choose from yet" % (t.name, have), None))
     md += [details("Full table `%s` (%d rows)" % (t.name, len(t.rows)), md_csv(t)), ""]
     return md
 
@@ -480,10 +553,20 @@ def views(t, outdir, issues, recs):
             k, g = groups[pick]
             best = max(p[1] for p in pts if _finite(p[1]))
             recs.append(("views at %d px" % res, config_label(knobs, k),
-                         "%.2f dB, coverage %.4f at %.1f ms/frame (best eligible %.2f dB); only "
-                         "configurations with coverage >= best - %g eligible; rule: %s" %
-                         (g["psnr"], g["coverage"], g["ms_per_frame"], best, COVERAGE_SLACK,
-                          rule.replace("value", "PSNR"))))
+                         "%.2f dB, coverage %.4f at %.1f ms/frame (best eligible %.2f dB)" %
+                         (g["psnr"], g["coverage"], g["ms_per_frame"], best),
+                         "only configurations with coverage >= the best coverage - %g are "
+                         "eligible; then %s (value: PSNR in dB)" % (COVERAGE_SLACK, rule)))
+            eff = knob_effects(groups, knobs, pick, "psnr", "ms_per_frame", higher_is_better=True)
+            cov = knob_effects(groups, knobs, pick, "coverage", "ms_per_frame")
+            parts = []
+            for knob, lst in eff.items():
+                for (val, dv, ratio), (_, dc, _) in zip(lst, cov.get(knob, [])):
+                    parts.append("%s=%s: %+.2f dB, coverage %+.4f, time x%.2g" %
+                                 (knob, fmt(val), dv, dc, ratio))
+            if parts:
+                recs.append(("views at %d px: one knob changed" % res, "(as above)",
+                             "; ".join(parts), None))
     # Resolution as a knob: best PSNR per resolution vs time.
     md += [details("Full table `%s` (%d rows)" % (t.name, len(t.rows)), md_csv(t)), ""]
     return md
@@ -516,25 +599,36 @@ def preprocessing(t, teps, outdir, issues, recs):
         for ri, res in enumerate(resolutions):
             ax = axes[0][ri]
             rows = [r for r in t.rows if r["resolution"] == res]
-            pts, labels, table = [], [], []
+            table, names, mpts, untimed_err = [], [], [], {}
             for mi, (m, tc) in enumerate(NORMAL_METHODS):
                 ec = "%s_p95_interior" % m
                 if ec not in t.columns:
                     continue
-                for scene, g in group_mean(rows, ["scene"], [ec, "%s_med_interior" % m, tc]):
-                    ms = g[tc] if tc in t.columns else float("nan")
-                    table.append([m, scene[0], g["%s_med_interior" % m], g[ec], ms])
-                    if tc in t.columns:
-                        pts.append((ms, g[ec]))
-                        labels.append((m, scene[0]))
-                        ax.scatter([ms], [g[ec]], color=COLORS[mi], marker="o", s=34, zorder=2,
-                                   label=m)
-                        ax.annotate(scene[0], (ms, g[ec]), fontsize=6, xytext=(3, 2),
-                                    textcoords="offset points")
-                    else:
-                        ax.axhline(g[ec], color=COLORS[mi], ls="--", lw=0.8,
-                                   label="%s (time not measured)" % m)
-            draw_front(ax, pts)
+                timed = tc in t.columns
+                per_scene = group_mean(rows, ["scene"], [ec, "%s_med_interior" % m] +
+                                       ([tc] if timed else []))
+                for scene, g in per_scene:
+                    table.append([m, scene[0], g["%s_med_interior" % m], g[ec],
+                                  g[tc] if timed else float("nan")])
+                mean_err = sum(g[ec] for _, g in per_scene) / len(per_scene)
+                if not timed:
+                    untimed_err[m] = mean_err
+                    ax.axhline(mean_err, color=COLORS[mi], ls="--", lw=1.0,
+                               label="%s, mean (time not measured)" % m)
+                    continue
+                xs = [g[tc] for _, g in per_scene]
+                ys = [g[ec] for _, g in per_scene]
+                ax.scatter(xs, ys, color=COLORS[mi], marker="o", s=16, alpha=0.5, zorder=2,
+                           label="%s, per scene" % m)
+                for (sc, _), x, y in zip(per_scene, xs, ys):
+                    ax.annotate(sc[0], (x, y), fontsize=6, xytext=(3, 2),
+                                textcoords="offset points")
+                mp = (sum(xs) / len(xs), mean_err)
+                ax.scatter([mp[0]], [mp[1]], color=COLORS[mi], marker="D", s=50, zorder=3,
+                           label="%s, mean over scenes" % m)
+                names.append(m)
+                mpts.append(mp)
+            draw_front(ax, mpts, label="Pareto front (means)")
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_title("normals at %d px" % res, fontsize=10)
@@ -542,29 +636,20 @@ def preprocessing(t, teps, outdir, issues, recs):
             ax.set_ylabel("p95 angular error, interior (deg)")
             ax.grid(True, which="both", alpha=0.3)
             dedup_legend(ax, fontsize=7)
-            md_tab = md_table(["method", "scene", "median interior (deg)", "p95 interior (deg)",
-                               "ms"], table)
-            md += ["**Normals at %d px** (mean over each scene's references)" % res, "", md_tab, ""]
-            # Recommendation among timed methods: average over scenes per method.
-            per = {}
-            for (m, _), p in zip(labels, pts):
-                per.setdefault(m, []).append(p)
-            mpts = [(sum(p[0] for p in v) / len(v), sum(p[1] for p in v) / len(v))
-                    for v in per.values()]
-            names = list(per.keys())
+            md += ["**Normals at %d px** (mean over each scene's references; interior: pixels "
+                   ">= 2 px from a true discontinuity)" % res, "",
+                   md_table(["method", "scene", "median interior (deg)", "p95 interior (deg)",
+                             "ms"], table), ""]
             pick, rule = recommend(mpts, **NORMAL_TOL)
-            untimed_best = [row for row in table if row[0] in untimed]
             if pick is not None:
                 note = ""
-                if untimed:
-                    bu = {}
-                    for row in untimed_best:
-                        bu.setdefault(row[0], []).append(row[3])
-                    note = "; untimed OpenCV methods' p95: " + ", ".join(
-                        "%s %.2f°" % (m, sum(v) / len(v)) for m, v in bu.items())
+                if untimed_err:
+                    note = "; untimed OpenCV methods (not eligible), mean p95: " + ", ".join(
+                        "%s %.2f°" % kv for kv in untimed_err.items())
                 recs.append(("normals at %d px" % res, names[pick],
-                             "p95 interior %.2f° at %.2f ms%s; rule: %s (tolerance in degrees)" %
-                             (mpts[pick][1], mpts[pick][0], note, rule)))
+                             "mean p95 interior %.2f° at %.2f ms per reference%s" %
+                             (mpts[pick][1], mpts[pick][0], note),
+                             rule + " (value: p95 interior angular error in degrees)"))
         fig.suptitle("Normals: ours vs OpenCV RgbdNormals (black: Pareto front)", fontsize=11)
         fig.tight_layout(rect=(0, 0, 1, 0.94))
         fig.savefig(os.path.join(outdir, "preprocess_normals.png"), dpi=90)
@@ -608,11 +693,12 @@ def preprocessing(t, teps, outdir, issues, recs):
                     mark_pick(ax, pts[pick])
                     g = groups[pick][1]
                     recs.append(("segmentation ε", "%g" % groups[pick][0][0],
-                                 "mean F1 %.4f at %.2f ms per reference (best F1 %.4f); rule: %s "
-                                 "(value = 1 - F1); sweep %s at %s px" %
+                                 "mean F1 %.4f at %.2f ms per reference (best F1 %.4f); sweep %s "
+                                 "at %s px" %
                                  (g["f1"], g["preprocess_ms"], max(gg["f1"] for _, gg in groups),
-                                  rule, ", ".join("%g" % e for e in eps),
-                                  "/".join(str(x) for x in teps.values("resolution")))))
+                                  ", ".join("%g" % e for e in eps),
+                                  "/".join(str(x) for x in teps.values("resolution"))),
+                                 rule + " (value: 1 - F1 of the split edges, mean over scenes)"))
             ax.set_xlabel("preprocess ms per reference (segment + mesh + normals)")
             ax.set_ylabel(ylabel)
             ax.grid(True, which="both", alpha=0.3)
@@ -672,9 +758,19 @@ def write_readme(results, info, issues, recs, sections):
              "Each recommendation comes from the tables below by a stated rule: the fastest point "
              "within a tolerance of the best error (timing ties broken by error); the chosen "
              "point is always on the Pareto front.", ""]
-    body += [md_table(["knob", "recommended", "reason (computed from the data)"],
-                      [[a, "**%s**" % b, c] for a, b, c in recs]) if recs else "_None: no data._",
-             ""]
+    rules, rows = [], []
+    for knob, value, reason, rule in recs:
+        tag = ""
+        if rule:
+            if rule not in rules:
+                rules.append(rule)
+            tag = " (rule %d)" % (rules.index(rule) + 1)
+        rows.append([knob, "**%s**" % value, reason + tag])
+    body += [md_table(["knob", "recommended", "reason (computed from the data)"], rows)
+             if rows else "_None: no data._", ""]
+    if rules:
+        body += ["Rules:", ""] + ["%d. %s." % (i + 1, r[0].upper() + r[1:])
+                                  for i, r in enumerate(rules)] + [""]
     if issues:
         body += ["## Data issues", ""] + ["- " + s for s in issues] + [""]
     for s in sections:
