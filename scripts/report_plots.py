@@ -82,9 +82,17 @@ def recommend(points, tol_abs=0.0, tol_rel=0.0, higher_is_better=False, time_tie
     return pick, rule
 
 
+def _median(vals):
+    v = sorted(vals)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def group_mean(rows, keys, fields):
-    """Rows grouped by the tuple of keys; per group the mean of each field (finite values only)
-    and the row count. Returns an ordered list of (key_tuple, {field: mean, '_n': count})."""
+    """Rows grouped by the tuple of keys; per group the mean of each error field and the median of
+    each time field (name ending in "_ms": robust to load spikes on a shared machine), finite
+    values only, and the row count. Returns an ordered list of (key_tuple, {field: value,
+    '_n': count}); a field with no finite value is NaN."""
     groups = {}
     order = []
     for r in rows:
@@ -99,7 +107,12 @@ def group_mean(rows, keys, fields):
         agg = {"_n": len(g)}
         for f in fields:
             vals = [r.get(f) for r in g if _finite(r.get(f))]
-            agg[f] = sum(vals) / len(vals) if vals else float("nan")
+            if not vals:
+                agg[f] = float("nan")
+            elif f.endswith("_ms"):
+                agg[f] = _median(vals)
+            else:
+                agg[f] = sum(vals) / len(vals)
         out.append((k, agg))
     return out
 
@@ -192,6 +205,10 @@ def self_test():
             {"a": "y", "k": 1, "t": 5.0}]
     g = group_mean(rows, ["a"], ["t"])
     assert g[0][0] == ("x",) and g[0][1]["t"] == 2.0 and g[0][1]["_n"] == 2, g
+    g = group_mean([{"a": 1, "x_ms": 1.0, "e": 1.0}, {"a": 1, "x_ms": 2.0, "e": 2.0},
+                    {"a": 1, "x_ms": 30.0, "e": 6.0}], ["a"], ["x_ms", "e", "none"])
+    assert g[0][1]["x_ms"] == 2.0 and g[0][1]["e"] == 3.0 and g[0][1]["none"] != g[0][1]["none"]
+    assert _median([4.0, 1.0, 3.0, 2.0]) == 2.5
     knobs, ignored = infer_knobs(rows, ["a", "k", "t"], ["a"], ["t"])
     assert knobs == ["k"] and ignored == [], (knobs, ignored)
     knobs, ignored = infer_knobs(rows, ["a", "k", "t", "z"], ["a", "k"], ["t"])
@@ -686,6 +703,9 @@ def preprocessing(t, teps, outdir, issues, recs):
                    for _, g in groups]
             ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="D", color="black", lw=1.6,
                     label="mean over scenes")
+            for (k, _), p in zip(groups, pts):
+                ax.annotate("ε=%g" % k[0], p, fontsize=7, xytext=(4, -9),
+                            textcoords="offset points")
             draw_front(ax, pts)
             if metric == "seg":
                 pick, rule = recommend(pts, **EPS_TOL)
@@ -755,9 +775,10 @@ def write_readme(results, info, issues, recs, sections):
                  "(if any)._" % info.get("regenerated", "?"), ""]
     body = head + machine_section(info)
     body += ["## Recommended defaults", "",
-             "Each recommendation comes from the tables below by a stated rule: the fastest point "
-             "within a tolerance of the best error (timing ties broken by error); the chosen "
-             "point is always on the Pareto front.", ""]
+             "Each recommendation comes from the tables below by a stated rule (numbered under the "
+             "table): the fastest point within a tolerance of the best error, timing ties broken "
+             "by error; the chosen point is always on the Pareto front. Aggregates: errors are "
+             "means, times are medians over the rows of a configuration.", ""]
     rules, rows = [], []
     for knob, value, reason, rule in recs:
         tag = ""
