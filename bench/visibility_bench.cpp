@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -43,10 +44,15 @@ struct Prepared {
   SynthScene scene;
   std::vector<ReferenceImage> refs;
   std::vector<PreprocessedReference> pre;
+  std::vector<ComponentMesh> shadow;  // the BVH's meshes (DropGrazingTriangles of pre[i].mesh)
   std::shared_ptr<const SceneBvh> bvh;
   std::unique_ptr<GroundTruth> truth;
   Eigen::Vector3d origin;
 };
+
+// Shadow-mesh settings of a prepared scene: veil-triangle angle (0 = keep all) and simplification
+// bound in median pixel footprints (0 = full resolution).
+double g_min_view_angle = kDefaultMinViewAngleDeg;
 
 Prepared Prepare(const std::string& name, int count, int size, bool with_truth = true) {
   Prepared p;
@@ -67,7 +73,9 @@ Prepared Prepare(const std::string& name, int count, int size, bool with_truth =
     p.pre.push_back(Preprocess(p.refs.back(), SegmentationOptions{}, mo));
   }
   std::vector<const ComponentMesh*> meshes;
-  for (const auto& q : p.pre) meshes.push_back(&q.mesh);
+  for (size_t i = 0; i < p.pre.size(); ++i)
+    p.shadow.push_back(DropGrazingTriangles(p.pre[i].mesh, p.refs[i].camera, g_min_view_angle));
+  for (const auto& m : p.shadow) meshes.push_back(&m);
   BvhOptions bo;
   bo.origin = p.origin;
   p.bvh = *SceneBvh::Build(EmbreeDevice::Default(), meshes, bo);
@@ -132,7 +140,7 @@ Throughput* Tp() {
   t.raw = rtcNewScene(t.device);
   rtcSetSceneBuildQuality(t.raw, RTC_BUILD_QUALITY_MEDIUM);
   for (size_t m = 0; m < t.p.pre.size(); ++m) {
-    const ComponentMesh& mesh = t.p.pre[m].mesh;
+    const ComponentMesh& mesh = t.p.shadow[m];
     if (mesh.triangles.empty()) continue;
     RTCGeometry g = rtcNewGeometry(t.device, RTC_GEOMETRY_TYPE_TRIANGLE);
     auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
@@ -344,7 +352,7 @@ void Table(int size) {
     for (int count : {1, 2, 4}) {
       Prepared p = Prepare(name, count, size);
       std::vector<const ComponentMesh*> meshes;
-      for (const auto& q : p.pre) meshes.push_back(&q.mesh);
+      for (const auto& m : p.shadow) meshes.push_back(&m);
       for (const Light& light : BenchLights(p.scene)) {
         std::vector<cv::Mat1f> truth;
         for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
@@ -407,21 +415,35 @@ void Diagnose(const std::string& name, int count, int size) {
   int64_t facing = 0, false_shadow = 0, false_lit = 0, own = 0, other = 0, nohit = 0;
   std::vector<double> t_fp, stretch;
   std::vector<int64_t> by_mesh(p.refs.size(), 0);
+  std::map<int, int64_t> lit_by_object;
   for (size_t i = 0; i < p.refs.size(); ++i) {
     VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
     const cv::Mat1f vis = *ComputeVisibility(*p.bvh, in, light);
     const cv::Mat1f truth = p.truth->TrueVisibility(p.refs[i], light, 16);
     const ReferenceImage& ref = p.refs[i];
+    cv::Mat1b facing_mask(ref.height(), ref.width(), uchar(0));
+    for (int v = 0; v < ref.height(); ++v)
+      for (int u = 0; u < ref.width(); ++u) {
+        if (!(ref.disparity(v, u) > 0)) continue;
+        const Eigen::Vector3d x = ref.camera.Backproject(u, v, ref.disparity(v, u));
+        const cv::Vec3f tn = ref.normals(v, u);
+        if (ClassifyPoint(light, x, Eigen::Vector3d(tn[0], tn[1], tn[2])) == PixelSkip::kNone)
+          facing_mask(v, u) = 255;
+      }
+    const cv::Mat1b band = EdgeBand(truth, facing_mask, 2);
     for (int v = 0; v < ref.height(); ++v)
       for (int u = 0; u < ref.width(); ++u) {
         Eigen::Vector3d x, n;
         double fp;
-        if (!PixelSurface(in, u, v, &x, &n, &fp)) continue;
-        const cv::Vec3f tn = ref.normals(v, u);
-        if (ClassifyPoint(light, x, Eigen::Vector3d(tn[0], tn[1], tn[2])) != PixelSkip::kNone)
-          continue;
+        if (!facing_mask(v, u) || !PixelSurface(in, u, v, &x, &n, &fp)) continue;
         ++facing;
-        if (vis(v, u) > 0.5f && truth(v, u) < 0.5f) ++false_lit;
+        if (band(v, u)) continue;  // near a true shadow edge: not diagnosed
+        if (vis(v, u) > 0.5f && truth(v, u) < 0.5f) {
+          ++false_lit;
+          // Which true object blocks it, and is that object in this reference's own view?
+          const TrueHit th = p.truth->Trace(x, light.position - x);
+          if (th.hit && th.t < 1.0) ++lit_by_object[th.object_id];
+        }
         if (!(vis(v, u) < 0.5f && truth(v, u) > 0.5f)) continue;
         ++false_shadow;
         const Eigen::Vector3d pl = x - p.bvh->origin();
@@ -439,7 +461,7 @@ void Diagnose(const std::string& name, int count, int size) {
         (h.mesh_id == i ? own : other)++;
         ++by_mesh[h.mesh_id];
         t_fp.push_back(h.t / fp);
-        const ComponentMesh& m = p.pre[h.mesh_id].mesh;
+        const ComponentMesh& m = p.shadow[h.mesh_id];
         const Triangle& tri = m.triangles[h.triangle_id];
         double longest = 0;
         Eigen::Vector3d c = Eigen::Vector3d::Zero();
@@ -460,9 +482,14 @@ void Diagnose(const std::string& name, int count, int size) {
     return v[static_cast<size_t>(f * (v.size() - 1))];
   };
   std::printf(
-      "%s refs=%d size=%d facing=%lld false_shadow=%lld (%.3f%%) false_lit=%lld\n", name.c_str(),
-      count, size, static_cast<long long>(facing), static_cast<long long>(false_shadow),
-      100.0 * false_shadow / std::max<int64_t>(1, facing), static_cast<long long>(false_lit));
+      "%s refs=%d size=%d angle=%.1f facing=%lld; away from shadow edges: false_shadow=%lld "
+      "(%.3f%%) false_lit=%lld (%.3f%%)\n",
+      name.c_str(), count, size, g_min_view_angle, static_cast<long long>(facing),
+      static_cast<long long>(false_shadow), 100.0 * false_shadow / std::max<int64_t>(1, facing),
+      static_cast<long long>(false_lit), 100.0 * false_lit / std::max<int64_t>(1, facing));
+  std::printf("  false-lit pixels by true blocking object id:");
+  for (const auto& [id, c] : lit_by_object) std::printf(" %d:%lld", id, static_cast<long long>(c));
+  std::printf("\n");
   std::printf("  hit own mesh %lld, other meshes %lld, no hit on re-trace %lld; by mesh:",
               static_cast<long long>(own), static_cast<long long>(other),
               static_cast<long long>(nohit));
@@ -482,6 +509,10 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--table") == 0) {
       relight::Table(i + 1 < argc ? std::atoi(argv[i + 1]) : 256);
       return 0;
+    }
+    if (std::strcmp(argv[i], "--angle") == 0 && i + 1 < argc) {
+      relight::g_min_view_angle = std::atof(argv[++i]);
+      continue;
     }
     if (std::strcmp(argv[i], "--diagnose") == 0 && i + 3 < argc) {
       relight::Diagnose(argv[i + 1], std::atoi(argv[i + 2]), std::atoi(argv[i + 3]));

@@ -37,6 +37,7 @@
 #include <vector>
 
 #include "core/bvh.h"
+#include "core/camera.h"
 #include "core/lights.h"
 #include "core/reference.h"
 #include "core/scene.h"  // LightUpdateStats, VisibilityBudget
@@ -99,6 +100,10 @@ class VisibilitySurface {
   std::vector<int64_t> row_begin_;
 };
 
+// Default angle of DropGrazingTriangles (PCL's range-image mesher drops "shadow" edges within
+// 12.5 degrees of the view ray; measured in docs/visibility.md).
+inline constexpr double kDefaultMinViewAngleDeg = 12.5;
+
 struct VisibilityOptions {
   VisibilityBudget budget;  // area lights: error target / time budget (0 = all samples)
   // Origin offset in units of the pixel footprint z / f. 0.5 keeps two references' meshes of the
@@ -139,6 +144,20 @@ bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p
 enum class PixelSkip { kNone, kBackground, kFacingAway, kOutsideCone, kOutOfRange };
 PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
                         const Eigen::Vector3d& n);
+
+// ---- Shadow meshes -----------------------------------------------------------------------------
+// The shadow mesh of a reference without its "veil" triangles: a triangle is dropped when one of
+// its edges makes an angle below `min_view_angle_deg` with the reference camera's ray through the
+// edge's midpoint (the edge runs nearly along the line of sight). Such triangles are either skins
+// that segmentation let across a depth discontinuity, or surfaces seen so obliquely that one
+// pixel step spans many footprints (1 / sin(angle): 4.6 footprints at 12.5 degrees); either way
+// other references sample that surface better, and the skins cast false shadows on the surfaces
+// behind them (docs/visibility.md, "Accuracy with several references"). For the shadow BVH only:
+// rendering keeps the full mesh. Vertices are kept (indices unchanged); triangle_component and
+// max_error are carried over. Degenerate edges (zero length) are ignored. `min_view_angle_deg`
+// <= 0 returns the mesh unchanged; `dropped` (may be null) receives the count.
+ComponentMesh DropGrazingTriangles(const ComponentMesh& mesh, const Camera& camera,
+                                   double min_view_angle_deg, int64_t* dropped = nullptr);
 
 // ---- Full passes -------------------------------------------------------------------------------
 // Visibility of every pixel of `input.reference` to `light` against `bvh`. Fills `stats` (may be
