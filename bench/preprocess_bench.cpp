@@ -38,9 +38,13 @@ namespace {
 
 constexpr double kJumpFactor = 3.0;
 constexpr double kCreaseDeg = 20.0;
-double g_epsilon = SegmentationOptions{}.epsilon;  // --epsilon X
-std::vector<int> g_sizes = {256, 1024};            // --sizes 256
-constexpr double kGridErrorFootprints = 1.0;       // SimplifyGrid bound: k x median pixel footprint
+double g_epsilon = SegmentationOptions{}.epsilon;         // --epsilon X
+double g_spacings = SegmentationOptions{}.jump_spacings;  // --spacings K
+std::vector<std::string> g_scenes;                        // --scenes teapot (default: all)
+bool g_opencv = true;  // --no-opencv skips the RgbdNormals columns (NaN)
+int g_dump = 0;        // --dump N: print up to N misclassified edges per reference (stderr)
+std::vector<int> g_sizes = {256, 1024};       // --sizes 256
+constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -158,6 +162,7 @@ Row Evaluate(RefCase& c) {
   const auto t0 = std::chrono::steady_clock::now();
   SegmentationOptions so;
   so.epsilon = g_epsilon;
+  so.jump_spacings = g_spacings;
   const Segmentation seg = Segment(ref, so);
   const auto t1 = std::chrono::steady_clock::now();
   const ComponentMesh mesh = BuildComponentMesh(ref, seg);
@@ -208,6 +213,28 @@ Row Evaluate(RefCase& c) {
       row.contact_split += !connected;
       return;
     }
+    if (g_dump > 0 && (continuous == !connected)) {
+      static int dumped = 0;
+      static const RefCase* last = nullptr;
+      if (last != &c) dumped = 0, last = &c;
+      if (dumped++ < g_dump) {
+        const int du = u1 - u0, dv = v1 - v0;
+        auto dd = [&](int k) {
+          const int uu = u0 + k * du, vv = v0 + k * dv;
+          return (uu >= 0 && uu < W && vv >= 0 && vv < H) ? double(ref.disparity(vv, uu)) : -1.0;
+        };
+        auto cosr = [&](size_t i) {
+          return std::fabs(N[i].dot((X[i] - cam.center()).normalized()));
+        };
+        std::fprintf(stderr,
+                     "%s %s %d %d/%d %s (%d,%d)%c d=[%.6g %.6g %.6g %.6g] cos=%.3f/%.3f "
+                     "nang=%.1f dist/lim=%.3g/%.3g fp=%.3g\n",
+                     continuous ? "FP" : "FN", c.scene.c_str(), c.res, c.index, 0,
+                     continuous ? "cont" : "jump", u0, v0, du ? 'r' : 'd', dd(-1), dd(0), dd(1),
+                     dd(2), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist, lim,
+                     (1.0 / ref.disparity(v0, u0)) / f);
+      }
+    }
     if (!continuous) {
       connected ? ++row.fn : ++row.tp;
     } else {
@@ -232,7 +259,8 @@ Row Evaluate(RefCase& c) {
                           cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_FALS,
                           cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_SRI};
   cv::Mat3f cvn[3];
-  for (int m = 0; m < 3; ++m) cvn[m] = OpenCvNormals(ref, methods[m]);
+  for (int m = 0; m < 3; ++m)
+    cvn[m] = g_opencv ? OpenCvNormals(ref, methods[m]) : cv::Mat3f(H, W, cv::Vec3f(NAN, NAN, NAN));
   const Eigen::Matrix3d Rt = cam.R().transpose();
   std::vector<double> e_int, e_all, e_bnd, c_int[3], c_all[3], c_bnd[3];
   for (int v = 0; v < H; ++v)
@@ -277,7 +305,7 @@ Row Evaluate(RefCase& c) {
 }
 
 int RunTable(const std::string& path) {
-  std::vector<RefCase> cases = LoadCases(SceneNames(), g_sizes, 4);
+  std::vector<RefCase> cases = LoadCases(g_scenes.empty() ? SceneNames() : g_scenes, g_sizes, 4);
   std::ofstream out(path);
   if (!out) {
     std::fprintf(stderr, "cannot write %s\n", path.c_str());
@@ -364,8 +392,13 @@ void BM_SimplifyGrid(benchmark::State& st, const char* scene, int res) {
 int main(int argc, char** argv) {
   for (int i = 1; i + 1 < argc; ++i) {
     if (std::strcmp(argv[i], "--epsilon") == 0) relight::g_epsilon = std::atof(argv[i + 1]);
+    if (std::strcmp(argv[i], "--spacings") == 0) relight::g_spacings = std::atof(argv[i + 1]);
+    if (std::strcmp(argv[i], "--dump") == 0) relight::g_dump = std::atoi(argv[i + 1]);
     if (std::strcmp(argv[i], "--sizes") == 0) relight::g_sizes = {std::atoi(argv[i + 1])};
+    if (std::strcmp(argv[i], "--scenes") == 0) relight::g_scenes = {argv[i + 1]};
   }
+  for (int i = 1; i < argc; ++i)
+    if (std::strcmp(argv[i], "--no-opencv") == 0) relight::g_opencv = false;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--table") == 0) {
       const std::string path =

@@ -132,71 +132,96 @@ cv::Mat3f EstimateNormals(const ReferenceImage& ref, const Segmentation& seg,
   if (W <= 0 || H <= 0) return normals;
   RELIGHT_CHECK(mesh.vertices.size() == size_t(W) * H);
   const CameraFrame cf(ref.camera);
-  const size_t N = size_t(W) * H;
-  // Camera-frame positions in double (background: unused).
-  std::vector<Eigen::Vector3d> pos(N, Eigen::Vector3d::Zero());
-  for (int v = 0; v < H; ++v) {
-    const float* d = ref.disparity[v];
-    for (int u = 0; u < W; ++u)
-      if (d[u] > 0.0f) pos[size_t(v) * W + u] = cf.Point(u, v, d[u]);
-  }
-  // Area-weighted sum: the unnormalised cross product has length 2 * area. Triangles only join
-  // pixels of one component, so each pixel collects its own component's triangles only.
-  std::vector<Eigen::Vector3d> acc(N, Eigen::Vector3d::Zero());
+  // Camera-frame ray (z = 1) of pixel (u, v) is (rx[u] - skew * ry[v], ry[v], 1).
+  std::vector<double> rx(W), ry(H);
+  for (int u = 0; u < W; ++u) rx[u] = (u - cf.cx) / cf.fx;
+  for (int v = 0; v < H; ++v) ry[v] = (v - cf.cy) / cf.fy;
+  const double skew = cf.s / cf.fx;
+  auto point = [&](int u, int v) -> Eigen::Vector3d {
+    const double d = ref.disparity(v, u);
+    if (!(d > 0.0)) return Eigen::Vector3d::Zero();  // background: unused
+    const double z = 1.0 / d;
+    return {(rx[u] - skew * ry[v]) * z, ry[v] * z, z};
+  };
+  // Area-weighted sum, accumulated in the output (float): the unnormalised cross product (double,
+  // camera frame, recomputed from the disparity) has length 2 * area. Triangles only join pixels
+  // of one component, so each pixel collects its own component's triangles only. BuildComponentMesh
+  // emits triangles quad row by quad row, so the points of rows v and v+1 are kept in a two-row
+  // buffer (no per-pixel position array); a triangle outside the current rows (a mesh not in
+  // that order) computes its points directly.
+  std::vector<Eigen::Vector3d> rows(size_t(2) * W);
+  int row_v = -1;
+  auto load_rows = [&](int v) {
+    row_v = v;
+    for (int k = 0; k < 2; ++k) {
+      const int vv = std::min(v + k, H - 1);
+      for (int u = 0; u < W; ++u) rows[size_t(k) * W + u] = point(u, vv);
+    }
+  };
+  cv::Vec3f* acc = normals.ptr<cv::Vec3f>(0);  // continuous: freshly allocated
+  const uint32_t N = uint32_t(size_t(W) * H);
   for (const Triangle& t : mesh.triangles) {
-    const Eigen::Vector3d& p0 = pos[t.v[0]];
-    const Eigen::Vector3d& p1 = pos[t.v[1]];
-    const Eigen::Vector3d& p2 = pos[t.v[2]];
-    const Eigen::Vector3d n = (p1 - p0).cross(p2 - p0);  // toward the camera by the winding
-    acc[t.v[0]] += n;
-    acc[t.v[1]] += n;
-    acc[t.v[2]] += n;
+    const uint32_t i0 = t.v[0], i1 = t.v[1], i2 = t.v[2];
+    if (i0 >= N || i1 >= N || i2 >= N) continue;  // not a mesh of this image: ignored
+    const uint32_t lo = std::min({i0, i1, i2});
+    const int v = int(lo / uint32_t(W));
+    if (v != row_v) load_rows(v);
+    const uint32_t base = uint32_t(v) * uint32_t(W), end = base + 2 * uint32_t(W);
+    auto p = [&](uint32_t i) -> Eigen::Vector3d {
+      if (i < end) return rows[i - base];
+      return point(int(i % uint32_t(W)), int(i / uint32_t(W)));
+    };
+    const Eigen::Vector3d p0 = p(i0);
+    const Eigen::Vector3d n = (p(i1) - p0).cross(p(i2) - p0);  // toward the camera by winding
+    const cv::Vec3f nf(float(n.x()), float(n.y()), float(n.z()));
+    acc[i0] += nf;
+    acc[i1] += nf;
+    acc[i2] += nf;
   }
   const Eigen::Matrix3d Rt = ref.camera.R().transpose();
-  auto toward_camera = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
-    const double len = p.norm();
-    return len > 0.0 ? Eigen::Vector3d(-p / len) : Eigen::Vector3d(0, 0, -1);
-  };
   auto tangent = [&](int u, int v, bool row) -> Eigen::Vector3d {
     // Difference of the connected neighbours along a row or a column (zero if none).
-    const size_t i = size_t(v) * W + u;
     bool prev, next;
-    size_t ip, in;
+    int up, vp, un, vn;
     if (row) {
       prev = u >= 1 && seg.connect_right(v, u - 1);
       next = u + 1 < W && seg.connect_right(v, u);
-      ip = i - 1;
-      in = i + 1;
+      up = u - 1, vp = v, un = u + 1, vn = v;
     } else {
       prev = v >= 1 && seg.connect_down(v - 1, u);
       next = v + 1 < H && seg.connect_down(v, u);
-      ip = i - W;
-      in = i + W;
+      up = u, vp = v - 1, un = u, vn = v + 1;
     }
-    const Eigen::Vector3d& a = prev ? pos[ip] : pos[i];
-    const Eigen::Vector3d& b = next ? pos[in] : pos[i];
+    const Eigen::Vector3d a = prev ? point(up, vp) : point(u, v);
+    const Eigen::Vector3d b = next ? point(un, vn) : point(u, v);
     return b - a;
   };
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
+    const int* lab = seg.labels[v];
     cv::Vec3f* out = normals[v];
     for (int u = 0; u < W; ++u) {
-      if (!(d[u] > 0.0f)) continue;  // background: (0, 0, 0)
-      const size_t i = size_t(v) * W + u;
-      const Eigen::Vector3d view = toward_camera(pos[i]);
-      Eigen::Vector3d n = acc[i];
+      if (!(d[u] > 0.0f)) {
+        out[u] = cv::Vec3f(0, 0, 0);  // background (no triangle touches it)
+        continue;
+      }
+      // Toward the camera: -ray / |ray| (|ray| >= 1 since its z is 1).
+      const Eigen::Vector3d r(rx[u] - skew * ry[v], ry[v], 1.0);
+      const Eigen::Vector3d view = -r / r.norm();
+      Eigen::Vector3d n(out[u][0], out[u][1], out[u][2]);
       double len = n.norm();
       if (!(len > 0.0) || !std::isfinite(len)) {
-        // Fallback: no (non-degenerate) triangle at this pixel.
+        // Fallback: no (non-degenerate) triangle at this pixel, or a float overflow of the sum.
         n = Eigen::Vector3d::Zero();
-        if (seg.labels(v, u) >= 0) {
+        if (lab[u] >= 0) {
           const Eigen::Vector3d th = tangent(u, v, true), tv = tangent(u, v, false);
           const double lh = th.norm(), lv = tv.norm();
           if (lh > 0.0 && lv > 0.0) n = th.cross(tv);
           if (!(n.norm() > 1e-12 * lh * lv)) {
             const Eigen::Vector3d t = lh >= lv ? th : tv;
             const double lt = std::max(lh, lv);
-            n = lt > 0.0 ? Eigen::Vector3d(view - view.dot(t / lt) * (t / lt)) : view;
+            n = lt > 0.0 && std::isfinite(lt) ? Eigen::Vector3d(view - view.dot(t / lt) * (t / lt))
+                                              : view;
           }
         }
         len = n.norm();

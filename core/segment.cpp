@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <numeric>
 
 namespace relight {
@@ -32,30 +33,80 @@ void Union(std::vector<int32_t>& parent, int32_t a, int32_t b) {
 
 }  // namespace
 
+EdgeTolerance MakeEdgeTolerance(const SegmentationOptions& options, double focal) {
+  EdgeTolerance t;
+  t.epsilon = options.epsilon;
+  t.jump_spacings = options.jump_spacings;
+  t.focal = focal;
+  t.depth_quantum = std::max(0.0, options.depth_quantum);
+  t.disparity_quantum = std::max(0.0, options.disparity_quantum);
+  return t;
+}
+
+namespace {
+
+// Allowed excess in disparity units for the pair d0, d1 > 0 (segment.h). `slope` is the smaller
+// magnitude of the available one-sided slopes (disparity per pixel), 0 when there is none; `big`
+// the largest |disparity| of the pixels involved. Every depth term z_term is multiplied by
+// d0 * d1 to convert it to disparity (excess_z = excess / (d0 d1)).
+double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double slope, double big) {
+  const double dmin = std::min(d0, d1);
+  // epsilon * z_near * d0 d1 = epsilon * dmin.
+  double allowed = t.epsilon * dmin;
+  if (t.jump_spacings > 0.0 && t.focal > 0.0 && std::isfinite(t.focal)) {
+    // Footprint z_near / f and slope s_z = slope / (d0 d1), times d0 d1: dmin / f and slope.
+    const double footprint = dmin / t.focal;
+    allowed = std::min(allowed, t.jump_spacings * std::hypot(footprint, slope));
+  }
+  // Quantisation: 2 quanta of depth; a depth step dz moves delta by about dz * delta^2, at most
+  // with the largest delta involved.
+  allowed += 2.0 * t.depth_quantum * big * big + 2.0 * t.disparity_quantum;
+  return allowed + kFloatNoise * big;
+}
+
+}  // namespace
+
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
-                            double epsilon) {
+                            const EdgeTolerance& tolerance) {
   // Both pixels must be surfaces; NaN fails these comparisons and splits.
   if (!(d0 > 0.0) || !(d1 > 0.0)) return false;
   const double step = d1 - d0;
   double lo = 0.0, hi = 0.0;  // 0 in the interval: a small first difference always connects
+  double slope = std::numeric_limits<double>::infinity();  // smaller one-sided |slope|
+  double big = std::max(d0, d1);
   if (has_m1 && dm1 > 0.0) {
     const double s = d0 - dm1;
     lo = std::min(lo, s);
     hi = std::max(hi, s);
+    slope = std::min(slope, std::fabs(s));
+    big = std::max(big, dm1);
   }
   if (has_2 && d2 > 0.0) {
     const double s = d2 - d1;
     lo = std::min(lo, s);
     hi = std::max(hi, s);
+    slope = std::min(slope, std::fabs(s));
+    big = std::max(big, d2);
   }
+  if (!std::isfinite(slope)) slope = 0.0;
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
-  // Relative threshold: epsilon * min(delta) > 0 because both disparities are > 0, plus the
-  // rounding of the float-stored disparities (a few ulp of the largest one): near a plane's horizon
-  // delta -> 0 while its neighbours' rounding does not.
-  double big = std::max(d0, d1);
-  if (has_m1) big = std::max(big, std::fabs(dm1));
-  if (has_2) big = std::max(big, std::fabs(d2));
-  return excess <= epsilon * std::min(d0, d1) + kFloatNoise * big;
+  // Next to background (an outer neighbour inside the image with no surface) that side's slope
+  // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
+  // silhouette. There only the relative cap applies (the paper's criterion).
+  const bool silhouette = (has_m1 && !(dm1 > 0.0)) || (has_2 && !(d2 > 0.0));
+  if (silhouette) {
+    EdgeTolerance relative = tolerance;
+    relative.jump_spacings = 0.0;
+    return excess <= AllowedExcess(relative, d0, d1, slope, big);
+  }
+  return excess <= AllowedExcess(tolerance, d0, d1, slope, big);
+}
+
+bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
+                            double epsilon) {
+  EdgeTolerance t;
+  t.epsilon = epsilon;
+  return DisparityEdgeConnected(dm1, d0, d1, d2, has_m1, has_2, t);
 }
 
 Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& options) {
@@ -67,7 +118,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   seg.connect_right = cv::Mat1b::zeros(H, W);
   seg.connect_down = cv::Mat1b::zeros(H, W);
   if (W <= 0 || H <= 0) return seg;
-  const double eps = options.epsilon;
+  const EdgeTolerance tol_row = MakeEdgeTolerance(options, ref.camera.K()(0, 0));
+  const EdgeTolerance tol_col = MakeEdgeTolerance(options, ref.camera.K()(1, 1));
 
   // Eq. 1-2 along rows. A pixel outside the image counts as background.
   auto at = [&](int u, int v) -> double {
@@ -76,12 +128,13 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   // An edge with no outer neighbour on either side (a surface only two pixels long in that
   // direction, e.g. a grazing plane just before its horizon) carries no slope of its own; on a
   // plane disparity is affine, so the parallel edges beside it have the same step. Used only then.
-  auto parallel_predicts = [&](int u0, int v0, int u1, int v1, int du, int dv) {
+  auto parallel_predicts = [&](int u0, int v0, int u1, int v1, int du, int dv,
+                               const EdgeTolerance& t) {
     const double d0 = at(u0, v0), d1 = at(u1, v1), step = d1 - d0;
     for (int side : {-1, 1}) {
       const double p0 = at(u0 + side * du, v0 + side * dv), p1 = at(u1 + side * du, v1 + side * dv);
       if (!(p0 > 0.0) || !(p1 > 0.0)) continue;
-      const double tol = eps * std::min(d0, d1) + kFloatNoise * std::max({d0, d1, p0, p1});
+      const double tol = AllowedExcess(t, d0, d1, 0.0, std::max({d0, d1, p0, p1}));
       if (std::fabs((p1 - p0) - step) <= tol) return true;
     }
     return false;
@@ -92,10 +145,10 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     for (int u = 0; u + 1 < W; ++u) {
       const bool has_m1 = u >= 1, has_2 = u + 2 < W;
       cr[u] = DisparityEdgeConnected(has_m1 ? d[u - 1] : 0.0, d[u], d[u + 1],
-                                     has_2 ? d[u + 2] : 0.0, has_m1, has_2, eps);
+                                     has_2 ? d[u + 2] : 0.0, has_m1, has_2, tol_row);
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(at(u - 1, v) > 0.0) &&
           !(at(u + 2, v) > 0.0))
-        cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1);
+        cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1, tol_row);
     }
   }
   // And along columns (row pointers so the inner loop runs along memory).
@@ -107,9 +160,9 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     uint8_t* cd = seg.connect_down[v];
     for (int u = 0; u < W; ++u) {
       cd[u] = DisparityEdgeConnected(dm1 ? dm1[u] : 0.0, d0[u], d1[u], d2 ? d2[u] : 0.0,
-                                     dm1 != nullptr, d2 != nullptr, eps);
+                                     dm1 != nullptr, d2 != nullptr, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
-        cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0);
+        cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0, tol_col);
     }
   }
 

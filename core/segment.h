@@ -4,19 +4,27 @@
 //
 // The edge test (docs/preprocessing.md): for neighbours i, i+1 along a row (or a column) with
 // step D = delta[i+1] - delta[i] and one-sided slopes sL = delta[i] - delta[i-1],
-// sR = delta[i+2] - delta[i+1] (only those whose outer pixel is foreground), the edge is
-// connected iff
+// sR = delta[i+2] - delta[i+1] (only those whose outer pixel is foreground), the excess
 //     excess(D) = distance of D from the interval [min(0, sL, sR), max(0, sL, sR)]
-//              <= epsilon * min(delta[i], delta[i+1]).
-// On a plane disparity is affine in (u, v) so D = sL = sR (excess 0 at any slant, up to 89° and
-// beyond); at a crease of two surfaces the secant D is a convex combination of sL and sR (excess
-// 0); on a smooth curve the secant lies between its neighbours (mean value theorem); a true jump
-// is larger than both slopes. Dividing by delta makes the threshold relative: excess / delta is a
-// relative depth change (delta z / z), so the test does not depend on the scene's scale or
-// distance. epsilon = 0.05 equals the paper's absolute 0.05 at delta = 1 and adapts as delta -> 0.
-// A floor of 4 float ulp of the largest disparity covers storage rounding. An edge whose outer
-// neighbours are both missing (background or outside the image) has no slope of its own; it
-// connects when a parallel edge beside it has the same step (disparity is affine on a plane).
+// is the part of the step that the neighbouring slopes do not explain (the paper's eq. 2). On a
+// plane disparity is affine in (u, v) so D = sL = sR (excess 0 at any slant, up to 89° and
+// beyond); at a crease the secant D is a convex combination of sL and sR (excess 0); on a convex
+// or concave stretch the secant lies between its neighbours (mean value theorem); a true jump is
+// larger than both slopes.
+//
+// The excess is converted to depth, excess_z = excess / (delta_i delta_i+1) (exact for a step:
+// 1/d0 - 1/d1 = (d1 - d0) / (d0 d1)), and the edge connects iff
+//     excess_z <= min(epsilon * z, k * spacing) + 2 * q_z   (+ the analogous disparity terms)
+// with z the nearer pixel's depth, spacing = sqrt(footprint^2 + s_z^2) the distance between
+// neighbouring samples of a continuous surface there (footprint z / f, s_z the smaller one-sided
+// slope in depth per pixel: a slanted surface's samples are farther apart), k = jump_spacings,
+// and q_z the depth quantum of quantised input (16-bit PNG): rounding moves each depth by at most
+// q_z / 2, so a second difference by at most 2 q_z — one quantum never splits. epsilon caps the
+// allowance relative to depth (the paper's relative criterion; it only binds at grazing slopes or
+// in tiny images). A floor of 4 float ulp of the largest disparity covers storage rounding. An
+// edge whose outer neighbours are both missing (background or outside the image) has no slope of
+// its own; it connects when a parallel edge beside it has the same step (disparity is affine on a
+// plane).
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -27,9 +35,17 @@
 namespace relight {
 
 struct SegmentationOptions {
-  // Relative threshold on the excess of a disparity step over the linear prediction from its
-  // neighbours (the paper's eq. 2 divided by delta); default equivalent to the paper's 0.05.
+  // Cap on the allowed excess relative to depth (excess_z / z); 0.05 is the paper's epsilon read
+  // as a relative threshold (equal to its absolute 0.05 where delta = 1). docs/preprocessing.md.
   double epsilon = 0.05;
+  // k: allowed excess in local sample spacings (pixel footprint z / f widened by the slope). 3 is
+  // the ground truth's jump criterion (bench/preprocess_bench.cpp). <= 0 disables this term (the
+  // relative cap alone, the paper's form).
+  double jump_spacings = 3.0;
+  // Quantisation step of the input depth: z-depth / range quantum in scene units (1 / depth_scale
+  // of a 16-bit PNG), or a disparity quantum in 1 / scene units. 0 = float data.
+  double depth_quantum = 0.0;
+  double disparity_quantum = 0.0;
   // Components with fewer pixels than this are dropped (label -1, no triangles); their pixels keep
   // their disparity for warping and get the view-direction normal. Default 1 keeps everything,
   // so a pole one pixel wide survives.
@@ -49,8 +65,21 @@ struct Segmentation {
   int num_components() const { return static_cast<int>(component_sizes.size()); }
 };
 
+// Parameters of one edge test (a row edge uses fx, a column edge fy).
+struct EdgeTolerance {
+  double epsilon = 0.05;       // relative cap
+  double jump_spacings = 0.0;  // k; <= 0 or focal <= 0: relative cap only
+  double focal = 0.0;          // focal length in pixels along the edge
+  double depth_quantum = 0.0;
+  double disparity_quantum = 0.0;
+};
+EdgeTolerance MakeEdgeTolerance(const SegmentationOptions& options, double focal);
+
 // The edge test above for one step; exposed for tests and benchmarks. d0, d1 > 0 are the two
 // pixels' disparities; dm1 / d2 their outer neighbours, used only when has_m1 / has_2.
+bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
+                            const EdgeTolerance& tolerance);
+// The relative form alone (excess_z <= epsilon * z): the paper's test made scale-free.
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
                             double epsilon);
 

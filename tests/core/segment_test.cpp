@@ -205,6 +205,58 @@ TEST(SegmentTest, QuantisedDepthDoesNotShatterPlanes) {
   }
 }
 
+TEST(SegmentTest, DepthQuantumBelowFootprintNeverSplits) {
+  // A near plane at 0.4 m in a 1024-pixel-wide view: the pixel footprint (z / f ~ 0.45 mm) is
+  // smaller than the 1 mm quantum, so rounding steps are several footprints of "excess". With the
+  // quantum declared the plane stays whole; without it, it shatters (the term is what holds it).
+  for (double angle : {0.0, 60.0, 80.0}) {
+    const Eigen::Vector3d n =
+        Eigen::AngleAxisd(angle * M_PI / 180.0, Eigen::Vector3d(1, 0.4, 0).normalized()) *
+        Eigen::Vector3d(0, 0, -1);
+    const double c = n.dot(Eigen::Vector3d(0, 0, 0.4));
+    const Camera cam = MakeCamera(1024, 48);
+    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int, int) {
+      const double z = PlaneDepth(n, c, C, r);
+      if (!(z < 65.535)) return kInf;
+      const double q = std::round(z * 1000.0) / 1000.0;
+      return q > 0 ? q : kInf;
+    });
+    SegmentationOptions opt;
+    opt.depth_quantum = 0.001;
+    const Segmentation seg = Segment(ref, opt);
+    ASSERT_GE(seg.num_components(), 1);
+    EXPECT_EQ(seg.num_components(), 1) << angle;
+    EXPECT_EQ(seg.component_sizes[0], CountForeground(ref)) << angle;
+    if (angle == 60.0) {
+      EXPECT_GT(Segment(ref).num_components(), 1) << "test does not exercise the quantum term";
+    }
+  }
+  // A true 1 cm step there (22 footprints, 10 quanta) still splits with the quantum declared.
+  const ReferenceImage step =
+      Render(MakeCamera(1024, 48), [](const auto& C, const auto& r, int u, int) {
+        return std::round(PlaneDepth({0, 0, 1}, u < 500 ? 0.4 : 0.41, C, r) * 1000.0) / 1000.0;
+      });
+  SegmentationOptions opt;
+  opt.depth_quantum = 0.001;
+  EXPECT_EQ(Segment(step, opt).num_components(), 2);
+}
+
+TEST(SegmentTest, FootprintThresholdSplitsSmallJumpsAtAnyResolution) {
+  // Two fronto-parallel walls 2 % of depth apart (z = 3 and 3.06): 5 % relative (the paper's
+  // criterion alone) connects them; the footprint term (z / f = 13.5 mm at 256 px, 3.4 mm at
+  // 1024 px: a 4.4- and 17.7-footprint jump, k = 3) splits them at both resolutions.
+  for (int w : {256, 1024}) {
+    const ReferenceImage ref =
+        Render(MakeCamera(w, 16), [&](const auto& C, const auto& r, int u, int) {
+          return PlaneDepth({0, 0, 1}, u < w / 2 ? 3.0 : 3.06, C, r);
+        });
+    EXPECT_EQ(Segment(ref).num_components(), 2) << w;
+    SegmentationOptions relative_only;
+    relative_only.jump_spacings = 0.0;
+    EXPECT_EQ(Segment(ref, relative_only).num_components(), 1) << w;
+  }
+}
+
 TEST(SegmentTest, OnePixelAndAllBackground) {
   const ReferenceImage one =
       Render(MakeCamera(1, 1), [](const auto&, const auto&, int, int) { return 2.0; });
