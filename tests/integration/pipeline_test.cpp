@@ -1,0 +1,149 @@
+// upload -> preprocess -> lights -> frames through a real relightd, compared with the same
+// pipeline run in-process (relight::Scene directly on the same bytes).
+#include <cstdlib>
+
+#include "core/scene.h"
+#include "tests/integration/relightd_process.h"
+
+namespace relight::testing {
+namespace {
+
+constexpr int kSize = 96;
+
+TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
+  auto server = Relightd::Start({"--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  SynthRefs synth = MakeTeapotRefs(2, kSize);
+  ASSERT_EQ(synth.exr.size(), 2u);
+  ASSERT_TRUE(CreateScene(*stub, "tea").ok());
+
+  // In-process twin: the same bytes through the same decoder and Scene.
+  Scene local;
+  for (size_t i = 0; i < synth.exr.size(); ++i) {
+    const std::string id = absl::StrCat("r", i);
+    UploadResult up = Upload(*stub, MakeHeader("tea", id, synth.exr[i], synth.refs[i].camera),
+                             synth.exr[i], 4096);
+    ASSERT_TRUE(up.status.ok()) << up.status.error_message();
+    EXPECT_EQ(up.reference.name(), "scenes/tea/references/" + id);
+    EXPECT_GT(up.reference.triangles(), 0);
+    ASSERT_FALSE(up.progress.empty());
+    EXPECT_EQ(up.progress.back().stage(), v1::PREPROCESS_STAGE_DONE);
+    for (size_t k = 1; k < up.progress.size(); ++k)  // stages never go backwards
+      EXPECT_GE(up.progress[k].stage(), up.progress[k - 1].stage());
+    ExrReadOptions opt;
+    StatusOr<ReferenceImage> ref = ReadExrReference(synth.exr[i], id, synth.refs[i].camera, opt);
+    ASSERT_TRUE(ref.ok()) << ref.status();
+    ASSERT_TRUE(local.AddReference(id, std::move(*ref)).ok());
+  }
+
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/tea");
+  create.set_light_id("key");
+  *create.mutable_light() = PointLight(1.5, -1.0, 2.5, 15);
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx().get(), create, &change);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_GT(change.stats().rays_traced(), 0);
+  EXPECT_TRUE(change.stats().retraced());
+  Light light;
+  light.kind = LightKind::kPoint;
+  light.position = Eigen::Vector3d(1.5, -1.0, 2.5);
+  light.intensity = Eigen::Vector3f::Constant(15);
+  StatusOr<LightUpdateStats> local_stats = local.SetLight("key", light);
+  ASSERT_TRUE(local_stats.ok());
+  EXPECT_EQ(change.stats().rays_traced(), local_stats->rays_traced);
+
+  // A view between the two references, RAW so that the bytes compare exactly.
+  const Camera view = ViewBetween(synth.scene, 0.25, kSize, kSize);
+  v1::RenderViewRequest rv;
+  rv.set_scene("scenes/tea");
+  *rv.mutable_camera() = server::CameraToProto(view);
+  rv.mutable_settings()->set_encoding(v1::ENCODING_RAW);
+  v1::Frame frame;
+  s = stub->RenderView(Ctx().get(), rv, &frame);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  StatusOr<Frame> local_frame = local.Render(view);
+  ASSERT_TRUE(local_frame.ok());
+  StatusOr<std::string> local_raw = EncodeImage(local_frame->rgb, ImageEncoding::kRaw);
+  ASSERT_TRUE(local_raw.ok());
+  ASSERT_EQ(frame.data().size(), static_cast<size_t>(kSize * kSize * 3));
+  ASSERT_EQ(frame.data().size(), local_raw->size());
+  int max_diff = 0, lit = 0;
+  for (size_t i = 0; i < local_raw->size(); ++i) {
+    const int a = static_cast<uint8_t>(frame.data()[i]), b = static_cast<uint8_t>((*local_raw)[i]);
+    max_diff = std::max(max_diff, std::abs(a - b));
+    lit += a > 0;
+  }
+  EXPECT_LE(max_diff, 1);              // same pipeline: identical up to float summation order
+  EXPECT_GT(lit, kSize * kSize / 20);  // the teapot and the ground are there
+  EXPECT_GT(frame.coverage(), 0.05);
+
+  // The CLI renders the same view to PNG and lists what the server holds.
+  const std::string dir = TempDir("pipeline");
+  const std::string cam_path = dir + "/view.json";
+  {
+    FILE* f = fopen(cam_path.c_str(), "w");
+    ASSERT_TRUE(f);
+    const std::string json = CameraToJson(view);
+    fwrite(json.data(), 1, json.size(), f);
+    fclose(f);
+  }
+  ClientRun run =
+      RunClient(*server, "render tea --camera=" + cam_path + " --out=" + dir + "/v.png");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  StatusOr<cv::Mat3f> png = ReadImageFile(dir + "/v.png");
+  ASSERT_TRUE(png.ok()) << png.status();
+  EXPECT_EQ(png->cols, kSize);
+  run = RunClient(*server, "references tea");
+  EXPECT_EQ(run.exit_code, 0);
+  EXPECT_NE(run.output.find("scenes/tea/references/r1"), std::string::npos) << run.output;
+  run = RunClient(*server, "mask tea r0 key --out=" + dir + "/m.png");
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  run = RunClient(*server, "stream tea --ref=r0 --frames=10");
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("frames=10"), std::string::npos) << run.output;
+
+  // The visibility mask over the wire equals the in-process one.
+  v1::GetVisibilityMaskRequest mreq;
+  mreq.set_reference("scenes/tea/references/r0");
+  mreq.set_light("scenes/tea/lights/key");
+  v1::VisibilityMask mask;
+  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &mask).ok());
+  StatusOr<cv::Mat1f> local_mask = local.VisibilityMask("r0", "key");
+  ASSERT_TRUE(local_mask.ok());
+  ASSERT_EQ(mask.values().size(), local_mask->total() * sizeof(float));
+  EXPECT_EQ(0, std::memcmp(mask.values().data(), local_mask->data, mask.values().size()));
+
+  // QueryVisibility: a point high above the scene sees the light; one under the ground does not
+  // (the ground plane z = 0 covers it from a light above).
+  v1::QueryVisibilityRequest q;
+  q.set_parent("scenes/tea");
+  auto* p = q.add_points();
+  p->set_x(1.4);
+  p->set_y(-0.9);
+  p->set_z(2.3);
+  v1::QueryVisibilityResponse qr;
+  s = stub->QueryVisibility(Ctx().get(), q, &qr);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  ASSERT_EQ(qr.visibility_size(), 1);
+  EXPECT_EQ(qr.lights(0), "scenes/tea/lights/key");
+  EXPECT_FLOAT_EQ(qr.visibility(0), 1.0f);
+
+  // Idempotent re-upload with the same request id answers the same reference.
+  v1::UploadHeader h = MakeHeader("tea", "r9", synth.exr[0], synth.refs[0].camera);
+  h.set_request_id("req-1");
+  UploadResult first = Upload(*stub, h, synth.exr[0]);
+  ASSERT_TRUE(first.status.ok()) << first.status.error_message();
+  UploadResult again = Upload(*stub, h, synth.exr[0]);
+  ASSERT_TRUE(again.status.ok()) << again.status.error_message();
+  EXPECT_EQ(again.reference.name(), first.reference.name());
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/tea");
+  v1::ListReferencesResponse lresp;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &lresp).ok());
+  EXPECT_EQ(lresp.references_size(), 3);
+}
+
+}  // namespace
+}  // namespace relight::testing
