@@ -21,6 +21,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/rgbd.hpp>
@@ -46,9 +47,16 @@ int g_dump = 0;        // --dump N: print up to N misclassified edges per refere
 std::vector<int> g_sizes = {256, 1024};       // --sizes 256
 constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
 
-double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
+// Stage times are this thread's CPU time (the machine is shared: wall time counts other users).
+struct CpuClock {
+  using time_point = double;  // ms
+  static time_point now() {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+  }
+};
+double Ms(double a, double b) { return b - a; }
 
 struct Percentiles {
   double median = NAN, p95 = NAN;
@@ -159,16 +167,16 @@ Row Evaluate(RefCase& c) {
   const int W = ref.width(), H = ref.height();
   const Camera& cam = ref.camera;
   // Preprocess, timed per stage (one thread).
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = CpuClock::now();
   SegmentationOptions so;
   so.epsilon = g_epsilon;
   so.jump_spacings = g_spacings;
   const Segmentation seg = Segment(ref, so);
-  const auto t1 = std::chrono::steady_clock::now();
+  const auto t1 = CpuClock::now();
   const ComponentMesh mesh = BuildComponentMesh(ref, seg);
-  const auto t2 = std::chrono::steady_clock::now();
+  const auto t2 = CpuClock::now();
   const cv::Mat3f normals = EstimateNormals(ref, seg, mesh);
-  const auto t3 = std::chrono::steady_clock::now();
+  const auto t3 = CpuClock::now();
   row.seg_ms = Ms(t0, t1);
   row.mesh_ms = Ms(t1, t2);
   row.normals_ms = Ms(t2, t3);
@@ -295,9 +303,9 @@ Row Evaluate(RefCase& c) {
   }
   // Fast simplifier at k x the median footprint.
   row.grid_bound = kGridErrorFootprints * (zs.empty() ? 0.0 : zs[zs.size() / 2] / f);
-  const auto s0 = std::chrono::steady_clock::now();
+  const auto s0 = CpuClock::now();
   const ComponentMesh grid = SimplifyGrid(mesh, seg, ref, row.grid_bound);
-  const auto s1 = std::chrono::steady_clock::now();
+  const auto s1 = CpuClock::now();
   row.grid_ms = Ms(s0, s1);
   row.tri_grid = grid.num_triangles();
   row.grid_error = grid.max_error;

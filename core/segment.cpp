@@ -56,7 +56,7 @@ double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double slope,
   if (t.jump_spacings > 0.0 && t.focal > 0.0 && std::isfinite(t.focal)) {
     // Footprint z_near / f and slope s_z = slope / (d0 d1), times d0 d1: dmin / f and slope.
     const double footprint = dmin / t.focal;
-    allowed = std::min(allowed, t.jump_spacings * std::hypot(footprint, slope));
+    allowed = std::min(allowed, t.jump_spacings * std::sqrt(footprint * footprint + slope * slope));
   }
   // Quantisation: 2 quanta of depth; a depth step dz moves delta by about dz * delta^2, at most
   // with the largest delta involved.
