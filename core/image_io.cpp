@@ -639,12 +639,9 @@ StatusOr<Camera> CameraFromExrAttributes(const Eigen::Matrix4d& world_to_camera_
         absl::StrCat(name, ": worldToCamera or worldToNDC has a NaN or Inf entry"));
   // Column form: X_rm = A X_world with A = M^T (OpenEXR matrices act on row vectors).
   const Eigen::Matrix4d A = world_to_camera_rm.transpose();
-  if (A.row(3).cwiseAbs().maxCoeff() > 0 &&
-      (A.block<1, 3>(3, 0).cwiseAbs().maxCoeff() > 1e-6 || std::abs(A(3, 3) - 1.0) > 1e-6))
-    return absl::InvalidArgumentError(
-        absl::StrCat(name,
-                     ": worldToCamera is not an affine transform (its last column must be "
-                     "[0 0 0 1])"));
+  if (A.block<1, 3>(3, 0).cwiseAbs().maxCoeff() > 1e-6 || std::abs(A(3, 3) - 1.0) > 1e-6)
+    return absl::InvalidArgumentError(absl::StrCat(
+        name, ": worldToCamera is not an affine transform (its last column must be [0 0 0 1])"));
   // RenderMan camera: x right, y up, z forward. Ours: y down. X_cv = F X_rm, F = diag(1,-1,1).
   const Eigen::Matrix4d F = Eigen::Vector4d(1, -1, 1, 1).asDiagonal();
   Eigen::Matrix4d w2c = F * A;
@@ -864,7 +861,6 @@ StatusOr<std::string> WriteExrReference(const ReferenceImage& ref, const ExrWrit
   RELIGHT_RETURN_IF_ERROR(CheckRefPlanes(ref));
   const int W = ref.width(), H = ref.height();
   const bool half = options.half_colour;
-  const Imf::PixelType colour_type = half ? Imf::HALF : Imf::FLOAT;
   const size_t fs = sizeof(float);
   std::vector<ExrOutChannel> chans;
   // Keeps converted planes alive until the file is written.
@@ -884,7 +880,6 @@ StatusOr<std::string> WriteExrReference(const ReferenceImage& ref, const ExrWrit
     }
   };
   add_vec3(ref.colour, colour_h, {"R", "G", "B"});
-  (void)colour_type;
   const cv::Mat1f depth = DepthPlaneFromDisparity(ref.disparity, options.depth_kind, ref.camera);
   chans.push_back({options.depth_kind == DepthKind::kDisparity ? "disparity" : "Z", Imf::FLOAT,
                    reinterpret_cast<const char*>(depth.ptr<float>()), fs, depth.step});
@@ -892,7 +887,6 @@ StatusOr<std::string> WriteExrReference(const ReferenceImage& ref, const ExrWrit
     chans.push_back({"A", Imf::FLOAT, reinterpret_cast<const char*>(ref.coverage.ptr<float>()), fs,
                      ref.coverage.step});
   if (options.write_normals && !ref.normals.empty()) {
-    std::vector<Imath::half> unused;
     for (int k = 0; k < 3; ++k)
       chans.push_back({std::array{"N.X", "N.Y", "N.Z"}[k], Imf::FLOAT,
                        reinterpret_cast<const char*>(ref.normals.ptr<float>() + k), 3 * fs,

@@ -452,6 +452,14 @@ TEST(ExrCameraTest, MissingOrBadAttributesAreErrors) {
                        "lh.exr", std::nullopt)
           .status(),
       kInvalid, "OpenEXR's camera is left-handed"));
+  Eigen::Matrix4d projective = rm.WorldToCamera();
+  projective(0, 3) = 0.5;
+  EXPECT_TRUE(IsError(
+      ReadExrReference(
+          RgbZ(8, 6).M44f("worldToCamera", projective).M44f("worldToNDC", rm.WorldToNdc()).Build(),
+          "proj.exr", std::nullopt)
+          .status(),
+      kInvalid, "proj.exr: worldToCamera is not an affine transform"));
   // Orthographic: w does not depend on z.
   Eigen::Matrix4d ortho = Eigen::Matrix4d::Identity();
   EXPECT_TRUE(IsError(ReadExrReference(RgbZ(8, 6)
