@@ -748,6 +748,9 @@ def preprocessing(t, teps, outdir, issues, recs):
 def machine_section(info):
     m = info.get("machine", {})
     lines = ["## Machine", ""]
+    if not m:
+        return lines + ["_Unknown: no `run.json` (the CSVs were not produced by `scripts/report`)._",
+                        ""]
     rows = [["date (UTC)", m.get("date", "?")], ["git commit", m.get("commit", "?")],
             ["CPU", m.get("cpu", "?")], ["nproc", m.get("nproc", "?")],
             ["load average at start (1/5/15 min)", m.get("load_start", "?")],
@@ -826,6 +829,16 @@ def main(argv):
         if b.get("status") != "ok":
             issues.append("benchmark for `%s` did not finish (%s): the table is the previous one, "
                           "if any." % (b.get("csv"), b.get("status")))
+    if os.path.exists(path):  # a CSV newer than run.json was written by someone else since
+        import datetime
+        for b in info.get("benches", []):
+            csvp = os.path.join(results, b.get("csv", ""))
+            if os.path.isfile(csvp) and os.path.getmtime(csvp) > os.path.getmtime(path) + 1:
+                when = datetime.datetime.fromtimestamp(os.path.getmtime(csvp),
+                                                       datetime.timezone.utc)
+                issues.append("`%s` was rewritten at %s, after the run recorded above (another "
+                              "run of its benchmark): its command and wall time do not apply." %
+                              (b["csv"], when.strftime("%Y-%m-%d %H:%M UTC")))
     vis = Table(os.path.join(results, "visibility.csv"), issues)
     vw = Table(os.path.join(results, "views.csv"), issues)
     pre = Table(os.path.join(results, "preprocess.csv"), issues)
