@@ -20,9 +20,12 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <map>
 #include <memory>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/quality.hpp>
 #include <string>
 #include <vector>
@@ -129,14 +132,30 @@ Setup& Shared512() {
   return *s;
 }
 
+// CPU time of the whole process (all TBB threads), seconds.
+double ProcessCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// Frame of 512^2 from k x 512^2 references (far view), two lights. Counters: cpu_ms_per_frame =
+// process CPU time (all threads) per frame; fps_2cores = 2000 / cpu_ms_per_frame, the frame rate
+// two cores reach when they parallelise perfectly (not inflated by other processes' load, unlike
+// the wall time); frames_per_s = wall-clock rate of this run.
 void BM_Frame(benchmark::State& state, ViewMode mode, bool cache) {
   Setup& s = Shared512();
   const Camera cam = ViewBetween(s.scene, kFarView, 512, 512);
+  const double cpu0 = ProcessCpuSeconds();
   for (auto _ : state) {
     auto f = RenderFrame(s, mode, static_cast<int>(state.range(0)), cache, cam);
     if (!f.ok()) state.SkipWithError("render failed");
     benchmark::DoNotOptimize(f);
   }
+  const double cpu_ms =
+      1000.0 * (ProcessCpuSeconds() - cpu0) / std::max<double>(1.0, state.iterations());
+  state.counters["cpu_ms_per_frame"] = cpu_ms;
+  state.counters["fps_2cores"] = cpu_ms > 0 ? 2000.0 / cpu_ms : 0.0;
   state.counters["frames_per_s"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
@@ -246,12 +265,148 @@ int RunTable(const std::string& path, const std::vector<std::string>& scenes,
   return 0;
 }
 
+// --diagnose: where the error of a frame comes from. Per winning reference: pixel count, the
+// share of the frame's squared error, PSNR over its pixels, and pixels whose depth differs from
+// the true depth by more than 1 % (a wrong surface won). Printed, not written to the table.
+int RunDiagnose(const std::string& name, int res) {
+  auto s = MakeSetup(name, res);
+  if (!s) return 1;
+  for (const auto& [view_name, fraction] :
+       std::vector<std::pair<std::string, double>>{{"near", kNearView}, {"far", kFarView}}) {
+    const Camera cam = ViewBetween(s->scene, fraction, res, res);
+    const cv::Mat3f truth = s->gt->RenderRelit(cam, s->lights, kAreaSamples);
+    cv::Mat1f true_z(res, res, 0.0f);
+    double peak = 0;
+    for (int v = 0; v < res; ++v) {
+      for (int u = 0; u < res; ++u) {
+        const TrueHit h = s->gt->TracePixel(cam, u, v);
+        true_z(v, u) = h.hit ? static_cast<float>(h.t) : 0.0f;
+        if (h.hit) {
+          const cv::Vec3f t = truth(v, u);
+          peak = std::max<double>({peak, t[0], t[1], t[2]});
+        }
+      }
+    }
+    for (ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
+      for (int k : {1, 2, 4}) {
+        auto f = RenderFrame(*s, mode, k, false, cam);
+        if (!f.ok()) return 1;
+        std::vector<double> sse(k + 1, 0.0);
+        std::vector<int64_t> n(k + 1, 0), wrong(k + 1, 0), missed_fg(1, 0);
+        double total = 0, sse_wrong = 0, sse_edge = 0, sse_bg = 0, sse_front = 0;
+        int64_t n_edge = 0, n_bg = 0, n_front = 0;
+        std::vector<double> sse_rest_ref(k + 1, 0.0);
+        std::vector<int64_t> n_rest_ref(k + 1, 0);
+        for (int v = 0; v < res; ++v) {
+          for (int u = 0; u < res; ++u) {
+            if (!f->valid(v, u)) {
+              if (true_z(v, u) > 0) ++missed_fg[0];
+              continue;
+            }
+            const int r = std::max(-1, f->source_reference(v, u)) + 1;  // 0 = filled
+            const cv::Vec3f d = f->rgb(v, u) - truth(v, u);
+            sse[r] += d.dot(d);
+            total += d.dot(d);
+            ++n[r];
+            const float tz = true_z(v, u);
+            if (!(tz > 0) || std::abs(f->depth(v, u) - tz) > 0.01f * tz) {
+              ++wrong[r];
+              sse_wrong += d.dot(d);
+              if (!(tz > 0)) {
+                sse_bg += d.dot(d);
+                ++n_bg;
+              } else if (f->depth(v, u) < tz) {
+                sse_front += d.dot(d);
+                ++n_front;
+              }
+              continue;
+            }
+            bool edge = false;  // a true depth step of > 5 % within the 3 x 3 neighbourhood
+            for (int dv = -1; dv <= 1; ++dv) {
+              for (int du = -1; du <= 1; ++du) {
+                const int uu = std::clamp(u + du, 0, res - 1), vv = std::clamp(v + dv, 0, res - 1);
+                const float t2 = true_z(vv, uu);
+                edge |= !(t2 > 0) || std::abs(t2 - tz) > 0.05f * tz;
+              }
+            }
+            if (edge) {
+              sse_edge += d.dot(d);
+              ++n_edge;
+            } else {
+              sse_rest_ref[r] += d.dot(d);
+              ++n_rest_ref[r];
+            }
+          }
+        }
+        int64_t n_all = 0;
+        for (int64_t c : n) n_all += c;
+        const double mse_all = total / (3.0 * std::max<int64_t>(1, n_all));
+        const double mse_rest =
+            (total - sse_wrong - sse_edge) / (3.0 * std::max<int64_t>(1, n_all - n_edge));
+        std::printf(
+            "%s %s %s k=%d res=%d: psnr %.2f, missed true fg %lld; SSE: wrong depth %.1f %%, "
+            "true edges (%lld px) %.1f %%; psnr without both %.2f\n",
+            name.c_str(), view_name.c_str(), mode == ViewMode::kRayCast ? "raycast" : "forward", k,
+            res, 10.0 * std::log10(peak * peak / mse_all), static_cast<long long>(missed_fg[0]),
+            100.0 * sse_wrong / std::max(total, 1e-30), static_cast<long long>(n_edge),
+            100.0 * sse_edge / std::max(total, 1e-30), 10.0 * std::log10(peak * peak / mse_rest));
+        std::printf(
+            "    wrong: over true background %lld px %.1f %%, in front of truth %lld px %.1f %%\n",
+            static_cast<long long>(n_bg), 100.0 * sse_bg / std::max(total, 1e-30),
+            static_cast<long long>(n_front), 100.0 * sse_front / std::max(total, 1e-30));
+        for (int r = 1; r <= k; ++r) {
+          const double mse = n[r] > 0 ? sse[r] / (3.0 * n[r]) : 0.0;
+          const double mse_rest = n_rest_ref[r] > 0 ? sse_rest_ref[r] / (3.0 * n_rest_ref[r]) : 0.0;
+          std::printf(
+              "  ref %d: %7lld px, %5.1f %% of SSE, psnr %.2f, wrong depth %lld; interior %lld px "
+              "psnr %.2f\n",
+              r - 1, static_cast<long long>(n[r]), total > 0 ? 100.0 * sse[r] / total : 0.0,
+              mse > 0 ? 10.0 * std::log10(peak * peak / mse) : 99.0,
+              static_cast<long long>(wrong[r]), static_cast<long long>(n_rest_ref[r]),
+              mse_rest > 0 ? 10.0 * std::log10(peak * peak / mse_rest) : 99.0);
+        }
+        if (k == 4 || k == 1) {
+          char path[256];
+          std::snprintf(path, sizeof(path), "/tmp/diag_%s_%s_%s_%d.exr", name.c_str(),
+                        view_name.c_str(), mode == ViewMode::kRayCast ? "rc" : "fw", k);
+          cv::Mat3f err;
+          cv::absdiff(f->rgb, truth, err);
+          cv::Mat1f e1;
+          cv::transform(err, e1, cv::Matx13f(1, 1, 1));
+          cv::Mat1f src;
+          f->source_reference.convertTo(src, CV_32F);
+          // Map: grey = true foreground, white = frame valid over true background, red = frame
+          // in front of the true surface by > 1 %, blue = true foreground missed; green channel
+          // adds the error (peak / 4 = full scale).
+          cv::Mat3b map(res, res, cv::Vec3b(0, 0, 0));
+          for (int v = 0; v < res; ++v) {
+            for (int u = 0; u < res; ++u) {
+              const float tz = true_z(v, u);
+              cv::Vec3b& m = map(v, u);
+              if (tz > 0) m = cv::Vec3b(60, 60, 60);
+              if (f->valid(v, u) && !(tz > 0)) m = cv::Vec3b(255, 255, 255);
+              if (f->valid(v, u) && tz > 0 && f->depth(v, u) < 0.99f * tz) m = cv::Vec3b(0, 0, 255);
+              if (!f->valid(v, u) && tz > 0) m = cv::Vec3b(255, 0, 0);
+              if (f->valid(v, u) && tz > 0) {
+                m[1] = static_cast<uchar>(std::min(255.0, 60 + 4 * 255.0 * e1(v, u) / peak));
+              }
+            }
+          }
+          cv::resize(map, map, cv::Size(), 3, 3, cv::INTER_NEAREST);
+          cv::imwrite(std::string(path) + ".png", map);
+        }
+      }
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 }  // namespace relight
 
 int main(int argc, char** argv) {
   // --table[=path] [--scenes=a,b] [--resolutions=256,512]: the CSV table instead of benchmarks.
-  std::string table;
+  std::string table, diagnose;
   std::vector<std::string> scenes = {"teapot"};
   std::vector<int> resolutions = {256, 512, 1024};
   auto split = [](const std::string& s) {
@@ -270,11 +425,15 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "--table") table = std::string(RELIGHT_SOURCE_DIR) + "/docs/results/views.csv";
     if (a.rfind("--table=", 0) == 0) table = a.substr(8);
+    if (a.rfind("--diagnose=", 0) == 0) diagnose = a.substr(11);
     if (a.rfind("--scenes=", 0) == 0) scenes = split(a.substr(9));
     if (a.rfind("--resolutions=", 0) == 0) {
       resolutions.clear();
       for (const std::string& r : split(a.substr(14))) resolutions.push_back(std::stoi(r));
     }
+  }
+  if (!diagnose.empty()) {
+    return relight::RunDiagnose(scenes.front(), std::stoi(diagnose));
   }
   if (!table.empty()) return relight::RunTable(table, scenes, resolutions);
   benchmark::Initialize(&argc, argv);

@@ -1,12 +1,14 @@
 #include "core/raycast.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 
 namespace relight {
@@ -17,14 +19,150 @@ double MsSince(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 constexpr int kTile = 4;  // 4 x 4 pixels = one packet of 16
+constexpr float kInf = std::numeric_limits<float>::infinity();
 
-Eigen::Vector3f ToEigen(const cv::Vec3f& c) { return Eigen::Vector3f(c[0], c[1], c[2]); }
+// Everything the per-pixel loop reads of one source, resolved once per frame.
+struct SourceView {
+  const ViewSource* s = nullptr;
+  int w = 0, h = 0;
+  Eigen::Matrix3d Pinv;  // K R: Pinv (X - C) = z [u, v, 1]
+  Eigen::Vector3d C;
+  double f = 1;  // focal length in pixels (sampling density scale)
+  const float* disparity = nullptr;
+  const int* labels = nullptr;         // null: no segmentation (loose depth test only)
+  const cv::Vec3f* normals = nullptr;  // null: unknown
+  const cv::Vec3f* albedo = nullptr;
+  const cv::Vec3f* cache = nullptr;  // null: not used
+  std::vector<const float*> vis;     // per light; null = fully visible
+};
+
+// Reference data interpolated at one surface point.
+struct Sample {
+  Eigen::Vector3f normal = Eigen::Vector3f::Zero();  // weighted sum (not normalised)
+  Eigen::Vector3f albedo = Eigen::Vector3f::Zero();
+  Eigen::Vector3f cached = Eigen::Vector3f::Zero();
+  std::vector<float> vis;  // per light (sized once per task, not per pixel)
+  int pixel = -1;          // corner of largest weight (material, source_pixel)
+};
+
+// Accumulates `weight` x reference pixel `pixel`'s data into `out`.
+inline void Accumulate(const SourceView& sv, int pixel, float weight, size_t num_lights,
+                       Sample& out) {
+  if (sv.normals != nullptr) {
+    const cv::Vec3f& n = sv.normals[pixel];
+    out.normal += weight * Eigen::Vector3f(n[0], n[1], n[2]);
+  }
+  const cv::Vec3f& a = sv.albedo[pixel];
+  out.albedo += weight * Eigen::Vector3f(a[0], a[1], a[2]);
+  if (sv.cache != nullptr) {
+    const cv::Vec3f& c = sv.cache[pixel];
+    out.cached += weight * Eigen::Vector3f(c[0], c[1], c[2]);
+  }
+  for (size_t l = 0; l < num_lights; ++l) {
+    float v = 1.0f;
+    if (l < sv.vis.size() && sv.vis[l] != nullptr) {
+      v = sv.vis[l][pixel];
+      v = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
+    }
+    out.vis[l] += weight * v;
+  }
+}
+
+inline void ClearSample(Sample& s, size_t num_lights) {
+  s.normal.setZero();
+  s.albedo.setZero();
+  s.cached.setZero();
+  s.vis.assign(num_lights, 0.0f);  // no reallocation after the first pixel
+  s.pixel = -1;
+}
+
+// Bilinear sample of source `sv` at world point X seen at depth z_j in it (see the header:
+// corners that agree with X's depth within kRayCastLooseDepth and share the anchor's component;
+// the interpolated disparity must agree within kRayCastDepthTolerance). False: sv does not see X.
+bool Reproject(const SourceView& sv, const Eigen::Vector3d& X, size_t num_lights, Sample& out,
+               double& z_out) {
+  const Eigen::Vector3d p = sv.Pinv * (X - sv.C);
+  const double z = p.z();
+  if (!(z > 0)) return false;  // behind (or at) the reference centre
+  const double x = p.x() / z, y = p.y() / z;
+  if (!(x > -0.5 && x < sv.w - 0.5 && y > -0.5 && y < sv.h - 0.5)) return false;  // also NaN
+  const int u0 = static_cast<int>(std::floor(x)), v0 = static_cast<int>(std::floor(y));
+  const double fx = x - u0, fy = y - v0;
+  int idx[4];
+  double wt[4];
+  bool ok[4];
+  int anchor = -1;
+  for (int c = 0; c < 4; ++c) {
+    const int u = u0 + (c & 1), v = v0 + (c >> 1);
+    wt[c] = ((c & 1) ? fx : 1.0 - fx) * ((c >> 1) ? fy : 1.0 - fy);
+    ok[c] = false;
+    idx[c] = -1;
+    if (u < 0 || v < 0 || u >= sv.w || v >= sv.h) continue;
+    idx[c] = v * sv.w + u;
+    const double d = sv.disparity[idx[c]];
+    ok[c] = d > 0 && std::abs(d * z - 1.0) <= kRayCastLooseDepth;
+    if (ok[c] && (anchor < 0 || wt[c] > wt[anchor])) anchor = c;
+  }
+  if (anchor < 0) return false;
+  double wsum = 0, dsum = 0;
+  for (int c = 0; c < 4; ++c) {
+    if (ok[c] && sv.labels != nullptr && sv.labels[idx[c]] != sv.labels[idx[anchor]]) {
+      ok[c] = false;
+    }
+    if (!ok[c]) continue;
+    wsum += wt[c];
+    dsum += wt[c] * sv.disparity[idx[c]];
+  }
+  if (!(wsum > 1e-9)) {  // X exactly on an excluded corner's centre: the anchor alone
+    for (int c = 0; c < 4; ++c) ok[c] = c == anchor;
+    wt[anchor] = wsum = 1.0;
+    dsum = sv.disparity[idx[anchor]];
+  }
+  const double d_interp = dsum / wsum;
+  if (!(std::abs(d_interp * z - 1.0) <= kRayCastDepthTolerance)) return false;
+  ClearSample(out, num_lights);
+  for (int c = 0; c < 4; ++c) {
+    if (ok[c]) Accumulate(sv, idx[c], static_cast<float>(wt[c] / wsum), num_lights, out);
+  }
+  out.pixel = idx[anchor];
+  z_out = z;
+  return true;
+}
+
+// Sampling quality of source sv at X with unit normal n: reference pixels per unit length on the
+// surface in its most stretched direction, f cos(theta) / r (theta between n and the ray to the
+// reference centre, r the range). 0 when the reference sees the surface edge-on or from behind.
+inline double Quality(const SourceView& sv, const Eigen::Vector3d& X, const Eigen::Vector3d& n) {
+  const Eigen::Vector3d b = sv.C - X;
+  const double r2 = b.squaredNorm();
+  if (!(r2 > 0)) return 0.0;  // reference centre on the surface
+  return std::max(0.0, sv.f * n.dot(b) / r2);
+}
+
+// Blend weight from quality: quality^kRayCastQualityExponent, normalised by the best quality.
+inline double QualityWeight(double q, double q_best) {
+  if (!(q_best > 0)) return 1.0;
+  const double r = q / q_best;
+  return std::pow(r, kRayCastQualityExponent);
+}
+
+Eigen::Vector3f Finite(Eigen::Vector3f c) {
+  if (!c.allFinite()) c.setZero();
+  return c;
+}
 
 }  // namespace
 
 StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options) {
+  return RenderRayCast(desired, bvh, sources, lights, materials, options, nullptr);
+}
+
+StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
+                              std::span<const ViewSource> sources, std::span<const Light> lights,
+                              const MaterialTable& materials, const RenderOptions& options,
+                              ViewWorkspace* workspace) {
   const auto t0 = Clock::now();
   if (desired.width() <= 0 || desired.height() <= 0) {
     return absl::InvalidArgumentError("desired camera has no size");
@@ -40,36 +178,199 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           absl::StrCat("view source ", i, ": ray cast needs its full-resolution mesh"));
     }
   }
+  WorkspaceLease lease(workspace);
+  ViewWorkspace& ws = lease.get();
   const int dw = desired.width(), dh = desired.height();
-  Frame frame;
-  frame.camera = desired;
-  frame.rgb = cv::Mat3f(
-      dh, dw, cv::Vec3f(options.background.x(), options.background.y(), options.background.z()));
-  frame.valid = cv::Mat1b(dh, dw, uchar{0});
-  frame.depth = cv::Mat1f(dh, dw, std::numeric_limits<float>::infinity());
-  frame.source_reference = cv::Mat1i(dh, dw, -1);
-  frame.source_pixel = cv::Mat1i(dh, dw, -1);
+  const size_t n_src = sources.size();
+  const size_t n_lights = lights.size();
+  Frame frame = MakeEmptyFrame(desired, options);
+
+  std::vector<SourceView> views(n_src);
+  for (size_t i = 0; i < n_src; ++i) {
+    const ViewSource& s = sources[i];
+    SourceView& sv = views[i];
+    sv.s = &s;
+    sv.w = s.ref->width();
+    sv.h = s.ref->height();
+    sv.Pinv = s.ref->camera.P_inverse();
+    sv.C = s.ref->camera.center();
+    sv.f = std::max(1e-9, s.ref->camera.focal_pixels());
+    sv.disparity = s.ref->disparity.ptr<float>(0);
+    sv.labels = s.segmentation != nullptr ? s.segmentation->labels.ptr<int>(0) : nullptr;
+    const cv::Mat3f& normals = s.normals != nullptr ? *s.normals : s.ref->normals;
+    sv.normals = normals.empty() ? nullptr : normals.ptr<cv::Vec3f>(0);
+    sv.albedo = s.ref->shading_albedo().ptr<cv::Vec3f>(0);
+    const bool use_cache =
+        options.use_shading_cache && s.view_independent != nullptr && !s.view_independent->empty();
+    sv.cache = use_cache ? s.view_independent->ptr<cv::Vec3f>(0) : nullptr;
+    for (size_t l = 0; l < n_lights; ++l) {
+      const cv::Mat1f* v = l < s.visibility.size() ? s.visibility[l] : nullptr;
+      sv.vis.push_back(v != nullptr && !v->empty() ? v->ptr<float>(0) : nullptr);
+    }
+  }
 
   const Eigen::Vector3d eye = desired.center();
   const Eigen::Vector3f org = (eye - bvh.origin()).cast<float>();
   const bool specular = materials.any_specular();
-  std::vector<uint8_t> use_cache(sources.size(), 0);
-  for (size_t i = 0; i < sources.size(); ++i) {
-    use_cache[i] = options.use_shading_cache && sources[i].view_independent != nullptr &&
-                   !sources[i].view_independent->empty();
-  }
   std::atomic<int64_t> specular_pixels{0};
   std::atomic<int64_t> trace_us{0};
+  std::atomic<int64_t> missed{0};
   const int tile_rows = (dh + kTile - 1) / kTile;
   const int tiles_x = (dw + kTile - 1) / kTile;
 
+  // Shades one desired pixel from blended samples; returns the colour.
+  auto shade = [&](const Sample& blended, const Eigen::Vector3d& X, const Material& m,
+                   bool use_cache, int64_t& spec_count) {
+    SurfacePoint p;
+    p.position = X;
+    p.albedo = blended.albedo;
+    const float n_len = blended.normal.norm();
+    p.normal = n_len > 1e-6f ? Eigen::Vector3f(blended.normal / n_len)
+                             : Eigen::Vector3f::Zero();  // opposite / absent: ambient only
+    const std::span<const float> vis(blended.vis.data(), n_lights);
+    Eigen::Vector3f colour = use_cache ? blended.cached : ShadeViewIndependent(p, m, lights, vis);
+    if (specular && m.has_specular()) {
+      colour += ShadeSpecular(p, m, eye, lights, vis);
+      ++spec_count;
+    }
+    return Finite(colour);
+  };
+
+  auto usable = [&](const RayHit& hit) {
+    return hit.hit && hit.t > 0 && std::isfinite(hit.t) && hit.mesh_id < n_src &&
+           hit.triangle_id < sources[hit.mesh_id].mesh->triangles.size();
+  };
+  struct Pending {
+    int pixel;
+    RayHit first, last;
+  };
+  // Per-task scratch (allocated once per task, reused for every pixel).
+  struct Scratch {
+    Sample own, other, blended;
+    std::vector<double> quality;
+    std::vector<uint8_t> seen;
+  };
+  tbb::enumerable_thread_specific<Scratch> scratch([&] {
+    Scratch sc;
+    sc.quality.resize(n_src);
+    sc.seen.resize(n_src);
+    return sc;
+  });
+  // Shades desired pixel (u, v) from a usable hit; false (nothing written) when may_skip and the
+  // hit is an unconfirmed edge-on triangle.
+  auto resolve = [&](const RayHit& hit, int u, int v, bool may_skip, int64_t& spec_count) {
+    Scratch& sc = scratch.local();
+    Sample& own = sc.own;
+    Sample& other = sc.other;
+    Sample& blended = sc.blended;
+    std::vector<double>& quality = sc.quality;
+    std::vector<uint8_t>& seen = sc.seen;
+    const size_t i = hit.mesh_id;
+    const SourceView& si = views[i];
+    const Triangle& tri = si.s->mesh->triangles[hit.triangle_id];
+    const float b[3] = {std::max(0.0f, 1.0f - hit.u - hit.v), hit.u, hit.v};
+    int best_corner = 0;
+    if (b[1] > b[best_corner]) best_corner = 1;
+    if (b[2] > b[best_corner]) best_corner = 2;
+    const Eigen::Vector3d X = eye + static_cast<double>(hit.t) * desired.Ray(u, v);
+    // How frontally source i saw its own triangle: |cos| between the geometric normal and
+    // the ray to C_i (1: frontal, 0: edge-on).
+    const Eigen::Vector3d ng = hit.geometric_normal.cast<double>();
+    const Eigen::Vector3d to_ci = si.C - X;
+    const double ng_den = ng.norm() * to_ci.norm();
+    const double cos_own = ng_den > 0 ? std::abs(ng.dot(to_ci)) / ng_den : 0.0;
+    // The hit source: barycentric interpolation on its triangle.
+    ClearSample(own, n_lights);
+    for (int c = 0; c < 3; ++c) Accumulate(si, static_cast<int>(tri.v[c]), b[c], n_lights, own);
+    own.pixel = static_cast<int>(tri.v[best_corner]);
+    // Reference normal for the quality weights: interpolated, else geometric, facing
+    // the desired camera.
+    Eigen::Vector3d n_ref = own.normal.cast<double>();
+    if (!(n_ref.norm() > 1e-6)) n_ref = hit.geometric_normal.cast<double>();
+    const double n_len = n_ref.norm();
+    if (n_len > 0) n_ref /= n_len;
+    if (n_ref.dot(eye - X) < 0) n_ref = -n_ref;
+    // Quality per source; the hit source always sees X.
+    double q_best = 0;
+    for (size_t j = 0; j < n_src; ++j) {
+      seen[j] = j == i;
+      quality[j] = Quality(views[j], X, n_ref);  // cheap; the reprojection comes later
+      q_best = std::max(q_best, quality[j]);
+    }
+    const bool blend = n_src > 1 && kRayCastQualityExponent > 0;
+    int best = static_cast<int>(i);
+    double best_w = -1;
+    double w_sum = 0;
+    ClearSample(blended, n_lights);
+    auto add = [&](const Sample& s, double w, int j) {
+      blended.normal += static_cast<float>(w) * s.normal;
+      blended.albedo += static_cast<float>(w) * s.albedo;
+      blended.cached += static_cast<float>(w) * s.cached;
+      for (size_t l = 0; l < n_lights; ++l) blended.vis[l] += static_cast<float>(w) * s.vis[l];
+      w_sum += w;
+      if (w > best_w) {
+        best_w = w;
+        best = j;
+        blended.pixel = s.pixel;
+      }
+    };
+    // Weight of the hit source: at least a small floor so that a grazing hit (quality
+    // 0) still counts when nothing else sees the point.
+    const double w_own = blend ? std::max(1e-6, QualityWeight(quality[i], q_best)) : 1.0;
+    add(own, w_own, static_cast<int>(i));
+    if (blend) {
+      for (size_t j = 0; j < n_src; ++j) {
+        if (j == i) continue;
+        const double w = QualityWeight(quality[j], q_best);
+        if (!(w > kRayCastMinWeight)) continue;  // negligible next to the best source
+        double zj = 0;
+        if (!Reproject(views[j], X, n_lights, other, zj)) continue;
+        // Opposite normals: the other source sees another sheet (a thin part's back).
+        if (other.normal.dot(own.normal) < 0) continue;
+        seen[j] = true;
+        add(other, w, static_cast<int>(j));
+      }
+    }
+    // An edge-on triangle that no other source confirms is most likely a skirt across a
+    // depth step that the segmentation kept (a steep slope next to a jump looks alike): look
+    // behind it first (the caller retraces from just past it).
+    if (may_skip && cos_own < kRayCastGrazingCos) {
+      bool confirmed = false;
+      for (size_t j = 0; j < n_src; ++j) confirmed |= j != i && seen[j];
+      if (!confirmed) return false;
+    }
+    const float inv = static_cast<float>(1.0 / w_sum);  // w_sum >= w_own > 0
+    blended.normal *= inv;
+    blended.albedo *= inv;
+    blended.cached *= inv;
+    for (size_t l = 0; l < n_lights; ++l) blended.vis[l] *= inv;
+    const Material& m = SourceMaterial(*views[best].s, materials, blended.pixel);
+    const bool all_cached = [&] {
+      for (size_t j = 0; j < n_src; ++j) {
+        if (seen[j] && views[j].cache == nullptr) return false;
+      }
+      return true;
+    }();
+    const Eigen::Vector3f colour = shade(blended, X, m, all_cached, spec_count);
+    frame.rgb(v, u) = cv::Vec3f(colour.x(), colour.y(), colour.z());
+    frame.valid(v, u) = 255;
+    frame.depth(v, u) = hit.t;
+    frame.source_reference(v, u) = best;
+    frame.source_pixel(v, u) = blended.pixel;
+    return true;
+  };
+
   tbb::parallel_for(
       tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& range) {
-        std::vector<ShadowRay> rays(static_cast<size_t>(tiles_x) * kTile * kTile);
-        std::vector<RayHit> hits(rays.size());
-        std::vector<int> pixel_of(rays.size());
-        std::vector<float> vis(lights.size()), vis_corner;
-        int64_t spec_count = 0;
+        thread_local std::vector<ShadowRay> rays;
+        thread_local std::vector<RayHit> hits;
+        thread_local std::vector<int> pixel_of;
+        rays.resize(static_cast<size_t>(tiles_x) * kTile * kTile);
+        hits.resize(rays.size());
+        pixel_of.resize(rays.size());
+        thread_local std::vector<Pending> pending;
+        pending.clear();
+        int64_t spec_count = 0, miss_count = 0;
         for (int tr = range.begin(); tr < range.end(); ++tr) {
           // Rays in tile order: 16 consecutive rays form one 4 x 4 packet.
           size_t n = 0;
@@ -82,71 +383,93 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                   {org.x(), org.y(), org.z()},
                   0.0f,
                   {static_cast<float>(d.x()), static_cast<float>(d.y()), static_cast<float>(d.z())},
-                  std::numeric_limits<float>::infinity()};
+                  kInf};
               pixel_of[n] = v * dw + u;
               ++n;
             }
           }
+          pending.clear();
           const auto tt = Clock::now();
           bvh.Intersect(std::span<const ShadowRay>(rays.data(), n),
                         std::span<RayHit>(hits.data(), n));
           trace_us += static_cast<int64_t>(MsSince(tt) * 1000.0);
           for (size_t k = 0; k < n; ++k) {
             const RayHit& hit = hits[k];
-            if (!hit.hit || !(hit.t > 0) || !std::isfinite(hit.t)) continue;
-            const ViewSource& s = sources[hit.mesh_id];
-            const ComponentMesh& mesh = *s.mesh;
-            if (hit.triangle_id >= mesh.triangles.size())
-              continue;  // cannot happen for a matching BVH
-            const Triangle& tri = mesh.triangles[hit.triangle_id];
-            const float b[3] = {std::max(0.0f, 1.0f - hit.u - hit.v), hit.u, hit.v};
-            int best = 0;
-            if (b[1] > b[best]) best = 1;
-            if (b[2] > b[best]) best = 2;
-            const int pixel = static_cast<int>(tri.v[best]);
             const int u = pixel_of[k] % dw, v = pixel_of[k] / dw;
-            // Interpolated surface point.
-            SurfacePoint p;
-            p.position = eye + static_cast<double>(hit.t) * desired.Ray(u, v);
-            p.normal.setZero();
-            p.albedo.setZero();
-            std::fill(vis.begin(), vis.end(), 0.0f);
-            Eigen::Vector3f cached = Eigen::Vector3f::Zero();
-            for (int c = 0; c < 3; ++c) {
-              const SurfacePoint q = SourceSurfacePoint(s, static_cast<int>(tri.v[c]));
-              p.normal += b[c] * q.normal;
-              p.albedo += b[c] * q.albedo;
-              SourceVisibility(s, static_cast<int>(tri.v[c]), lights.size(), vis_corner);
-              for (size_t l = 0; l < lights.size(); ++l) vis[l] += b[c] * vis_corner[l];
-              if (use_cache[hit.mesh_id]) {
-                const int rw = s.ref->width();
-                cached += b[c] * ToEigen((*s.view_independent)(static_cast<int>(tri.v[c]) / rw,
-                                                               static_cast<int>(tri.v[c]) % rw));
+            if (!usable(hit)) {
+              ++miss_count;  // (a bad id cannot happen for a matching BVH)
+              continue;
+            }
+            if (!resolve(hit, u, v, true, spec_count)) pending.push_back({pixel_of[k], hit, hit});
+          }
+          // Retrace skipped skirt hits from just behind them; a ray that then misses keeps its
+          // first hit. The last round skips nothing.
+          for (int round = 1; round <= kRayCastMaxRetraces && !pending.empty(); ++round) {
+            const size_t m = pending.size();
+            for (size_t k = 0; k < m; ++k) {
+              const int u = pending[k].pixel % dw, v = pending[k].pixel / dw;
+              const Eigen::Vector3d d = desired.Ray(u, v);
+              rays[k] = ShadowRay{
+                  {org.x(), org.y(), org.z()},
+                  pending[k].last.t * (1.0f + kRayCastRetraceStep),
+                  {static_cast<float>(d.x()), static_cast<float>(d.y()), static_cast<float>(d.z())},
+                  kInf};
+            }
+            bvh.Intersect(std::span<const ShadowRay>(rays.data(), m),
+                          std::span<RayHit>(hits.data(), m));
+            size_t kept = 0;
+            for (size_t k = 0; k < m; ++k) {
+              const int u = pending[k].pixel % dw, v = pending[k].pixel / dw;
+              if (!usable(hits[k])) {
+                resolve(pending[k].first, u, v, false, spec_count);
+              } else if (!resolve(hits[k], u, v, round < kRayCastMaxRetraces, spec_count)) {
+                pending[kept] = pending[k];
+                pending[kept++].last = hits[k];
               }
             }
-            const float n_len = p.normal.norm();
-            if (n_len > 1e-6f) {
-              p.normal /= n_len;
-            } else {
-              p.normal.setZero();  // opposite or absent normals: ambient only
-            }
-            const Material& m = SourceMaterial(s, materials, pixel);
-            Eigen::Vector3f colour =
-                use_cache[hit.mesh_id] ? cached : ShadeViewIndependent(p, m, lights, vis);
-            if (specular && m.has_specular()) {
-              colour += ShadeSpecular(p, m, eye, lights, vis);
-              ++spec_count;
-            }
-            if (!colour.allFinite()) colour.setZero();
-            frame.rgb(v, u) = cv::Vec3f(colour.x(), colour.y(), colour.z());
-            frame.valid(v, u) = 255;
-            frame.depth(v, u) = hit.t;
-            frame.source_reference(v, u) = static_cast<int>(hit.mesh_id);
-            frame.source_pixel(v, u) = pixel;
+            pending.resize(kept);
           }
         }
         specular_pixels += spec_count;
+        missed += miss_count;
       });
+
+  // Silhouette fallback (header): missed pixels take the nearest border-pixel splat.
+  if (missed.load() > 0) {
+    ws.splat_limit.create(dh, dw);
+    for (int v = 0; v < dh; ++v) {
+      const uchar* valid = frame.valid.ptr<uchar>(v);
+      float* limit = ws.splat_limit.ptr<float>(v);
+      for (int u = 0; u < dw; ++u) limit[u] = valid[u] ? 0.0f : kInf;  // 0: nothing lands
+    }
+    const BorderSplats splats =
+        SplatBorderPixels(desired, sources, ws.splat_limit, kRayCastSplatHalfSize, ws);
+    tbb::parallel_for(tbb::blocked_range<int>(0, dh, 16), [&](const tbb::blocked_range<int>& rows) {
+      Sample s;
+      int64_t spec_count = 0;
+      for (int v = rows.begin(); v < rows.end(); ++v) {
+        for (int u = 0; u < dw; ++u) {
+          const size_t di = static_cast<size_t>(v) * dw + u;
+          int j = -1, pixel = -1;
+          float z = kInf;
+          if (!splats.At(di, j, pixel, z)) continue;
+          ClearSample(s, n_lights);
+          Accumulate(views[j], pixel, 1.0f, n_lights, s);
+          s.pixel = pixel;
+          const SurfacePoint sp = SourceSurfacePoint(sources[j], pixel);
+          const Material& m = SourceMaterial(sources[j], materials, pixel);
+          const Eigen::Vector3f colour =
+              shade(s, sp.position, m, views[j].cache != nullptr, spec_count);
+          frame.rgb(v, u) = cv::Vec3f(colour.x(), colour.y(), colour.z());
+          frame.valid(v, u) = 255;
+          frame.depth(v, u) = z;
+          frame.source_reference(v, u) = j;
+          frame.source_pixel(v, u) = pixel;
+        }
+      }
+      specular_pixels += spec_count;
+    });
+  }
   FillHoles(frame, options);
   frame.specular_pixels = specular_pixels.load();
   frame.total_ms = MsSince(t0);

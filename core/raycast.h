@@ -6,18 +6,42 @@
 // Per desired pixel (u, v): ray origin C (the desired centre, in the BVH's local frame), direction
 // P x (camera-z 1), so the hit distance t is the depth z in the desired camera. Rays are traced
 // in 4 x 4 tiles (packets of 16, coherent), tile rows in parallel (TBB).
-// At a hit on triangle (i0, i1, i2) of source s with Embree barycentrics (b1, b2), b0 = 1 - b1 -
-// b2:
-//   - position: the hit point C + t P x (exact on the mesh);
-//   - normal: normalised b-weighted sum of the three pixel normals (zero sum, or no normals:
-//     ambient only); albedo and visibility per light: b-weighted sums;
-//   - material and source_pixel: the corner with the largest weight;
-//   - without the §4.5 cache the interpolated point is shaded (ShadeViewIndependent); with the
-//     cache the three cached values are interpolated (Gouraud). The two differ by the shading's
-//     non-linearity inside a pixel-sized triangle (measured in docs/views.md); the forward warp's
-//     cached and uncached frames are identical.
-//   - specular (when any material has it): ShadeSpecular at the interpolated point.
-// Misses keep the background; the closest hit decides among references (no blending).
+// At a hit on triangle (i0, i1, i2) of source i with Embree barycentrics (b1, b2), b0 = 1 - b1 -
+// b2, the surface point X = C + t P x (exact on the mesh) gathers the data of every source that
+// sees it, weighted by sampling quality (as MPEG's RVS/TMIV weigh by triangle quality):
+//   - source i: b-weighted sums of the three pixels' normal, albedo, visibility per light and
+//     (with the §4.5 cache) cached view-independent colour;
+//   - any other source j: X projected into j, bilinear weights of the four surrounding pixels;
+//     a corner counts when its depth agrees with X's depth in j within kRayCastLooseDepth
+//     (relative) and it lies in the component of the anchor (the counting corner of largest
+//     weight); weights are renormalised over counting corners; j sees X only when the
+//     interpolated disparity agrees within kRayCastDepthTolerance (relative: |delta z_j - 1|) and
+//     its interpolated normal does not oppose source i's.
+//   - quality q_j = f_j cos(theta_j) / r_j, reference pixels per unit length along the surface in
+//     j's most stretched direction (theta_j between the surface normal, source i's interpolated
+//     one or else the geometric one, and the ray to C_j; r_j the range); weight
+//     w_j = (q_j / q_max)^kRayCastQualityExponent over all sources (q_max the best quality of any
+//     source, seen or not); sources below kRayCastMinWeight are not reprojected; source i has
+//     weight >= 1e-6 so that a point seen only edge-on keeps its data.
+// Why: where several references' meshes sample one surface they coincide within float and
+// approximation error, so which one the closest hit picks is arbitrary; an obliquely seen
+// reference's long triangles interpolate normals and shadows poorly (docs/views.md measures it).
+//   - blended normal (normalised; zero sum or no normals: ambient only), albedo, visibility;
+//     without the cache the blended point is shaded (ShadeViewIndependent); with the cache the
+//     blended cached values are used (Gouraud; differs slightly, measured in docs/views.md);
+//     specular (when any material has it) at the blended point; material and source_pixel:
+//     the highest-weight source's anchor corner.
+// Skirts: an edge-on triangle of the hit source (|cos| of its geometric normal against the ray to
+// its own centre below kRayCastGrazingCos) that no other source confirms is most likely a sheet
+// across a depth step that the segmentation kept; the ray is retraced from just behind it
+// (tnear = t (1 + kRayCastRetraceStep), up to kRayCastMaxRetraces rounds; a ray that then misses
+// keeps its first hit).
+// Silhouettes: a pixel centre just outside a component's outer border (where the true surface
+// still is, up to one reference pixel) misses the mesh; so does every border pixel centre when
+// the desired camera equals a reference's. Missed pixels take the nearest square splat of the
+// sources' border pixels (SplatBorderPixels, half size kRayCastSplatHalfSize), shaded from that
+// reference pixel alone. Larger squares cover more of the true silhouette and also more of the
+// background beyond it (docs/views.md measures the trade-off). Misses left keep the background.
 #pragma once
 
 #include <span>
@@ -27,10 +51,24 @@
 
 namespace relight {
 
+inline constexpr double kRayCastLooseDepth = 0.05;      // corner depth agreement, relative
+inline constexpr double kRayCastDepthTolerance = 0.01;  // interpolated depth agreement
+inline constexpr double kRayCastQualityExponent = 1.0;  // sharpness of the weights (measured)
+inline constexpr double kRayCastMinWeight = 1e-3;       // below: the source is left out
+inline constexpr double kRayCastGrazingCos = 0.2;       // own |cos| below: possible skirt
+inline constexpr double kRayCastSplatHalfSize = 0.25;   // silhouette splat square, ref. pixels
+inline constexpr int kRayCastMaxRetraces = 3;           // rounds of looking behind skirts
+inline constexpr float kRayCastRetraceStep = 1e-4f;     // relative tnear step behind a hit
+
 // `bvh` holds sources[i].mesh as its mesh i (every source must have a full-resolution mesh).
 // INVALID_ARGUMENT when a source is invalid, has no mesh, or the BVH's mesh count differs.
 StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options);
+// The same with caller-owned per-frame buffers (null: borrowed from a small process-wide pool).
+StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
+                              std::span<const ViewSource> sources, std::span<const Light> lights,
+                              const MaterialTable& materials, const RenderOptions& options,
+                              ViewWorkspace* workspace);
 
 }  // namespace relight

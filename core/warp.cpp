@@ -7,7 +7,9 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <mutex>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/photo.hpp>
 
@@ -26,19 +28,20 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr double kMaxWarpCoordinate = 16777216.0;
 // Barycentric tolerance for "inside a triangle": shared edges are covered by both neighbours.
 constexpr double kInsideEps = 1e-9;
+constexpr uint64_t kNoSplat = ~uint64_t{0};
+constexpr double kMaxSplatRadius = 8.0;  // desired pixels: bounds a splat's cost
 
-// One reference warped into the desired view: per desired pixel the depth and the source pixel
-// of the surface that won there (-1: nothing landed).
-struct Layer {
-  std::vector<float> depth;
-  std::vector<int32_t> source;
-};
+std::mutex& PoolMutex() {
+  static std::mutex m;
+  return m;
+}
+std::vector<std::unique_ptr<ViewWorkspace>>& Pool() {
+  static std::vector<std::unique_ptr<ViewWorkspace>> pool;
+  return pool;
+}
 
-// Per reference pixel: warped desired-image position and disparity in the desired view
-// (delta2 = delta1 / y3 = 1 / z2); delta2 = 0 marks a dropped pixel.
-struct Warped {
-  std::vector<float> x, y, delta;
-};
+using Layer = ViewWorkspace::Layer;
+using Warped = ViewWorkspace::Warped;
 
 bool SamePlaneSize(const cv::Mat& m, const Camera& c) {
   return m.rows == c.height() && m.cols == c.width();
@@ -109,15 +112,18 @@ bool Connected(const ViewSource& s, int u, int v, bool right) {
 void WarpPixels(const Camera& desired, const ViewSource& source, Warped& out) {
   const Camera& ref = source.ref->camera;
   const int w = ref.width(), h = ref.height();
-  out.x.assign(static_cast<size_t>(w) * h, 0.0f);
-  out.y.assign(out.x.size(), 0.0f);
-  out.delta.assign(out.x.size(), 0.0f);
+  // Sizes only: every delta is written below; x, y only where delta > 0.
+  out.x.resize(static_cast<size_t>(w) * h);
+  out.y.resize(out.x.size());
+  out.delta.resize(out.x.size());
   const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
   const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
   tbb::parallel_for(tbb::blocked_range<int>(0, h, 16), [&](const tbb::blocked_range<int>& rows) {
     for (int v = rows.begin(); v < rows.end(); ++v) {
       const float* disp = source.ref->disparity.ptr<float>(v);
       const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+      float* out_delta = out.delta.data() + static_cast<size_t>(v) * w;
+      std::fill(out_delta, out_delta + w, 0.0f);
       for (int u = 0; u < w; ++u) {
         const double d1 = disp[u];
         if (!(d1 > 0)) continue;  // background / points at infinity: skipped (header)
@@ -182,6 +188,148 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Warpe
 }
 
 }  // namespace
+
+WorkspaceLease::WorkspaceLease(ViewWorkspace* given) : given_(given) {
+  if (given_ != nullptr) return;
+  {
+    std::lock_guard<std::mutex> lock(PoolMutex());
+    auto& pool = Pool();
+    if (!pool.empty()) {
+      owned_ = std::move(pool.back());
+      pool.pop_back();
+    }
+  }
+  if (!owned_) owned_ = std::make_unique<ViewWorkspace>();
+}
+
+WorkspaceLease::~WorkspaceLease() {
+  if (!owned_) return;
+  std::lock_guard<std::mutex> lock(PoolMutex());
+  auto& pool = Pool();
+  if (pool.size() < kWorkspacePoolSize) pool.push_back(std::move(owned_));
+}
+
+Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options) {
+  const int dw = desired.width(), dh = desired.height();
+  Frame frame;
+  frame.camera = desired;
+  frame.rgb = cv::Mat3f(
+      dh, dw, cv::Vec3f(options.background.x(), options.background.y(), options.background.z()));
+  frame.valid = cv::Mat1b(dh, dw, uchar{0});
+  frame.depth = cv::Mat1f(dh, dw, kInf);
+  frame.source_reference = cv::Mat1i(dh, dw, -1);
+  frame.source_pixel = cv::Mat1i(dh, dw, -1);
+  return frame;
+}
+
+bool BorderSplats::At(size_t index, int& source, int& pixel, float& z) const {
+  const uint64_t key = (*keys)[index];
+  if (key == kNoSplat) return false;
+  uint32_t z_bits = static_cast<uint32_t>(key >> 32);
+  std::memcpy(&z, &z_bits, sizeof(z));
+  const uint64_t global = key & 0xFFFFFFFFu;
+  // offsets ascend; the source is the last one whose offset <= global.
+  const auto it = std::upper_bound(offsets.begin(), offsets.end(), global);
+  source = static_cast<int>(it - offsets.begin()) - 1;
+  pixel = static_cast<int>(global - offsets[static_cast<size_t>(source)]);
+  return true;
+}
+
+BorderSplats SplatBorderPixels(const Camera& desired, std::span<const ViewSource> sources,
+                               const cv::Mat1f& depth_limit, double half, ViewWorkspace& ws) {
+  const int dw = desired.width(), dh = desired.height();
+  BorderSplats out;
+  ws.splat_keys.assign(static_cast<size_t>(dw) * dh, kNoSplat);
+  out.keys = &ws.splat_keys;
+  uint64_t offset = 0;
+  for (const ViewSource& s : sources) {
+    out.offsets.push_back(offset);
+    offset += static_cast<uint64_t>(s.ref->width()) * s.ref->height();
+  }
+  // Keys pack (depth bits << 32 | global pixel index): positive floats order like their bits, so
+  // an atomic minimum keeps the nearest splat, ties to the lower index (deterministic).
+  if (offset > 0xFFFFFFFFull)
+    return out;  // > 4 G reference pixels: no fallback (cannot happen
+                 // within the image size limits)
+  const Eigen::Vector3d eye = desired.center();
+  for (size_t j = 0; j < sources.size(); ++j) {
+    const ViewSource& s = sources[j];
+    const int w = s.ref->width(), h = s.ref->height();
+    const Eigen::Vector3d a = desired.P_inverse() * (s.ref->camera.center() - eye);
+    const Eigen::Matrix3d M = desired.P_inverse() * s.ref->camera.P();
+    const double f_ref = s.ref->camera.focal_pixels();
+    const double focal_ratio = f_ref > 0 ? desired.focal_pixels() / f_ref : 1.0;  // guard f = 0
+    const Eigen::Matrix3d ref_pinv = s.ref->camera.P_inverse();
+    const Eigen::Vector3d ref_c = s.ref->camera.center();
+    const cv::Mat3f* normals = s.normals != nullptr ? s.normals : &s.ref->normals;
+    if (normals->empty()) normals = nullptr;
+    tbb::parallel_for(tbb::blocked_range<int>(0, h, 32), [&](const tbb::blocked_range<int>& rows) {
+      for (int v = rows.begin(); v < rows.end(); ++v) {
+        const float* disp = s.ref->disparity.ptr<float>(v);
+        for (int u = 0; u < w; ++u) {
+          const double d1 = disp[u];
+          if (!(d1 > 0)) continue;
+          const bool interior = u > 0 && u + 1 < w && v > 0 && v + 1 < h &&
+                                Connected(s, u - 1, v, true) && Connected(s, u, v, true) &&
+                                Connected(s, u, v - 1, false) && Connected(s, u, v, false);
+          if (interior) continue;
+          const Eigen::Vector3d y = d1 * a + M * Eigen::Vector3d(u, v, 1.0);
+          const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
+          if (!(y.z() > kMinY3 * y_norm)) continue;  // behind the desired camera
+          const double px = y.x() / y.z(), py = y.y() / y.z();
+          // Candidate box: the square's corners are at most (half + 0.5) sqrt(2) reference
+          // pixels away, times the scale (f_d / z_d) / (f_j / z_j) = (f_d / f_j) / y3 and the
+          // stretch of an oblique surface (bounded by kMaxSplatRadius).
+          const double r =
+              std::min(kMaxSplatRadius, 1.0 + 2.0 * (half + 0.5) * focal_ratio / y.z());
+          if (!(px > -0.5 - r && px < dw - 0.5 + r && py > -0.5 - r && py < dh - 0.5 + r)) continue;
+          const float z = static_cast<float>(y.z() / d1);  // z2 = y3 / delta1
+          if (!(z > 0) || !std::isfinite(z)) continue;
+          uint32_t z_bits;
+          std::memcpy(&z_bits, &z, sizeof(z));
+          const uint64_t key = (static_cast<uint64_t>(z_bits) << 32) |
+                               (out.offsets[j] + static_cast<uint64_t>(v) * w + u);
+          const float z_cover = z * static_cast<float>(1.0 + kBlendDepthTolerance);
+          // The border pixel's tangent plane: its normal, else facing the reference centre.
+          const Eigen::Vector3d Xb = s.ref->camera.Backproject(u, v, d1);
+          Eigen::Vector3d nb = s.ref->camera.center() - Xb;
+          if (normals != nullptr) {
+            const cv::Vec3f nn = (*normals)(v, u);
+            const Eigen::Vector3d n3(nn[0], nn[1], nn[2]);
+            if (n3.allFinite() && n3.norm() > 1e-6) nb = n3;
+          }
+          const double nb_xb = nb.dot(Xb - eye);
+          const int x0 = std::max(0, static_cast<int>(std::ceil(px - r)));
+          const int x1 = std::min(dw - 1, static_cast<int>(std::floor(px + r)));
+          const int y0 = std::max(0, static_cast<int>(std::ceil(py - r)));
+          const int y1 = std::min(dh - 1, static_cast<int>(std::floor(py + r)));
+          for (int iv = y0; iv <= y1; ++iv) {
+            for (int iu = x0; iu <= x1; ++iu) {
+              // Desired pixel centre's ray meets the tangent plane at Y; Y seen from the
+              // reference must fall inside the border pixel's square of half size `half`.
+              const Eigen::Vector3d ray = desired.Ray(iu, iv);
+              const double den = nb.dot(ray);
+              if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) continue;  // edge-on plane
+              const double t = nb_xb / den;
+              if (!(t > 0)) continue;
+              const Eigen::Vector3d q = ref_pinv * (eye + t * ray - ref_c);
+              if (!(q.z() > 0)) continue;
+              const double du = q.x() / q.z() - u, dv = q.y() / q.z() - v;
+              if (!(std::abs(du) <= half + 1e-3 && std::abs(dv) <= half + 1e-3)) continue;
+              if (!(z_cover < depth_limit(iv, iu))) continue;  // a nearer surface is there
+              std::atomic_ref<uint64_t> slot(ws.splat_keys[static_cast<size_t>(iv) * dw + iu]);
+              uint64_t cur = slot.load(std::memory_order_relaxed);
+              while (key < cur &&
+                     !slot.compare_exchange_weak(cur, key, std::memory_order_relaxed)) {
+              }
+            }
+          }
+        }
+      }
+    });
+  }
+  return out;
+}
 
 Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) {
   const std::string name = absl::StrCat("view source ", index);
@@ -386,6 +534,12 @@ void FillHoles(Frame& frame, const RenderOptions& options) {
 StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
                                   std::span<const Light> lights, const MaterialTable& materials,
                                   const RenderOptions& options) {
+  return RenderForwardWarp(desired, sources, lights, materials, options, nullptr);
+}
+
+StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
+                                  std::span<const Light> lights, const MaterialTable& materials,
+                                  const RenderOptions& options, ViewWorkspace* workspace) {
   const auto t0 = Clock::now();
   if (desired.width() <= 0 || desired.height() <= 0) {
     return absl::InvalidArgumentError("desired camera has no size");
@@ -397,8 +551,12 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   const size_t n_pixels = static_cast<size_t>(dw) * dh;
   const size_t n_src = sources.size();
 
-  std::vector<Warped> warped(n_src);
-  std::vector<Layer> layers(n_src);
+  WorkspaceLease lease(workspace);
+  ViewWorkspace& ws = lease.get();
+  if (ws.warped.size() < n_src) ws.warped.resize(n_src);
+  if (ws.layers.size() < n_src) ws.layers.resize(n_src);
+  std::vector<Warped>& warped = ws.warped;
+  std::vector<Layer>& layers = ws.layers;
   for (size_t i = 0; i < n_src; ++i) WarpPixels(desired, sources[i], warped[i]);
   tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
     layers[i].depth.assign(n_pixels, kInf);
@@ -406,14 +564,7 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     SplatReference(desired, sources[i], warped[i], layers[i]);
   });
 
-  Frame frame;
-  frame.camera = desired;
-  frame.rgb = cv::Mat3f(
-      dh, dw, cv::Vec3f(options.background.x(), options.background.y(), options.background.z()));
-  frame.valid = cv::Mat1b(dh, dw, uchar{0});
-  frame.depth = cv::Mat1f(dh, dw, kInf);
-  frame.source_reference = cv::Mat1i(dh, dw, -1);
-  frame.source_pixel = cv::Mat1i(dh, dw, -1);
+  Frame frame = MakeEmptyFrame(desired, options);
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();
 

@@ -48,6 +48,8 @@
 // radius r) per channel. Filled pixels keep valid = 0, source_reference = -1, depth = +inf.
 #pragma once
 
+#include <cstdint>
+#include <memory>
 #include <opencv2/core.hpp>
 #include <span>
 #include <vector>
@@ -103,10 +105,69 @@ const Material& SourceMaterial(const ViewSource& source, const MaterialTable& ma
 void SourceVisibility(const ViewSource& source, int pixel, size_t num_lights,
                       std::vector<float>& out);
 
+// Per-frame buffers of the forward warp and the ray cast, reused across frames so that a frame
+// allocates (and page-faults) nothing but its output planes. A workspace serves one render at a
+// time; its contents between renders are unspecified. Renders given no workspace borrow one from
+// a process-wide pool that keeps at most kWorkspacePoolSize idle workspaces (thread-safe).
+struct ViewWorkspace {
+  struct Layer {                  // one source warped into the desired view
+    std::vector<float> depth;     // per desired pixel; +inf: nothing landed
+    std::vector<int32_t> source;  // reference pixel index, -1: nothing landed
+  };
+  struct Warped {  // per reference pixel: desired position, disparity in the desired view
+    std::vector<float> x, y, delta;  // delta = 0: dropped (then x, y are unspecified)
+  };
+  std::vector<Layer> layers;
+  std::vector<Warped> warped;
+  std::vector<uint64_t> splat_keys;  // SplatBorderPixels
+  cv::Mat1f splat_limit;             // the ray cast's depth limit for SplatBorderPixels
+};
+inline constexpr size_t kWorkspacePoolSize = 4;
+
+// The caller's workspace when given, else one borrowed from the pool for the lease's lifetime.
+class WorkspaceLease {
+ public:
+  explicit WorkspaceLease(ViewWorkspace* given);
+  ~WorkspaceLease();
+  WorkspaceLease(const WorkspaceLease&) = delete;
+  WorkspaceLease& operator=(const WorkspaceLease&) = delete;
+  ViewWorkspace& get() { return given_ != nullptr ? *given_ : *owned_; }
+
+ private:
+  ViewWorkspace* given_;
+  std::unique_ptr<ViewWorkspace> owned_;
+};
+
+// A frame of the desired camera's size with nothing in it: background colour, valid 0, depth
+// +inf, sources -1.
+Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options);
+
+// Square splats of the sources' border pixels (foreground pixels with a 4-neighbour that is
+// outside the image, background, or not connected in the segmentation; without a segmentation,
+// kFallbackConnectStep decides): a border pixel (u, v) covers each desired pixel whose centre's
+// ray meets the pixel's tangent plane (its normal; unknown: facing the reference) at a point
+// that the reference sees within [u - half, u + half] x [v - half, v + half] (+1e-3 for rounding;
+// half = 0.5 is the pixel's square), where the splat's depth z satisfies
+// z (1 + kBlendDepthTolerance) < depth_limit (+inf: anything may land). Candidates lie within
+// 8 desired pixels of the splat's centre. The nearest splat wins per pixel (ties: lower source,
+// then lower pixel index). Keys live in ws.splat_keys.
+struct BorderSplats {
+  const std::vector<uint64_t>* keys = nullptr;
+  std::vector<uint64_t> offsets;  // offsets[j]: first global pixel index of source j
+  // The winning splat of desired pixel `index`: false when none landed there.
+  bool At(size_t index, int& source, int& pixel, float& z) const;
+};
+BorderSplats SplatBorderPixels(const Camera& desired, std::span<const ViewSource> sources,
+                               const cv::Mat1f& depth_limit, double half, ViewWorkspace& ws);
+
 // The forward-warped, composited and shaded frame. Sources that fail validation are an error.
 StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
                                   std::span<const Light> lights, const MaterialTable& materials,
                                   const RenderOptions& options);
+// The same with caller-owned per-frame buffers (null: borrowed from the pool).
+StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
+                                  std::span<const Light> lights, const MaterialTable& materials,
+                                  const RenderOptions& options, ViewWorkspace* workspace);
 
 // The occlusion-compatible visiting order of reference pixels for a warp from `reference` to
 // `desired`: a list of sheets; each sheet visits rows row_begin, row_begin + row_step, ... (until
