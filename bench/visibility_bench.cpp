@@ -11,6 +11,7 @@
 #include <benchmark/benchmark.h>
 #include <embree3/rtcore.h>
 #include <pmmintrin.h>
+#include <sys/resource.h>
 #include <tbb/parallel_for.h>
 #include <xmmintrin.h>
 
@@ -21,6 +22,7 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -33,6 +35,24 @@
 
 namespace relight {
 namespace {
+
+// Process CPU time (all threads), milliseconds.
+double CpuMs() {
+  rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return (u.ru_utime.tv_sec + u.ru_stime.tv_sec) * 1e3 +
+         (u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-3;
+}
+
+// The 1-minute load average (how busy the shared machine was).
+double LoadAverage() {
+  double l = -1;
+  if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf", &l) != 1) l = -1;
+    std::fclose(f);
+  }
+  return l;
+}
 
 double NowMs() {
   return std::chrono::duration<double, std::milli>(
@@ -117,6 +137,7 @@ struct Throughput {
   Prepared p;
   Light light;
   std::vector<ShadowRay> rays;
+  std::optional<VisibilitySurface> surface;  // built once, as a caller holding it would
   RTCDevice device = nullptr;
   RTCScene raw = nullptr;  // a bare Embree scene of the same meshes, same build quality
   int chunk = 0;           // rays per task: one tile row's worth
@@ -134,7 +155,21 @@ Throughput* Tp() {
   t.light.position = t.p.scene.bounds.center() +
                      t.p.scene.bounds.diagonal().norm() * Eigen::Vector3d(0.1, -0.1, 1.0);
   VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
+  t.surface = *VisibilitySurface::Build(in, t.p.bvh->origin());
+  in.surface = &*t.surface;
   t.rays = *GenerateShadowRays(*t.p.bvh, in, t.light);
+  {
+    LightUpdateStats st;
+    (void)ComputeVisibility(*t.p.bvh, in, t.light, {}, &st);
+    std::printf(
+        "throughput pass: %zu foreground points, %lld rays, left out: background %lld, facing "
+        "away %lld, cone %lld, range %lld\n",
+        t.surface->points().size(), static_cast<long long>(st.rays_traced),
+        static_cast<long long>(st.skipped_background),
+        static_cast<long long>(st.skipped_facing_away),
+        static_cast<long long>(st.skipped_outside_cone),
+        static_cast<long long>(st.skipped_out_of_range));
+  }
   t.chunk = 4 * t.p.refs[0].width();
   t.device = rtcNewDevice(nullptr);
   t.raw = rtcNewScene(t.device);
@@ -160,6 +195,7 @@ Throughput* Tp() {
 
 int64_t RunService(Throughput& t) {
   VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
+  in.surface = &*t.surface;
   LightUpdateStats stats;
   auto v = ComputeVisibility(*t.p.bvh, in, t.light, {}, &stats);
   benchmark::DoNotOptimize(v);
@@ -231,32 +267,60 @@ BENCHMARK(BM_Rays<RunSingle>)
 
 void PrintRatios() {
   Throughput& t = *Tp();
-  std::vector<double> svc, bare, single;
+  std::vector<double> svc, bare, single, svc_cpu, bare_cpu, single_cpu;
+  const double load0 = LoadAverage();
   for (int rep = 0; rep < 9; ++rep) {
-    double t0 = NowMs();
+    const double t0 = NowMs(), c0 = CpuMs();
     const int64_t rs = RunService(t);
-    double t1 = NowMs();
+    const double t1 = NowMs(), c1 = CpuMs();
     const int64_t rb = RunBare(t);
-    double t2 = NowMs();
+    const double t2 = NowMs(), c2 = CpuMs();
     const int64_t r1 = RunSingle(t);
-    double t3 = NowMs();
+    const double t3 = NowMs(), c3 = CpuMs();
     svc.push_back(rs / (t1 - t0) * 1e-3);
     bare.push_back(rb / (t2 - t1) * 1e-3);
     single.push_back(r1 / (t3 - t2) * 1e-3);
+    svc_cpu.push_back(rs / (c1 - c0) * 1e-3);
+    bare_cpu.push_back(rb / (c2 - c1) * 1e-3);
+    single_cpu.push_back(r1 / (c3 - c2) * 1e-3);
   }
   auto med = [](std::vector<double> v) {
     std::sort(v.begin(), v.end());
     return v[v.size() / 2];
   };
   auto mx = [](const std::vector<double>& v) { return *std::max_element(v.begin(), v.end()); };
+  {
+    // Where the service's time goes: ray generation alone (one thread) and SceneBvh::Occluded
+    // alone (one thread) over the same rays.
+    VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
+    in.surface = &*t.surface;
+    std::vector<double> gen, occ;
+    std::vector<uint8_t> o(t.rays.size());
+    for (int rep = 0; rep < 5; ++rep) {
+      const double a = NowMs();
+      auto r = GenerateShadowRays(*t.p.bvh, in, t.light);
+      const double b = NowMs();
+      t.p.bvh->Occluded(t.rays, o);
+      const double c = NowMs();
+      gen.push_back((b - a) * 1e6 / t.rays.size());
+      occ.push_back((c - b) * 1e6 / t.rays.size());
+    }
+    std::printf("one thread, ns per ray: generate %.1f, SceneBvh::Occluded %.1f\n", med(gen),
+                med(occ));
+  }
   std::printf(
-      "\nthroughput (tabletop, 4 refs 1024^2, point light, %zu rays, median/max of 9, Mrays/s):\n",
-      t.rays.size());
-  std::printf("  service pass      %.2f / %.2f\n", med(svc), mx(svc));
-  std::printf("  bare rtcOccluded16 %.2f / %.2f\n", med(bare), mx(bare));
-  std::printf("  one ray per call  %.2f / %.2f\n", med(single), mx(single));
-  std::printf("  service / bare = %.3f (target >= 0.90), service / single = %.2f (target >= 2)\n",
-              med(svc) / med(bare), med(svc) / med(single));
+      "\nthroughput (tabletop, 4 refs 1024^2, point light, %zu rays, median/max of 9 interleaved, "
+      "Mrays/s per wall second | per CPU second), load average %.1f -> %.1f:\n",
+      t.rays.size(), load0, LoadAverage());
+  std::printf("  service pass       %.2f / %.2f | %.2f\n", med(svc), mx(svc), med(svc_cpu));
+  std::printf("  bare rtcOccluded16 %.2f / %.2f | %.2f\n", med(bare), mx(bare), med(bare_cpu));
+  std::printf("  one ray per call   %.2f / %.2f | %.2f\n", med(single), mx(single),
+              med(single_cpu));
+  std::printf(
+      "  service / bare = %.3f wall, %.3f CPU (target >= 0.90); service / single = %.2f wall, "
+      "%.2f CPU (target >= 2)\n",
+      med(svc) / med(bare), med(svc_cpu) / med(bare_cpu), med(svc) / med(single),
+      med(svc_cpu) / med(single_cpu));
 }
 
 // ---- Light move with 4 x 1024^2 references ---------------------------------------------------
@@ -266,28 +330,44 @@ void LightMove() {
   Prepared p = Prepare("tabletop", 4, 1024, false);
   std::printf("prepared 4 x 1024^2 tabletop references, %zu BVH triangles, in %.0f ms\n",
               p.bvh->num_triangles(), NowMs() - t0);
+  // The light-independent surfaces: built once per reference (as the scene holds them).
+  const double s0 = NowMs();
+  std::vector<VisibilitySurface> surfaces;
+  for (size_t i = 0; i < p.refs.size(); ++i)
+    surfaces.push_back(*VisibilitySurface::Build(
+        VisibilityInput{&p.refs[i], &p.pre[i].normals, 0.0}, p.bvh->origin()));
+  std::printf("VisibilitySurface::Build x 4: %.0f ms (once per reference)\n", NowMs() - s0);
   Light a = BenchLights(p.scene)[0];
   Light b = a;
   b.position += 0.1 * p.scene.bounds.diagonal().norm() * Eigen::Vector3d(1, 0.5, 0);
   std::vector<cv::Mat1f> masks(p.refs.size());
-  std::vector<double> times;
-  for (int rep = 0; rep < 7; ++rep) {
+  std::vector<double> times, cpu;
+  const double load0 = LoadAverage();
+  for (int rep = 0; rep < 9; ++rep) {
     const Light& from = rep % 2 ? b : a;
     const Light& to = rep % 2 ? a : b;
-    const double s = NowMs();
+    const double s = NowMs(), c = CpuMs();
     int64_t rays = 0;
     for (size_t i = 0; i < p.refs.size(); ++i) {
       VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
+      in.surface = &surfaces[i];
       LightUpdateStats st;
       masks[i] = *UpdateLight(*p.bvh, in, rep == 0 ? nullptr : &from, masks[i], to, {}, &st);
       rays += st.rays_traced;
     }
     times.push_back(NowMs() - s);
-    std::printf("  move %d: %.1f ms, %lld rays\n", rep, times.back(), static_cast<long long>(rays));
+    cpu.push_back(CpuMs() - c);
+    std::printf("  move %d: %.1f ms wall, %.1f ms CPU, %lld rays\n", rep, times.back(), cpu.back(),
+                static_cast<long long>(rays));
   }
   std::sort(times.begin(), times.end());
-  std::printf("light move, 4 x 1024^2: median %.1f ms, min %.1f ms (target <= 150 ms on 2 cores)\n",
-              times[times.size() / 2], times.front());
+  std::sort(cpu.begin(), cpu.end());
+  std::printf(
+      "light move, 4 x 1024^2: median %.1f ms wall (min %.1f), median %.1f ms CPU (CPU / 2 = %.1f "
+      "ms: the wall time on 2 idle cores); load average %.1f -> %.1f (target <= 150 ms on 2 "
+      "cores)\n",
+      times[times.size() / 2], times.front(), cpu[cpu.size() / 2], cpu[cpu.size() / 2] / 2, load0,
+      LoadAverage());
 }
 
 // ---- Accuracy table -----------------------------------------------------------------------------

@@ -19,9 +19,12 @@ void ErrorCallback(void* /*user*/, RTCError code, const char* message) {
 
 RTCBuildQuality ToEmbree(BvhQuality q) {
   switch (q) {
-    case BvhQuality::kLow: return RTC_BUILD_QUALITY_LOW;
-    case BvhQuality::kMedium: return RTC_BUILD_QUALITY_MEDIUM;
-    case BvhQuality::kHigh: return RTC_BUILD_QUALITY_HIGH;
+    case BvhQuality::kLow:
+      return RTC_BUILD_QUALITY_LOW;
+    case BvhQuality::kMedium:
+      return RTC_BUILD_QUALITY_MEDIUM;
+    case BvhQuality::kHigh:
+      return RTC_BUILD_QUALITY_HIGH;
   }
   return RTC_BUILD_QUALITY_MEDIUM;
 }
@@ -39,8 +42,8 @@ StatusOr<std::shared_ptr<EmbreeDevice>> EmbreeDevice::Create(int threads) {
   const std::string config = threads > 0 ? absl::StrCat("threads=", threads) : std::string();
   RTCDevice device = rtcNewDevice(config.empty() ? nullptr : config.c_str());
   if (device == nullptr)
-    return absl::InternalError(
-        absl::StrCat("embree: rtcNewDevice failed (error ", static_cast<int>(rtcGetDeviceError(nullptr)), ")"));
+    return absl::InternalError(absl::StrCat("embree: rtcNewDevice failed (error ",
+                                            static_cast<int>(rtcGetDeviceError(nullptr)), ")"));
   rtcSetDeviceErrorFunction(device, ErrorCallback, nullptr);
   return std::shared_ptr<EmbreeDevice>(new EmbreeDevice(device));
 }
@@ -76,8 +79,9 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
     RTCGeometry geom = rtcNewGeometry(device->handle(), RTC_GEOMETRY_TYPE_TRIANGLE);
     rtcSetGeometryBuildQuality(geom, ToEmbree(options.quality));
     // Embree reads vertex buffers with 16-byte loads: one float of padding at the end.
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-        geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), mesh.vertices.size() + 1));
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                           RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                                           mesh.vertices.size() + 1));
     if (vb == nullptr) {
       rtcReleaseGeometry(geom);
       return absl::ResourceExhaustedError("embree: out of memory for a vertex buffer");
@@ -91,8 +95,9 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
       vb[3 * i + 1] = p.y();
       vb[3 * i + 2] = p.z();
     }
-    auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
-        geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), mesh.triangles.size()));
+    auto* ib = static_cast<uint32_t*>(
+        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                3 * sizeof(uint32_t), mesh.triangles.size()));
     if (ib == nullptr) {
       rtcReleaseGeometry(geom);
       return absl::ResourceExhaustedError("embree: out of memory for an index buffer");
@@ -113,7 +118,8 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
   if (err != RTC_ERROR_NONE)
     return err == RTC_ERROR_OUT_OF_MEMORY
                ? absl::ResourceExhaustedError("embree: out of memory building the BVH")
-               : absl::InternalError(absl::StrCat("embree: scene build failed (error ", static_cast<int>(err), ")"));
+               : absl::InternalError(absl::StrCat("embree: scene build failed (error ",
+                                                  static_cast<int>(err), ")"));
   return std::shared_ptr<const SceneBvh>(std::move(bvh));
 }
 

@@ -48,9 +48,9 @@ struct ShadowRay {
 struct RayHit {
   bool hit = false;
   float t = 0;
-  float u = 0, v = 0;          // Embree barycentrics: p = (1-u-v) v0 + u v1 + v v2
-  uint32_t mesh_id = 0;        // index into the meshes passed to Build
-  uint32_t triangle_id = 0;    // index into that mesh's triangles
+  float u = 0, v = 0;        // Embree barycentrics: p = (1-u-v) v0 + u v1 + v v2
+  uint32_t mesh_id = 0;      // index into the meshes passed to Build
+  uint32_t triangle_id = 0;  // index into that mesh's triangles
   Eigen::Vector3f geometric_normal = Eigen::Vector3f::Zero();  // unnormalised, Embree's Ng
 };
 

@@ -25,7 +25,8 @@ double SpotFalloff(const Light& l, const Eigen::Vector3d& from_light) {
 
 // Any unit vector orthogonal to n.
 Eigen::Vector3d Orthogonal(const Eigen::Vector3d& n) {
-  const Eigen::Vector3d a = std::abs(n.x()) < 0.9 ? Eigen::Vector3d(1, 0, 0) : Eigen::Vector3d(0, 1, 0);
+  const Eigen::Vector3d a =
+      std::abs(n.x()) < 0.9 ? Eigen::Vector3d(1, 0, 0) : Eigen::Vector3d(0, 1, 0);
   return n.cross(a).normalized();
 }
 
@@ -62,8 +63,10 @@ Status ValidateLight(const Light& l) {
 bool SameShadowGeometry(const Light& a, const Light& b) {
   if (a.kind != b.kind) return false;
   switch (a.kind) {
-    case LightKind::kDirectional: return a.direction.normalized() == b.direction.normalized();
-    case LightKind::kPoint: return a.position == b.position && a.range == b.range;
+    case LightKind::kDirectional:
+      return a.direction.normalized() == b.direction.normalized();
+    case LightKind::kPoint:
+      return a.position == b.position && a.range == b.range;
     case LightKind::kSpot:
       return a.position == b.position && a.range == b.range &&
              a.direction.normalized() == b.direction.normalized() &&
@@ -84,7 +87,8 @@ bool IsDegenerateArea(const Light& l) {
 
 int SampleCount(const Light& l) {
   if (l.kind != LightKind::kArea || IsDegenerateArea(l)) return 1;
-  const int side = std::max(1, static_cast<int>(std::floor(std::sqrt(static_cast<double>(l.samples)))));
+  const int side =
+      std::max(1, static_cast<int>(std::floor(std::sqrt(static_cast<double>(l.samples)))));
   return side * side;
 }
 
@@ -163,10 +167,14 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
 
 std::string LightKindName(LightKind kind) {
   switch (kind) {
-    case LightKind::kPoint: return "point";
-    case LightKind::kDirectional: return "directional";
-    case LightKind::kSpot: return "spot";
-    case LightKind::kArea: return "area";
+    case LightKind::kPoint:
+      return "point";
+    case LightKind::kDirectional:
+      return "directional";
+    case LightKind::kSpot:
+      return "spot";
+    case LightKind::kArea:
+      return "area";
   }
   return "unknown";
 }

@@ -59,8 +59,9 @@ bool SameShadowGeometry(const Light& a, const Light& b);
 bool IsDegenerateArea(const Light& light);
 
 struct LightSample {
-  Eigen::Vector3d wi = Eigen::Vector3d::Zero();  // unit direction from the surface point to the light
-  double distance = 0;  // to the sampled light point; +inf for directional light
+  Eigen::Vector3d wi =
+      Eigen::Vector3d::Zero();  // unit direction from the surface point to the light
+  double distance = 0;          // to the sampled light point; +inf for directional light
   // Unoccluded irradiance the sample delivers to a surface with normal n, *without* the n.wi cosine
   // (callers multiply by max(0, n.wi)): point I/r^2 (times spot falloff), directional E, area
   // L cos(theta_light) A / (N r^2). Zero when the point is outside the cone, beyond range, or
