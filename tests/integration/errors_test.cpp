@@ -1,0 +1,239 @@
+// Every bad input gets its status: INVALID_ARGUMENT naming the field, NOT_FOUND, ALREADY_EXISTS,
+// FAILED_PRECONDITION, RESOURCE_EXHAUSTED, DATA_LOSS, UNAUTHENTICATED; and the CLI's exit codes.
+#include "tests/integration/relightd_process.h"
+
+namespace relight::testing {
+namespace {
+
+class Errors : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    server_ = Relightd::Start({"--threads=2", "--max-scenes=3", "--max-image-pixels=20000",
+                               "--max-references=1", "--max-viewers=1"})
+                  .release();
+    ASSERT_TRUE(server_);
+    synth_ = new SynthRefs(MakeTeapotRefs(1, 64));
+  }
+  static void TearDownTestSuite() {
+    delete server_;
+    delete synth_;
+  }
+  static Relightd* server_;
+  static SynthRefs* synth_;
+};
+Relightd* Errors::server_ = nullptr;
+SynthRefs* Errors::synth_ = nullptr;
+
+void ExpectStatus(const grpc::Status& s, grpc::StatusCode code, const std::string& fragment) {
+  EXPECT_EQ(s.error_code(), code) << s.error_message();
+  EXPECT_NE(s.error_message().find(fragment), std::string::npos)
+      << "message \"" << s.error_message() << "\" lacks \"" << fragment << "\"";
+}
+
+TEST_F(Errors, ScenesAndNames) {
+  auto stub = server_->Stub();
+  ExpectStatus(CreateScene(*stub, "Bad Name"), grpc::StatusCode::INVALID_ARGUMENT, "scene_id");
+  ASSERT_TRUE(CreateScene(*stub, "a").ok());
+  ExpectStatus(CreateScene(*stub, "a"), grpc::StatusCode::ALREADY_EXISTS, "scenes/a");
+  v1::GetSceneRequest get;
+  get.set_name("scenes/missing");
+  v1::Scene scene;
+  ExpectStatus(stub->GetScene(Ctx().get(), get, &scene), grpc::StatusCode::NOT_FOUND,
+               "scenes/missing");
+  get.set_name("scene/x");
+  ExpectStatus(stub->GetScene(Ctx().get(), get, &scene), grpc::StatusCode::INVALID_ARGUMENT, "name");
+  ASSERT_TRUE(CreateScene(*stub, "b").ok());
+  ASSERT_TRUE(CreateScene(*stub, "c").ok());
+  ExpectStatus(CreateScene(*stub, "d"), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-scenes");
+  v1::DeleteSceneRequest del;
+  del.set_name("scenes/c");
+  v1::DeleteSceneResponse dr;
+  ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+  ExpectStatus(stub->DeleteScene(Ctx().get(), del, &dr), grpc::StatusCode::NOT_FOUND, "scenes/c");
+  for (const char* name : {"scenes/a", "scenes/b"}) {  // room for the other tests' scenes
+    del.set_name(name);
+    ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+  }
+}
+
+TEST_F(Errors, Uploads) {
+  auto stub = server_->Stub();
+  (void)CreateScene(*stub, "up");
+  const std::string& bytes = synth_->exr[0];
+  const Camera& cam = synth_->refs[0].camera;
+
+  v1::UploadHeader h = MakeHeader("up", "r0", bytes, cam);
+  h.mutable_camera()->set_k(0, -1.0);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::INVALID_ARGUMENT,
+               "header.camera.k: fx must be > 0");
+  h = MakeHeader("up", "r0", bytes, cam);
+  h.mutable_camera()->mutable_world_to_camera()->RemoveLast();
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::INVALID_ARGUMENT,
+               "header.camera.world_to_camera");
+  h = MakeHeader("up", "r0", bytes, cam);
+  h.set_depth_kind(v1::DEPTH_KIND_UNSPECIFIED);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::INVALID_ARGUMENT,
+               "header.depth_kind");
+  h = MakeHeader("up", "r0", bytes, cam);
+  h.set_checksum(std::string(32, 'x'));
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::DATA_LOSS, "header.checksum");
+  h = MakeHeader("up", "r0", bytes, cam);
+  h.set_size_bytes(h.size_bytes() + 10);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::DATA_LOSS, "header.size_bytes");
+  h = MakeHeader("up", "r0", "not an exr file", cam);
+  ExpectStatus(Upload(*stub, h, "not an exr file").status, grpc::StatusCode::INVALID_ARGUMENT,
+               "scenes/up/references/r0");
+  h = MakeHeader("nosuch", "r0", bytes, cam);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::NOT_FOUND, "scenes/nosuch");
+  h = MakeHeader("up", "r0", bytes, cam);
+  h.mutable_camera()->set_width(200);
+  h.mutable_camera()->set_height(200);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::RESOURCE_EXHAUSTED,
+               "--max-image-pixels");
+  // A good upload, then the per-scene limit and the duplicate id.
+  h = MakeHeader("up", "r0", bytes, cam);
+  UploadResult ok = Upload(*stub, h, bytes);
+  ASSERT_TRUE(ok.status.ok()) << ok.status.error_message();
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::ALREADY_EXISTS,
+               "scenes/up/references/r0");
+  h = MakeHeader("up", "r1", bytes, cam);
+  ExpectStatus(Upload(*stub, h, bytes).status, grpc::StatusCode::RESOURCE_EXHAUSTED,
+               "--max-references");
+}
+
+TEST_F(Errors, LightsAndViews) {
+  auto stub = server_->Stub();
+  (void)CreateScene(*stub, "empty");
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/empty");
+  create.set_light_id("k");
+  *create.mutable_light() = PointLight(0, 0, std::numeric_limits<double>::quiet_NaN(), 1);
+  v1::LightChange change;
+  ExpectStatus(stub->CreateLight(Ctx().get(), create, &change), grpc::StatusCode::INVALID_ARGUMENT,
+               "light.point.position");
+  *create.mutable_light() = PointLight(0, 0, 1, -1);
+  ExpectStatus(stub->CreateLight(Ctx().get(), create, &change), grpc::StatusCode::INVALID_ARGUMENT,
+               "light.point.intensity");
+  create.mutable_light()->Clear();
+  ExpectStatus(stub->CreateLight(Ctx().get(), create, &change), grpc::StatusCode::INVALID_ARGUMENT,
+               "light: one of point");
+  v1::UpdateLightRequest update;
+  *update.mutable_light() = PointLight(0, 0, 1, 1);
+  update.mutable_light()->set_name("scenes/empty/lights/none");
+  ExpectStatus(stub->UpdateLight(Ctx().get(), update, &change), grpc::StatusCode::NOT_FOUND,
+               "scenes/empty/lights/none");
+
+  v1::RenderViewRequest rv;
+  rv.set_scene("scenes/empty");
+  *rv.mutable_camera() = server::CameraToProto(synth_->refs[0].camera);
+  v1::Frame frame;
+  ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::FAILED_PRECONDITION,
+               "no references");
+  rv.mutable_settings()->set_jpeg_quality(101);
+  ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
+               "settings.jpeg_quality");
+  rv.clear_settings();
+  rv.mutable_camera()->set_height(0);
+  ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
+               "camera.height");
+
+  v1::QueryVisibilityRequest q;
+  q.set_parent("scenes/empty");
+  v1::QueryVisibilityResponse qr;
+  ExpectStatus(stub->QueryVisibility(Ctx().get(), q, &qr), grpc::StatusCode::INVALID_ARGUMENT,
+               "points");
+  v1::GetVisibilityMaskRequest m;
+  m.set_reference("scenes/empty/references/x");
+  m.set_light("scenes/other/lights/y");
+  v1::VisibilityMask mask;
+  ExpectStatus(stub->GetVisibilityMask(Ctx().get(), m, &mask), grpc::StatusCode::INVALID_ARGUMENT,
+               "light");
+
+  // StreamViews: the first message needs a camera; a second viewer is over --max-viewers=1.
+  {
+    auto ctx = Ctx();
+    auto stream = stub->StreamViews(ctx.get());
+    v1::ViewRequest req;
+    req.set_scene("scenes/empty");
+    stream->Write(req);
+    v1::ViewResponse resp;
+    while (stream->Read(&resp)) {
+    }
+    ExpectStatus(stream->Finish(), grpc::StatusCode::INVALID_ARGUMENT, "camera");
+  }
+  {
+    auto ctx1 = Ctx(), ctx2 = Ctx();
+    auto s1 = stub->StreamViews(ctx1.get());
+    v1::ViewRequest req;
+    req.set_scene("scenes/up");  // has a reference (Uploads test) or fails NOT_FOUND/RENDER: fine
+    *req.mutable_camera() = server::CameraToProto(synth_->refs[0].camera);
+    req.mutable_settings()->set_refine_delay_ms(-1);
+    s1->Write(req);
+    // Wait until the first viewer is admitted.
+    for (int i = 0; i < 200; ++i) {
+      v1::ServerStats stats;
+      ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &stats).ok());
+      if (stats.active_viewers() >= 1) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    v1::ViewRequest req2 = req;
+    req2.set_scene("scenes/empty");
+    auto s2 = stub->StreamViews(ctx2.get());
+    s2->Write(req2);
+    v1::ViewResponse resp;
+    while (s2->Read(&resp)) {
+    }
+    ExpectStatus(s2->Finish(), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-viewers");
+    ctx1->TryCancel();
+    while (s1->Read(&resp)) {
+    }
+    (void)s1->Finish();
+  }
+}
+
+TEST_F(Errors, ClientExitCodes) {
+  ClientRun run = RunClient(*server_, "scenes get missing");
+  EXPECT_EQ(run.exit_code, 1) << run.output;
+  EXPECT_NE(run.output.find("NOT_FOUND"), std::string::npos) << run.output;
+  run = RunClient(*server_, "frobnicate");
+  EXPECT_EQ(run.exit_code, 2) << run.output;
+  run = RunClient(*server_, "upload a /nonexistent/file.exr");
+  EXPECT_EQ(run.exit_code, 3) << run.output;
+  ClientRun down;
+  {
+    const std::string cmd = std::string(RELIGHT_CLIENT_PATH) +
+                            " --server=127.0.0.1:1 --timeout=2 scenes list 2>&1";
+    FILE* p = popen(cmd.c_str(), "r");
+    char buf[1024];
+    while (fgets(buf, sizeof(buf), p)) down.output += buf;
+    const int status = pclose(p);
+    down.exit_code = WEXITSTATUS(status);
+  }
+  EXPECT_EQ(down.exit_code, 4) << down.output;
+}
+
+TEST(Auth, TokenRequired) {
+  auto server = Relightd::Start({"--threads=1", "--auth-token=s3cret"});
+  ASSERT_TRUE(server);
+  auto creds = grpc::experimental::LocalCredentials(LOCAL_TCP);
+  auto stub = server->Stub(creds);
+  v1::ListScenesResponse resp;
+  grpc::Status s = stub->ListScenes(Ctx().get(), {}, &resp);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAUTHENTICATED) << s.error_message();
+  auto wrong = Ctx();
+  wrong->AddMetadata("authorization", "Bearer nope");
+  s = stub->ListScenes(wrong.get(), {}, &resp);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::UNAUTHENTICATED) << s.error_message();
+  auto right = Ctx();
+  right->AddMetadata("authorization", "Bearer s3cret");
+  s = stub->ListScenes(right.get(), {}, &resp);
+  EXPECT_TRUE(s.ok()) << s.error_message();
+  ClientRun run = RunClient(*server, "--token=s3cret scenes list");
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  run = RunClient(*server, "--token=bad scenes list");
+  EXPECT_EQ(run.exit_code, 1) << run.output;
+  EXPECT_NE(run.output.find("UNAUTHENTICATED"), std::string::npos) << run.output;
+}
+
+}  // namespace
+}  // namespace relight::testing
