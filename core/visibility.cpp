@@ -22,7 +22,7 @@ constexpr int kTile = 4;  // 4x4 pixel tiles: one coherent packet of 16 per samp
 constexpr double kUnitRoundoff = 0x1p-24;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-double Gamma(int n) { return n * kUnitRoundoff / (1 - n * kUnitRoundoff); }
+constexpr double Gamma(int n) { return n * kUnitRoundoff / (1 - n * kUnitRoundoff); }
 
 // What a pass does with one pixel.
 enum Mode : uint8_t {
@@ -183,28 +183,6 @@ Skip Classify(const Light& light, const LightPlan& plan, const Eigen::Vector3d& 
   return Skip::kNone;
 }
 
-// The same decisions as Classify + SampleLight for a point-like light, in the BVH frame, from a
-// surface point (the light pass's inner loop). On kNone, *wi and *distance are the sample.
-// Matches SampleLight: range first; a point exactly at the light receives nothing (facing away);
-// spot: falloff 0 at and beyond the outer cone; then n . wi > 0.
-inline Skip ClassifyPointLike(const LightPlan& plan, const Eigen::Vector3d& p,
-                              const Eigen::Vector3d& n, Eigen::Vector3d* wi, double* distance) {
-  if (plan.directional) {
-    *wi = plan.to_light;
-    *distance = kInf;
-    return n.dot(*wi) > 0 ? Skip::kNone : Skip::kFacingAway;
-  }
-  const Eigen::Vector3d d = plan.local_position - p;
-  const double r2 = d.squaredNorm();
-  const double r = std::sqrt(r2);
-  if (r > plan.unit.range) return Skip::kOutOfRange;
-  if (!(r2 > 0)) return Skip::kFacingAway;  // at the light: no direction, no irradiance
-  *wi = d / r;
-  *distance = r;
-  if (plan.spot && !(plan.axis.dot(-*wi) > plan.cos_outer)) return Skip::kOutsideCone;
-  return n.dot(*wi) > 0 ? Skip::kNone : Skip::kFacingAway;
-}
-
 // Per-point accumulators of the (area light) estimator.
 struct Accum {
   double sum_w = 0, sum_wu = 0, sum_w2 = 0;
@@ -268,11 +246,32 @@ void CountSkip(Skip skip, Counters* c) {
 
 // Point-like lights: classifies the points of one tile row and builds their rays (tile order)
 // into rays[m] / refs[m] per mode m; pixels decided without a ray are written directly.
+// The inner loop is SpawnShadowRay + ClassifyPointLike in float: the point is stored in float
+// (the ray origin is float anyway), every float rounding here is below 1e-6 relative, far inside
+// the offset (>= 8 u |p|_1 + a fraction of the footprint); the facing test n . wi > 0 keeps its
+// sign for n . wi down to ~1e-6 (test GrazingLightNoAcneAndFacingAwayTracesNothing).
 void BuildRowPointLike(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
                        std::vector<RayRef> refs[3], Counters* c) {
   const std::vector<VisibilityPoint>& pts = pass.surface->points();
-  const int64_t b = pass.surface->row_begin()[tile_row],
-                e = pass.surface->row_begin()[tile_row + 1];
+  const int64_t b = pass.surface->row_begin()[tile_row];
+  const int64_t e = pass.surface->row_begin()[tile_row + 1];
+  const LightPlan& plan = *pass.plan;
+  const bool directional = plan.directional, spot = plan.spot;
+  const float lx = static_cast<float>(plan.local_position.x());
+  const float ly = static_cast<float>(plan.local_position.y());
+  const float lz = static_cast<float>(plan.local_position.z());
+  const float tx = static_cast<float>(plan.to_light.x()),
+              ty = static_cast<float>(plan.to_light.y()),
+              tz = static_cast<float>(plan.to_light.z());
+  const float ax = static_cast<float>(plan.axis.x()), ay = static_cast<float>(plan.axis.y()),
+              az = static_cast<float>(plan.axis.z());
+  const float cos_outer = static_cast<float>(plan.cos_outer);
+  const double range = plan.unit.range;
+  // Float error of the light point (pbrt's rule, as SpawnShadowRay).
+  const float light_error = static_cast<float>(FloatErrorBound(plan.local_position));
+  const float factor = static_cast<float>(pass.footprint_factor);
+  const float max_error = static_cast<float>(pass.occluder_max_error);
+  const float g8 = static_cast<float>(Gamma(8));
   for (int64_t i = b; i < e; ++i) {
     const VisibilityPoint& sp = pts[i];
     const Mode m = PointMode(pass, sp);
@@ -281,19 +280,61 @@ void BuildRowPointLike(const Pass& pass, int tile_row, std::vector<ShadowRay> ra
       continue;
     }
     ++c->tested;
-    const Eigen::Vector3d p = P(sp), n = N(sp);
-    Eigen::Vector3d wi;
-    double distance;
-    const Skip skip = ClassifyPointLike(*pass.plan, p, n, &wi, &distance);
-    if (skip != Skip::kNone) {
+    const float px = sp.p[0], py = sp.p[1], pz = sp.p[2];
+    const float nx = sp.n[0], ny = sp.n[1], nz = sp.n[2];
+    float wx, wy, wz, dist = 0;
+    if (directional) {
+      wx = tx, wy = ty, wz = tz;
+    } else {
+      const float dx = lx - px, dy = ly - py, dz = lz - pz;
+      const float r2 = dx * dx + dy * dy + dz * dz;
+      dist = std::sqrt(r2);
+      if (dist > range) {
+        pass.out[sp.pixel] = 0.0f;
+        ++c->range;
+        continue;
+      }
+      if (!(r2 > 0)) {  // at the light: no direction, no irradiance
+        pass.out[sp.pixel] = 0.0f;
+        ++c->facing;
+        continue;
+      }
+      const float inv = 1.0f / dist;
+      wx = dx * inv, wy = dy * inv, wz = dz * inv;
+      if (spot && !(-(ax * wx + ay * wy + az * wz) > cos_outer)) {
+        pass.out[sp.pixel] = 0.0f;
+        ++c->cone;
+        continue;
+      }
+    }
+    if (!(nx * wx + ny * wy + nz * wz > 0)) {
       pass.out[sp.pixel] = 0.0f;
-      CountSkip(skip, c);
+      ++c->facing;
       continue;
     }
+    // SpawnShadowRay: origin moved by `offset` along the normal (toward the light), tnear =
+    // offset, the ray stops short of the light by offset + the light point's float error.
+    const float offset =
+        factor * sp.footprint + max_error + g8 * (std::abs(px) + std::abs(py) + std::abs(pz));
     ShadowRay ray;
-    if (!SpawnShadowRay(p, n, wi, distance, Offset(pass, sp), &ray)) {
-      pass.out[sp.pixel] = 1.0f;  // the light is within the offset bound: unblocked
-      continue;
+    ray.org[0] = px + offset * nx;
+    ray.org[1] = py + offset * ny;
+    ray.org[2] = pz + offset * nz;
+    ray.tnear = offset;
+    if (directional) {
+      ray.dir[0] = wx, ray.dir[1] = wy, ray.dir[2] = wz;
+      ray.tfar = std::numeric_limits<float>::infinity();
+    } else {
+      const float dx = lx - ray.org[0], dy = ly - ray.org[1], dz = lz - ray.org[2];
+      const float len = std::sqrt(dx * dx + dy * dy + dz * dz);
+      const float stop = offset + light_error;
+      if (!(len > offset + stop)) {
+        pass.out[sp.pixel] = 1.0f;  // the light is within the offset bound: unblocked
+        continue;
+      }
+      const float inv = 1.0f / len;
+      ray.dir[0] = dx * inv, ray.dir[1] = dy * inv, ray.dir[2] = dz * inv;
+      ray.tfar = len - stop;
     }
     rays[m].push_back(ray);
     refs[m].push_back({sp.pixel, 1.0f});
