@@ -35,7 +35,9 @@ struct ReferenceEntry {
   std::string id;
   std::shared_ptr<const ReferenceImage> image;
   std::shared_ptr<const PreprocessedReference> prep;  // segmentation, full mesh, normals
-  std::shared_ptr<const ComponentMesh> shadow_mesh;   // simplified (or the full mesh)
+  std::shared_ptr<const ComponentMesh> shadow_mesh;   // simplified, veil triangles dropped
+  // Light-independent visibility data (points in the scene's BVH frame), built once.
+  std::shared_ptr<const VisibilitySurface> surface;
   ReferenceInfo info;
 };
 
@@ -76,6 +78,7 @@ class SceneState {
     in.reference = references[i].image.get();
     in.normals = &references[i].prep->normals;
     in.occluder_max_error = OccluderMaxError();
+    in.surface = references[i].surface.get();
     return in;
   }
   void ResetShadingCache() {
@@ -199,6 +202,11 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   } else {
     shadow_mesh = std::shared_ptr<const ComponentMesh>(prep, &prep->mesh);
   }
+  // Veil triangles (edges along the line of sight: skins across depth edges, grazing surfaces)
+  // cast false shadows on other references' surfaces: out of the shadow mesh only
+  // (docs/visibility.md).
+  shadow_mesh = std::make_shared<ComponentMesh>(
+      DropGrazingTriangles(*shadow_mesh, ref.camera, kDefaultMinViewAngleDeg));
   report(PreprocessStage::kSimplify, 1.0);
 
   std::lock_guard<std::mutex> write(write_mutex_);
@@ -215,6 +223,14 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   entry.image = std::make_shared<const ReferenceImage>(std::move(ref));
   entry.prep = prep;
   entry.shadow_mesh = shadow_mesh;
+  {
+    VisibilityInput in;
+    in.reference = entry.image.get();
+    in.normals = &prep->normals;
+    RELIGHT_ASSIGN_OR_RETURN(VisibilitySurface surface,
+                             VisibilitySurface::Build(in, next->origin));
+    entry.surface = std::make_shared<const VisibilitySurface>(std::move(surface));
+  }
   entry.info.id = id;
   entry.info.width = entry.image->width();
   entry.info.height = entry.image->height();
