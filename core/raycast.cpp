@@ -369,7 +369,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
         hits.resize(rays.size());
         pixel_of.resize(rays.size());
         thread_local std::vector<Pending> pending;
+        thread_local std::vector<int> missed_px;
         pending.clear();
+        missed_px.clear();
         int64_t spec_count = 0, miss_count = 0;
         for (int tr = range.begin(); tr < range.end(); ++tr) {
           // Rays in tile order: 16 consecutive rays form one 4 x 4 packet.
@@ -397,10 +399,35 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             const RayHit& hit = hits[k];
             const int u = pixel_of[k] % dw, v = pixel_of[k] / dw;
             if (!usable(hit)) {
-              ++miss_count;  // (a bad id cannot happen for a matching BVH)
+              missed_px.push_back(pixel_of[k]);  // (a bad id cannot happen for a matching BVH)
               continue;
             }
             if (!resolve(hit, u, v, true, spec_count)) pending.push_back({pixel_of[k], hit, hit});
+          }
+          // A ray exactly through a mesh vertex can slip between its triangles (float edge
+          // tests): missed rays are retraced once kRayCastMissJitter pixels off the centre.
+          if (!missed_px.empty()) {
+            const size_t m = missed_px.size();
+            for (size_t k = 0; k < m; ++k) {
+              const int u = missed_px[k] % dw, v = missed_px[k] / dw;
+              const Eigen::Vector3d d = desired.Ray(u + kRayCastMissJitter, v + kRayCastMissJitter);
+              rays[k] = ShadowRay{
+                  {org.x(), org.y(), org.z()},
+                  0.0f,
+                  {static_cast<float>(d.x()), static_cast<float>(d.y()), static_cast<float>(d.z())},
+                  kInf};
+            }
+            bvh.Intersect(std::span<const ShadowRay>(rays.data(), m),
+                          std::span<RayHit>(hits.data(), m));
+            for (size_t k = 0; k < m; ++k) {
+              const int u = missed_px[k] % dw, v = missed_px[k] / dw;
+              if (usable(hits[k])) {
+                resolve(hits[k], u, v, false, spec_count);
+              } else {
+                ++miss_count;
+              }
+            }
+            missed_px.clear();
           }
           // Retrace skipped skirt hits from just behind them; a ray that then misses keeps its
           // first hit. The last round skips nothing.

@@ -36,6 +36,8 @@
 // across a depth step that the segmentation kept; the ray is retraced from just behind it
 // (tnear = t (1 + kRayCastRetraceStep), up to kRayCastMaxRetraces rounds; a ray that then misses
 // keeps its first hit).
+// Misses: a ray exactly through a mesh vertex can slip between its triangles (float edge tests);
+// each missed ray is retraced once kRayCastMissJitter pixels off the centre.
 // Silhouettes: a pixel centre just outside a component's outer border (where the true surface
 // still is, up to one reference pixel) misses the mesh; so does every border pixel centre when
 // the desired camera equals a reference's. Missed pixels take the nearest square splat of the
@@ -57,6 +59,7 @@ inline constexpr double kRayCastQualityExponent = 1.0;  // sharpness of the weig
 inline constexpr double kRayCastMinWeight = 1e-3;       // below: the source is left out
 inline constexpr double kRayCastGrazingCos = 0.2;       // own |cos| below: possible skirt
 inline constexpr double kRayCastSplatHalfSize = 0.25;   // silhouette splat square, ref. pixels
+inline constexpr double kRayCastMissJitter = 1e-3;      // pixels: retrace offset of missed rays
 inline constexpr int kRayCastMaxRetraces = 3;           // rounds of looking behind skirts
 inline constexpr float kRayCastRetraceStep = 1e-4f;     // relative tnear step behind a hit
 

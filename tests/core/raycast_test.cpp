@@ -6,6 +6,7 @@
 
 #include <cmath>
 
+#include "core/shade.h"
 #include "tests/core/views_test_scenes.h"
 
 namespace relight {
@@ -104,6 +105,104 @@ TEST(RaycastTest, ReferenceCameraReproducesReference) {
     }
   }
   EXPECT_GT(checked, 2000);
+}
+
+// Every reference pixel, border pixels included (their centres lie on the mesh's outer edge, so
+// primary rays may miss them), is covered when the desired camera is the reference camera.
+TEST(RaycastTest, ReferenceCameraCoversEveryForegroundPixel) {
+  const Camera cam = MakeCamera(96, 96, 55, {0.3, 0.2, 3.0}, {0, 0, 0});
+  auto fx = Build(TwoPlanes(), {cam});
+  auto f = RenderRayCast(cam, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  const ReferenceImage& ref = fx->refs[0];
+  int fg = 0, covered = 0, over = 0;
+  for (int v = 0; v < 96; ++v) {
+    for (int u = 0; u < 96; ++u) {
+      if (ref.IsForeground(u, v)) {
+        ++fg;
+        if (f->valid(v, u)) {
+          ++covered;
+          // Depth of the pixel's own surface (relative 1e-4: float vertices).
+          const float z = 1.0f / ref.disparity(v, u);
+          EXPECT_NEAR(f->depth(v, u), z, 1e-4f * z) << u << "," << v;
+          for (int c = 0; c < 3; ++c) EXPECT_NEAR(f->rgb(v, u)[c], ref.colour(v, u)[c], 1e-3f);
+        }
+      } else if (f->valid(v, u)) {
+        ++over;
+      }
+    }
+  }
+  ASSERT_GT(fg, 5000);
+  for (int v = 0; v < 96 && covered < fg; ++v) {
+    for (int u = 0; u < 96; ++u) {
+      if (ref.IsForeground(u, v) && !f->valid(v, u)) ADD_FAILURE() << "missed " << u << "," << v;
+    }
+  }
+  EXPECT_EQ(covered, fg);  // >= 99.5 % is the target; the square splats give all of them here
+  EXPECT_EQ(over, 0);
+}
+
+// Two references of one plane, one frontal, one at 70 degrees; their meshes coincide, so which
+// one the closest hit picks is arbitrary. The visibility planes disagree on purpose (frontal: lit,
+// oblique: shadowed): every pixel must show the quality-weighted blend of raycast.h,
+// w_j = q_j / q_max with q_j = f cos(theta_j) / r_j, computed here from the analytic plane.
+TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
+  // Checker period 10: its only lines inside the rectangle are x = 0 and y = 0.
+  const std::vector<Rect> plane = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.5, 1.5, {0.8f, 0.8f, 0.8f}, 10.0}};
+  const double s70 = std::sin(70.0 * M_PI / 180.0), c70 = std::cos(70.0 * M_PI / 180.0);
+  const Camera frontal = MakeCamera(96, 96, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera oblique = MakeCamera(96, 96, 60, {3.0 * s70, 0.0, 3.0 * c70}, {0, 0, 0});
+  const Camera des = MakeCamera(64, 64, 40, {1.2, 0.1, 2.6}, {0, 0, 0});
+  auto fx = Build(plane, {frontal, oblique});
+  const cv::Mat1f lit(96, 96, 1.0f), dark(96, 96, 0.0f);
+  fx->sources[0].visibility = {&lit};
+  fx->sources[1].visibility = {&dark};
+  const std::vector<Light> lights = {PointLight({0.3, -0.2, 2.0}, 6.0f)};
+  RenderOptions opt;
+  opt.use_shading_cache = false;
+  auto f = RenderRayCast(des, *fx->bvh, fx->sources, lights, MaterialTable{}, opt);
+  ASSERT_TRUE(f.ok()) << f.status();
+  const Eigen::Vector3d n(0, 0, 1);
+  int checked = 0;
+  for (int v = 0; v < 64; ++v) {
+    for (int u = 0; u < 64; ++u) {
+      const auto hit = HitScene(plane, des.center(), des.Ray(u, v));
+      if (!hit || !f->valid(v, u)) continue;
+      const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
+      // Away from the albedo checker's lines (bilinear sampling blurs them) and the border.
+      if (std::abs(X.x()) < 0.1 || std::abs(X.y()) < 0.1 || std::abs(X.x()) > 1.3 ||
+          std::abs(X.y()) > 1.3) {
+        continue;
+      }
+      // Seen by both references (inside both images with a pixel of margin)?
+      bool both = true;
+      for (const Camera* c : {&frontal, &oblique}) {
+        const Eigen::Vector3d p = c->Project(X);
+        both &= p.x() > 1 && p.x() < 94 && p.y() > 1 && p.y() < 94;
+      }
+      if (!both) continue;
+      auto q = [&](const Camera& c) {
+        const Eigen::Vector3d b = c.center() - X;
+        return c.focal_pixels() * n.dot(b) / b.squaredNorm();
+      };
+      const double qf = q(frontal), qo = q(oblique), qmax = std::max(qf, qo);
+      const double wf = qf / qmax, wo = qo / qmax;
+      const float vis = static_cast<float>(wf / (wf + wo));  // lit 1, dark 0
+      SurfacePoint p;
+      p.position = X;
+      p.normal = Eigen::Vector3f(0, 0, 1);
+      p.albedo = testing_views::AlbedoAt(plane[0], X);
+      const Eigen::Vector3f expect = ShadeViewIndependent(p, MaterialTable{}.default_material,
+                                                          lights, std::vector<float>{vis});
+      // Tolerance: float vertices and bilinear weights, 1e-3 relative.
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 500);
 }
 
 TEST(RaycastTest, NearestSurfaceWinsAcrossReferences) {

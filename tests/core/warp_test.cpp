@@ -307,6 +307,33 @@ TEST(WarpTest, ShadingCacheGivesIdenticalPixels) {
   EXPECT_EQ(f1.specular_pixels, f2.specular_pixels);
 }
 
+// A caller-owned workspace reused across frames of different sizes and source counts gives the
+// frames of a fresh render, bit for bit (stale buffer contents must never leak into a frame).
+TEST(WarpTest, WorkspaceReuseGivesIdenticalFrames) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(64, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(48, 40, 50, {0.9, -0.3, 3.1}, {0, 0, 0});
+  const Camera big = MakeCamera(80, 72, 60, {0.1, 0.5, 2.7}, {0, 0, 0});
+  const Camera small = MakeCamera(32, 24, 70, {-0.3, 0.1, 2.2}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a), rb = RenderRects(scene, b);
+  const std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f)};
+  const std::vector<ViewSource> two = {SourceOf(ra), SourceOf(rb)}, one = {SourceOf(rb)};
+  const RenderOptions opt;
+  auto fresh = RenderForwardWarp(big, two, lights, MaterialTable{}, opt, nullptr);
+  ASSERT_TRUE(fresh.ok()) << fresh.status();
+  ViewWorkspace ws;
+  for (int round = 0; round < 2; ++round) {
+    auto s = RenderForwardWarp(small, one, lights, MaterialTable{}, opt, &ws);
+    ASSERT_TRUE(s.ok()) << s.status();
+    auto f = RenderForwardWarp(big, two, lights, MaterialTable{}, opt, &ws);
+    ASSERT_TRUE(f.ok()) << f.status();
+    ASSERT_GT(cv::countNonZero(f->valid), 2000);
+    EXPECT_EQ(cv::norm(f->rgb, fresh->rgb, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(f->source_pixel, fresh->source_pixel, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(f->valid, fresh->valid, cv::NORM_INF), 0.0);
+  }
+}
+
 TEST(WarpTest, SpecularPassSkippedForDiffuseMaterials) {
   const auto scene = TwoPlanes();
   const Camera a = MakeCamera(48, 48, 60, {0.1, 0.2, 3.0}, {0, 0, 0});
