@@ -41,7 +41,8 @@ TEST_F(Errors, ScenesAndNames) {
   ExpectStatus(stub->GetScene(Ctx().get(), get, &scene), grpc::StatusCode::NOT_FOUND,
                "scenes/missing");
   get.set_name("scene/x");
-  ExpectStatus(stub->GetScene(Ctx().get(), get, &scene), grpc::StatusCode::INVALID_ARGUMENT, "name");
+  ExpectStatus(stub->GetScene(Ctx().get(), get, &scene), grpc::StatusCode::INVALID_ARGUMENT,
+               "name");
   ASSERT_TRUE(CreateScene(*stub, "b").ok());
   ASSERT_TRUE(CreateScene(*stub, "c").ok());
   ExpectStatus(CreateScene(*stub, "d"), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-scenes");
@@ -201,8 +202,8 @@ TEST_F(Errors, ClientExitCodes) {
   EXPECT_EQ(run.exit_code, 3) << run.output;
   ClientRun down;
   {
-    const std::string cmd = std::string(RELIGHT_CLIENT_PATH) +
-                            " --server=127.0.0.1:1 --timeout=2 scenes list 2>&1";
+    const std::string cmd =
+        std::string(RELIGHT_CLIENT_PATH) + " --server=127.0.0.1:1 --timeout=2 scenes list 2>&1";
     FILE* p = popen(cmd.c_str(), "r");
     char buf[1024];
     while (fgets(buf, sizeof(buf), p)) down.output += buf;

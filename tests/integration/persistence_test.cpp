@@ -1,0 +1,101 @@
+// A restart keeps scenes, references and lights; kill -9 during an upload leaves no partial
+// reference; SIGTERM shuts down gracefully (exit 0).
+#include <filesystem>
+
+#include "tests/integration/relightd_process.h"
+
+namespace relight::testing {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(Persistence, RestartKeepsScenesAndKillDuringUploadLeavesNothing) {
+  const std::string dir = TempDir("data");
+  SynthRefs synth = MakeTeapotRefs(2, 64);
+  std::string frame_before;
+  {
+    auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    ASSERT_TRUE(CreateScene(*stub, "kept").ok());
+    UploadResult up =
+        Upload(*stub, MakeHeader("kept", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
+    ASSERT_TRUE(up.status.ok()) << up.status.error_message();
+    v1::CreateLightRequest cl;
+    cl.set_parent("scenes/kept");
+    cl.set_light_id("key");
+    *cl.mutable_light() = PointLight(1.5, -1, 2.5, 15);
+    v1::LightChange ch;
+    ASSERT_TRUE(stub->CreateLight(Ctx().get(), cl, &ch).ok());
+    v1::RenderViewRequest rv;
+    rv.set_scene("scenes/kept");
+    *rv.mutable_camera() = server::CameraToProto(synth.refs[1].camera);
+    rv.mutable_settings()->set_encoding(v1::ENCODING_RAW);
+    v1::Frame f;
+    ASSERT_TRUE(stub->RenderView(Ctx().get(), rv, &f).ok());
+    frame_before = f.data();
+    EXPECT_EQ(server->Stop(SIGTERM), 0) << server->Log();
+  }
+  {
+    auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    v1::GetSceneRequest gs;
+    gs.set_name("scenes/kept");
+    v1::Scene scene;
+    grpc::Status s = stub->GetScene(Ctx().get(), gs, &scene);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+    EXPECT_EQ(scene.reference_count(), 1);
+    EXPECT_EQ(scene.light_count(), 1);
+    v1::RenderViewRequest rv;
+    rv.set_scene("scenes/kept");
+    *rv.mutable_camera() = server::CameraToProto(synth.refs[1].camera);
+    rv.mutable_settings()->set_encoding(v1::ENCODING_RAW);
+    v1::Frame f;
+    ASSERT_TRUE(stub->RenderView(Ctx().get(), rv, &f).ok());
+    EXPECT_EQ(f.data(), frame_before) << "the reloaded scene renders differently";
+
+    // Half an upload, then kill -9.
+    auto ctx = Ctx();
+    auto stream = stub->UploadReference(ctx.get());
+    v1::UploadReferenceRequest first;
+    *first.mutable_header() = MakeHeader("kept", "half", synth.exr[1], synth.refs[1].camera);
+    ASSERT_TRUE(stream->Write(first));
+    v1::UploadReferenceRequest chunk;
+    chunk.set_chunk(synth.exr[1].substr(0, synth.exr[1].size() / 2));
+    ASSERT_TRUE(stream->Write(chunk));
+    for (int i = 0; i < 200; ++i) {  // until the server holds the upload
+      v1::ServerStats st;
+      ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
+      if (st.active_uploads() == 1) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    EXPECT_EQ(server->Stop(SIGKILL), 128 + SIGKILL);
+  }
+  {
+    auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    v1::ListReferencesRequest lr;
+    lr.set_parent("scenes/kept");
+    v1::ListReferencesResponse refs;
+    ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+    ASSERT_EQ(refs.references_size(), 1);
+    EXPECT_EQ(refs.references(0).name(), "scenes/kept/references/r0");
+    for (const auto& e : fs::recursive_directory_iterator(dir)) {
+      const std::string name = e.path().filename().string();
+      EXPECT_EQ(name.find("half"), std::string::npos) << e.path();
+      EXPECT_EQ(name.find(".tmp"), std::string::npos) << e.path();
+    }
+    // Deleting the scene removes it from disk too.
+    v1::DeleteSceneRequest del;
+    del.set_name("scenes/kept");
+    v1::DeleteSceneResponse dr;
+    ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+    EXPECT_FALSE(fs::exists(fs::path(dir) / "scenes" / "kept"));
+  }
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace relight::testing

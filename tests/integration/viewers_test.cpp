@@ -1,0 +1,170 @@
+// Many viewers per scene: one light edit re-renders every viewer; a viewer that disconnects frees
+// its resources (ServerStats.active_viewers and the "viewer N closed" log line).
+#include "tests/integration/relightd_process.h"
+
+namespace relight::testing {
+namespace {
+
+struct Viewer {
+  std::unique_ptr<grpc::ClientContext> ctx;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ViewRequest, v1::ViewResponse>> stream;
+
+  // Reads until a complete frame (single chunk here) arrives.
+  bool NextFrame(v1::Frame* out) {
+    v1::ViewResponse r;
+    while (stream->Read(&r))
+      if (r.has_frame()) {
+        *out = r.frame();
+        return true;
+      }
+    return false;
+  }
+};
+
+Viewer OpenViewer(v1::Relight::Stub& stub, const v1::Camera& camera) {
+  Viewer v;
+  v.ctx = Ctx(120);
+  v.stream = stub.StreamViews(v.ctx.get());
+  v1::ViewRequest req;
+  req.set_scene("scenes/teapot");
+  *req.mutable_camera() = camera;
+  req.mutable_settings()->set_encoding(v1::ENCODING_RAW);
+  req.mutable_settings()->set_refine_delay_ms(-1);
+  EXPECT_TRUE(v.stream->Write(req));
+  return v;
+}
+
+int64_t NowUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+TEST(Viewers, OneLightEditReachesEveryViewerAndClosingFreesThem) {
+  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/teapot");
+  v1::ListReferencesResponse refs;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  ASSERT_EQ(refs.references_size(), 4);
+
+  Viewer a = OpenViewer(*stub, refs.references(0).camera());
+  Viewer b = OpenViewer(*stub, refs.references(2).camera());
+  v1::Frame a0, b0;
+  ASSERT_TRUE(a.NextFrame(&a0));
+  ASSERT_TRUE(b.NextFrame(&b0));
+  EXPECT_EQ(a0.frame_number(), 1);
+  EXPECT_EQ(a0.camera().width(), 96);
+  v1::Scene scene;
+  v1::GetSceneRequest gs;
+  gs.set_name("scenes/teapot");
+  ASSERT_TRUE(stub->GetScene(Ctx().get(), gs, &scene).ok());
+  EXPECT_EQ(scene.viewer_count(), 2);
+
+  // A third client moves the key light.
+  v1::ListLightsRequest ll;
+  ll.set_parent("scenes/teapot");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), ll, &lights).ok());
+  ASSERT_GE(lights.lights_size(), 1);
+  v1::Light key = lights.lights(0);
+  ASSERT_TRUE(key.has_point());
+  key.mutable_point()->mutable_position()->set_x(key.point().position().x() - 2.5);
+  v1::UpdateLightRequest up;
+  *up.mutable_light() = key;
+  v1::LightChange change;
+  const int64_t before_edit = NowUs();
+  grpc::Status s = stub->UpdateLight(Ctx().get(), up, &change);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_TRUE(change.stats().retraced());
+
+  for (Viewer* v : {&a, &b}) {
+    const v1::Frame& first = v == &a ? a0 : b0;
+    v1::Frame f;
+    // The next frame that started rendering after the edit shows the moved light.
+    do {
+      ASSERT_TRUE(v->NextFrame(&f));
+    } while (f.render_start_unix_us() < before_edit);
+    EXPECT_GT(f.frame_number(), first.frame_number());
+    ASSERT_EQ(f.data().size(), first.data().size());
+    size_t changed = 0;
+    for (size_t i = 0; i < f.data().size(); ++i) changed += f.data()[i] != first.data()[i];
+    EXPECT_GT(changed, f.data().size() / 100) << "the light edit did not change the frame";
+  }
+
+  // Both disconnect: one half-closes, the other cancels.
+  a.stream->WritesDone();
+  v1::ViewResponse r;
+  while (a.stream->Read(&r)) {
+  }
+  EXPECT_TRUE(a.stream->Finish().ok());
+  b.ctx->TryCancel();
+  while (b.stream->Read(&r)) {
+  }
+  (void)b.stream->Finish();
+  v1::ServerStats stats;
+  for (int i = 0; i < 300; ++i) {
+    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &stats).ok());
+    if (stats.active_viewers() == 0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(stats.active_viewers(), 0);
+  EXPECT_GE(stats.frames_sent(), 4);
+  ASSERT_TRUE(stub->GetScene(Ctx().get(), gs, &scene).ok());
+  EXPECT_EQ(scene.viewer_count(), 0);
+  const std::string log = server->Log();
+  EXPECT_NE(log.find("viewer 1 closed"), std::string::npos) << log;
+  EXPECT_NE(log.find("viewer 2 closed"), std::string::npos) << log;
+}
+
+TEST(Viewers, StreamLightEditsAndWatchEvents) {
+  auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  // A watcher sees the light created through a viewer's stream.
+  auto wctx = Ctx(60);
+  v1::WatchSceneRequest wr;
+  wr.set_name("scenes/teapot");
+  auto watch = stub->WatchScene(wctx.get(), wr);
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/teapot");
+  v1::ListReferencesResponse refs;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  // Wait until the watcher is subscribed (it has no handshake): poll the gauge.
+  for (int i = 0; i < 200; ++i) {
+    v1::ServerStats st;
+    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
+    if (st.active_watchers() == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  Viewer v = OpenViewer(*stub, refs.references(1).camera());
+  v1::ViewRequest edit;
+  auto* create = edit.add_light_edits()->mutable_create();
+  create->set_parent("scenes/teapot");
+  create->set_light_id("fill");
+  *create->mutable_light() = PointLight(-1, 1, 2, 4);
+  ASSERT_TRUE(v.stream->Write(edit));
+  bool got_change = false;
+  v1::ViewResponse r;
+  for (int i = 0; i < 20 && !got_change && v.stream->Read(&r); ++i)
+    got_change =
+        r.has_light_change() && r.light_change().light().name() == "scenes/teapot/lights/fill";
+  EXPECT_TRUE(got_change);
+  v1::SceneEvent ev;
+  bool seen = false;
+  while (!seen && watch->Read(&ev))
+    seen = ev.kind() == v1::SceneEvent::KIND_LIGHT_CREATED &&
+           ev.resource() == "scenes/teapot/lights/fill";
+  EXPECT_TRUE(seen);
+  v.ctx->TryCancel();
+  wctx->TryCancel();
+  while (v.stream->Read(&r)) {
+  }
+  (void)v.stream->Finish();
+  (void)watch->Finish();
+}
+
+}  // namespace
+}  // namespace relight::testing
