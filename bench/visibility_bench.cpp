@@ -29,6 +29,7 @@
 #include "core/bvh.h"
 #include "core/mesh.h"
 #include "core/shadow_map.h"
+#include "core/simplify.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 #include "core/visibility.h"
@@ -421,49 +422,102 @@ void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& 
     }
 }
 
+// Median pixel footprint z / f of a reference's foreground (as core/scene.cpp sizes the
+// simplifier's bound), 0 when all background.
+double MedianFootprint(const ReferenceImage& ref) {
+  std::vector<float> d;
+  for (int v = 0; v < ref.height(); ++v)
+    for (int u = 0; u < ref.width(); ++u)
+      if (ref.disparity(v, u) > 0) d.push_back(ref.disparity(v, u));
+  if (d.empty()) return 0.0;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return 1.0 / (static_cast<double>(d[d.size() / 2]) * ref.camera.focal_pixels());
+}
+
 void Table(int size) {
   if (std::system("mkdir -p docs/results") != 0)
     std::fprintf(stderr, "cannot create docs/results\n");
   std::ofstream csv("docs/results/visibility.csv");
   csv << "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
-         "facing_pixels,rays\n";
+         "facing_pixels,rays,shadow_triangles\n";
   for (const std::string& name :
        {std::string("teapot"), std::string("tabletop"), std::string("maze")}) {
     for (int count : {1, 2, 4}) {
       Prepared p = Prepare(name, count, size);
+      // Shadow meshes per simplification bound (median footprints; 0 = full resolution), veil
+      // triangles dropped after simplification as core/scene.cpp does.
+      struct Variant {
+        double bound;
+        std::vector<ComponentMesh> meshes;
+        std::shared_ptr<const SceneBvh> bvh;
+        double max_error = 0;
+        size_t triangles = 0;
+      };
+      std::vector<Variant> variants;
+      for (double bound : {0.0, 0.5, 1.0, 2.0}) {
+        Variant var;
+        var.bound = bound;
+        std::vector<const ComponentMesh*> ptrs;
+        for (size_t i = 0; i < p.refs.size(); ++i) {
+          if (bound == 0) {
+            var.meshes.push_back(p.shadow[i]);
+          } else {
+            const ComponentMesh simple =
+                SimplifyGrid(p.pre[i].mesh, p.pre[i].segmentation, p.refs[i],
+                             bound * MedianFootprint(p.refs[i]));
+            var.meshes.push_back(DropGrazingTriangles(simple, p.refs[i].camera, g_min_view_angle));
+          }
+        }
+        for (const auto& m : var.meshes) {
+          ptrs.push_back(&m);
+          var.max_error = std::max(var.max_error, m.max_error);
+          var.triangles += m.num_triangles();
+        }
+        BvhOptions bo;
+        bo.origin = p.origin;
+        var.bvh = *SceneBvh::Build(EmbreeDevice::Default(), ptrs, bo);
+        variants.push_back(std::move(var));
+      }
+      std::vector<VisibilitySurface> surfaces;
+      for (size_t i = 0; i < p.refs.size(); ++i)
+        surfaces.push_back(*VisibilitySurface::Build(
+            VisibilityInput{&p.refs[i], &p.pre[i].normals, 0.0}, p.origin));
       std::vector<const ComponentMesh*> meshes;
       for (const auto& m : p.shadow) meshes.push_back(&m);
       for (const Light& light : BenchLights(p.scene)) {
         std::vector<cv::Mat1f> truth;
         for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
-        auto emit = [&](const char* method, int res, const Score& s, double ms, int64_t rays) {
+        auto emit = [&](const char* method, double simplify, int res, const Score& s, double ms,
+                        int64_t rays, size_t triangles) {
           const double f = s.facing > 0 ? 1.0 / s.facing : 0.0;
-          csv << name << ',' << LightKindName(light.kind) << ',' << method << ',' << count << ",0,"
-              << res << ',' << s.wrong_edge * f << ',' << s.wrong_else * f << ',' << ms << ','
-              << s.facing << ',' << rays << '\n';
+          csv << name << ',' << LightKindName(light.kind) << ',' << method << ',' << count << ','
+              << simplify << ',' << res << ',' << s.wrong_edge * f << ',' << s.wrong_else * f << ','
+              << ms << ',' << s.facing << ',' << rays << ',' << triangles << '\n';
           std::printf(
-              "%-8s %-11s %-11s refs=%d res=%4d wrong_edge=%.4f wrong_elsewhere=%.4f time=%.1f "
-              "ms\n",
-              name.c_str(), LightKindName(light.kind).c_str(), method, count, res, s.wrong_edge * f,
-              s.wrong_else * f, ms);
+              "%-8s %-11s %-11s refs=%d simplify=%.1f res=%4d wrong_edge=%.4f "
+              "wrong_elsewhere=%.4f time=%.1f ms\n",
+              name.c_str(), LightKindName(light.kind).c_str(), method, count, simplify, res,
+              s.wrong_edge * f, s.wrong_else * f, ms);
         };
-        Score rs;
-        double ms = 0;
-        int64_t rays = 0;
-        for (size_t i = 0; i < p.refs.size(); ++i) {
-          VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
-          LightUpdateStats st;
-          const double t0 = NowMs();
-          auto v = ComputeVisibility(*p.bvh, in, light, {}, &st);
-          ms += NowMs() - t0;
-          rays += st.rays_traced;
-          AddScore(p.refs[i], *v, truth[i], light, &rs);
+        for (const Variant& var : variants) {
+          Score rs;
+          double ms = 0;
+          int64_t rays = 0;
+          for (size_t i = 0; i < p.refs.size(); ++i) {
+            VisibilityInput in{&p.refs[i], &p.pre[i].normals, var.max_error};
+            in.surface = &surfaces[i];
+            LightUpdateStats st;
+            const double t0 = NowMs();
+            auto v = ComputeVisibility(*var.bvh, in, light, {}, &st);
+            ms += NowMs() - t0;
+            rays += st.rays_traced;
+            AddScore(p.refs[i], *v, truth[i], light, &rs);
+          }
+          emit("shadow_rays", var.bound, 0, rs, ms, rays, var.triangles);
         }
-        emit("shadow_rays", 0, rs, ms, rays);
         for (int res : {256, 512, 1024, 2048, 4096}) {
           ShadowMapOptions o;
           o.resolution = res;
-          const double t0 = NowMs();
           auto map = ShadowMap::Build(meshes, light, o);
           Score ss;
           double lookup = 0;
@@ -474,8 +528,7 @@ void Table(int size) {
             lookup += NowMs() - t1;
             AddScore(p.refs[i], *v, truth[i], light, &ss);
           }
-          emit("shadow_map", res, ss, map->build_ms() + lookup, 0);
-          (void)t0;
+          emit("shadow_map", 0, res, ss, map->build_ms() + lookup, 0, variants[0].triangles);
         }
         csv.flush();
       }

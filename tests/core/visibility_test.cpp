@@ -193,6 +193,119 @@ TEST(Visibility, PointLightMatchesAnalyticShadow) {
   EXPECT_EQ(stats.rays_traced, stats.pixels_lit_tested - stats.skipped_facing_away);
 }
 
+// A surface built once gives the same masks as the pass that builds its own; it must match the
+// BVH's frame and the reference's size.
+TEST(VisibilitySurface, PrecomputedSurfaceGivesTheSameMaskAndIsChecked) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const Eigen::Vector3d origin(0.3, -0.2, 0.1);
+  const ComponentMesh mesh = testing::MeshFromReference(r, origin);
+  auto bvh = Bvh({&mesh, &ClosedSphere()}, origin);
+  auto surface = VisibilitySurface::Build(Input(r), origin);
+  ASSERT_TRUE(surface.ok()) << surface.status();
+  EXPECT_EQ(static_cast<int64_t>(surface->points().size()), cv::countNonZero(r.ref.disparity > 0));
+  EXPECT_EQ(surface->background_pixels() + static_cast<int64_t>(surface->points().size()),
+            int64_t{kSize} * kSize);
+  // Tile order: tile rows ascending, and inside a row tile columns ascending.
+  for (size_t k = 1; k < surface->points().size(); ++k) {
+    const int a = surface->points()[k - 1].pixel, b = surface->points()[k].pixel;
+    const int ra = a / kSize / 4, rb = b / kSize / 4;
+    ASSERT_LE(ra, rb);
+    if (ra == rb) {
+      ASSERT_LE((a % kSize) / 4, (b % kSize) / 4);
+    }
+  }
+  Light spot = PointLight({1.5, 1.0, 4.0});
+  spot.kind = LightKind::kSpot;
+  spot.direction = Eigen::Vector3d(-1.5, -1.0, -4.0);
+  Light area = PointLight({1.5, 1.0, 4.0});
+  area.kind = LightKind::kArea;
+  area.direction = Eigen::Vector3d(0, 0, -1);
+  area.half_size = {0.3, 0.3};
+  for (const Light& light : {PointLight({1.5, 1.0, 4.0}), spot, area}) {
+    SCOPED_TRACE(LightKindName(light.kind));
+    VisibilityInput with = Input(r);
+    with.surface = &*surface;
+    LightUpdateStats s1, s2;
+    auto a = ComputeVisibility(*bvh, Input(r), light, {}, &s1);
+    auto b = ComputeVisibility(*bvh, with, light, {}, &s2);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(cv::countNonZero(*a != *b), 0);
+    EXPECT_EQ(s1.rays_traced, s2.rays_traced);
+    EXPECT_GT(s1.rays_traced, 0);
+  }
+  // Another frame or another size: INVALID_ARGUMENT, naming the surface.
+  auto other = VisibilitySurface::Build(Input(r), Eigen::Vector3d::Zero());
+  ASSERT_TRUE(other.ok());
+  VisibilityInput wrong = Input(r);
+  wrong.surface = &*other;
+  auto bad = ComputeVisibility(*bvh, wrong, PointLight({1.5, 1.0, 4.0}));
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(std::string(bad.status().message()).find("surface"), std::string::npos);
+}
+
+// The pass's float inner loop builds the rays that SpawnShadowRay (double) defines.
+TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  auto bvh = Bvh({&mesh});
+  const Light light = PointLight({1.5, 1.0, 4.0});
+  auto rays = GenerateShadowRays(*bvh, Input(r), light);
+  ASSERT_TRUE(rays.ok());
+  auto surface = VisibilitySurface::Build(Input(r), bvh->origin());
+  ASSERT_TRUE(surface.ok());
+  size_t k = 0;
+  for (const VisibilityPoint& sp : surface->points()) {
+    Eigen::Vector3d p, n;
+    double fp;
+    ASSERT_TRUE(PixelSurface(Input(r), sp.pixel % kSize, sp.pixel / kSize, &p, &n, &fp));
+    const Eigen::Vector3d wi = (light.position - p).normalized();
+    if (!(n.dot(wi) > 1e-4)) continue;  // facing away (or too close to call in float)
+    ShadowRay ref;
+    ASSERT_TRUE(SpawnShadowRay(p, n, wi, (light.position - p).norm(),
+                               ShadowRayOffset(p, fp, 0.0, 0.5), &ref));
+    ASSERT_LT(k, rays->size());
+    const ShadowRay& got = (*rays)[k++];
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_NEAR(got.org[a], ref.org[a], 1e-5);
+      EXPECT_NEAR(got.dir[a], ref.dir[a], 1e-5);
+    }
+    EXPECT_NEAR(got.tnear, ref.tnear, 1e-6 + 1e-5 * ref.tnear);
+    EXPECT_NEAR(got.tfar, ref.tfar, 1e-5 * ref.tfar);
+  }
+  EXPECT_GT(k, 1000u);
+}
+
+// Veil triangles (an edge along the camera's line of sight) leave the shadow mesh; a frontal
+// triangle and a 45-degree one stay.
+TEST(DropGrazingTriangles, DropsTrianglesWithEdgesAlongTheLineOfSight) {
+  const Camera cam = Look({0, 0, 0}, {0, 5, 0});  // looking along +y, +z up
+  ComponentMesh m;
+  // 0: frontal (facing the camera). 1: a veil from depth 5 to 8 along the line of sight through
+  // (0, 5, 0.5). 2: tilted, its smallest edge angle to the line of sight about 33 degrees.
+  m.vertices = {{0, 5, 0},        {0.1f, 5, 0}, {0, 5, 0.1f},  {0, 5, 0.5f},    {0, 8, 0.8f},
+                {0.05f, 5, 0.5f}, {0, 5, -1},   {0.1f, 5, -1}, {0, 5.1f, -1.1f}};
+  m.triangles = {{{0, 1, 2}}, {{3, 4, 5}}, {{6, 7, 8}}};
+  m.triangle_component = {0, 1, 2};
+  m.max_error = 0.25;
+  int64_t dropped = -1;
+  const ComponentMesh out = DropGrazingTriangles(m, cam, 12.5, &dropped);
+  EXPECT_EQ(dropped, 1);
+  ASSERT_EQ(out.triangles.size(), 2u);
+  EXPECT_EQ(out.triangle_component, (std::vector<int32_t>{0, 2}));
+  EXPECT_EQ(out.vertices.size(), m.vertices.size());
+  EXPECT_EQ(out.max_error, 0.25);
+  // Angle 0: unchanged.
+  const ComponentMesh same = DropGrazingTriangles(m, cam, 0.0, &dropped);
+  EXPECT_EQ(dropped, 0);
+  EXPECT_EQ(same.triangles.size(), 3u);
+  // 40 degrees also drops the tilted triangle (33 degrees), not the frontal one.
+  const ComponentMesh strict = DropGrazingTriangles(m, cam, 40.0, &dropped);
+  EXPECT_EQ(dropped, 2);
+  EXPECT_EQ(strict.triangle_component, (std::vector<int32_t>{0}));
+}
+
 TEST(Visibility, LightOnASurface) {
   // The light sits exactly on top of the sphere: every sphere pixel faces away (n.l <= 0) and the
   // ground's shadow rays must stop short of the light without hitting the sphere there.
