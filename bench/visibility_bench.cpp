@@ -74,10 +74,11 @@ struct Prepared {
 // Shadow-mesh settings of a prepared scene: veil-triangle angle (0 = keep all) and simplification
 // bound in median pixel footprints (0 = full resolution).
 double g_min_view_angle = kDefaultMinViewAngleDeg;
+double g_scale = 1.0;  // --scale: MakeScene's scale (acne at 1e-3 ... 1e4)
 
 Prepared Prepare(const std::string& name, int count, int size, bool with_truth = true) {
   Prepared p;
-  auto scene = MakeScene(name);
+  auto scene = MakeScene(name, g_scale);
   if (!scene.ok()) {
     std::fprintf(stderr, "%s\n", std::string(scene.status().message()).c_str());
     std::exit(1);
@@ -615,9 +616,9 @@ void Diagnose(const std::string& name, int count, int size) {
     return v[static_cast<size_t>(f * (v.size() - 1))];
   };
   std::printf(
-      "%s refs=%d size=%d angle=%.1f facing=%lld; away from shadow edges: false_shadow=%lld "
+      "%s scale=%g refs=%d size=%d angle=%.1f facing=%lld; away from shadow edges: false_shadow=%lld "
       "(%.3f%%) false_lit=%lld (%.3f%%)\n",
-      name.c_str(), count, size, g_min_view_angle, static_cast<long long>(facing),
+      name.c_str(), g_scale, count, size, g_min_view_angle, static_cast<long long>(facing),
       static_cast<long long>(false_shadow), 100.0 * false_shadow / std::max<int64_t>(1, facing),
       static_cast<long long>(false_lit), 100.0 * false_lit / std::max<int64_t>(1, facing));
   std::printf("  false-lit pixels by true blocking object id:");
@@ -642,6 +643,10 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--table") == 0) {
       relight::Table(i + 1 < argc ? std::atoi(argv[i + 1]) : 256);
       return 0;
+    }
+    if (std::strcmp(argv[i], "--scale") == 0 && i + 1 < argc) {
+      relight::g_scale = std::atof(argv[++i]);
+      continue;
     }
     if (std::strcmp(argv[i], "--angle") == 0 && i + 1 < argc) {
       relight::g_min_view_angle = std::atof(argv[++i]);
