@@ -616,7 +616,8 @@ void Diagnose(const std::string& name, int count, int size) {
     return v[static_cast<size_t>(f * (v.size() - 1))];
   };
   std::printf(
-      "%s scale=%g refs=%d size=%d angle=%.1f facing=%lld; away from shadow edges: false_shadow=%lld "
+      "%s scale=%g refs=%d size=%d angle=%.1f facing=%lld; away from shadow edges: "
+      "false_shadow=%lld "
       "(%.3f%%) false_lit=%lld (%.3f%%)\n",
       name.c_str(), g_scale, count, size, g_min_view_angle, static_cast<long long>(facing),
       static_cast<long long>(false_shadow), 100.0 * false_shadow / std::max<int64_t>(1, facing),
