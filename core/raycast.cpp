@@ -196,7 +196,11 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     sv.C = s.ref->camera.center();
     sv.f = std::max(1e-9, s.ref->camera.focal_pixels());
     sv.disparity = s.ref->disparity.ptr<float>(0);
-    sv.labels = s.segmentation != nullptr ? s.segmentation->labels.ptr<int>(0) : nullptr;
+    // Labels only when they match the reference (a segmentation without labels: depth test only).
+    sv.labels = s.segmentation != nullptr && s.segmentation->labels.rows == sv.h &&
+                        s.segmentation->labels.cols == sv.w
+                    ? s.segmentation->labels.ptr<int>(0)
+                    : nullptr;
     const cv::Mat3f& normals = s.normals != nullptr ? *s.normals : s.ref->normals;
     sv.normals = normals.empty() ? nullptr : normals.ptr<cv::Vec3f>(0);
     sv.albedo = s.ref->shading_albedo().ptr<cv::Vec3f>(0);
