@@ -13,3 +13,18 @@ foreach(src IN LISTS _tests)
   add_test(NAME integration/${name} COMMAND ${name})
   set_tests_properties(integration/${name} PROPERTIES TIMEOUT 600)
 endforeach()
+
+# The Python client (client/python) against a real relightd: a virtual environment at
+# ${CMAKE_BINARY_DIR}/py-venv with PyPI grpcio + grpcio-tools + numpy, made on the first run (about
+# a minute); the test is skipped (exit 77) when the package index is unreachable.
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME integration/python_client
+    COMMAND ${PROJECT_SOURCE_DIR}/client/python/tests/run_ctest.sh ${CMAKE_BINARY_DIR}/py-venv
+      $<TARGET_FILE:relightd> $<TARGET_FILE:relight>)
+  set_tests_properties(integration/python_client PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 900)
+  if(TARGET relight-synth)
+    set_tests_properties(integration/python_client PROPERTIES
+      ENVIRONMENT "RELIGHT_SYNTH=$<TARGET_FILE:relight-synth>")
+  endif()
+endif()
