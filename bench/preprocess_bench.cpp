@@ -2,6 +2,9 @@
 // of the synthetic scenes. Two modes:
 //   preprocess_bench            Google Benchmark timings (one core) of each stage at 256^2 / 1024^2
 //   preprocess_bench --table    accuracy + timing table -> docs/results/preprocess.csv
+//   preprocess_bench --simplify [path] [--append]
+//                               both simplification paths on reference 0 of each scene (sizes
+//                               from --sizes, default 256) -> docs/results/simplify.csv
 //
 // Ground truth per 4-neighbour edge (both pixels hit a surface; docs/preprocessing.md):
 //   continuous  the true points are no farther apart than kJumpFactor x the spacing a continuous
@@ -31,6 +34,7 @@
 #include "core/mesh.h"
 #include "core/segment.h"
 #include "core/simplify.h"
+#include "core/simplify_cgal.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 
@@ -44,7 +48,10 @@ double g_spacings = SegmentationOptions{}.jump_spacings;  // --spacings K
 std::vector<std::string> g_scenes;                        // --scenes teapot (default: all)
 bool g_opencv = true;  // --no-opencv skips the RgbdNormals columns (NaN)
 int g_dump = 0;        // --dump N: print up to N misclassified edges per reference (stderr)
-std::vector<int> g_sizes = {256, 1024};       // --sizes 256
+std::vector<int> g_sizes = {256, 1024};  // --sizes 256
+bool g_sizes_given = false;
+bool g_append = false;                        // --append: --simplify adds rows, no header
+constexpr double kCgalKeep = 0.10;            // SimplifyCgal keep ratio of the fixed-ratio rows
 constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
 
 // Stage times are this thread's CPU time (the machine is shared: wall time counts other users).
@@ -355,6 +362,71 @@ int RunTable(const std::string& path) {
   return 0;
 }
 
+// ---- Both simplification paths, one reference per scene and size -------------------------
+// Rows: grid (SimplifyGrid at kGridErrorFootprints x the median footprint), cgal (SimplifyCgal at
+// kCgalKeep), cgal_matched (SimplifyCgal at the grid's triangle count). reported_error is the
+// mesh's own max_error (grid: ray-distance bound; cgal: measured); measured_error is
+// MaxDistanceToSimplified for all three (largest distance of a full vertex to its component's
+// simplified triangles). Times are this thread's CPU ms; measure_ms is the measurement's.
+int RunSimplify(const std::string& path) {
+  std::vector<RefCase> cases = LoadCases(g_scenes.empty() ? SceneNames() : g_scenes,
+                                         g_sizes_given ? g_sizes : std::vector<int>{256}, 1);
+  const bool header = !g_append || !std::ifstream(path).good();
+  std::ofstream out(path, g_append ? std::ios::app : std::ios::trunc);
+  if (!out) {
+    std::fprintf(stderr, "cannot write %s\n", path.c_str());
+    return 1;
+  }
+  if (header)
+    out << "scene,resolution,reference,method,keep_ratio,footprint,triangles_full,triangles,"
+           "reported_error,measured_error,ms,measure_ms\n";
+  for (RefCase& c : cases) {
+    const Segmentation seg = Segment(c.ref);
+    const ComponentMesh mesh = BuildComponentMesh(c.ref, seg);
+    std::vector<double> zs;
+    for (int v = 0; v < c.ref.height(); ++v)
+      for (int u = 0; u < c.ref.width(); ++u)
+        if (c.ref.disparity(v, u) > 0) zs.push_back(1.0 / c.ref.disparity(v, u));
+    std::sort(zs.begin(), zs.end());
+    const double footprint = zs.empty() ? 0.0 : zs[zs.size() / 2] / c.ref.camera.focal_pixels();
+    auto emit = [&](const char* method, const ComponentMesh& simp, double keep, double ms) {
+      const double m0 = CpuClock::now();
+      const StatusOr<double> measured = MaxDistanceToSimplified(mesh, simp);
+      const double m1 = CpuClock::now();
+      if (!measured.ok())
+        std::fprintf(stderr, "%s %s: %s\n", c.scene.c_str(), method,
+                     std::string(measured.status().message()).c_str());
+      char buf[512];
+      std::snprintf(buf, sizeof(buf), "%s,%d,%d,%s,%.4f,%.4g,%zu,%zu,%.4g,%.4g,%.1f,%.1f\n",
+                    c.scene.c_str(), c.res, c.index, method, keep, footprint, mesh.num_triangles(),
+                    simp.num_triangles(), simp.max_error, measured.ok() ? *measured : NAN, ms,
+                    Ms(m0, m1));
+      out << buf;
+      std::fputs(buf, stdout);
+      std::fflush(stdout);
+    };
+    const double tri = std::max<double>(1.0, double(mesh.num_triangles()));
+    const double g0 = CpuClock::now();
+    const ComponentMesh grid = SimplifyGrid(mesh, seg, c.ref, kGridErrorFootprints * footprint);
+    const double g1 = CpuClock::now();
+    emit("grid", grid, double(grid.num_triangles()) / tri, Ms(g0, g1));
+    for (const auto& [method, keep] :
+         {std::pair<const char*, double>{"cgal", kCgalKeep},
+          std::pair<const char*, double>{"cgal_matched", double(grid.num_triangles()) / tri}}) {
+      const double c0 = CpuClock::now();
+      const StatusOr<ComponentMesh> cgal = SimplifyCgal(mesh, keep);
+      const double c1 = CpuClock::now();
+      if (!cgal.ok()) {
+        std::fprintf(stderr, "%s %s: %s\n", c.scene.c_str(), method,
+                     std::string(cgal.status().message()).c_str());
+        continue;
+      }
+      emit(method, *cgal, keep, Ms(c0, c1));
+    }
+  }
+  return 0;
+}
+
 // ---- Google Benchmark: one core, per stage -------------------------------------------------
 const ReferenceImage& CachedReference(const std::string& scene, int res) {
   static std::vector<RefCase> cache;
@@ -394,6 +466,22 @@ void BM_SimplifyGrid(benchmark::State& st, const char* scene, int res) {
   st.counters["triangles"] = double(tris);
 }
 
+void BM_SimplifyCgal(benchmark::State& st, const char* scene, int res) {
+  const ReferenceImage& ref = CachedReference(scene, res);
+  const PreprocessedReference pre = Preprocess(ref);
+  size_t tris = 0;
+  for (auto _ : st) {
+    const StatusOr<ComponentMesh> simp = SimplifyCgal(pre.mesh, kCgalKeep);
+    if (!simp.ok()) {
+      st.SkipWithError(std::string(simp.status().message()).c_str());
+      break;
+    }
+    tris = simp->num_triangles();
+  }
+  st.counters["triangles_full"] = double(pre.mesh.num_triangles());
+  st.counters["triangles"] = double(tris);
+}
+
 }  // namespace
 }  // namespace relight
 
@@ -402,11 +490,24 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--epsilon") == 0) relight::g_epsilon = std::atof(argv[i + 1]);
     if (std::strcmp(argv[i], "--spacings") == 0) relight::g_spacings = std::atof(argv[i + 1]);
     if (std::strcmp(argv[i], "--dump") == 0) relight::g_dump = std::atoi(argv[i + 1]);
-    if (std::strcmp(argv[i], "--sizes") == 0) relight::g_sizes = {std::atoi(argv[i + 1])};
+    if (std::strcmp(argv[i], "--sizes") == 0) {
+      relight::g_sizes = {std::atoi(argv[i + 1])};
+      relight::g_sizes_given = true;
+    }
     if (std::strcmp(argv[i], "--scenes") == 0) relight::g_scenes = {argv[i + 1]};
   }
-  for (int i = 1; i < argc; ++i)
+  for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--no-opencv") == 0) relight::g_opencv = false;
+    if (std::strcmp(argv[i], "--append") == 0) relight::g_append = true;
+  }
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--simplify") == 0) {
+      const std::string path = i + 1 < argc && argv[i + 1][0] != '-'
+                                   ? argv[i + 1]
+                                   : std::string(RELIGHT_SOURCE_DIR) + "/docs/results/simplify.csv";
+      return relight::RunSimplify(path);
+    }
+  }
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--table") == 0) {
       const std::string path =
@@ -429,6 +530,11 @@ int main(int argc, char** argv) {
           ->Unit(benchmark::kMillisecond);
       benchmark::RegisterBenchmark(("SimplifyGrid/" + tag).c_str(), BM_SimplifyGrid, scene, res)
           ->Unit(benchmark::kMillisecond);
+      // CGAL at 1024^2 takes ~40 s per run (FIELD-NOTES): 256^2 only.
+      if (res == 256)
+        benchmark::RegisterBenchmark(("SimplifyCgal/" + tag).c_str(), BM_SimplifyCgal, scene, res)
+            ->Unit(benchmark::kMillisecond)
+            ->Iterations(1);
     }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
