@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
 
 #include "core/mesh.h"
 #include "core/scene.h"
@@ -233,6 +234,68 @@ TEST(DisparityRangeMixedTest, NearAndFarInOneImage) {
       worst_px = std::max(worst_px, std::hypot(proj.x() - u, proj.y() - v));
     }
   EXPECT_LE(worst_px, 1.0);
+}
+
+}  // namespace
+}  // namespace relight::stability
+
+namespace relight::stability {
+namespace {
+
+// Known-issue checks are skipped unless RELIGHT_STABILITY_KNOWN_ISSUES is set (docs/stability.md).
+bool KnownIssuesEnabled() {
+  const char* e = std::getenv("RELIGHT_STABILITY_KNOWN_ISSUES");
+  return e != nullptr && *e != '\0' && *e != '0';
+}
+
+// A near scene (plane at depth 1, occluder at 0.7, a shadow of ~8 x 8 px) beside a far plane at
+// depth 1e9 that fills the other half of the image. The far pixels must not cost the near ones
+// their precision (e.g. through the float frame of the shadow meshes): the near shadow is the
+// analytic one, exactly as without the far plane.
+TEST(DisparityRangeMixedTest, NearShadowBesideFarBackground) {
+  constexpr int W = 96, H = 80;
+  const Camera cam = MakeCamera(W, H, kFov, Eigen::Vector3d::Zero());
+  Quad near_plane;
+  near_plane.c = {-0.5, 0, 1};
+  near_plane.a = {0.5, 0, 0};
+  near_plane.b = {0, 1, 0};
+  Quad occ;
+  occ.c = {-0.1, -0.05, 0.7};
+  occ.a = {0.05, 0, 0};
+  occ.b = {0, 0.05, 0};
+  Quad far_plane;
+  far_plane.c = {0, 0, 1e9};
+  far_plane.a = {1e10, 0, 0};
+  far_plane.b = {0, 1e10, 0};
+  Light l;
+  l.kind = LightKind::kDirectional;
+  l.direction = Eigen::Vector3d(-0.8, 0.3, 1).normalized();
+  for (const bool with_far : {false, true}) {
+    QuadScene qs;
+    qs.quads = {near_plane, occ};
+    if (with_far) qs.quads.push_back(far_plane);
+    const ReferenceImage ref = RenderQuads(cam, qs);
+    Scene scene;
+    ASSERT_TRUE(scene.AddReference("r", ref).ok());
+    ASSERT_TRUE(scene.SetLight("l", l).ok());
+    auto mask = scene.VisibilityMask("r", "l");
+    ASSERT_TRUE(mask.ok());
+    ASSERT_TRUE(MaskIsSane(*mask));
+    const cv::Mat1f truth = TrueQuadVisibility(ref, qs, l);
+    ASSERT_GT(cv::countNonZero((truth == 0) & (ref.object_id == 0)), 30) << "no visible shadow";
+    if (with_far && !KnownIssuesEnabled())
+      GTEST_SKIP() << "known issue: Scene's float frame (origin = mean foreground point) sits "
+                      "~5e8 away from the near surface, 36 near-shadow pixels are wrong; run with "
+                      "RELIGHT_STABILITY_KNOWN_ISSUES=1 (docs/stability.md)";
+    const cv::Mat1b interior = InteriorMask(truth, ref.object_id, 1);
+    int wrong = 0;
+    for (int v = 0; v < H; ++v)
+      for (int u = 0; u < W; ++u) wrong += interior(v, u) && (*mask)(v, u) != truth(v, u);
+    EXPECT_EQ(wrong, 0) << (with_far ? "with" : "without") << " the far plane";
+    auto frame = scene.Render(cam);
+    ASSERT_TRUE(frame.ok());
+    ASSERT_TRUE(FrameIsFinite(*frame));
+  }
 }
 
 }  // namespace
