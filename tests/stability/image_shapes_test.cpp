@@ -108,7 +108,10 @@ TEST_P(ImageShapeTest, PipelineOnALonePlane) {
         worst_z = std::max(worst_z, std::abs(frame->depth(v, u) - z) / z);
       }
     EXPECT_LT(worst_rgb, 1e-4) << (mode == ViewMode::kRayCast ? "raycast" : "warp");
-    EXPECT_LT(worst_z, 1e-5) << (mode == ViewMode::kRayCast ? "raycast" : "warp");
+    // Warp: the source pixel's own depth (float). Ray cast: the hit distance; measured 1.6e-4 on a
+    // 2x2 image where every pixel is a border pixel (docs/stability.md), stated 1e-3.
+    EXPECT_LT(worst_z, mode == ViewMode::kRayCast ? 1e-3 : 1e-5)
+        << (mode == ViewMode::kRayCast ? "raycast" : "warp");
   }
 }
 
@@ -127,7 +130,7 @@ TEST(ImageShapeWideTest, Strip8192x64) {
   Quad occ;
   occ.c = {1, 0, 5};
   occ.a = {2, 0, 0};
-  occ.b = {0, 0.2, 0};
+  occ.b = {0, 0.1, 0};  // fully inside the image's rows (|y / z| <= 0.146): its mesh is whole
   qs.quads.push_back(occ);
   const ReferenceImage ref = RenderQuads(cam, qs);
   ASSERT_GT(cv::countNonZero(ref.object_id == 1), 1000);
