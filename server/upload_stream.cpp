@@ -43,7 +43,9 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
   // Caller holds mu.
   void Pump() {
     if (!reactor || write_in_flight || finished) return;
-    if (pending_progress && !finish) {
+    // Progress still pending when the upload finishes (the DONE stage) goes out before the final
+    // message; Fail() drops pending progress itself.
+    if (pending_progress) {
       out = std::move(*pending_progress);
       pending_progress.reset();
     } else if (final_message) {
