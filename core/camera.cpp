@@ -17,12 +17,15 @@ bool AllFinite(const Eigen::MatrixXd& m) { return m.allFinite(); }
 
 StatusOr<Camera> Camera::Create(int width, int height, const Eigen::Matrix3d& K,
                                 const Eigen::Matrix4d& world_to_camera) {
-  if (width <= 0) return absl::InvalidArgumentError(absl::StrCat("camera.width must be > 0, got ", width));
+  if (width <= 0)
+    return absl::InvalidArgumentError(absl::StrCat("camera.width must be > 0, got ", width));
   if (height <= 0)
     return absl::InvalidArgumentError(absl::StrCat("camera.height must be > 0, got ", height));
   if (!AllFinite(K)) return absl::InvalidArgumentError("camera.K has a NaN or Inf entry");
-  if (!(K(0, 0) > 0)) return absl::InvalidArgumentError(absl::StrCat("camera.K fx must be > 0, got ", K(0, 0)));
-  if (!(K(1, 1) > 0)) return absl::InvalidArgumentError(absl::StrCat("camera.K fy must be > 0, got ", K(1, 1)));
+  if (!(K(0, 0) > 0))
+    return absl::InvalidArgumentError(absl::StrCat("camera.K fx must be > 0, got ", K(0, 0)));
+  if (!(K(1, 1) > 0))
+    return absl::InvalidArgumentError(absl::StrCat("camera.K fy must be > 0, got ", K(1, 1)));
   if (K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0 || K(2, 2) != 1)
     return absl::InvalidArgumentError("camera.K must be upper triangular with K[2] = [0, 0, 1]");
   if (!AllFinite(world_to_camera))
@@ -61,7 +64,8 @@ StatusOr<Camera> Camera::LookAt(int width, int height, double horizontal_fov_deg
   const Eigen::Vector3d z = forward.normalized();
   // Right-handed camera frame: x right = forward x up, y down = forward x right.
   Eigen::Vector3d x = z.cross(up);
-  if (!(x.norm() > 1e-12)) return absl::InvalidArgumentError("camera.look_at: up is parallel to the view");
+  if (!(x.norm() > 1e-12))
+    return absl::InvalidArgumentError("camera.look_at: up is parallel to the view");
   x.normalize();
   const Eigen::Vector3d y = z.cross(x);
   Eigen::Matrix3d R;
@@ -158,8 +162,8 @@ StatusOr<Eigen::MatrixXd> ReadMatrix(const cv::FileNode& node, int rows, int col
   for (int r = 0; r < rows; ++r) {
     const cv::FileNode row = node[r];
     if (!row.isSeq() || static_cast<int>(row.size()) != cols)
-      return absl::InvalidArgumentError(absl::StrCat(source, ": \"", key, "\" row ", r, " must have ",
-                                                     cols, " numbers"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(source, ": \"", key, "\" row ", r, " must have ", cols, " numbers"));
     for (int c = 0; c < cols; ++c) {
       const cv::FileNode e = row[c];
       if (!e.isReal() && !e.isInt())
@@ -176,13 +180,16 @@ StatusOr<Eigen::MatrixXd> ReadMatrix(const cv::FileNode& node, int rows, int col
 StatusOr<Camera> CameraFromJson(const std::string& json, const std::string& source) {
   cv::FileStorage fs;
   try {
-    if (!fs.open(json, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_JSON))
+    if (!fs.open(json,
+                 cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_JSON))
       return absl::InvalidArgumentError(absl::StrCat(source, ": not valid camera JSON"));
   } catch (const cv::Exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat(source, ": not valid camera JSON (", e.msg, ")"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(source, ": not valid camera JSON (", e.msg, ")"));
   }
   const cv::FileNode root = fs.root();
-  if (!root.isMap()) return absl::InvalidArgumentError(absl::StrCat(source, ": camera JSON must be an object"));
+  if (!root.isMap())
+    return absl::InvalidArgumentError(absl::StrCat(source, ": camera JSON must be an object"));
   auto read_int = [&](const char* key) -> StatusOr<int> {
     const cv::FileNode n = root[key];
     if (n.empty() || !n.isInt())
@@ -198,7 +205,8 @@ StatusOr<Camera> CameraFromJson(const std::string& json, const std::string& sour
   if (convention == "opencv" || convention == "colmap") {
     RELIGHT_ASSIGN_OR_RETURN(Eigen::MatrixXd w2c,
                              ReadMatrix(root["world_to_camera"], 4, 4, source, "world_to_camera"));
-    const Eigen::Matrix3d K3 = convention == "colmap" ? IntrinsicsFromColmap(K) : Eigen::Matrix3d(K);
+    const Eigen::Matrix3d K3 =
+        convention == "colmap" ? IntrinsicsFromColmap(K) : Eigen::Matrix3d(K);
     cam = Camera::Create(width, height, K3, w2c);
   } else if (convention == "opengl") {
     RELIGHT_ASSIGN_OR_RETURN(Eigen::MatrixXd c2w,
@@ -206,7 +214,8 @@ StatusOr<Camera> CameraFromJson(const std::string& json, const std::string& sour
     cam = CameraFromOpenGL(width, height, K, c2w);
   } else {
     return absl::InvalidArgumentError(absl::StrCat(
-        source, ": \"convention\" must be \"opencv\", \"opengl\" or \"colmap\", got \"", convention, "\""));
+        source, ": \"convention\" must be \"opencv\", \"opengl\" or \"colmap\", got \"", convention,
+        "\""));
   }
   if (!cam.ok())
     return absl::InvalidArgumentError(absl::StrCat(source, ": ", cam.status().message()));

@@ -48,8 +48,8 @@ class Camera {
   double fy() const { return K_(1, 1); }
 
   // McMillan form.
-  const Eigen::Vector3d& center() const { return C_; }     // C = -R^T t
-  const Eigen::Matrix3d& P() const { return P_; }          // R^T K^-1
+  const Eigen::Vector3d& center() const { return C_; }        // C = -R^T t
+  const Eigen::Matrix3d& P() const { return P_; }             // R^T K^-1
   const Eigen::Matrix3d& P_inverse() const { return Pinv_; }  // K R
 
   // World-space ray direction of pixel (u, v), not normalised: camera-z component is 1.
@@ -115,7 +115,8 @@ Eigen::Matrix4d CameraToWorldOpenGL(const Camera& camera);
 // (same for cy). Extrinsics are already world->camera with OpenCV axes.
 Eigen::Matrix3d IntrinsicsFromColmap(const Eigen::Matrix3d& K_colmap);
 Eigen::Matrix3d IntrinsicsToColmap(const Eigen::Matrix3d& K_opencv);
-// Horizontal field of view (degrees) -> fx for an image `width` pixels wide: fx = W / (2 tan(fov/2)).
+// Horizontal field of view (degrees) -> fx for an image `width` pixels wide: fx = W / (2
+// tan(fov/2)).
 double FocalFromFov(int width, double fov_deg);
 
 }  // namespace relight

@@ -227,8 +227,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
     VisibilityInput in;
     in.reference = entry.image.get();
     in.normals = &prep->normals;
-    RELIGHT_ASSIGN_OR_RETURN(VisibilitySurface surface,
-                             VisibilitySurface::Build(in, next->origin));
+    RELIGHT_ASSIGN_OR_RETURN(VisibilitySurface surface, VisibilitySurface::Build(in, next->origin));
     entry.surface = std::make_shared<const VisibilitySurface>(std::move(surface));
   }
   entry.info.id = id;

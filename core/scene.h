@@ -15,8 +15,8 @@
 #include <functional>
 #include <map>
 #include <memory>
-#include <opencv2/core.hpp>
 #include <mutex>
+#include <opencv2/core.hpp>
 #include <span>
 #include <string>
 #include <vector>
@@ -54,9 +54,9 @@ struct RenderOptions {
 
 struct Frame {
   Camera camera;
-  cv::Mat3f rgb;        // linear RGB
-  cv::Mat1b valid;      // 255 where a reference pixel landed (before hole filling)
-  cv::Mat1f depth;      // z in the frame's camera; +inf for holes
+  cv::Mat3f rgb;    // linear RGB
+  cv::Mat1b valid;  // 255 where a reference pixel landed (before hole filling)
+  cv::Mat1f depth;  // z in the frame's camera; +inf for holes
   // Which reference pixel each frame pixel came from: reference index (-1 hole) and pixel index.
   cv::Mat1i source_reference;
   cv::Mat1i source_pixel;
@@ -67,20 +67,20 @@ struct Frame {
 // What a light change cost and reached.
 struct LightUpdateStats {
   int64_t rays_traced = 0;
-  int64_t pixels_lit_tested = 0;        // foreground pixels considered
+  int64_t pixels_lit_tested = 0;  // foreground pixels considered
   int64_t skipped_background = 0;
-  int64_t skipped_facing_away = 0;      // n . l <= 0
-  int64_t skipped_outside_cone = 0;     // spot
+  int64_t skipped_facing_away = 0;   // n . l <= 0
+  int64_t skipped_outside_cone = 0;  // spot
   int64_t skipped_out_of_range = 0;
-  int64_t skipped_unchanged = 0;        // colour/intensity-only change: nothing traced
+  int64_t skipped_unchanged = 0;  // colour/intensity-only change: nothing traced
   double milliseconds = 0;
-  double error_estimate = 0;            // area lights: mean standard error reached (0 = exact)
-  bool retraced = false;                // false when the change needed no shadow rays
+  double error_estimate = 0;  // area lights: mean standard error reached (0 = exact)
+  bool retraced = false;      // false when the change needed no shadow rays
 };
 
 struct VisibilityBudget {
-  double error_target = 0.0;   // area lights: stop sampling a pixel below this standard error
-  double time_budget_ms = 0.0; // area lights: stop refining when spent (0 = unlimited)
+  double error_target = 0.0;    // area lights: stop sampling a pixel below this standard error
+  double time_budget_ms = 0.0;  // area lights: stop refining when spent (0 = unlimited)
 };
 
 struct SceneOptions {

@@ -63,10 +63,12 @@ Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& materia
     const double h_norm = h_raw.norm();
     if (!(h_norm > 0)) continue;  // light exactly behind the viewer direction: no half vector
     const double n_dot_h = std::max(0.0, n.dot(h_raw / h_norm));
-    const float lobe = static_cast<float>(std::pow(n_dot_h, static_cast<double>(material.shininess)));
-    Eigen::Vector3f e = lights[i].kind == LightKind::kArea ? UnshadowedIrradiance(lights[i], point) /
-                                                                 std::max(1e-30f, static_cast<float>(n.dot(ls.wi)))
-                                                           : ls.irradiance;
+    const float lobe =
+        static_cast<float>(std::pow(n_dot_h, static_cast<double>(material.shininess)));
+    Eigen::Vector3f e = lights[i].kind == LightKind::kArea
+                            ? UnshadowedIrradiance(lights[i], point) /
+                                  std::max(1e-30f, static_cast<float>(n.dot(ls.wi)))
+                            : ls.irradiance;
     out += vis * lobe * material.specular.cwiseProduct(e);
   }
   return out;

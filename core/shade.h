@@ -1,6 +1,7 @@
 // Materials and the shading model of ARCHITECTURE.md §3, per point:
 //   L = k_a rho                                             (ambient)
-//     + sum_lights rho/pi * k_d * E_l * max(0, n.l) * V_l    (Lambert, E_l = I / r^2 for a point light)
+//     + sum_lights rho/pi * k_d * E_l * max(0, n.l) * V_l    (Lambert, E_l = I / r^2 for a point
+//     light)
 //     + sum_lights k_s * E_l * max(0, n.h)^shininess * V_l  (Blinn-Phong)
 // V_l in [0, 1] is the visibility the shadow rays computed. For area lights the diffuse term sums
 // over the light's stratified samples (SampleLight) and V_l is the irradiance-weighted fraction of
@@ -19,10 +20,10 @@
 namespace relight {
 
 struct Material {
-  float ambient = 1.0f;   // k_a: the reference colour's ambient weight
-  float diffuse = 1.0f;   // k_d: scales the Lambert term
+  float ambient = 1.0f;                                // k_a: the reference colour's ambient weight
+  float diffuse = 1.0f;                                // k_d: scales the Lambert term
   Eigen::Vector3f specular = Eigen::Vector3f::Zero();  // k_s per channel; zero = diffuse material
-  float shininess = 32.0f;  // Blinn-Phong exponent, > 0
+  float shininess = 32.0f;                             // Blinn-Phong exponent, > 0
   bool has_specular() const { return specular.maxCoeff() > 0.0f; }
 };
 

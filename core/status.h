@@ -13,9 +13,9 @@ using absl::Status;
 using absl::StatusOr;
 
 // Evaluates an expression returning absl::Status and returns it from the caller on error.
-#define RELIGHT_RETURN_IF_ERROR(expr)           \
-  do {                                          \
-    ::absl::Status _relight_status = (expr);    \
+#define RELIGHT_RETURN_IF_ERROR(expr)                  \
+  do {                                                 \
+    ::absl::Status _relight_status = (expr);           \
     if (!_relight_status.ok()) return _relight_status; \
   } while (0)
 

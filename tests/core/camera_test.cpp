@@ -9,7 +9,8 @@
 namespace relight {
 namespace {
 
-Eigen::Matrix4d RigidTransform(const Eigen::Vector3d& axis, double angle, const Eigen::Vector3d& t) {
+Eigen::Matrix4d RigidTransform(const Eigen::Vector3d& axis, double angle,
+                               const Eigen::Vector3d& t) {
   Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
   m.topLeftCorner<3, 3>() = Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
   m.topRightCorner<3, 1>() = t;
@@ -144,7 +145,8 @@ TEST(CameraTest, JsonRoundTripIsExact) {
 }
 
 TEST(CameraTest, JsonErrorsNameTheField) {
-  auto missing = CameraFromJson(R"({"width": 4, "height": 4, "K": [[1,0,0],[0,1,0],[0,0,1]]})", "cam.json");
+  auto missing =
+      CameraFromJson(R"({"width": 4, "height": 4, "K": [[1,0,0],[0,1,0],[0,0,1]]})", "cam.json");
   ASSERT_FALSE(missing.ok());
   EXPECT_NE(missing.status().message().find("cam.json"), std::string::npos);
   EXPECT_NE(missing.status().message().find("world_to_camera"), std::string::npos);

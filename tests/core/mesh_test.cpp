@@ -155,9 +155,8 @@ TEST(MeshTest, DiagonalFollowsSmallerDisparityDifference) {
   EXPECT_LT(
       std::min(AngleDeg(NormalAt(normals, 12, 3), n1), AngleDeg(NormalAt(normals, 12, 3), n2)),
       0.01);
-  EXPECT_LT(
-      std::min(AngleDeg(NormalAt(normals, 3, 6), n1), AngleDeg(NormalAt(normals, 3, 6), n2)),
-      0.01);
+  EXPECT_LT(std::min(AngleDeg(NormalAt(normals, 3, 6), n1), AngleDeg(NormalAt(normals, 3, 6), n2)),
+            0.01);
   EXPECT_GT(AngleDeg(NormalAt(normals, 12, 3), NormalAt(normals, 3, 6)), 30.0);
 }
 
