@@ -28,3 +28,7 @@ if(Python3_Interpreter_FOUND)
       ENVIRONMENT "RELIGHT_SYNTH=$<TARGET_FILE:relight-synth>")
   endif()
 endif()
+# grpcurl_test skips (GTEST_SKIP) when neither grpcurl nor go is available: report it as skipped.
+if(TEST integration/grpcurl_test)
+  set_tests_properties(integration/grpcurl_test PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+endif()

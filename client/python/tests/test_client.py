@@ -201,7 +201,8 @@ class ClientTest(unittest.TestCase):
             self.assertEqual(f.image.shape, (DEMO_SIZE, DEMO_SIZE, 3))
         self.assertGreater(summary["frames_per_second"], 0)
 
-    @unittest.skipUnless(os.environ.get("RELIGHT_SYNTH"), "RELIGHT_SYNTH (relight-synth) not set")
+    @unittest.skipUnless(os.path.isfile(os.environ.get("RELIGHT_SYNTH", "")),
+                         "RELIGHT_SYNTH (the relight-synth binary) not set or not built")
     def test_upload_bundle(self):
         with tempfile.TemporaryDirectory() as d:
             subprocess.run([os.environ["RELIGHT_SYNTH"], "--scene", "teapot", "--refs", "2",
