@@ -227,7 +227,7 @@ int Run(const Flags& flags) {
   }
 
   // ---- (a) light edit -> first updated frame ----------------------------------------------
-  std::vector<double> remote_ms, local_ms, trace_ms_remote, trace_ms_local;
+  std::vector<double> remote_ms, local_ms, trace_ms_local, set_ms_local;
   int failed_a = 0;
   {
     auto ctx = Ctx(600);
@@ -246,6 +246,7 @@ int Run(const Flags& flags) {
 
       Clock::time_point t0 = Clock::now();
       StatusOr<LightUpdateStats> st = local.SetLight(key_id, *core_moved);
+      const double set_elapsed = MsSince(t0);
       StatusOr<Frame> f = local.Render(*local_camera, RenderOptions{});
       StatusOr<std::string> jpeg =
           f.ok() ? EncodeImage(f->rgb, ImageEncoding::kJpeg, 0, 90) : f.status();
@@ -270,6 +271,7 @@ int Run(const Flags& flags) {
       local_ms.push_back(local_elapsed);
       remote_ms.push_back(remote_elapsed);
       trace_ms_local.push_back(st->milliseconds);
+      set_ms_local.push_back(set_elapsed);
     }
     stream->WritesDone();
     v1::ViewResponse r;
@@ -282,12 +284,14 @@ int Run(const Flags& flags) {
   std::cout << "(a) light edit -> first updated frame, " << flags.size << "^2 JPEG, "
             << remote_ms.size() << " edits: relightd p50 " << remote_p50 << " ms (p90 "
             << Percentile(remote_ms, 90) << "), in-process SetLight+Render+Encode p50 " << local_p50
-            << " ms (trace p50 " << Percentile(trace_ms_local, 50) << " ms), ratio " << ratio
-            << " (target <= 1.3)\n";
+            << " ms (SetLight p50 " << Percentile(set_ms_local, 50) << " ms, of which trace "
+            << Percentile(trace_ms_local, 50) << " ms), ratio " << ratio << " (target <= 1.3)\n";
   rows.push_back({"edit_to_frame_p50", remote_p50, "ms", "", "relightd StreamViews"});
   rows.push_back({"edit_to_frame_p90", Percentile(remote_ms, 90), "ms", "", "relightd"});
   rows.push_back({"inprocess_edit_frame_p50", local_p50, "ms", "",
                   "Scene::SetLight+Render+EncodeImage(JPEG 90)"});
+  rows.push_back(
+      {"inprocess_setlight_p50", Percentile(set_ms_local, 50), "ms", "", "Scene::SetLight alone"});
   rows.push_back({"inprocess_trace_p50", Percentile(trace_ms_local, 50), "ms", "",
                   "LightUpdateStats.milliseconds"});
   rows.push_back({"edit_ratio", ratio, "x", "<=1.3", "relightd p50 / in-process p50"});
