@@ -34,7 +34,9 @@ Eigen::Vector3d Orthogonal(const Eigen::Vector3d& n) {
 
 Status ValidateLight(const Light& l) {
   if (!Finite(l.position)) return absl::InvalidArgumentError("light.position must be finite");
-  if (!Finite(l.direction) || !(l.direction.norm() > 0))
+  // stableNorm: a finite vector such as 1e200 * (0.2, 0.1, 1) overflows norm() but is a valid
+  // direction (CanonicalLight scales it to unit length).
+  if (!Finite(l.direction) || !(l.direction.stableNorm() > 0))
     return absl::InvalidArgumentError("light.direction must be finite and non-zero");
   if (!l.intensity.allFinite() || (l.intensity.array() < 0).any())
     return absl::InvalidArgumentError("light.intensity must be finite and >= 0");
@@ -49,8 +51,8 @@ Status ValidateLight(const Light& l) {
     if (l.shape == AreaShape::kRectangle) {
       if (!l.half_size.allFinite() || (l.half_size.array() < 0).any())
         return absl::InvalidArgumentError("light.half_size must be finite and >= 0");
-      if (!Finite(l.tangent_u) || !Finite(l.tangent_v) || !(l.tangent_u.norm() > 0) ||
-          !(l.tangent_v.norm() > 0))
+      if (!Finite(l.tangent_u) || !Finite(l.tangent_v) || !(l.tangent_u.stableNorm() > 0) ||
+          !(l.tangent_v.stableNorm() > 0))
         return absl::InvalidArgumentError("light.tangent_u/tangent_v must be finite and non-zero");
     } else if (!(std::isfinite(l.radius) && l.radius >= 0)) {
       return absl::InvalidArgumentError("light.radius must be finite and >= 0");
@@ -58,6 +60,14 @@ Status ValidateLight(const Light& l) {
     if (l.samples < 1) return absl::InvalidArgumentError("light.samples must be >= 1");
   }
   return absl::OkStatus();
+}
+
+Light CanonicalLight(const Light& light) {
+  Light l = light;
+  l.direction = light.direction.stableNormalized();
+  l.tangent_u = light.tangent_u.stableNormalized();
+  l.tangent_v = light.tangent_v.stableNormalized();
+  return l;
 }
 
 bool SameShadowGeometry(const Light& a, const Light& b) {

@@ -49,6 +49,10 @@ struct Light {
 // non-positive range, negative sizes, samples < 1.
 Status ValidateLight(const Light& light);
 
+// The light with unit direction and tangents (scaled without overflow, so 1e200 * d is d). The
+// Scene stores lights in this form; every sampling routine assumes it for speed.
+Light CanonicalLight(const Light& light);
+
 // True when two lights cast the same shadows (geometry equal), whatever their colour or
 // intensity: a change between them needs no re-trace.
 bool SameShadowGeometry(const Light& a, const Light& b);

@@ -90,6 +90,11 @@ Status ValidateReference(ReferenceImage& ref, const ValidationOptions& options,
         return absl::InvalidArgumentError(absl::StrCat(name, ": plane 'disparity' is negative (", d,
                                                        ") at pixel ", Pixel(u, v),
                                                        "; a surface behind the camera"));
+      } else if (d > 0.0f && d < std::numeric_limits<float>::min()) {
+        // A denormal disparity (depth beyond 1 / FLT_MIN ~ 8.5e37) is background: tracing threads
+        // run with denormals-are-zero, so such a pixel would be foreground on one thread and
+        // background on another.
+        ref.disparity(v, u) = 0.0f;
       }
       if (!bad_plane && !AllFinite(ref.colour(v, u))) {
         bad_plane = "colour";
@@ -173,6 +178,9 @@ cv::Mat1f DisparityFromDepthPlane(const cv::Mat1f& depth, DepthKind kind, const 
         delta = x > 0 ? x : 0.0;  // disparity <= 0 -> background
       }
       // A depth below ~3e-39 gives a disparity beyond FLT_MAX: +inf, which validation rejects.
+      // A depth beyond 1 / FLT_MIN (~8.5e37) gives a denormal disparity: background (see
+      // ValidateReference).
+      if (delta > 0 && delta < std::numeric_limits<float>::min()) delta = 0.0;
       out(v, u) = static_cast<float>(delta);
     }
   }

@@ -102,21 +102,6 @@ void Accumulate(const LightUpdateStats& s, LightUpdateStats& total) {
   total.retraced = total.retraced || s.retraced;
 }
 
-// The origin of a reference's float frame: the centroid of a subsample of its foreground points,
-// in double, so vertices stay small relative numbers at any scene offset.
-Eigen::Vector3d ForegroundCentroid(const ReferenceImage& ref) {
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  int64_t n = 0;
-  const int step = std::max(1, std::min(ref.width(), ref.height()) / 64);
-  for (int v = 0; v < ref.height(); v += step)
-    for (int u = 0; u < ref.width(); u += step)
-      if (ref.disparity(v, u) > 0) {
-        sum += ref.camera.Backproject(u, v, ref.disparity(v, u));
-        ++n;
-      }
-  return n > 0 ? Eigen::Vector3d(sum / static_cast<double>(n)) : ref.camera.center();
-}
-
 // Median pixel footprint z / f of a reference's foreground (scene units), 0 when all background.
 double MedianFootprint(const ReferenceImage& ref) {
   std::vector<float> d;
@@ -188,7 +173,11 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
 
   // Preprocessing needs no lock: it reads only the new reference.
   MeshOptions mesh_options;
-  mesh_options.origin = ForegroundCentroid(ref);
+  // The float frame's origin is the reference camera's centre: a point at depth z then carries a
+  // float error of about z * 6e-8, which scales like its pixel footprint z / f, so every depth in
+  // the image keeps the same sub-pixel precision (a centroid would put near geometry far from the
+  // origin when the image also holds very distant surfaces).
+  mesh_options.origin = ref.camera.center();
   report(PreprocessStage::kSegment, 0.0);
   auto prep =
       std::make_shared<PreprocessedReference>(Preprocess(ref, options_.segmentation, mesh_options));
@@ -299,10 +288,11 @@ std::vector<ReferenceInfo> Scene::References() const {
   return out;
 }
 
-StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& light,
+StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& requested,
                                            const VisibilityBudget& budget) {
   if (id.empty()) return absl::InvalidArgumentError("light id must not be empty");
-  RELIGHT_RETURN_IF_ERROR(ValidateLight(light));
+  RELIGHT_RETURN_IF_ERROR(ValidateLight(requested));
+  const Light light = CanonicalLight(requested);
   const auto start = Clock::now();
   std::lock_guard<std::mutex> write(write_mutex_);
   const std::shared_ptr<const SceneState> old = Snapshot();

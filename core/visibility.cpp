@@ -138,9 +138,17 @@ LightPlan MakePlan(const Light& light, const Eigen::Vector3d& origin, bool with_
   return plan;
 }
 
+// A pixel sees a surface when its disparity is a finite normal float. Denormals are excluded
+// explicitly: under denormals-are-zero (set on tracing threads) they compare equal to 0, so a
+// plain `d > 0` would give different answers on different threads. ValidateReference already
+// flushes them to background; this keeps the pass consistent for any caller.
+bool IsSurfaceDisparity(float d) {
+  return d >= std::numeric_limits<float>::min() && d <= std::numeric_limits<float>::max();
+}
+
 bool Geometry(const VisibilityInput& in, int u, int v, PixelGeom* g) {
   const float delta = in.reference->disparity(v, u);
-  if (!(delta > 0.0f) || !std::isfinite(delta)) return false;
+  if (!IsSurfaceDisparity(delta)) return false;
   const Camera& cam = in.reference->camera;
   g->p_world = cam.Backproject(u, v, delta);
   // focal_pixels() > 0 for every valid camera (fx, fy > 0).
@@ -650,7 +658,8 @@ StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& inpu
     int64_t n = 0;
     for (int v = r * kTile; v < std::min(H, (r + 1) * kTile); ++v) {
       const float* d = input.reference->disparity.ptr<float>(v);
-      for (int u = 0; u < W; ++u) n += d[u] > 0.0f && std::isfinite(d[u]);
+      // The same predicate as Geometry(): counting and filling must agree on every thread.
+      for (int u = 0; u < W; ++u) n += IsSurfaceDisparity(d[u]);
     }
     s.row_begin_[r + 1] = s.row_begin_[r] + n;
   }

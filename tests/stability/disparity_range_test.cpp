@@ -242,12 +242,6 @@ TEST(DisparityRangeMixedTest, NearAndFarInOneImage) {
 namespace relight::stability {
 namespace {
 
-// Known-issue checks are skipped unless RELIGHT_STABILITY_KNOWN_ISSUES is set (docs/stability.md).
-bool KnownIssuesEnabled() {
-  const char* e = std::getenv("RELIGHT_STABILITY_KNOWN_ISSUES");
-  return e != nullptr && *e != '\0' && *e != '0';
-}
-
 // A near scene (plane at depth 1, occluder at 0.7, a shadow of ~8 x 8 px) beside a far plane at
 // depth 1e9 that fills the other half of the image. The far pixels must not cost the near ones
 // their precision (e.g. through the float frame of the shadow meshes): the near shadow is the
@@ -283,10 +277,8 @@ TEST(DisparityRangeMixedTest, NearShadowBesideFarBackground) {
     ASSERT_TRUE(MaskIsSane(*mask));
     const cv::Mat1f truth = TrueQuadVisibility(ref, qs, l);
     ASSERT_GT(cv::countNonZero((truth == 0) & (ref.object_id == 0)), 30) << "no visible shadow";
-    if (with_far && !KnownIssuesEnabled())
-      GTEST_SKIP() << "known issue: Scene's float frame (origin = mean foreground point) sits "
-                      "~5e8 away from the near surface, 36 near-shadow pixels are wrong; run with "
-                      "RELIGHT_STABILITY_KNOWN_ISSUES=1 (docs/stability.md)";
+    // The float frame's origin is the reference camera's centre, so the far plane does not
+    // cost the near surface its precision.
     const cv::Mat1b interior = InteriorMask(truth, ref.object_id, 1);
     int wrong = 0;
     for (int v = 0; v < H; ++v)

@@ -242,8 +242,10 @@ TEST(ExrNonFiniteExtraTest, WriterRoundTripOfNaNColourNamesThePixel) {
 }
 
 // Depths at the ends of float: a denormal z overflows the disparity to +inf (an error naming the
-// pixel); z = 3e38 is a valid, very far surface whose tiny disparity (3.3e-39, a float denormal)
-// must neither vanish into NaN nor wreck the precision of the near surface beside it.
+// pixel); z = 3e38 would give a denormal disparity (3.3e-39). Policy (core/reference.h): a
+// disparity below FLT_MIN (depth beyond ~8.5e37) is background, because tracing threads run with
+// denormals-are-zero and would disagree with the others about such a pixel. It must neither
+// become NaN nor disturb the near plane beside it.
 TEST(ExrNonFiniteExtraTest, ExtremeFiniteDepths) {
   RawExrWriter tiny = GoodExr();
   tiny.Poke("Z", kBadU, kBadV, 1e-40f);
@@ -253,13 +255,13 @@ TEST(ExrNonFiniteExtraTest, ExtremeFiniteDepths) {
   huge.Poke("Z", kBadU, kBadV, 3e38f);
   auto ref = ReadExrReference(huge.Build(), "huge.exr", TestCamera());
   ASSERT_TRUE(ref.ok()) << ref.status();
-  EXPECT_GT(ref->disparity(kBadV, kBadU), 0.0f);
-  const char* known = std::getenv("RELIGHT_STABILITY_KNOWN_ISSUES");
-  if (known == nullptr || *known == '\0' || *known == '0')
-    GTEST_SKIP() << "known issue: a denormal disparity (z = 3e38) aborts "
-                    "VisibilitySurface::Build (RELIGHT_CHECK k == row_begin_[r + 1]: the count "
-                    "and the fill disagree on the pixel, e.g. under DAZ); run with "
-                    "RELIGHT_STABILITY_KNOWN_ISSUES=1 (docs/stability.md)";
+  EXPECT_EQ(ref->disparity(kBadV, kBadU), 0.0f) << "a denormal disparity is background";
+  // The same through the in-memory path: ValidateReference flushes it too.
+  ReferenceImage direct = *ref;
+  direct.disparity = ref->disparity.clone();
+  direct.disparity(kBadV, kBadU) = 3.3e-39f;
+  ASSERT_TRUE(ValidateReference(direct).ok());
+  EXPECT_EQ(direct.disparity(kBadV, kBadU), 0.0f);
   Scene scene;
   ASSERT_TRUE(scene.AddReference("huge", *ref).ok());
   Light l;
@@ -376,11 +378,7 @@ TEST(NonFiniteApiTest, HugeDirectionBehavesAsItsUnitDirection) {
   auto a = scene.VisibilityMask("r", "unit"), b = scene.VisibilityMask("r", "huge");
   ASSERT_TRUE(a.ok() && b.ok());
   EXPECT_EQ(cv::countNonZero(*a), kW * kH);
-  const char* known = std::getenv("RELIGHT_STABILITY_KNOWN_ISSUES");
-  if (cv::countNonZero(*a != *b) > 0 && (known == nullptr || *known == '\0' || *known == '0'))
-    GTEST_SKIP() << "known issue: direction 1e200 d passes ValidateLight but its squared norm "
-                    "overflows, normalized() gives 0 and every pixel goes dark; run with "
-                    "RELIGHT_STABILITY_KNOWN_ISSUES=1 (docs/stability.md)";
+  // Scene stores CanonicalLight(light): the direction is scaled without overflow.
   EXPECT_EQ(cv::countNonZero(*a != *b), 0) << "a huge direction vector changed the shadows";
   auto frame = scene.Render(ref->camera);
   ASSERT_TRUE(frame.ok());
