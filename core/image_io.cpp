@@ -956,6 +956,8 @@ StatusOr<ReferenceImage> ReadPngReference(std::string_view colour_bytes,
       depth(v, u) =
           static_cast<float>(static_cast<double>(d16.at<uint16_t>(v, u)) / options.depth_scale);
   ref.disparity = DisparityFromDepthPlane(depth, options.depth_kind, camera);
+  (options.depth_kind == DepthKind::kDisparity ? ref.disparity_quantum : ref.depth_quantum) =
+      1.0 / options.depth_scale;
   RELIGHT_RETURN_IF_ERROR(ValidateReference(ref, options.validation));
   return ref;
 }

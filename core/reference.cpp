@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <limits>
+#include <utility>
 
 namespace relight {
 namespace {
@@ -74,6 +75,12 @@ Status ValidateReference(ReferenceImage& ref, const ValidationOptions& options,
   RELIGHT_RETURN_IF_ERROR(CheckPlaneSize(ref.normals, "normals", ref, false));
   RELIGHT_RETURN_IF_ERROR(CheckPlaneSize(ref.coverage, "coverage", ref, false));
   RELIGHT_RETURN_IF_ERROR(CheckPlaneSize(ref.object_id, "object_id", ref, false));
+  for (const auto& [quantum, field] : {std::pair{ref.depth_quantum, "depth_quantum"},
+                                       std::pair{ref.disparity_quantum, "disparity_quantum"}}) {
+    if (!(std::isfinite(quantum) && quantum >= 0))
+      return absl::InvalidArgumentError(absl::StrCat(
+          name, ": ", field, " must be finite and >= 0 (0 = float data), got ", quantum));
+  }
 
   // Finiteness: an error naming the first bad pixel in row-major order, or (mask mode) the pixel
   // becomes background in every plane. Ranges (disparity >= 0, object_id >= -1) are never masked.

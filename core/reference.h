@@ -31,6 +31,11 @@ struct ReferenceImage {
   cv::Mat3f normals;    // world-space unit normals supplied by the file (N.X, N.Y, N.Z)
   cv::Mat1f coverage;   // A channel
   cv::Mat1i object_id;  // synthetic scenes only: which true object each pixel sees (-1 background)
+  // Quantisation step of the source depth, 0 for float data: a 16-bit PNG stores depth (or
+  // disparity) in steps of 1 / depth_scale. Segmentation widens its edge test by this step so
+  // quantisation noise does not shatter planes (core/segment.h, SegmentationOptions).
+  double depth_quantum = 0.0;      // z-depth / range step, scene units
+  double disparity_quantum = 0.0;  // disparity step, 1 / scene units
 
   int width() const { return camera.width(); }
   int height() const { return camera.height(); }

@@ -178,9 +178,12 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   // the image keeps the same sub-pixel precision (a centroid would put near geometry far from the
   // origin when the image also holds very distant surfaces).
   mesh_options.origin = ref.camera.center();
+  // A quantised source (16-bit PNG) widens the edge test by its step, never narrows it.
+  SegmentationOptions segmentation = options_.segmentation;
+  segmentation.depth_quantum = std::max(segmentation.depth_quantum, ref.depth_quantum);
+  segmentation.disparity_quantum = std::max(segmentation.disparity_quantum, ref.disparity_quantum);
   report(PreprocessStage::kSegment, 0.0);
-  auto prep =
-      std::make_shared<PreprocessedReference>(Preprocess(ref, options_.segmentation, mesh_options));
+  auto prep = std::make_shared<PreprocessedReference>(Preprocess(ref, segmentation, mesh_options));
   report(PreprocessStage::kNormals, 1.0);
   std::shared_ptr<const ComponentMesh> shadow_mesh;
   const double footprint = MedianFootprint(ref);

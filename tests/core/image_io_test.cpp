@@ -727,16 +727,22 @@ TEST(PngReferenceTest, SrgbToLinearKnownValuesAndDepthScale) {
   EXPECT_FLOAT_EQ(ref->disparity(0, 1), 1.0f);
   EXPECT_FLOAT_EQ(ref->disparity(0, 2), 0.4f);
   EXPECT_FLOAT_EQ(ref->disparity(0, 3), static_cast<float>(1.0 / 65.535));
+  // The reference carries its quantisation step for segmentation: 1 / depth_scale of the kind.
+  EXPECT_DOUBLE_EQ(ref->depth_quantum, 1.0 / 1000);
+  EXPECT_EQ(ref->disparity_quantum, 0.0);
   PngReadOptions tum;
   tum.depth_scale = 5000;
   auto ref5 = ReadPngReference(EncodePng(bgr), EncodePng(d), cam, "tum", tum);
   ASSERT_TRUE(ref5.ok());
   EXPECT_FLOAT_EQ(ref5->disparity(0, 1), 5.0f);  // 1000 / 5000 = 0.2 scene units
+  EXPECT_DOUBLE_EQ(ref5->depth_quantum, 1.0 / 5000);
   PngReadOptions disp;
   disp.depth_kind = DepthKind::kDisparity;
   auto refd = ReadPngReference(EncodePng(bgr), EncodePng(d), cam, "tum", disp);
   ASSERT_TRUE(refd.ok());
   EXPECT_FLOAT_EQ(refd->disparity(0, 2), 2.5f);
+  EXPECT_DOUBLE_EQ(refd->disparity_quantum, 1.0 / 1000);
+  EXPECT_EQ(refd->depth_quantum, 0.0);
 }
 
 TEST(PngReferenceTest, JpegColourDecodes) {

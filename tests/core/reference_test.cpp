@@ -139,6 +139,19 @@ TEST(ValidateReferenceTest, NegativeDisparityIsAlwaysAnError) {
       Contains(std::string(st.message()), "plane 'disparity' is negative (-0.5) at pixel (3, 2)"));
 }
 
+TEST(ValidateReferenceTest, QuantumMustBeFiniteAndNonNegative) {
+  ReferenceImage r = TestRef();
+  r.depth_quantum = 1e-3;
+  EXPECT_TRUE(ValidateReference(r).ok());
+  r.depth_quantum = -1e-3;
+  EXPECT_TRUE(Contains(std::string(ValidateReference(r).message()), "depth_quantum must be"));
+  r.depth_quantum = 0;
+  r.disparity_quantum = NAN;
+  const Status st = ValidateReference(r);
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_TRUE(Contains(std::string(st.message()), "disparity_quantum must be"));
+}
+
 TEST(ValidateReferenceTest, ObjectIdBelowMinusOneIsAnError) {
   ReferenceImage r = TestRef();
   r.object_id(1, 1) = -7;

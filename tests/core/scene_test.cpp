@@ -6,8 +6,10 @@
 
 #include <atomic>
 #include <cmath>
+#include <opencv2/imgcodecs.hpp>
 #include <thread>
 
+#include "core/image_io.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 
@@ -233,6 +235,50 @@ TEST(SceneTest, QueryPointsAnswersShadowAndLight) {
   EXPECT_EQ(scene.QueryPoints(points, unknown).status().code(), absl::StatusCode::kNotFound);
   const std::vector<Eigen::Vector3d> nan = {Eigen::Vector3d(NAN, 0, 0)};
   EXPECT_EQ(scene.QueryPoints(nan, ids).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// A steep plane far away, stored as a disparity-kind 16-bit PNG: the quantisation steps are a few
+// per cent of the disparity, more than the edge test allows a float plane. ReadPngReference records
+// the step and Scene::AddReference widens the test by it, so the plane stays one component.
+TEST(SceneTest, QuantisedPngPlaneStaysOneComponent) {
+  constexpr int kW = 96, kH = 64;
+  constexpr double kScale = 1000;  // 16-bit value per unit disparity: step 1e-3 / scene unit
+  auto cam = Camera::LookAt(kW, kH, 40, {0, 0, -30}, {0, 0, 0}, {0, -1, 0});
+  ASSERT_TRUE(cam.ok());
+  // Plane through the origin, its normal 65 degrees from the view axis (the field of view is +-20).
+  const double a = 65.0 * M_PI / 180.0;
+  const Eigen::Vector3d n(std::sin(a), 0.0, -std::cos(a));
+  const Eigen::Vector3d c = cam->center();
+  cv::Mat1w disparity16(kH, kW);
+  for (int v = 0; v < kH; ++v) {
+    for (int u = 0; u < kW; ++u) {
+      // X(z) = C + z (X1 - C) with X1 the point at z = 1; the plane n.X = 0 gives z.
+      const Eigen::Vector3d d = cam->Backproject(u, v, 1.0) - c;
+      const double z = -n.dot(c) / n.dot(d);
+      ASSERT_GT(z, 0);
+      disparity16(v, u) = static_cast<uint16_t>(std::lround(kScale / z));
+    }
+  }
+  std::vector<uchar> colour_png, depth_png;
+  ASSERT_TRUE(cv::imencode(".png", cv::Mat3b(kH, kW, cv::Vec3b(128, 128, 128)), colour_png));
+  ASSERT_TRUE(cv::imencode(".png", disparity16, depth_png));
+  PngReadOptions options;
+  options.depth_scale = kScale;
+  options.depth_kind = DepthKind::kDisparity;
+  auto ref =
+      ReadPngReference(std::string(colour_png.begin(), colour_png.end()),
+                       std::string(depth_png.begin(), depth_png.end()), *cam, "plane", options);
+  ASSERT_TRUE(ref.ok()) << ref.status();
+  ASSERT_DOUBLE_EQ(ref->disparity_quantum, 1.0 / kScale);
+
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("quantised", *ref).ok());
+  EXPECT_EQ(scene.References()[0].components, 1);
+  // Control: the same samples read as float data shatter, so the quantum is what holds them.
+  ReferenceImage as_float = *ref;
+  as_float.disparity_quantum = 0;
+  ASSERT_TRUE(scene.AddReference("float", as_float).ok());
+  EXPECT_GT(scene.References()[1].components, 1);
 }
 
 TEST(SceneTest, EmptySceneRendersBackground) {
