@@ -5,6 +5,7 @@
 #include <xmmintrin.h>
 
 #include <cmath>
+#include <cstddef>
 #include <limits>
 #include <mutex>
 
@@ -31,11 +32,33 @@ RTCBuildQuality ToEmbree(BvhQuality q) {
 
 constexpr int kPacket = 16;
 
+// ShadowPacket16 is passed to Embree as an RTCRay16: the layouts must agree field by field.
+#define RELIGHT_SAME_FIELD(f) \
+  static_assert(offsetof(ShadowPacket16, f) == offsetof(RTCRay16, f), "ShadowPacket16::" #f)
+RELIGHT_SAME_FIELD(org_x);
+RELIGHT_SAME_FIELD(org_y);
+RELIGHT_SAME_FIELD(org_z);
+RELIGHT_SAME_FIELD(tnear);
+RELIGHT_SAME_FIELD(dir_x);
+RELIGHT_SAME_FIELD(dir_y);
+RELIGHT_SAME_FIELD(dir_z);
+RELIGHT_SAME_FIELD(time);
+RELIGHT_SAME_FIELD(tfar);
+RELIGHT_SAME_FIELD(mask);
+RELIGHT_SAME_FIELD(id);
+RELIGHT_SAME_FIELD(flags);
+#undef RELIGHT_SAME_FIELD
+static_assert(sizeof(ShadowPacket16) == sizeof(RTCRay16));
+static_assert(alignof(ShadowPacket16) >= alignof(RTCRay16));
+
+constexpr unsigned kFtzDaz = _MM_FLUSH_ZERO_ON | _MM_DENORMALS_ZERO_ON;  // MXCSR bits
+
 }  // namespace
 
 void EnableFlushToZero() {
-  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
-  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+  // Reading MXCSR is cheap; writing it only when needed keeps per-packet entry points cheap.
+  const unsigned csr = _mm_getcsr();
+  if ((csr & kFtzDaz) != kFtzDaz) _mm_setcsr(csr | kFtzDaz);
 }
 
 StatusOr<std::shared_ptr<EmbreeDevice>> EmbreeDevice::Create(int threads) {
@@ -161,6 +184,17 @@ void SceneBvh::Occluded(std::span<const ShadowRay> rays, std::span<uint8_t> occl
     // On hit Embree sets tfar to -inf.
     for (size_t i = 0; i < n; ++i) occluded[base + i] = packet.tfar[i] < 0.0f ? 1 : 0;
   }
+}
+
+void SceneBvh::Occluded16(const int32_t* valid, ShadowPacket16* packet) const {
+  EnableFlushToZero();
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  // The layouts agree (static_asserts above); Embree reads and writes the packet in its own
+  // library code.
+  rtcOccluded16(reinterpret_cast<const int*>(valid), scene_, &context,
+                reinterpret_cast<RTCRay16*>(packet));
 }
 
 void SceneBvh::OccludedSingle(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const {

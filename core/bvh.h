@@ -45,6 +45,21 @@ struct ShadowRay {
   float tfar;
 };
 
+// Sixteen shadow rays in structure-of-arrays form, the memory layout of Embree's RTCRay16 (checked
+// by static_asserts in bvh.cpp), so a caller can generate rays straight into the packet that
+// Embree traces. On return from SceneBvh::Occluded16 a valid lane's tfar is negative (-inf) when
+// the ray was blocked; invalid lanes are not read for hits and not written.
+struct alignas(64) ShadowPacket16 {
+  float org_x[16], org_y[16], org_z[16];
+  float tnear[16];
+  float dir_x[16], dir_y[16], dir_z[16];
+  float time[16];
+  float tfar[16];
+  uint32_t mask[16];  // all ones (a zero mask returns no hits in Debian's build)
+  uint32_t id[16];
+  uint32_t flags[16];
+};
+
 struct RayHit {
   bool hit = false;
   float t = 0;
@@ -80,6 +95,9 @@ class SceneBvh {
 
   // occluded[i] = 1 when rays[i] hits anything in (tnear, tfar). Coherent packets of 16.
   void Occluded(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const;
+  // One coherent packet, traced in place: lanes with valid[i] == -1 are traced (valid[i] == 0 are
+  // not); a blocked lane's tfar becomes negative. `valid` and `packet` are 64-byte aligned.
+  void Occluded16(const int32_t* valid, ShadowPacket16* packet) const;
   // The same, one rtcOccluded1 call per ray (the baseline the benchmark compares with).
   void OccludedSingle(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const;
   // Closest hit of one ray in the local frame.
@@ -87,6 +105,10 @@ class SceneBvh {
                    float tfar) const;
   // Closest hits of a batch (packets of 16), rays given as ShadowRay for compactness.
   void Intersect(std::span<const ShadowRay> rays, std::span<RayHit> hits) const;
+
+  // The Embree scene, for benchmarks that time bare Embree loops against this very BVH
+  // (bench/visibility_bench.cpp). Project code traces through the methods above.
+  RTCSceneTy* embree_scene() const { return scene_; }
 
  private:
   SceneBvh() = default;

@@ -76,6 +76,21 @@ struct LightUpdateStats {
   double milliseconds = 0;
   double error_estimate = 0;  // area lights: mean standard error reached (0 = exact)
   bool retraced = false;      // false when the change needed no shadow rays
+
+  // Folds in the stats of another part of the same change (another reference, another tile row):
+  // counts and milliseconds add up, error_estimate is the worse of the two, retraced if either.
+  void Add(const LightUpdateStats& o) {
+    rays_traced += o.rays_traced;
+    pixels_lit_tested += o.pixels_lit_tested;
+    skipped_background += o.skipped_background;
+    skipped_facing_away += o.skipped_facing_away;
+    skipped_outside_cone += o.skipped_outside_cone;
+    skipped_out_of_range += o.skipped_out_of_range;
+    skipped_unchanged += o.skipped_unchanged;
+    milliseconds += o.milliseconds;
+    error_estimate = error_estimate > o.error_estimate ? error_estimate : o.error_estimate;
+    retraced = retraced || o.retraced;
+  }
 };
 
 struct VisibilityBudget {

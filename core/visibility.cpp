@@ -1,12 +1,14 @@
 #include "core/visibility.h"
 
+#include <emmintrin.h>  // SSE2 (baseline x86-64): the point-like packet generator
 #include <tbb/blocked_range.h>
+#include <tbb/combinable.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
-#include <atomic>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -33,33 +35,6 @@ enum Mode : uint8_t {
 
 // Why a pixel traced no ray.
 using Skip = PixelSkip;
-
-struct Counters {
-  int64_t rays = 0, tested = 0, background = 0, facing = 0, cone = 0, range = 0, unchanged = 0;
-  void Add(const Counters& o) {
-    rays += o.rays;
-    tested += o.tested;
-    background += o.background;
-    facing += o.facing;
-    cone += o.cone;
-    range += o.range;
-    unchanged += o.unchanged;
-  }
-};
-
-struct AtomicCounters {
-  std::atomic<int64_t> rays{0}, tested{0}, background{0}, facing{0}, cone{0}, range{0},
-      unchanged{0};
-  void Add(const Counters& c) {
-    rays += c.rays;
-    tested += c.tested;
-    background += c.background;
-    facing += c.facing;
-    cone += c.cone;
-    range += c.range;
-    unchanged += c.unchanged;
-  }
-};
 
 // Light-independent geometry of one foreground pixel (double; PixelSurface, ClassifyPoint).
 struct PixelGeom {
@@ -222,7 +197,8 @@ struct Pass {
   const cv::Mat1b* mode;   // null: every pixel kTracePrimary
   double footprint_factor;
   double occluder_max_error;
-  float* out;                    // W * H, row-major
+  float* out;                    // W * H, row-major; rows initialised by InitRows
+  const float* previous;         // W * H: the initial values (incremental updates); null: zeros
   std::vector<Accum>* accum;     // area lights: per surface point
   std::vector<uint8_t>* active;  // area lights: per surface point, 1 = sample in this batch
   bool first_pass;
@@ -243,116 +219,231 @@ inline double Offset(const Pass& pass, const VisibilityPoint& sp) {
              (std::abs(double{sp.p[0]}) + std::abs(double{sp.p[1]}) + std::abs(double{sp.p[2]}));
 }
 
-void CountSkip(Skip skip, Counters* c) {
+void CountSkip(Skip skip, LightUpdateStats* c) {
   if (skip == Skip::kFacingAway)
-    ++c->facing;
+    ++c->skipped_facing_away;
   else if (skip == Skip::kOutsideCone)
-    ++c->cone;
+    ++c->skipped_outside_cone;
   else
-    ++c->range;
+    ++c->skipped_out_of_range;
 }
 
-// Point-like lights: classifies the points of one tile row and builds their rays (tile order)
-// into rays[m] / refs[m] per mode m; pixels decided without a ray are written directly.
-// The inner loop is SpawnShadowRay + ClassifyPointLike in float: the point is stored in float
-// (the ray origin is float anyway), every float rounding here is below 1e-6 relative, far inside
-// the offset (>= 8 u |p|_1 + a fraction of the footprint); the facing test n . wi > 0 keeps its
-// sign for n . wi down to ~1e-6 (test GrazingLightNoAcneAndFacingAwayTracesNothing).
-void BuildRowPointLike(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
-                       std::vector<RayRef> refs[3], Counters* c) {
-  const std::vector<VisibilityPoint>& pts = pass.surface->points();
-  const int64_t b = pass.surface->row_begin()[tile_row];
-  const int64_t e = pass.surface->row_begin()[tile_row + 1];
-  const LightPlan& plan = *pass.plan;
-  const bool directional = plan.directional, spot = plan.spot;
-  const float lx = static_cast<float>(plan.local_position.x());
-  const float ly = static_cast<float>(plan.local_position.y());
-  const float lz = static_cast<float>(plan.local_position.z());
-  const float tx = static_cast<float>(plan.to_light.x()),
-              ty = static_cast<float>(plan.to_light.y()),
-              tz = static_cast<float>(plan.to_light.z());
-  const float ax = static_cast<float>(plan.axis.x()), ay = static_cast<float>(plan.axis.y()),
-              az = static_cast<float>(plan.axis.z());
-  const float cos_outer = static_cast<float>(plan.cos_outer);
-  const double range = plan.unit.range;
-  // Float error of the light point (pbrt's rule, as SpawnShadowRay).
-  const float light_error = static_cast<float>(FloatErrorBound(plan.local_position));
-  const float factor = static_cast<float>(pass.footprint_factor);
-  const float max_error = static_cast<float>(pass.occluder_max_error);
-  const float g8 = static_cast<float>(Gamma(8));
-  for (int64_t i = b; i < e; ++i) {
-    const VisibilityPoint& sp = pts[i];
-    const Mode m = PointMode(pass, sp);
-    if (m == kKeep) {
-      ++c->unchanged;
-      continue;
-    }
-    ++c->tested;
-    const float px = sp.p[0], py = sp.p[1], pz = sp.p[2];
-    const float nx = sp.n[0], ny = sp.n[1], nz = sp.n[2];
-    float wx, wy, wz, dist = 0;
-    if (directional) {
-      wx = tx, wy = ty, wz = tz;
+// ---- Point-like lights: packets of 16 points, SSE, no per-ray branches -------------------------
+// The light-dependent constants of a point-like pass, broadcast to SSE lanes (BVH frame, float).
+struct PointLikeConsts {
+  bool directional = false, spot = false;
+  __m128 lx, ly, lz;   // light position
+  __m128 tx, ty, tz;   // directional: unit direction toward the light
+  __m128 ax, ay, az;   // spot axis
+  __m128 cos_outer;    // spot
+  __m128 range;        // the largest float <= the light's range (float > range test exact)
+  __m128 light_error;  // float error bound of the light point (SpawnShadowRay's rule)
+  __m128 factor;       // footprint_factor
+  __m128 max_error;    // occluder_max_error
+};
+
+float FloatAtMost(double x) {
+  float f = static_cast<float>(x);
+  if (static_cast<double>(f) > x) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  return f;
+}
+
+PointLikeConsts MakePointLikeConsts(const LightPlan& plan, double footprint_factor,
+                                    double occluder_max_error) {
+  PointLikeConsts k;
+  k.directional = plan.directional;
+  k.spot = plan.spot;
+  auto set = [](double x) { return _mm_set1_ps(static_cast<float>(x)); };
+  k.lx = set(plan.local_position.x());
+  k.ly = set(plan.local_position.y());
+  k.lz = set(plan.local_position.z());
+  k.tx = set(plan.to_light.x());
+  k.ty = set(plan.to_light.y());
+  k.tz = set(plan.to_light.z());
+  k.ax = set(plan.axis.x());
+  k.ay = set(plan.axis.y());
+  k.az = set(plan.axis.z());
+  k.cos_outer = set(plan.cos_outer);
+  k.range = _mm_set1_ps(FloatAtMost(plan.unit.range));
+  k.light_error = set(FloatErrorBound(plan.local_position));
+  k.factor = set(footprint_factor);
+  k.max_error = set(occluder_max_error);
+  return k;
+}
+
+// Per-lane outcome of one packet, as 16-bit lane masks (bit i = lane i).
+struct PacketOutcome {
+  unsigned trace = 0;   // a ray: valid lane of the packet
+  unsigned lit = 0;     // the light is within the offset bound: V = 1, no ray
+  unsigned range = 0;   // beyond the light's range: V = 0
+  unsigned cone = 0;    // outside the spot cone: V = 0
+  unsigned facing = 0;  // n . wi <= 0, or exactly at the light: V = 0
+};
+
+inline __m128 Dot(__m128 ax, __m128 ay, __m128 az, __m128 bx, __m128 by, __m128 bz) {
+  return _mm_add_ps(_mm_add_ps(_mm_mul_ps(ax, bx), _mm_mul_ps(ay, by)), _mm_mul_ps(az, bz));
+}
+
+// Classifies the enabled lanes of `in` (enable[i] = -1; null: every non-empty lane) and builds the
+// packet's rays. This is SpawnShadowRay + ClassifyPoint for point-like lights, in float: the point
+// is stored in float (the ray origin is float anyway), every float rounding here is below 1e-6
+// relative, far inside the offset (>= 8 u |p|_1 + a fraction of the footprint); the facing test
+// n . wi > 0 keeps its sign for n . wi down to ~1e-6 (test GrazingLightNoAcneAndFacingAwayTraces-
+// Nothing). The operations and their order are those of the scalar form (no FMA on baseline
+// x86-64), so every lane gets the same bits as one-ray-at-a-time float code. Lanes that trace no
+// ray hold zeros in `out` and valid[i] = 0.
+PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
+                             const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
+  PacketOutcome o;
+  const __m128 zero = _mm_setzero_ps();
+  const __m128 sign = _mm_set1_ps(-0.0f);
+  for (int g = 0; g < 16; g += 4) {
+    const __m128i pix = _mm_load_si128(reinterpret_cast<const __m128i*>(in.pixel + g));
+    __m128 on = _mm_castsi128_ps(_mm_cmpgt_epi32(pix, _mm_set1_epi32(-1)));
+    if (enable != nullptr)
+      on = _mm_and_ps(on, _mm_load_ps(reinterpret_cast<const float*>(enable + g)));
+    const __m128 px = _mm_load_ps(in.px + g), py = _mm_load_ps(in.py + g),
+                 pz = _mm_load_ps(in.pz + g);
+    const __m128 nx = _mm_load_ps(in.nx + g), ny = _mm_load_ps(in.ny + g),
+                 nz = _mm_load_ps(in.nz + g);
+    __m128 wx, wy, wz;
+    __m128 range_m = zero, at_m = zero, cone_m = zero;
+    if (k.directional) {
+      wx = k.tx, wy = k.ty, wz = k.tz;
     } else {
-      const float dx = lx - px, dy = ly - py, dz = lz - pz;
-      const float r2 = dx * dx + dy * dy + dz * dz;
-      dist = std::sqrt(r2);
-      if (dist > range) {
-        pass.out[sp.pixel] = 0.0f;
-        ++c->range;
-        continue;
-      }
-      if (!(r2 > 0)) {  // at the light: no direction, no irradiance
-        pass.out[sp.pixel] = 0.0f;
-        ++c->facing;
-        continue;
-      }
-      const float inv = 1.0f / dist;
-      wx = dx * inv, wy = dy * inv, wz = dz * inv;
-      if (spot && !(-(ax * wx + ay * wy + az * wz) > cos_outer)) {
-        pass.out[sp.pixel] = 0.0f;
-        ++c->cone;
-        continue;
-      }
+      const __m128 dx = _mm_sub_ps(k.lx, px), dy = _mm_sub_ps(k.ly, py), dz = _mm_sub_ps(k.lz, pz);
+      const __m128 r2 = Dot(dx, dy, dz, dx, dy, dz);
+      const __m128 dist = _mm_sqrt_ps(r2);
+      range_m = _mm_cmpgt_ps(dist, k.range);
+      at_m = _mm_cmpngt_ps(r2, zero);  // at the light: no direction, no irradiance
+      const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), dist);
+      wx = _mm_mul_ps(dx, inv), wy = _mm_mul_ps(dy, inv), wz = _mm_mul_ps(dz, inv);
+      if (k.spot)
+        cone_m = _mm_cmpngt_ps(_mm_xor_ps(Dot(k.ax, k.ay, k.az, wx, wy, wz), sign), k.cos_outer);
     }
-    if (!(nx * wx + ny * wy + nz * wz > 0)) {
-      pass.out[sp.pixel] = 0.0f;
-      ++c->facing;
-      continue;
-    }
+    const __m128 facing_m = _mm_cmpngt_ps(Dot(nx, ny, nz, wx, wy, wz), zero);
     // SpawnShadowRay: origin moved by `offset` along the normal (toward the light), tnear =
     // offset, the ray stops short of the light by offset + the light point's float error.
-    const float offset =
-        factor * sp.footprint + max_error + g8 * (std::abs(px) + std::abs(py) + std::abs(pz));
-    ShadowRay ray;
-    ray.org[0] = px + offset * nx;
-    ray.org[1] = py + offset * ny;
-    ray.org[2] = pz + offset * nz;
-    ray.tnear = offset;
-    if (directional) {
-      ray.dir[0] = wx, ray.dir[1] = wy, ray.dir[2] = wz;
-      ray.tfar = std::numeric_limits<float>::infinity();
-    } else {
-      const float dx = lx - ray.org[0], dy = ly - ray.org[1], dz = lz - ray.org[2];
-      const float len = std::sqrt(dx * dx + dy * dy + dz * dz);
-      const float stop = offset + light_error;
-      if (!(len > offset + stop)) {
-        pass.out[sp.pixel] = 1.0f;  // the light is within the offset bound: unblocked
-        continue;
-      }
-      const float inv = 1.0f / len;
-      ray.dir[0] = dx * inv, ray.dir[1] = dy * inv, ray.dir[2] = dz * inv;
-      ray.tfar = len - stop;
+    const __m128 offset =
+        _mm_add_ps(_mm_add_ps(_mm_mul_ps(k.factor, _mm_load_ps(in.footprint + g)), k.max_error),
+                   _mm_load_ps(in.float_error + g));
+    const __m128 ox = _mm_add_ps(px, _mm_mul_ps(offset, nx));
+    const __m128 oy = _mm_add_ps(py, _mm_mul_ps(offset, ny));
+    const __m128 oz = _mm_add_ps(pz, _mm_mul_ps(offset, nz));
+    __m128 dirx = wx, diry = wy, dirz = wz;
+    __m128 tfar = _mm_set1_ps(std::numeric_limits<float>::infinity());
+    __m128 lit_m = zero;
+    if (!k.directional) {
+      const __m128 ex = _mm_sub_ps(k.lx, ox), ey = _mm_sub_ps(k.ly, oy), ez = _mm_sub_ps(k.lz, oz);
+      const __m128 len = _mm_sqrt_ps(Dot(ex, ey, ez, ex, ey, ez));
+      const __m128 stop = _mm_add_ps(offset, k.light_error);
+      lit_m = _mm_cmpngt_ps(len, _mm_add_ps(offset, stop));
+      const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), len);
+      dirx = _mm_mul_ps(ex, inv), diry = _mm_mul_ps(ey, inv), dirz = _mm_mul_ps(ez, inv);
+      tfar = _mm_sub_ps(len, stop);
     }
-    rays[m].push_back(ray);
-    refs[m].push_back({sp.pixel, 1.0f});
+    // The scalar decision order: range, at the light, cone, facing, light within the bound.
+    __m128 rest = on;
+    const __m128 range_out = _mm_and_ps(rest, range_m);
+    rest = _mm_andnot_ps(range_m, rest);
+    __m128 facing_out = _mm_and_ps(rest, at_m);
+    rest = _mm_andnot_ps(at_m, rest);
+    const __m128 cone_out = _mm_and_ps(rest, cone_m);
+    rest = _mm_andnot_ps(cone_m, rest);
+    facing_out = _mm_or_ps(facing_out, _mm_and_ps(rest, facing_m));
+    rest = _mm_andnot_ps(facing_m, rest);
+    const __m128 lit_out = _mm_and_ps(rest, lit_m);
+    const __m128 trace = _mm_andnot_ps(lit_m, rest);
+    // Lanes without a ray hold zeros (never NaN from the at-light division).
+    _mm_store_ps(out->org_x + g, _mm_and_ps(trace, ox));
+    _mm_store_ps(out->org_y + g, _mm_and_ps(trace, oy));
+    _mm_store_ps(out->org_z + g, _mm_and_ps(trace, oz));
+    _mm_store_ps(out->tnear + g, _mm_and_ps(trace, offset));
+    _mm_store_ps(out->dir_x + g, _mm_and_ps(trace, dirx));
+    _mm_store_ps(out->dir_y + g, _mm_and_ps(trace, diry));
+    _mm_store_ps(out->dir_z + g, _mm_and_ps(trace, dirz));
+    _mm_store_ps(out->time + g, zero);
+    _mm_store_ps(out->tfar + g, _mm_and_ps(trace, tfar));
+    _mm_store_si128(reinterpret_cast<__m128i*>(out->mask + g), _mm_set1_epi32(-1));
+    _mm_store_si128(reinterpret_cast<__m128i*>(out->id + g), _mm_setzero_si128());
+    _mm_store_si128(reinterpret_cast<__m128i*>(out->flags + g), _mm_setzero_si128());
+    _mm_store_si128(reinterpret_cast<__m128i*>(valid + g), _mm_castps_si128(trace));
+    const auto bits = [g](__m128 m) { return static_cast<unsigned>(_mm_movemask_ps(m)) << g; };
+    o.trace |= bits(trace);
+    o.lit |= bits(lit_out);
+    o.range |= bits(range_out);
+    o.cone |= bits(cone_out);
+    o.facing |= bits(facing_out);
+  }
+  return o;
+}
+
+// Initialises the image rows of one tile row of the result: the previous mask (incremental
+// updates) or zeros (background and left-out pixels are 0). Done inside the row's task, so the
+// 4-byte-per-pixel result is zeroed and paged in by the threads that then write it, not serially.
+void InitRows(const Pass& pass, int tile_row) {
+  const int W = pass.surface->width(), H = pass.surface->height();
+  const int v0 = tile_row * kTile, v1 = std::min(H, v0 + kTile);
+  const size_t begin = static_cast<size_t>(v0) * W, count = static_cast<size_t>(v1 - v0) * W;
+  if (pass.previous != nullptr)
+    std::copy_n(pass.previous + begin, count, pass.out + begin);
+  else
+    std::fill_n(pass.out + begin, count, 0.0f);
+}
+
+// Point-like lights: one tile row of packets, generated and traced in place (the packet stays in
+// L1 between generation and traversal). Pixels decided without a ray are written directly.
+void TraceRowPackets(const Pass& pass, const PointLikeConsts& k, int tile_row,
+                     LightUpdateStats* c) {
+  const std::vector<PointPacket16>& packets = pass.surface->packets();
+  const int64_t b = pass.surface->packet_row_begin()[tile_row];
+  const int64_t e = pass.surface->packet_row_begin()[tile_row + 1];
+  alignas(64) ShadowPacket16 rays;
+  alignas(64) int32_t valid[16];
+  alignas(64) int32_t enable[16];
+  alignas(64) int32_t secondary[16];
+  const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
+  for (int64_t p = b; p < e; ++p) {
+    const PointPacket16& in = packets[p];
+    unsigned secondary_bits = 0;
+    if (mode != nullptr) {
+      for (int i = 0; i < 16; ++i) {
+        const Mode m = in.pixel[i] >= 0 ? static_cast<Mode>(mode[in.pixel[i]]) : kKeep;
+        if (in.pixel[i] >= 0 && m == kKeep) ++c->skipped_unchanged;
+        enable[i] = m == kKeep ? 0 : -1;
+        if (m == kTraceSecondary) secondary_bits |= 1u << i;
+      }
+    }
+    const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, &rays, valid);
+    c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
+    c->skipped_out_of_range += std::popcount(o.range);
+    c->skipped_outside_cone += std::popcount(o.cone);
+    c->skipped_facing_away += std::popcount(o.facing);
+    c->rays_traced += std::popcount(o.trace);
+    const unsigned to_secondary = o.trace & secondary_bits;
+    if (to_secondary != 0) {
+      // Incremental update: lanes that test the secondary BVH only; the primary call then leaves
+      // them untouched (Embree writes valid lanes only).
+      for (int i = 0; i < 16; ++i) {
+        secondary[i] = (to_secondary >> i) & 1u ? -1 : 0;
+        if (secondary[i]) valid[i] = 0;
+      }
+      pass.bvh[kTraceSecondary]->Occluded16(secondary, &rays);
+    }
+    if (o.trace & ~secondary_bits) pass.bvh[kTracePrimary]->Occluded16(valid, &rays);
+    const unsigned written = o.trace | o.lit | o.range | o.cone | o.facing;
+    for (int i = 0; i < 16; ++i) {
+      if (!((written >> i) & 1u)) continue;
+      const bool lit = ((o.lit >> i) & 1u) || (((o.trace >> i) & 1u) && !(rays.tfar[i] < 0.0f));
+      pass.out[in.pixel[i]] = lit ? 1.0f : 0.0f;
+    }
   }
 }
 
 // Area lights: one batch of strata for the active points of one tile row; per tile, sample-major
 // then the tile's points (coherent packets).
 void BuildRowArea(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
-                  std::vector<RayRef> refs[3], Counters* c) {
+                  std::vector<RayRef> refs[3], LightUpdateStats* c) {
   const std::vector<VisibilityPoint>& pts = pass.surface->points();
   const int W = pass.surface->width();
   const LightPlan& plan = *pass.plan;
@@ -372,11 +463,11 @@ void BuildRowArea(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3]
       const Mode m = PointMode(pass, sp);
       if (pass.first_pass) {
         if (m == kKeep) {
-          ++c->unchanged;
+          ++c->skipped_unchanged;
           (*pass.active)[i] = 0;
           continue;
         }
-        ++c->tested;
+        ++c->pixels_lit_tested;
         const Skip skip = Classify(*pass.light, plan, P(sp) + origin, N(sp));
         if (skip != Skip::kNone) {
           pass.out[sp.pixel] = 0.0f;
@@ -418,38 +509,24 @@ void BuildRowArea(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3]
   }
 }
 
-void BuildRow(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3],
-              std::vector<RayRef> refs[3], Counters* c) {
-  if (pass.plan->area)
-    BuildRowArea(pass, tile_row, rays, refs, c);
-  else
-    BuildRowPointLike(pass, tile_row, rays, refs, c);
-}
-
-// Reusable per-thread buffers of a pass (no allocation per tile row once warm).
+// Area lights: reusable per-thread buffers of a pass (no allocation per tile row once warm).
 struct RowBuffers {
   std::vector<ShadowRay> rays[3];
   std::vector<RayRef> refs[3];
   std::vector<uint8_t> occluded;
 };
 
-void TraceRow(const Pass& pass, int tile_row, RowBuffers* buf, Counters* c) {
+void TraceRow(const Pass& pass, int tile_row, RowBuffers* buf, LightUpdateStats* c) {
   for (auto& r : buf->rays) r.clear();
   for (auto& r : buf->refs) r.clear();
-  BuildRow(pass, tile_row, buf->rays, buf->refs, c);
+  BuildRowArea(pass, tile_row, buf->rays, buf->refs, c);
   for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
     const std::vector<ShadowRay>& rays = buf->rays[m];
     const std::vector<RayRef>& refs = buf->refs[m];
     if (rays.empty()) continue;
     buf->occluded.resize(rays.size());
     pass.bvh[m]->Occluded(rays, buf->occluded);
-    c->rays += static_cast<int64_t>(rays.size());
-    if (!pass.plan->area) {
-      // One sample per pixel: the result is the ray's answer (no accumulators).
-      for (size_t i = 0; i < refs.size(); ++i)
-        pass.out[refs[i].index] = buf->occluded[i] ? 0.0f : 1.0f;
-      continue;
-    }
+    c->rays_traced += static_cast<int64_t>(rays.size());
     for (size_t i = 0; i < refs.size(); ++i) {
       Accum& a = (*pass.accum)[refs[i].index];
       const double w = refs[i].weight;
@@ -523,14 +600,19 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   RELIGHT_ASSIGN_OR_RETURN(const VisibilitySurface* surface, SurfaceFor(in, primary, &temp));
   const int W = in.reference->width(), H = in.reference->height();
   const LightPlan plan = MakePlan(light, primary.origin());
-  cv::Mat1f out = previous != nullptr ? previous->clone() : cv::Mat1f(H, W, 0.0f);
+  // Not initialised here: every tile row's task initialises its rows first (InitRows).
+  cv::Mat1f out(H, W);
+  const cv::Mat1f prev = previous != nullptr && !previous->isContinuous() ? previous->clone()
+                         : previous != nullptr                            ? *previous
+                                                                          : cv::Mat1f();
   const size_t npts = surface->points().size();
   // Accumulators only for area lights (point-like lights write each ray's answer directly).
   std::vector<Accum> accum(plan.area ? npts : 0);
   // Area lights, per surface point: 0 = no sampling (kept, skipped), 1 = sampling, 2 = converged.
   std::vector<uint8_t> active(plan.area ? npts : 0, 0);
   std::vector<float> stopped_se(plan.area ? npts : 0, 0.0f);
-  AtomicCounters counters;
+  // Per-task counts, folded together at the end (LightUpdateStats::Add).
+  tbb::combinable<LightUpdateStats> counts;
 
   Pass pass{surface,
             &light,
@@ -540,6 +622,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
             options.footprint_factor,
             in.occluder_max_error,
             out.ptr<float>(0),
+            previous != nullptr ? prev.ptr<float>(0) : nullptr,
             &accum,
             &active,
             true,
@@ -559,20 +642,36 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   tbb::enumerable_thread_specific<RowBuffers> buffers;
 
   int taken = 0;
-  while (true) {
+  if (!plan.area) {
+    // Point-like lights: one sample per pixel, packets of the surface traced in place.
+    const PointLikeConsts k =
+        MakePointLikeConsts(plan, options.footprint_factor, in.occluder_max_error);
+    tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
+                      [&](const tbb::blocked_range<int>& r) {
+                        LightUpdateStats c;
+                        for (int row = r.begin(); row < r.end(); ++row) {
+                          InitRows(pass, row);
+                          TraceRowPackets(pass, k, row, &c);
+                        }
+                        counts.local().Add(c);
+                      });
+  }
+  while (plan.area) {
     pass.s_begin = taken;
     pass.s_end = pass.first_pass ? first : std::min(strata, taken + later);
     tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
                       [&](const tbb::blocked_range<int>& r) {
-                        Counters c;
+                        LightUpdateStats c;
                         RowBuffers& buf = buffers.local();
-                        for (int row = r.begin(); row < r.end(); ++row)
+                        for (int row = r.begin(); row < r.end(); ++row) {
+                          if (pass.first_pass) InitRows(pass, row);
                           TraceRow(pass, row, &buf, &c);
-                        counters.Add(c);
+                        }
+                        counts.local().Add(c);
                       });
     taken = pass.s_end;
     pass.first_pass = false;
-    if (!plan.area || taken >= strata) break;
+    if (taken >= strata) break;
     if (budget_ms > 0 && elapsed_ms() >= budget_ms) break;
     // Points below the error target stop; a target of 0 with only a time budget refines all.
     int64_t remaining = 0;
@@ -606,20 +705,14 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
       ++all_dark;
     }
   }
-  counters.facing += all_dark;
-  if (stats != nullptr) {
-    *stats = LightUpdateStats{};
-    stats->rays_traced = counters.rays;
-    stats->pixels_lit_tested = counters.tested;
-    stats->skipped_background = surface->background_pixels();
-    stats->skipped_facing_away = counters.facing;
-    stats->skipped_outside_cone = counters.cone;
-    stats->skipped_out_of_range = counters.range;
-    stats->skipped_unchanged = counters.unchanged;
-    stats->error_estimate = se_count > 0 ? se_sum / static_cast<double>(se_count) : 0.0;
-    stats->retraced = true;
-    stats->milliseconds = elapsed_ms();
-  }
+  LightUpdateStats total;
+  counts.combine_each([&](const LightUpdateStats& c) { total.Add(c); });
+  total.skipped_facing_away += all_dark;
+  total.skipped_background = surface->background_pixels();
+  total.error_estimate = se_count > 0 ? se_sum / static_cast<double>(se_count) : 0.0;
+  total.retraced = true;
+  total.milliseconds = elapsed_ms();
+  if (stats != nullptr) *stats = total;
   return out;
 }
 
@@ -686,6 +779,37 @@ StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& inpu
                         RELIGHT_CHECK(k == s.row_begin_[r + 1]);
                       }
                     });
+  // The packets: each tile row's points 16 to a packet, in the same order.
+  s.packet_row_begin_.assign(tile_rows + 1, 0);
+  for (int r = 0; r < tile_rows; ++r)
+    s.packet_row_begin_[r + 1] =
+        s.packet_row_begin_[r] + (s.row_begin_[r + 1] - s.row_begin_[r] + 15) / 16;
+  s.packets_.resize(static_cast<size_t>(s.packet_row_begin_.back()));
+  const float g8 = static_cast<float>(Gamma(8));
+  tbb::parallel_for(
+      tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& rr) {
+        for (int r = rr.begin(); r < rr.end(); ++r) {
+          for (int64_t p = s.packet_row_begin_[r]; p < s.packet_row_begin_[r + 1]; ++p) {
+            PointPacket16& pk = s.packets_[p];
+            pk = PointPacket16{};
+            const int64_t first = s.row_begin_[r] + 16 * (p - s.packet_row_begin_[r]);
+            for (int i = 0; i < 16; ++i) {
+              const int64_t k = first + i;
+              if (k >= s.row_begin_[r + 1]) {
+                pk.pixel[i] = -1;
+                continue;
+              }
+              const VisibilityPoint& sp = s.points_[k];
+              pk.px[i] = sp.p[0], pk.py[i] = sp.p[1], pk.pz[i] = sp.p[2];
+              pk.nx[i] = sp.n[0], pk.ny[i] = sp.n[1], pk.nz[i] = sp.n[2];
+              pk.footprint[i] = sp.footprint;
+              // As the scalar form: g8 * (|x| + |y| + |z|) in float.
+              pk.float_error[i] = g8 * (std::abs(sp.p[0]) + std::abs(sp.p[1]) + std::abs(sp.p[2]));
+              pk.pixel[i] = sp.pixel;
+            }
+          }
+        }
+      });
   return s;
 }
 
@@ -773,41 +897,40 @@ StatusOr<cv::Mat1f> ComputeVisibility(const SceneBvh& bvh, const VisibilityInput
   return Run(bvh, nullptr, input, light, options, nullptr, nullptr, stats);
 }
 
-StatusOr<std::vector<ShadowRay>> GenerateShadowRays(const SceneBvh& bvh,
-                                                    const VisibilityInput& input,
-                                                    const Light& light,
-                                                    const VisibilityOptions& options) {
+StatusOr<std::vector<ShadowRayPacket>> GenerateShadowPackets(const SceneBvh& bvh,
+                                                             const VisibilityInput& input,
+                                                             const Light& light,
+                                                             const VisibilityOptions& options) {
   RELIGHT_RETURN_IF_ERROR(CheckInput(input, light));
-  const LightPlan plan = MakePlan(light, bvh.origin());
+  const LightPlan plan = MakePlan(light, bvh.origin(), /*with_order=*/false);
   if (plan.area)
     return absl::InvalidArgumentError("GenerateShadowRays: point-like lights only (not area)");
   std::optional<VisibilitySurface> temp;
   RELIGHT_ASSIGN_OR_RETURN(const VisibilitySurface* surface, SurfaceFor(input, bvh, &temp));
-  const int W = input.reference->width(), H = input.reference->height();
-  cv::Mat1f out(H, W, 0.0f);
-  Pass pass{surface,
-            &light,
-            &plan,
-            {nullptr, &bvh, &bvh},
-            nullptr,
-            options.footprint_factor,
-            input.occluder_max_error,
-            out.ptr<float>(0),
-            nullptr,
-            nullptr,
-            true,
-            0,
-            1};
+  const PointLikeConsts k =
+      MakePointLikeConsts(plan, options.footprint_factor, input.occluder_max_error);
+  std::vector<ShadowRayPacket> packets(surface->packets().size());
+  for (size_t p = 0; p < packets.size(); ++p)
+    GeneratePacket(k, surface->packets()[p], nullptr, &packets[p].rays, packets[p].valid);
+  return packets;
+}
+
+StatusOr<std::vector<ShadowRay>> GenerateShadowRays(const SceneBvh& bvh,
+                                                    const VisibilityInput& input,
+                                                    const Light& light,
+                                                    const VisibilityOptions& options) {
+  RELIGHT_ASSIGN_OR_RETURN(std::vector<ShadowRayPacket> packets,
+                           GenerateShadowPackets(bvh, input, light, options));
   std::vector<ShadowRay> all;
-  std::vector<ShadowRay> rays[3];
-  std::vector<RayRef> refs[3];
-  Counters c;
-  for (int row = 0; row + 1 < static_cast<int>(surface->row_begin().size()); ++row) {
-    for (auto& r : rays) r.clear();
-    for (auto& r : refs) r.clear();
-    BuildRow(pass, row, rays, refs, &c);
-    all.insert(all.end(), rays[kTracePrimary].begin(), rays[kTracePrimary].end());
-  }
+  for (const ShadowRayPacket& p : packets)
+    for (int i = 0; i < 16; ++i) {
+      if (!p.valid[i]) continue;
+      const ShadowPacket16& r = p.rays;
+      all.push_back(ShadowRay{{r.org_x[i], r.org_y[i], r.org_z[i]},
+                              r.tnear[i],
+                              {r.dir_x[i], r.dir_y[i], r.dir_z[i]},
+                              r.tfar[i]});
+    }
   return all;
 }
 

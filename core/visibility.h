@@ -26,9 +26,11 @@
 // Points: the pixel's world point in double from the disparity (Camera::Backproject), then in the
 // BVH's local frame (SceneBvh::origin()), rounded to float once.
 //
-// Throughput: 4x4 pixel tiles; for every tile and sample index the rays of its pixels are
-// contiguous (coherent packets of 16 for SceneBvh::Occluded); rows of tiles run on TBB; FTZ/DAZ is
-// enabled by SceneBvh on every tracing thread.
+// Throughput: points in 4x4-tile order; rows of tiles run on TBB; FTZ/DAZ is enabled by SceneBvh on
+// every tracing thread. Point-like lights: the surface's structure-of-arrays packets of 16 points
+// become ShadowPacket16s (SSE, no per-ray branches) traced in place by SceneBvh::Occluded16; lanes
+// that need no ray are invalid in the packet. Area lights: for every tile and sample index the
+// rays of its pixels are contiguous (coherent packets of 16 for SceneBvh::Occluded).
 #pragma once
 
 #include <Eigen/Core>
@@ -71,6 +73,16 @@ struct VisibilityPoint {
   int32_t pixel;    // v * width + u
 };
 
+// Sixteen foreground points in structure-of-arrays form: one shadow-ray packet of a point-like
+// light (16 SSE lanes = 4 x 4). Lanes past the end of a tile row have pixel = -1.
+struct alignas(64) PointPacket16 {
+  float px[16], py[16], pz[16];  // VisibilityPoint::p
+  float nx[16], ny[16], nz[16];  // VisibilityPoint::n
+  float footprint[16];           // VisibilityPoint::footprint
+  float float_error[16];         // gamma(8) (|px| + |py| + |pz|), in float: the offset's float part
+  int32_t pixel[16];             // VisibilityPoint::pixel, -1 = empty lane
+};
+
 // The light-independent part of a visibility pass for one reference: the foreground pixels in
 // 4x4-tile order (tile rows top to bottom, tiles left to right, pixels row-major inside a tile),
 // each with its point, normal and footprint. Build once per reference (it depends on the
@@ -89,6 +101,11 @@ class VisibilitySurface {
   // points()[row_begin()[r] .. row_begin()[r + 1]).
   const std::vector<VisibilityPoint>& points() const { return points_; }
   const std::vector<int64_t>& row_begin() const { return row_begin_; }
+  // The same points packed 16 to a packet in the same order, each tile row starting a new packet
+  // (its last packet padded with empty lanes); tile row r is
+  // packets()[packet_row_begin()[r] .. packet_row_begin()[r + 1]).
+  const std::vector<PointPacket16>& packets() const { return packets_; }
+  const std::vector<int64_t>& packet_row_begin() const { return packet_row_begin_; }
   int64_t background_pixels() const {
     return static_cast<int64_t>(width_) * height_ - static_cast<int64_t>(points_.size());
   }
@@ -98,6 +115,8 @@ class VisibilitySurface {
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
   std::vector<VisibilityPoint> points_;
   std::vector<int64_t> row_begin_;
+  std::vector<PointPacket16> packets_;
+  std::vector<int64_t> packet_row_begin_;
 };
 
 // Default angle of DropGrazingTriangles (PCL's range-image mesher drops "shadow" edges within
@@ -173,6 +192,18 @@ StatusOr<std::vector<ShadowRay>> GenerateShadowRays(const SceneBvh& bvh,
                                                     const VisibilityInput& input,
                                                     const Light& light,
                                                     const VisibilityOptions& options = {});
+
+// The same rays as the packets the pass traces (one per PointPacket16 of the surface, in order;
+// lanes the pass does not trace are invalid, valid[i] = 0), for the benchmark's bare loop over
+// exactly the service's packets.
+struct ShadowRayPacket {
+  ShadowPacket16 rays;
+  alignas(64) int32_t valid[16];  // -1 = trace
+};
+StatusOr<std::vector<ShadowRayPacket>> GenerateShadowPackets(const SceneBvh& bvh,
+                                                             const VisibilityInput& input,
+                                                             const Light& light,
+                                                             const VisibilityOptions& options = {});
 
 // ---- Incremental updates -----------------------------------------------------------------------
 // A light edit. `previous` is the light before the edit (null for a new light) and

@@ -207,6 +207,49 @@ TEST(SceneBvh, PacketAndSingleRayOcclusionAgree) {
   EXPECT_LT(blocked, checked - 50);
 }
 
+// Occluded16 traces a caller-filled structure-of-arrays packet in place: valid lanes agree with
+// one ray per call, invalid lanes are left exactly as they were.
+TEST(SceneBvh, Occluded16TracesValidLanesInPlaceAndLeavesTheOthers) {
+  const ComponentMesh sphere = testing::SphereMesh({0, 0, 0}, 1.0, 96, 48);
+  auto bvh = Build({&sphere});
+  ASSERT_NE(bvh, nullptr);
+  std::mt19937 rng(99);
+  std::uniform_real_distribution<float> uni(-3, 3);
+  int blocked = 0, traced = 0;
+  for (int packet = 0; packet < 64; ++packet) {
+    alignas(64) ShadowPacket16 p;
+    alignas(64) int32_t valid[16];
+    std::vector<ShadowRay> rays(16);
+    for (int i = 0; i < 16; ++i) {
+      Eigen::Vector3f o(uni(rng), uni(rng), uni(rng));
+      while (o.norm() < 1.05f) o *= 1.5f;
+      // Aim near the sphere so that both outcomes occur.
+      Eigen::Vector3f d = (Eigen::Vector3f(uni(rng), uni(rng), uni(rng)) * 0.4f - o).normalized();
+      const float tfar = i % 4 == 0 ? kInfF : 2.0f + std::abs(uni(rng));
+      rays[i] = Ray(o, d, 0, tfar);
+      p.org_x[i] = o.x(), p.org_y[i] = o.y(), p.org_z[i] = o.z();
+      p.dir_x[i] = d.x(), p.dir_y[i] = d.y(), p.dir_z[i] = d.z();
+      p.tnear[i] = 0, p.tfar[i] = tfar, p.time[i] = 0;
+      p.mask[i] = 0xFFFFFFFFu, p.id[i] = 0, p.flags[i] = 0;
+      valid[i] = (i + packet) % 5 == 0 ? 0 : -1;
+    }
+    std::vector<uint8_t> single(16);
+    bvh->OccludedSingle(rays, single);
+    bvh->Occluded16(valid, &p);
+    for (int i = 0; i < 16; ++i) {
+      if (!valid[i]) {
+        EXPECT_EQ(p.tfar[i], rays[i].tfar) << "invalid lane " << i << " was written";
+        continue;
+      }
+      ++traced;
+      EXPECT_EQ(p.tfar[i] < 0.0f, single[i] != 0) << "packet " << packet << " lane " << i;
+      blocked += single[i];
+    }
+  }
+  EXPECT_GT(blocked, 50);
+  EXPECT_LT(blocked, traced - 50);
+}
+
 TEST(SceneBvh, TrianglesWithNonFiniteVerticesAreDroppedWithoutACrash) {
   ComponentMesh m = UnitTriangle(0);
   const float nan = std::numeric_limits<float>::quiet_NaN();

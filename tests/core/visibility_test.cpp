@@ -244,6 +244,71 @@ TEST(VisibilitySurface, PrecomputedSurfaceGivesTheSameMaskAndIsChecked) {
   EXPECT_NE(std::string(bad.status().message()).find("surface"), std::string::npos);
 }
 
+// The structure-of-arrays packets hold the points in the same order, 16 to a packet, each tile
+// row starting a new packet (padding lanes: pixel -1), with the offset's float part precomputed.
+TEST(VisibilitySurface, PacketsHoldThePointsInTileOrder) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  auto surface = VisibilitySurface::Build(Input(r), Eigen::Vector3d(0.3, -0.2, 0.1));
+  ASSERT_TRUE(surface.ok());
+  const auto& pts = surface->points();
+  const auto& rows = surface->row_begin();
+  const auto& prow = surface->packet_row_begin();
+  ASSERT_EQ(rows.size(), prow.size());
+  int64_t checked = 0, padding = 0;
+  for (size_t row = 0; row + 1 < rows.size(); ++row) {
+    const int64_t n = rows[row + 1] - rows[row];
+    ASSERT_EQ(prow[row + 1] - prow[row], (n + 15) / 16) << "tile row " << row;
+    for (int64_t k = 0; k < 16 * (prow[row + 1] - prow[row]); ++k) {
+      const PointPacket16& pk = surface->packets()[prow[row] + k / 16];
+      const int lane = static_cast<int>(k % 16);
+      if (k >= n) {
+        EXPECT_EQ(pk.pixel[lane], -1);
+        ++padding;
+        continue;
+      }
+      const VisibilityPoint& sp = pts[rows[row] + k];
+      ASSERT_EQ(pk.pixel[lane], sp.pixel);
+      EXPECT_EQ(pk.px[lane], sp.p[0]);
+      EXPECT_EQ(pk.py[lane], sp.p[1]);
+      EXPECT_EQ(pk.pz[lane], sp.p[2]);
+      EXPECT_EQ(pk.nx[lane], sp.n[0]);
+      EXPECT_EQ(pk.ny[lane], sp.n[1]);
+      EXPECT_EQ(pk.nz[lane], sp.n[2]);
+      EXPECT_EQ(pk.footprint[lane], sp.footprint);
+      const double l1 =
+          std::abs(double{sp.p[0]}) + std::abs(double{sp.p[1]}) + std::abs(double{sp.p[2]});
+      EXPECT_NEAR(pk.float_error[lane], 8 * 0x1p-24 * l1, 1e-6 * 8 * 0x1p-24 * l1 + 1e-30);
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, static_cast<int64_t>(pts.size()));
+  EXPECT_GT(checked, 1000);
+  EXPECT_LT(padding, 16 * static_cast<int64_t>(rows.size()));
+}
+
+// LightUpdateStats::Add folds the stats of two parts of one change.
+TEST(LightUpdateStats, AddSumsCountsKeepsTheWorseErrorAndAnyRetrace) {
+  LightUpdateStats a, b;
+  a.rays_traced = 10, a.pixels_lit_tested = 20, a.skipped_background = 1;
+  a.skipped_facing_away = 2, a.skipped_outside_cone = 3, a.skipped_out_of_range = 4;
+  a.skipped_unchanged = 5, a.milliseconds = 1.5, a.error_estimate = 0.25, a.retraced = false;
+  b.rays_traced = 100, b.pixels_lit_tested = 200, b.skipped_background = 10;
+  b.skipped_facing_away = 20, b.skipped_outside_cone = 30, b.skipped_out_of_range = 40;
+  b.skipped_unchanged = 50, b.milliseconds = 2.0, b.error_estimate = 0.125, b.retraced = true;
+  a.Add(b);
+  EXPECT_EQ(a.rays_traced, 110);
+  EXPECT_EQ(a.pixels_lit_tested, 220);
+  EXPECT_EQ(a.skipped_background, 11);
+  EXPECT_EQ(a.skipped_facing_away, 22);
+  EXPECT_EQ(a.skipped_outside_cone, 33);
+  EXPECT_EQ(a.skipped_out_of_range, 44);
+  EXPECT_EQ(a.skipped_unchanged, 55);
+  EXPECT_DOUBLE_EQ(a.milliseconds, 3.5);
+  EXPECT_DOUBLE_EQ(a.error_estimate, 0.25);
+  EXPECT_TRUE(a.retraced);
+}
+
 // The pass's float inner loop builds the rays that SpawnShadowRay (double) defines.
 TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
   const AnalyticScene scene = PlaneAndSphere();
