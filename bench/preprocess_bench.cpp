@@ -6,16 +6,24 @@
 //                               both simplification paths on reference 0 of each scene (sizes
 //                               from --sizes, default 256) -> docs/results/simplify.csv
 //
-// Ground truth per 4-neighbour edge (both pixels hit a surface; docs/preprocessing.md):
-//   continuous  the true points are no farther apart than kJumpFactor x the spacing a continuous
-//               surface would give there: footprint z/f divided by |cos| of the true normal to the
-//               ray (clamped at cos 89.4°), the larger of the two pixels';
-//   jump        not continuous (must split);
-//   contact     continuous but different object ids (an object resting on another): reported, not
-//               scored (a split there is harmless, a connection there is physically right);
+// Ground truth per 4-neighbour edge between two pixels that both hit a surface
+// (docs/preprocessing.md):
+//   gap         the true surface along the image segment between the two pixel centres is
+//               probed with sub-pixel rays (ProbeEdge) down to 2^-20 px; gap is the distance
+//               between where pixel a's sheet of surface ends and pixel b's begins (0 when the
+//               surface is continuous there, however steep or folded; sub-pixel cracks, windows
+//               and slivers between the two sheets are skipped: no sample can see them);
+//   jump        gap > kJumpFactor footprints (z/f of the nearer pixel): must split;
+//   continuous  otherwise; contact when the two pixels' object ids differ (an object resting on
+//               another: reported, not scored — a split there is harmless, a connection there is
+//               physically right);
 //   crease      continuous, same object, true normals differing by > kCreaseDeg: must stay
 //               connected (counted separately).
+// --old-truth scores against the former centre-distance truth instead (continuous iff the two
+// true points are within kJumpFactor x footprint / |cos| of the true normal to the ray), which
+// called grazing occlusions continuous (docs/preprocessing.md).
 #include <benchmark/benchmark.h>
+#include <tbb/parallel_for.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -26,6 +34,8 @@
 #include <cstring>
 #include <ctime>
 #include <fstream>
+#include <memory>
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/rgbd.hpp>
 #include <string>
@@ -43,6 +53,9 @@ namespace {
 
 constexpr double kJumpFactor = 3.0;
 constexpr double kCreaseDeg = 20.0;
+constexpr double kBandFootprints = 1.0;  // f1_outside_band: |gap - kJumpFactor| <= this
+constexpr double kProbeTau = 0.25;       // probe resolution, in near pixel footprints
+bool g_old_truth = false;                // --old-truth: the centre-distance truth (no probes)
 double g_epsilon = SegmentationOptions{}.epsilon;         // --epsilon X
 double g_spacings = SegmentationOptions{}.jump_spacings;  // --spacings K
 std::vector<std::string> g_scenes;                        // --scenes teapot (default: all)
@@ -83,11 +96,66 @@ double AngleDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / M_PI;
 }
 
+// The true surface along the image segment between two pixel centres, refined below the pixel.
+// Sub-intervals whose end hits are more than `tau` (scene units) apart are bisected, down to
+// 2^-kProbeDepth px; one still open there is a discontinuity (a real gap of the surface, however
+// small its image). The segment then reads: the sheet of pixel a (continuous from a up to the
+// first discontinuity), possibly sub-pixel pieces (a crack or window onto a surface behind, a
+// sliver in front, background), and the sheet of pixel b (from the last discontinuity on).
+// `sheet_gap` is the distance between the end of a's sheet and the start of b's: the gap a
+// triangle between the two samples would bridge. 0 when the segment has no discontinuity (the
+// surface is continuous there, however steep or folded). `window`: sub-pixel pieces in between.
+constexpr int kProbeDepth = 20;
+struct EdgeProbe {
+  double sheet_gap = 0;
+  int discontinuities = 0;
+  bool background = false;  // a sub-ray found no surface
+  int rays = 0;
+};
+EdgeProbe ProbeEdge(const GroundTruth& gt, const Camera& cam, const Eigen::Vector2d& pa,
+                    const TrueHit& ha, const Eigen::Vector2d& pb, const TrueHit& hb, double tau) {
+  EdgeProbe out;
+  struct Node {
+    bool hit;
+    Eigen::Vector3d x;
+  };
+  struct Interval {
+    double t0, t1;
+    Node n0, n1;
+    int depth;
+  };
+  Eigen::Vector3d a_end = ha.position, b_start = hb.position;
+  // Depth first, left half first: discontinuities are found in increasing t.
+  std::vector<Interval> stack{{0.0, 1.0, {true, ha.position}, {true, hb.position}, 0}};
+  while (!stack.empty()) {
+    const Interval iv = stack.back();
+    stack.pop_back();
+    if (!iv.n0.hit && !iv.n1.hit) continue;  // inside a window onto background
+    if (iv.n0.hit && iv.n1.hit && (iv.n1.x - iv.n0.x).norm() <= tau) continue;
+    if (iv.depth >= kProbeDepth) {
+      if (out.discontinuities++ == 0) a_end = iv.n0.x;  // the first: a's sheet ends here
+      b_start = iv.n1.x;                                // the last: b's sheet starts here
+      continue;
+    }
+    const double tm = 0.5 * (iv.t0 + iv.t1);
+    const Eigen::Vector2d p = pa + tm * (pb - pa);
+    const TrueHit h = gt.Trace(cam.center(), cam.Ray(p.x(), p.y()));
+    ++out.rays;
+    out.background |= !h.hit;
+    const Node m{h.hit, h.position};
+    stack.push_back({tm, iv.t1, m, iv.n1, iv.depth + 1});
+    stack.push_back({iv.t0, tm, iv.n0, m, iv.depth + 1});
+  }
+  if (out.discontinuities > 0) out.sheet_gap = (b_start - a_end).norm();
+  return out;
+}
+
 struct RefCase {
   std::string scene;
   int res;
   int index;
   ReferenceImage ref;
+  std::shared_ptr<const GroundTruth> gt;  // the scene's tracer, for sub-pixel probes
 };
 
 std::vector<RefCase> LoadCases(const std::vector<std::string>& scenes,
@@ -100,23 +168,26 @@ std::vector<RefCase> LoadCases(const std::vector<std::string>& scenes,
                    std::string(scene.status().message()).c_str());
       continue;
     }
-    auto gt = GroundTruth::Create(*scene);
-    if (!gt.ok()) {
+    auto created = GroundTruth::Create(*scene);
+    if (!created.ok()) {
       std::fprintf(stderr, "ground truth %s: %s\n", name.c_str(),
-                   std::string(gt.status().message()).c_str());
+                   std::string(created.status().message()).c_str());
       continue;
     }
+    auto gt = std::make_shared<const GroundTruth>(*std::move(created));
     for (int res : sizes) {
       const std::vector<Camera> cams = ReferenceCameras(*scene, refs, res, res);
       for (int i = 0; i < int(cams.size()); ++i)
-        out.push_back({name, res, i, gt->RenderReference(cams[i])});
+        out.push_back({name, res, i, gt->RenderReference(cams[i]), gt});
     }
   }
   return out;
 }
 
 // Camera-frame normals of an RgbdNormals method on the reference's depth, oriented to the camera.
-cv::Mat3f OpenCvNormals(const ReferenceImage& ref, int method) {
+// *ms: this thread's CPU time of the method's call alone (RunTable sets OpenCV to one thread);
+// the conversion of disparity to its input (depth, 3D points) and initialize() are not counted.
+cv::Mat3f OpenCvNormals(const ReferenceImage& ref, int method, double* ms) {
   const int H = ref.height(), W = ref.width();
   cv::Mat1f depth(H, W);
   for (int v = 0; v < H; ++v)
@@ -143,13 +214,17 @@ cv::Mat3f OpenCvNormals(const ReferenceImage& ref, int method) {
         mm(v, u) = cv::saturate_cast<uint16_t>(std::lround(depth(v, u) * 1000.0));
     normals.setDepth(CV_32F);
     normals.initialize();
+    const double t0 = CpuClock::now();
     normals(mm, out);
+    *ms = Ms(t0, CpuClock::now());
   } else {
     cv::Mat points;
     cv::rgbd::depthTo3d(depth, Kf, points);
     normals.setDepth(CV_32F);
     normals.initialize();
+    const double t0 = CpuClock::now();
     normals(points, out);
+    *ms = Ms(t0, CpuClock::now());
   }
   cv::Mat3f n;
   out.convertTo(n, CV_32FC3);
@@ -159,8 +234,15 @@ cv::Mat3f OpenCvNormals(const ReferenceImage& ref, int method) {
 struct Row {
   RefCase* c;
   long tp = 0, fp = 0, fn = 0, tn = 0, contact = 0, contact_split = 0, crease = 0, crease_split = 0;
+  long small_gap = 0, small_gap_split = 0;  // true gaps of (0, kJumpFactor] footprints
+  // Edges whose true gap is within kBandFootprints of kJumpFactor footprints (either verdict is
+  // within the resolution of pixel-centre samples), and the verdicts among them.
+  long band = 0, band_tp = 0, band_fp = 0, band_fn = 0;
+  long hist[8] = {}, hist_split[8] = {};
+  long relabel_cont = 0, relabel_jump = 0;  // edges the old truth called jump / continuous
   Percentiles ours_int, ours_all, ours_bnd;
   Percentiles cv_int[3], cv_all[3], cv_bnd[3];
+  double cv_ms[3] = {NAN, NAN, NAN};  // LINEMOD, FALS, SRI: one thread, CPU ms
   double seg_ms = 0, mesh_ms = 0, normals_ms = 0;
   size_t tri_full = 0, tri_grid = 0;
   double grid_bound = 0, grid_error = 0, grid_ms = 0;
@@ -211,6 +293,37 @@ Row Evaluate(RefCase& c) {
     const double cosang = std::max(std::fabs(N[i].dot(ray)), std::cos(89.4 * M_PI / 180));
     return (1.0 / ref.disparity(v, u)) / f / cosang;
   };
+  // True hits of the pixel centres (triangle ids) and the sub-pixel probe of every edge between
+  // two foreground pixels that do not lie on one triangle (a triangle's image is convex: the
+  // segment between two centres on it stays on it). probe_*: gap in scene units, +inf when the
+  // segment crosses background, NaN when not probed (background pixel).
+  std::vector<TrueHit> hits(size_t(W) * H);
+  cv::Mat1f probe_right(H, W, NAN), probe_down(H, W, NAN);
+  cv::Mat1i probe_rays(H, W, 0);
+  tbb::parallel_for(0, H, [&](int v) {
+    for (int u = 0; u < W; ++u) hits[size_t(v) * W + u] = c.gt->TracePixel(cam, u, v);
+  });
+  tbb::parallel_for(0, H, [&](int v) {
+    for (int u = 0; u < W; ++u) {
+      const TrueHit& a = hits[size_t(v) * W + u];
+      if (!a.hit) continue;
+      for (int dir = 0; dir < 2; ++dir) {
+        const int u1 = u + (dir == 0), v1 = v + (dir == 1);
+        if (u1 >= W || v1 >= H) continue;
+        const TrueHit& b = hits[size_t(v1) * W + u1];
+        if (!b.hit) continue;
+        float gap = 0.0f;
+        if (a.object_index != b.object_index || a.triangle != b.triangle) {
+          const double fp = std::min(a.t, b.t) / f;
+          const EdgeProbe pr = ProbeEdge(*c.gt, cam, Eigen::Vector2d(u, v), a,
+                                         Eigen::Vector2d(u1, v1), b, kProbeTau * fp);
+          gap = float(pr.sheet_gap);
+          probe_rays(v, u) += pr.rays;
+        }
+        (dir == 0 ? probe_right : probe_down)(v, u) = gap;
+      }
+    }
+  });
   auto classify = [&](int u0, int v0, int u1, int v1, bool connected) {
     const size_t a = size_t(v0) * W + u0, b = size_t(v1) * W + u1;
     const bool fa = ref.disparity(v0, u0) > 0, fb = ref.disparity(v1, u1) > 0;
@@ -220,13 +333,22 @@ Row Evaluate(RefCase& c) {
     }
     const double dist = (X[a] - X[b]).norm();
     const double lim = kJumpFactor * std::max(spacing(a, u0, v0), spacing(b, u1, v1));
-    const bool continuous = dist <= lim;
+    const bool old_continuous = dist <= lim;
+    const double fp_near = std::min(1.0 / ref.disparity(v0, u0), 1.0 / ref.disparity(v1, u1)) / f;
+    const double gap = (u1 > u0 ? probe_right : probe_down)(v0, u0);
+    const double gap_fp = std::isnan(gap) ? 0.0 : gap / fp_near;
+    const bool continuous = g_old_truth ? old_continuous : !(gap_fp > kJumpFactor);
     const bool same_object = ref.object_id(v0, u0) == ref.object_id(v1, u1);
     if (!continuous || !same_object) near_boundary(v0, u0) = near_boundary(v1, u1) = 0;
     if (continuous && !same_object) {
       ++row.contact;
       row.contact_split += !connected;
       return;
+    }
+    // A real gap below kJumpFactor footprints (scored as continuous).
+    if (continuous && gap_fp > 0) {
+      ++row.small_gap;
+      row.small_gap_split += !connected;
     }
     if (g_dump > 0 && (continuous == !connected)) {
       static int dumped = 0;
@@ -241,15 +363,44 @@ Row Evaluate(RefCase& c) {
         auto cosr = [&](size_t i) {
           return std::fabs(N[i].dot((X[i] - cam.center()).normalized()));
         };
+        // Depth profile along the segment, (z(t) - z0) in near footprints, t = 0, 1/8 .. 1.
+        char prof[256];
+        int len = 0;
+        for (int k = 0; k <= 8; ++k) {
+          const TrueHit h =
+              c.gt->Trace(cam.center(), cam.Ray(u0 + du * k / 8.0, v0 + dv * k / 8.0));
+          len += std::snprintf(prof + len, sizeof(prof) - len, k ? " %.2g" : "%.2g",
+                               h.hit ? (h.t - 1.0 / ref.disparity(v0, u0)) / fp_near : NAN);
+          if (h.hit && h.object_id != ref.object_id(v0, u0))
+            len += std::snprintf(prof + len, sizeof(prof) - len, "o%d", h.object_id);
+        }
         std::fprintf(stderr,
-                     "%s %s %d %d/%d %s (%d,%d)%c d=[%.6g %.6g %.6g %.6g] cos=%.3f/%.3f "
-                     "nang=%.1f dist/lim=%.3g/%.3g fp=%.3g\n",
-                     continuous ? "FP" : "FN", c.scene.c_str(), c.res, c.index, 0,
+                     "%s %s %d %d %s (%d,%d)%c d=[%.6g %.6g %.6g %.6g] cos=%.3f/%.3f "
+                     "nang=%.1f dist/fp=%.3g old=%s gap/fp=%.3g prof=[%s]\n",
+                     continuous ? "FP" : "FN", c.scene.c_str(), c.res, c.index,
                      continuous ? "cont" : "jump", u0, v0, du ? 'r' : 'd', dd(-1), dd(0), dd(1),
-                     dd(2), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist, lim,
-                     (1.0 / ref.disparity(v0, u0)) / f);
+                     dd(2), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist / fp_near,
+                     old_continuous ? "cont" : "jump", gap_fp, prof);
       }
     }
+    {
+      static const double edges_[] = {0, 1, 2, 3, 4, 6, 10, 1e300};
+      int bin = 0;
+      if (gap_fp > 0) {
+        bin = 1;
+        while (bin < 7 && gap_fp > edges_[bin]) ++bin;
+      }
+      ++row.hist[bin];
+      row.hist_split[bin] += !connected;
+    }
+    if (std::fabs(gap_fp - kJumpFactor) <= kBandFootprints) {
+      ++row.band;
+      if (continuous)
+        row.band_fp += !connected;
+      else
+        ++(connected ? row.band_fn : row.band_tp);
+    }
+    if (old_continuous != continuous) ++(continuous ? row.relabel_cont : row.relabel_jump);
     if (!continuous) {
       connected ? ++row.fn : ++row.tp;
     } else {
@@ -275,7 +426,8 @@ Row Evaluate(RefCase& c) {
                           cv::rgbd::RgbdNormals::RGBD_NORMALS_METHOD_SRI};
   cv::Mat3f cvn[3];
   for (int m = 0; m < 3; ++m)
-    cvn[m] = g_opencv ? OpenCvNormals(ref, methods[m]) : cv::Mat3f(H, W, cv::Vec3f(NAN, NAN, NAN));
+    cvn[m] = g_opencv ? OpenCvNormals(ref, methods[m], &row.cv_ms[m])
+                      : cv::Mat3f(H, W, cv::Vec3f(NAN, NAN, NAN));
   const Eigen::Matrix3d Rt = cam.R().transpose();
   std::vector<double> e_int, e_all, e_bnd, c_int[3], c_all[3], c_bnd[3];
   for (int v = 0; v < H; ++v)
@@ -320,6 +472,7 @@ Row Evaluate(RefCase& c) {
 }
 
 int RunTable(const std::string& path) {
+  cv::setNumThreads(0);  // OpenCV on this thread only: its times are this thread's CPU time
   std::vector<RefCase> cases = LoadCases(g_scenes.empty() ? SceneNames() : g_scenes, g_sizes, 4);
   std::ofstream out(path);
   if (!out) {
@@ -334,19 +487,25 @@ int RunTable(const std::string& path) {
          "fals_med_interior,fals_p95_interior,fals_med_boundary,fals_p95_boundary,"
          "sri_med_interior,sri_p95_interior,sri_med_boundary,sri_p95_boundary,"
          "segment_ms,mesh_ms,normals_ms,preprocess_ms,triangles_full,grid_bound,triangles_grid,"
-         "grid_error,grid_ms\n";
+         "grid_error,grid_ms,linemod_ms,fals_ms,sri_ms,small_gap_edges,small_gap_split,"
+         "band_edges,f1_outside_band\n";
   for (RefCase& c : cases) {
     const Row r = Evaluate(c);
     const double prec = r.tp + r.fp ? double(r.tp) / (r.tp + r.fp) : 1.0;
     const double rec = r.tp + r.fn ? double(r.tp) / (r.tp + r.fn) : 1.0;
     const double f1 = prec + rec > 0 ? 2 * prec * rec / (prec + rec) : 0.0;
+    // The same without the edges whose true gap is within 1 footprint of the criterion.
+    const long btp = r.tp - r.band_tp, bfp = r.fp - r.band_fp, bfn = r.fn - r.band_fn;
+    const double bprec = btp + bfp ? double(btp) / (btp + bfp) : 1.0;
+    const double brec = btp + bfn ? double(btp) / (btp + bfn) : 1.0;
+    const double f1_band = bprec + brec > 0 ? 2 * bprec * brec / (bprec + brec) : 0.0;
     char buf[4096];
     std::snprintf(
         buf, sizeof(buf),
         "%s,%d,%d,%d,%ld,%ld,%ld,%.4f,%.4f,%.4f,%ld,%ld,%ld,%ld,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,"
         "%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.2f,%.2f,%.2f,%.2f,%zu,%.3g,%"
         "zu,"
-        "%.3g,%.2f\n",
+        "%.3g,%.2f,%.2f,%.2f,%.2f,%ld,%ld,%ld,%.4f\n",
         c.scene.c_str(), c.res, c.index, r.components, r.tp, r.fp, r.fn, prec, rec, f1, r.contact,
         r.contact_split, r.crease, r.crease_split, r.ours_int.median, r.ours_int.p95,
         r.ours_all.median, r.ours_all.p95, r.ours_bnd.median, r.ours_bnd.p95, r.cv_int[0].median,
@@ -354,9 +513,23 @@ int RunTable(const std::string& path) {
         r.cv_bnd[1].median, r.cv_bnd[1].p95, r.cv_int[2].median, r.cv_int[2].p95,
         r.cv_bnd[2].median, r.cv_bnd[2].p95, r.seg_ms, r.mesh_ms, r.normals_ms,
         r.seg_ms + r.mesh_ms + r.normals_ms, r.tri_full, r.grid_bound, r.tri_grid, r.grid_error,
-        r.grid_ms);
+        r.grid_ms, r.cv_ms[0], r.cv_ms[1], r.cv_ms[2], r.small_gap, r.small_gap_split, r.band,
+        f1_band);
     out << buf;
     std::fputs(buf, stdout);
+    if (g_dump > 0) {
+      // Split / all scored edges per true gap, footprints: 0, (0,1], (1,2], (2,3], (3,4], (4,6],
+      // (6,10], > 10.
+      std::fprintf(stderr, "gaps %s %d %d:", c.scene.c_str(), c.res, c.index);
+      for (int k = 0; k < 8; ++k) std::fprintf(stderr, " %ld/%ld", r.hist_split[k], r.hist[k]);
+      std::fprintf(stderr, "\n");
+    }
+    if (!g_old_truth)
+      std::fprintf(
+          stderr,
+          "%s %d %d: small gaps %ld (split %ld); vs old truth: cont->jump %ld, jump->cont %ld\n",
+          c.scene.c_str(), c.res, c.index, r.small_gap, r.small_gap_split, r.relabel_jump,
+          r.relabel_cont);
     std::fflush(stdout);
   }
   return 0;
@@ -498,6 +671,7 @@ int main(int argc, char** argv) {
   }
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--no-opencv") == 0) relight::g_opencv = false;
+    if (std::strcmp(argv[i], "--old-truth") == 0) relight::g_old_truth = true;
     if (std::strcmp(argv[i], "--append") == 0) relight::g_append = true;
   }
   for (int i = 1; i < argc; ++i) {

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <limits>
 #include <numeric>
 
 namespace relight {
@@ -45,18 +44,18 @@ EdgeTolerance MakeEdgeTolerance(const SegmentationOptions& options, double focal
 
 namespace {
 
-// Allowed excess in disparity units for the pair d0, d1 > 0 (segment.h). `slope` is the smaller
-// magnitude of the available one-sided slopes (disparity per pixel), 0 when there is none; `big`
-// the largest |disparity| of the pixels involved. Every depth term z_term is multiplied by
-// d0 * d1 to convert it to disparity (excess_z = excess / (d0 d1)).
-double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double slope, double big) {
+// Allowed excess in disparity units for the pair d0, d1 > 0 (segment.h); `big` is the largest
+// |disparity| of the pixels involved. Every depth term z_term is multiplied by d0 * d1 to convert
+// it to disparity (excess_z = excess / (d0 d1)).
+double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double big) {
   const double dmin = std::min(d0, d1);
   // epsilon * z_near * d0 d1 = epsilon * dmin.
   double allowed = t.epsilon * dmin;
   if (t.jump_spacings > 0.0 && t.focal > 0.0 && std::isfinite(t.focal)) {
-    // Footprint z_near / f and slope s_z = slope / (d0 d1), times d0 d1: dmin / f and slope.
-    const double footprint = dmin / t.focal;
-    allowed = std::min(allowed, t.jump_spacings * std::sqrt(footprint * footprint + slope * slope));
+    // k footprints z_near / f, times d0 d1: k dmin / f. Not widened by the slope: the excess is
+    // what the slopes do not explain, so on a slanted plane it is 0 however far apart its samples
+    // are; a gap of k footprints is as harmful there as anywhere (docs/preprocessing.md).
+    allowed = std::min(allowed, t.jump_spacings * dmin / t.focal);
   }
   // Quantisation: 2 quanta of depth; a depth step dz moves delta by about dz * delta^2, at most
   // with the largest delta involved.
@@ -72,23 +71,19 @@ bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool ha
   if (!(d0 > 0.0) || !(d1 > 0.0)) return false;
   const double step = d1 - d0;
   double lo = 0.0, hi = 0.0;  // 0 in the interval: a small first difference always connects
-  double slope = std::numeric_limits<double>::infinity();  // smaller one-sided |slope|
   double big = std::max(d0, d1);
   if (has_m1 && dm1 > 0.0) {
     const double s = d0 - dm1;
     lo = std::min(lo, s);
     hi = std::max(hi, s);
-    slope = std::min(slope, std::fabs(s));
     big = std::max(big, dm1);
   }
   if (has_2 && d2 > 0.0) {
     const double s = d2 - d1;
     lo = std::min(lo, s);
     hi = std::max(hi, s);
-    slope = std::min(slope, std::fabs(s));
     big = std::max(big, d2);
   }
-  if (!std::isfinite(slope)) slope = 0.0;
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
   // Next to background (an outer neighbour inside the image with no surface) that side's slope
   // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
@@ -97,9 +92,9 @@ bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool ha
   if (silhouette) {
     EdgeTolerance relative = tolerance;
     relative.jump_spacings = 0.0;
-    return excess <= AllowedExcess(relative, d0, d1, slope, big);
+    return excess <= AllowedExcess(relative, d0, d1, big);
   }
-  return excess <= AllowedExcess(tolerance, d0, d1, slope, big);
+  return excess <= AllowedExcess(tolerance, d0, d1, big);
 }
 
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
@@ -134,7 +129,7 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     for (int side : {-1, 1}) {
       const double p0 = at(u0 + side * du, v0 + side * dv), p1 = at(u1 + side * du, v1 + side * dv);
       if (!(p0 > 0.0) || !(p1 > 0.0)) continue;
-      const double tol = AllowedExcess(t, d0, d1, 0.0, std::max({d0, d1, p0, p1}));
+      const double tol = AllowedExcess(t, d0, d1, std::max({d0, d1, p0, p1}));
       if (std::fabs((p1 - p0) - step) <= tol) return true;
     }
     return false;

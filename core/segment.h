@@ -14,17 +14,17 @@
 //
 // The excess is converted to depth, excess_z = excess / (delta_i delta_i+1) (exact for a step:
 // 1/d0 - 1/d1 = (d1 - d0) / (d0 d1)), and the edge connects iff
-//     excess_z <= min(epsilon * z, k * spacing) + 2 * q_z   (+ the analogous disparity terms)
-// with z the nearer pixel's depth, spacing = sqrt(footprint^2 + s_z^2) the distance between
-// neighbouring samples of a continuous surface there (footprint z / f, s_z the smaller one-sided
-// slope in depth per pixel: a slanted surface's samples are farther apart), k = jump_spacings,
-// and q_z the depth quantum of quantised input (16-bit PNG): rounding moves each depth by at most
-// q_z / 2, so a second difference by at most 2 q_z — one quantum never splits. epsilon caps the
-// allowance relative to depth (the paper's relative criterion; it only binds at grazing slopes or
-// in tiny images). A floor of 4 float ulp of the largest disparity covers storage rounding. An
-// edge whose outer neighbours are both missing (background or outside the image) has no slope of
-// its own; it connects when a parallel edge beside it has the same step (disparity is affine on a
-// plane).
+//     excess_z <= min(epsilon * z, k * z / f) + 2 * q_z   (+ the analogous disparity terms)
+// with z the nearer pixel's depth, z / f its pixel footprint, k = jump_spacings (the ground
+// truth's jump: a true gap of the surface of more than 3 footprints), and q_z the depth quantum
+// of quantised input (16-bit PNG): rounding moves each depth by at most q_z / 2, so a second
+// difference by at most 2 q_z — one quantum never splits. epsilon caps the allowance relative to
+// depth (the paper's relative criterion); it binds only for focal lengths under k / epsilon =
+// 60 px, and next to background, where it applies alone (a face seen so obliquely that it covers
+// one pixel before its silhouette has no measurable slope). A floor of 4 float ulp of the largest
+// disparity covers storage rounding. An edge whose outer neighbours are both missing (background
+// or outside the image) has no slope of its own; it connects when a parallel edge beside it has
+// the same step (disparity is affine on a plane).
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -38,9 +38,9 @@ struct SegmentationOptions {
   // Cap on the allowed excess relative to depth (excess_z / z); 0.05 is the paper's epsilon read
   // as a relative threshold (equal to its absolute 0.05 where delta = 1). docs/preprocessing.md.
   double epsilon = 0.05;
-  // k: allowed excess in local sample spacings (pixel footprint z / f widened by the slope). 3 is
-  // the ground truth's jump criterion (bench/preprocess_bench.cpp). <= 0 disables this term (the
-  // relative cap alone, the paper's form).
+  // k: allowed excess in pixel footprints z / f of the nearer pixel. 3 is the ground truth's jump
+  // criterion (a true gap of the surface above 3 footprints, bench/preprocess_bench.cpp). <= 0
+  // disables this term (the relative cap alone, the paper's form).
   double jump_spacings = 3.0;
   // Quantisation step of the input depth: z-depth / range quantum in scene units (1 / depth_scale
   // of a 16-bit PNG), or a disparity quantum in 1 / scene units. 0 = float data.

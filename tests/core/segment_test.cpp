@@ -119,6 +119,80 @@ TEST(SegmentTest, StepIsTwoComponents) {
   EXPECT_EQ(Segment(ref2).num_components(), 2);
 }
 
+TEST(SegmentTest, JumpOnSteepPlaneSplitsAtFootprintScale) {
+  // Two parallel planes 75° from the view direction (depth grows to the right by about 3.7
+  // footprints per pixel); the right half is pushed back so that the true gap along the boundary
+  // ray is g footprints (z / f of the near plane there): c_B = c_A (1 + g / f) gives
+  // z_B - z_A = g z_A / f on every ray. The ground truth splits above 3 footprints. A tolerance
+  // widened by the slope (the former sqrt(1 + 3.7^2) = 3.8 footprints per k, capped at 5 % of
+  // depth = 5.5 footprints here) connected g = 4.5.
+  const int w = 128, h = 16;
+  const Camera cam = MakeCamera(w, h);
+  const double f = cam.K()(0, 0);
+  const double theta = 75.0 * M_PI / 180.0;
+  const Eigen::Vector3d n(std::sin(theta), 0.0, -std::cos(theta));
+  const double c_a = n.dot(Eigen::Vector3d(0, 0, 3));
+  for (const double g : {1.5, 4.5}) {
+    const double c_b = c_a * (1.0 + g / f);
+    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int u, int) {
+      return PlaneDepth(n, u < w / 2 ? c_a : c_b, C, r);
+    });
+    ASSERT_GT(ref.disparity(0, w / 2 + 4), 0.0f);  // both sides visible at the boundary
+    const Segmentation seg = Segment(ref);
+    const bool split = g > 3.0;
+    for (int v = 0; v < h; ++v) EXPECT_EQ(seg.connect_right(v, w / 2 - 1), split ? 0 : 1) << g;
+    EXPECT_EQ(seg.num_components(), split ? 2 : 1) << g;
+  }
+}
+
+TEST(SegmentTest, GrazingFoldOfACylinderStaysConnected) {
+  // A vertical cylinder (radius 1, axis at z = 4) seen to its silhouettes: towards them the
+  // surface turns to grazing and the depth slope grows without bound, but the profile is convex
+  // (excess 0), so it is one component. With a wall behind it (z = 7, a 3-unit gap, hundreds of
+  // footprints) the silhouettes split the cylinder from the wall on both sides.
+  const Camera cam = MakeCamera(96, 24);
+  const double R = 1.0, zc = 4.0;
+  auto cylinder = [&](const Eigen::Vector3d& C, const Eigen::Vector3d& r) {
+    // |(C + t r - (0, *, zc)) restricted to x-z| = R, nearest t > 0.
+    const double ox = C.x(), oz = C.z() - zc;
+    const double a = r.x() * r.x() + r.z() * r.z(), b = 2 * (ox * r.x() + oz * r.z());
+    const double c = ox * ox + oz * oz - R * R, disc = b * b - 4 * a * c;
+    if (!(disc >= 0) || !(a > 0)) return kInf;
+    const double t = (-b - std::sqrt(disc)) / (2 * a);
+    return t > 0 ? t * r.z() : kInf;
+  };
+  for (const bool wall : {false, true}) {
+    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int, int) {
+      const double z = cylinder(C, r);
+      return std::isinf(z) && wall ? PlaneDepth({0, 0, 1}, 7.0, C, r) : z;
+    });
+    const Segmentation seg = Segment(ref);
+    int on_cylinder = 0, label = -2;
+    bool one_label = true;
+    for (int v = 0; v < ref.height(); ++v)
+      for (int u = 0; u < ref.width(); ++u) {
+        const double z = cylinder(cam.center(), cam.Ray(u, v));
+        const bool cyl = !std::isinf(z);
+        on_cylinder += cyl;
+        if (!cyl) {
+          if (wall) {
+            EXPECT_NE(seg.labels(v, u), label) << u << "," << v;
+          }
+          continue;
+        }
+        if (label == -2) label = seg.labels(v, u);
+        one_label &= seg.labels(v, u) == label;
+      }
+    ASSERT_GT(on_cylinder, 20 * 24) << wall;
+    EXPECT_TRUE(one_label) << wall;
+    EXPECT_GE(label, 0);
+    if (label >= 0) {
+      EXPECT_EQ(seg.component_sizes[label], on_cylinder) << wall;
+    }
+    EXPECT_EQ(seg.num_components(), wall ? 3 : 1);  // wall: left of, cylinder, right of it
+  }
+}
+
 TEST(SegmentTest, CreasesStayConnected) {
   // Concave (floor meets wall, seen from inside: nearest of the two planes) and convex (box edge:
   // farthest of the two half-space boundaries), at several slants, including a grazing face.
@@ -134,6 +208,9 @@ TEST(SegmentTest, CreasesStayConnected) {
       // (A face so steep that it covers only two pixels is indistinguishable from a jump.)
       {Eigen::Vector3d(0, 6, -1).normalized(), Eigen::Vector3d(0, -0.3, -1).normalized(), true},
       {Eigen::Vector3d(40, 0, -1).normalized(), Eigen::Vector3d(-1, 0, -1).normalized(), false},
+      // A face at 80° from the view direction meeting a frontal one, convex and concave.
+      {Eigen::Vector3d(std::tan(80 * M_PI / 180), 0, -1).normalized(), {0, 0, -1}, true},
+      {Eigen::Vector3d(std::tan(80 * M_PI / 180), 0, -1).normalized(), {0, 0, -1}, false},
   };
   const Eigen::Vector3d p(0.05, 0.03, 3.0);  // the crease passes through p
   for (const Case& cs : cases) {
