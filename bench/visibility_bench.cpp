@@ -12,10 +12,13 @@
 #include <embree3/rtcore.h>
 #include <pmmintrin.h>
 #include <sys/resource.h>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 #include <xmmintrin.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -43,6 +46,13 @@ double CpuMs() {
   getrusage(RUSAGE_SELF, &u);
   return (u.ru_utime.tv_sec + u.ru_stime.tv_sec) * 1e3 +
          (u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-3;
+}
+
+// Minor page faults of the process so far (first touches of freshly mapped memory).
+int64_t MinorFaults() {
+  rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_minflt;
 }
 
 // The 1-minute load average (how busy the shared machine was).
@@ -132,26 +142,39 @@ std::vector<Light> BenchLights(const SynthScene& s) {
   return {point, dir, spot, area};
 }
 
-// ---- Throughput: the same rays three ways
-// --------------------------------------------------------
+// ---- Throughput: the same rays, several ways ----------------------------------------------------
+// Every loop traces the same BVH (the SceneBvh's own Embree scene), on the same TBB arena (default
+// thread count), over the rays of the same pass: the service generates and traces them; the bare
+// loops get them pre-generated (GenerateShadowRays: compacted, tile order; GenerateShadowPackets:
+// exactly the service's packets) and only copy them into Embree's ray structures and trace.
 
 struct Throughput {
   Prepared p;
   Light light;
-  std::vector<ShadowRay> rays;
+  std::vector<ShadowRay> rays;               // compacted, in the pass's order
+  std::vector<ShadowRayPacket> packets;      // the service's packets (invalid lanes included)
+  std::vector<int64_t> packet_row_begin;     // tasks of the packet loop: the service's tile rows
   std::optional<VisibilitySurface> surface;  // built once, as a caller holding it would
-  RTCDevice device = nullptr;
-  RTCScene raw = nullptr;  // a bare Embree scene of the same meshes, same build quality
-  int chunk = 0;           // rays per task: one tile row's worth
+  RTCScene scene = nullptr;                  // t.p.bvh's Embree scene
+  size_t chunk = 0;                          // compacted loops: rays per task (a tile row's worth)
 };
 
 Throughput* g_tp = nullptr;
+BvhQuality g_quality = BvhQuality::kMedium;  // --quality low|medium|high (throughput only)
 
 Throughput* Tp() {
   if (g_tp != nullptr) return g_tp;
   g_tp = new Throughput;
   g_tp->p = Prepare("tabletop", 4, 1024, false);
   Throughput& t = *g_tp;
+  if (g_quality != BvhQuality::kMedium) {
+    std::vector<const ComponentMesh*> meshes;
+    for (const auto& m : t.p.shadow) meshes.push_back(&m);
+    BvhOptions bo;
+    bo.origin = t.p.origin;
+    bo.quality = g_quality;
+    t.p.bvh = *SceneBvh::Build(EmbreeDevice::Default(), meshes, bo);
+  }
   // A light high above the scene, so that most pixels face it: the benchmark measures tracing.
   t.light = BenchLights(t.p.scene)[0];
   t.light.position = t.p.scene.bounds.center() +
@@ -160,39 +183,37 @@ Throughput* Tp() {
   t.surface = *VisibilitySurface::Build(in, t.p.bvh->origin());
   in.surface = &*t.surface;
   t.rays = *GenerateShadowRays(*t.p.bvh, in, t.light);
+  t.packets = *GenerateShadowPackets(*t.p.bvh, in, t.light);
+  t.packet_row_begin = t.surface->packet_row_begin();
+  t.scene = t.p.bvh->embree_scene();
   {
     LightUpdateStats st;
     (void)ComputeVisibility(*t.p.bvh, in, t.light, {}, &st);
     std::printf(
-        "throughput pass: %zu foreground points, %lld rays, left out: background %lld, facing "
-        "away %lld, cone %lld, range %lld\n",
-        t.surface->points().size(), static_cast<long long>(st.rays_traced),
+        "throughput pass: %zu foreground points, %lld rays in %zu packets of 16 (%.1f%% of lanes "
+        "used), left out: background %lld, facing away %lld, cone %lld, range %lld\n",
+        t.surface->points().size(), static_cast<long long>(st.rays_traced), t.packets.size(),
+        100.0 * st.rays_traced / std::max<size_t>(1, 16 * t.packets.size()),
         static_cast<long long>(st.skipped_background),
         static_cast<long long>(st.skipped_facing_away),
         static_cast<long long>(st.skipped_outside_cone),
         static_cast<long long>(st.skipped_out_of_range));
   }
-  t.chunk = 4 * t.p.refs[0].width();
-  t.device = rtcNewDevice(nullptr);
-  t.raw = rtcNewScene(t.device);
-  rtcSetSceneBuildQuality(t.raw, RTC_BUILD_QUALITY_MEDIUM);
-  for (size_t m = 0; m < t.p.pre.size(); ++m) {
-    const ComponentMesh& mesh = t.p.shadow[m];
-    if (mesh.triangles.empty()) continue;
-    RTCGeometry g = rtcNewGeometry(t.device, RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-        g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, mesh.vertices.size() + 1));
-    for (size_t i = 0; i < mesh.vertices.size(); ++i)
-      std::memcpy(vb + 3 * i, mesh.vertices[i].data(), 12);
-    auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
-        g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, mesh.triangles.size()));
-    std::memcpy(ib, mesh.triangles.data(), 12 * mesh.triangles.size());
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(t.raw, g);
-    rtcReleaseGeometry(g);
-  }
-  rtcCommitScene(t.raw);
+  t.chunk = static_cast<size_t>(t.rays.size() / std::max<size_t>(1, t.packet_row_begin.size() - 1));
+  t.chunk = std::max<size_t>(16, t.chunk / 16 * 16);
   return g_tp;
+}
+
+void Ftz() {
+  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+}
+
+RTCIntersectContext Context(bool coherent) {
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  if (coherent) ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  return ctx;
 }
 
 int64_t RunService(Throughput& t) {
@@ -204,20 +225,19 @@ int64_t RunService(Throughput& t) {
   return stats.rays_traced;
 }
 
-int64_t RunBare(Throughput& t) {
-  const size_t n = t.rays.size(), chunk = static_cast<size_t>(t.chunk);
+// Compacted rays, packets of N (4, 8, 16): copy ShadowRay -> RTCRayN, trace.
+template <int N, typename RayN, void (*Occluded)(const int*, RTCScene, RTCIntersectContext*, RayN*)>
+int64_t RunBareN(Throughput& t) {
+  const size_t n = t.rays.size(), chunk = t.chunk;
   std::vector<uint8_t> occ(n);
   tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
-    _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
-    _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
-    RTCIntersectContext ctx;
-    rtcInitIntersectContext(&ctx);
-    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-    alignas(64) RTCRay16 r;
-    alignas(64) int valid[16];
+    Ftz();
+    RTCIntersectContext ctx = Context(true);
+    alignas(64) RayN r;
+    alignas(64) int valid[N];
     const size_t end = std::min(n, (c + 1) * chunk);
-    for (size_t b = c * chunk; b < end; b += 16) {
-      for (int i = 0; i < 16; ++i) {
+    for (size_t b = c * chunk; b < end; b += N) {
+      for (int i = 0; i < N; ++i) {
         valid[i] = b + i < end ? -1 : 0;
         if (!valid[i]) continue;
         const ShadowRay& s = t.rays[b + i];
@@ -226,16 +246,72 @@ int64_t RunBare(Throughput& t) {
         r.tnear[i] = s.tnear, r.tfar[i] = s.tfar, r.time[i] = 0, r.mask[i] = 0xFFFFFFFFu;
         r.id[i] = 0, r.flags[i] = 0;
       }
-      rtcOccluded16(valid, t.raw, &ctx, &r);
-      for (size_t i = 0; i < 16 && b + i < end; ++i) occ[b + i] = r.tfar[i] < 0;
+      Occluded(valid, t.scene, &ctx, &r);
+      for (size_t i = 0; i < N && b + i < end; ++i) occ[b + i] = r.tfar[i] < 0;
     }
   });
   benchmark::DoNotOptimize(occ.data());
   return static_cast<int64_t>(n);
 }
+int64_t RunBare16(Throughput& t) { return RunBareN<16, RTCRay16, rtcOccluded16>(t); }
+int64_t RunBare8(Throughput& t) { return RunBareN<8, RTCRay8, rtcOccluded8>(t); }
+int64_t RunBare4(Throughput& t) { return RunBareN<4, RTCRay4, rtcOccluded4>(t); }
 
+// Exactly the service's packets (same lanes, same tile-row tasks): copy, trace.
+int64_t RunBarePackets(Throughput& t) {
+  const size_t rows = t.packet_row_begin.size() - 1;
+  std::vector<uint8_t> occ(16 * t.packets.size());
+  std::atomic<int64_t> rays{0};
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, rows, 1), [&](const tbb::blocked_range<size_t>& rr) {
+        Ftz();
+        alignas(64) RTCRay16 r;
+        int64_t local = 0;
+        for (size_t row = rr.begin(); row < rr.end(); ++row)
+          for (int64_t p = t.packet_row_begin[row]; p < t.packet_row_begin[row + 1]; ++p) {
+            const ShadowRayPacket& sp = t.packets[p];
+            std::memcpy(&r, &sp.rays, sizeof(r));
+            RTCIntersectContext ctx = Context(true);
+            rtcOccluded16(sp.valid, t.scene, &ctx, &r);
+            for (int i = 0; i < 16; ++i) {
+              occ[16 * p + i] = sp.valid[i] && r.tfar[i] < 0;
+              local += sp.valid[i] != 0;
+            }
+          }
+        rays += local;
+      });
+  benchmark::DoNotOptimize(occ.data());
+  return rays.load();
+}
+
+// Streams: rtcOccluded1M over the compacted rays (RTCRay array per chunk), coherent or not.
+template <bool kCoherent>
+int64_t RunStream(Throughput& t) {
+  const size_t n = t.rays.size(), chunk = t.chunk;
+  std::vector<uint8_t> occ(n);
+  tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
+    Ftz();
+    RTCIntersectContext ctx = Context(kCoherent);
+    thread_local std::vector<RTCRay> buf;
+    const size_t b = c * chunk, end = std::min(n, b + chunk);
+    buf.resize(end - b);
+    for (size_t i = b; i < end; ++i) {
+      const ShadowRay& s = t.rays[i];
+      RTCRay& r = buf[i - b];
+      r.org_x = s.org[0], r.org_y = s.org[1], r.org_z = s.org[2], r.tnear = s.tnear;
+      r.dir_x = s.dir[0], r.dir_y = s.dir[1], r.dir_z = s.dir[2], r.time = 0;
+      r.tfar = s.tfar, r.mask = 0xFFFFFFFFu, r.id = 0, r.flags = 0;
+    }
+    rtcOccluded1M(t.scene, &ctx, buf.data(), static_cast<unsigned>(end - b), sizeof(RTCRay));
+    for (size_t i = b; i < end; ++i) occ[i] = buf[i - b].tfar < 0;
+  });
+  benchmark::DoNotOptimize(occ.data());
+  return static_cast<int64_t>(n);
+}
+
+// One rtcOccluded1 per ray over the compacted rays (SceneBvh::OccludedSingle, same scene).
 int64_t RunSingle(Throughput& t) {
-  const size_t n = t.rays.size(), chunk = static_cast<size_t>(t.chunk);
+  const size_t n = t.rays.size(), chunk = t.chunk;
   std::vector<uint8_t> occ(n);
   tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
     const size_t b = c * chunk, e = std::min(n, b + chunk);
@@ -258,8 +334,12 @@ BENCHMARK(BM_Rays<RunService>)
     ->Name("VisibilityPass/service")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK(BM_Rays<RunBare>)
-    ->Name("VisibilityPass/bare_embree_rtcOccluded16")
+BENCHMARK(BM_Rays<RunBarePackets>)
+    ->Name("VisibilityPass/bare_rtcOccluded16_service_packets")
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK(BM_Rays<RunBare16>)
+    ->Name("VisibilityPass/bare_rtcOccluded16_compacted")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 BENCHMARK(BM_Rays<RunSingle>)
@@ -267,24 +347,37 @@ BENCHMARK(BM_Rays<RunSingle>)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
-void PrintRatios() {
+struct Method {
+  const char* name;
+  int64_t (*run)(Throughput&);
+  std::vector<double> wall, cpu;  // Mrays/s
+  int64_t faults = 0;             // minor page faults, all timed calls
+};
+
+void PrintRatios(int reps) {
   Throughput& t = *Tp();
-  std::vector<double> svc, bare, single, svc_cpu, bare_cpu, single_cpu;
+  std::vector<Method> m = {{"service pass", RunService, {}, {}},
+                           {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
+                           {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
+                           {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
+                           {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
+                           {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},
+                           {"bare rtcOccluded1M incoherent", RunStream<false>, {}, {}},
+                           {"one rtcOccluded1 per ray", RunSingle, {}, {}}};
   const double load0 = LoadAverage();
-  for (int rep = 0; rep < 9; ++rep) {
-    const double t0 = NowMs(), c0 = CpuMs();
-    const int64_t rs = RunService(t);
-    const double t1 = NowMs(), c1 = CpuMs();
-    const int64_t rb = RunBare(t);
-    const double t2 = NowMs(), c2 = CpuMs();
-    const int64_t r1 = RunSingle(t);
-    const double t3 = NowMs(), c3 = CpuMs();
-    svc.push_back(rs / (t1 - t0) * 1e-3);
-    bare.push_back(rb / (t2 - t1) * 1e-3);
-    single.push_back(r1 / (t3 - t2) * 1e-3);
-    svc_cpu.push_back(rs / (c1 - c0) * 1e-3);
-    bare_cpu.push_back(rb / (c2 - c1) * 1e-3);
-    single_cpu.push_back(r1 / (c3 - c2) * 1e-3);
+  for (auto& x : m) x.run(t);  // warm-up (page in buffers, TBB workers)
+  for (int rep = 0; rep < reps; ++rep) {
+    // Interleaved, rotating the start so that no method always runs first.
+    for (size_t j = 0; j < m.size(); ++j) {
+      Method& x = m[(j + rep) % m.size()];
+      const double t0 = NowMs(), c0 = CpuMs();
+      const int64_t f0 = MinorFaults();
+      const int64_t rays = x.run(t);
+      const double t1 = NowMs(), c1 = CpuMs();
+      x.faults += MinorFaults() - f0;
+      x.wall.push_back(rays / std::max(1e-9, t1 - t0) * 1e-3);
+      x.cpu.push_back(rays / std::max(1e-9, c1 - c0) * 1e-3);
+    }
   }
   auto med = [](std::vector<double> v) {
     std::sort(v.begin(), v.end());
@@ -292,37 +385,54 @@ void PrintRatios() {
   };
   auto mx = [](const std::vector<double>& v) { return *std::max_element(v.begin(), v.end()); };
   {
-    // Where the service's time goes: ray generation alone (one thread) and SceneBvh::Occluded
-    // alone (one thread) over the same rays.
-    VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
-    in.surface = &*t.surface;
-    std::vector<double> gen, occ;
-    std::vector<uint8_t> o(t.rays.size());
+    // Where the service's time goes, on one thread (a one-thread TBB arena): the service pass
+    // against the bare loop over its own packets; the difference is generation, classification,
+    // result writes and the pass's fixed costs.
+    tbb::task_arena one(1);
+    std::vector<double> svc1, bare1;
     for (int rep = 0; rep < 5; ++rep) {
-      const double a = NowMs();
-      auto r = GenerateShadowRays(*t.p.bvh, in, t.light);
-      const double b = NowMs();
-      t.p.bvh->Occluded(t.rays, o);
-      const double c = NowMs();
-      gen.push_back((b - a) * 1e6 / t.rays.size());
-      occ.push_back((c - b) * 1e6 / t.rays.size());
+      one.execute([&] {
+        const double a = NowMs();
+        RunService(t);
+        const double b = NowMs();
+        RunBarePackets(t);
+        const double c = NowMs();
+        svc1.push_back((b - a) * 1e6 / t.rays.size());
+        bare1.push_back((c - b) * 1e6 / t.rays.size());
+      });
     }
-    std::printf("one thread, ns per ray: generate %.1f, SceneBvh::Occluded %.1f\n", med(gen),
-                med(occ));
+    std::printf(
+        "one thread, ns per ray: service pass %.1f, bare loop over its packets %.1f -> set-up "
+        "%.1f\n",
+        med(svc1), med(bare1), med(svc1) - med(bare1));
   }
   std::printf(
-      "\nthroughput (tabletop, 4 refs 1024^2, point light, %zu rays, median/max of 9 interleaved, "
-      "Mrays/s per wall second | per CPU second), load average %.1f -> %.1f:\n",
-      t.rays.size(), load0, LoadAverage());
-  std::printf("  service pass       %.2f / %.2f | %.2f\n", med(svc), mx(svc), med(svc_cpu));
-  std::printf("  bare rtcOccluded16 %.2f / %.2f | %.2f\n", med(bare), mx(bare), med(bare_cpu));
-  std::printf("  one ray per call   %.2f / %.2f | %.2f\n", med(single), mx(single),
-              med(single_cpu));
+      "\nthroughput (tabletop, 4 refs 1024^2, point light, %zu rays, BVH quality %s, %zu TBB "
+      "threads, median/max of %d interleaved; Mrays/s per wall second | per CPU second), load "
+      "average %.1f -> %.1f:\n",
+      t.rays.size(),
+      g_quality == BvhQuality::kHigh  ? "high"
+      : g_quality == BvhQuality::kLow ? "low"
+                                      : "medium",
+      static_cast<size_t>(tbb::this_task_arena::max_concurrency()), reps, load0, LoadAverage());
+  for (const Method& x : m)
+    std::printf("  %-38s %6.2f / %6.2f | %6.2f   (%.0f page faults per call)\n", x.name,
+                med(x.wall), mx(x.wall), med(x.cpu), static_cast<double>(x.faults) / reps);
+  // The reference for the 0.90 target: the faster of the two bare 16-wide loops.
+  const double svc = med(m[0].wall), svc_cpu = med(m[0].cpu);
+  const double bare = std::max(med(m[1].wall), med(m[2].wall));
+  const double bare_cpu = std::max(med(m[1].cpu), med(m[2].cpu));
+  double best_bare = 0;
+  for (size_t j = 1; j + 1 < m.size(); ++j) best_bare = std::max(best_bare, med(m[j].wall));
+  const double single = med(m.back().wall), single_cpu = med(m.back().cpu);
   std::printf(
-      "  service / bare = %.3f wall, %.3f CPU (target >= 0.90); service / single = %.2f wall, "
-      "%.2f CPU (target >= 2)\n",
-      med(svc) / med(bare), med(svc_cpu) / med(bare_cpu), med(svc) / med(single),
-      med(svc_cpu) / med(single_cpu));
+      "  service / bare16 (faster of the two) = %.3f wall, %.3f CPU (target >= 0.90); service / "
+      "fastest bare loop = %.3f wall\n",
+      svc / bare, svc_cpu / bare_cpu, svc / best_bare);
+  std::printf(
+      "  service / one-ray-per-call = %.2f wall, %.2f CPU (target >= 2); fastest bare loop / "
+      "one-ray-per-call = %.2f (the ceiling of that ratio on these rays)\n",
+      svc / single, svc_cpu / single_cpu, best_bare / single);
 }
 
 // ---- Light move with 4 x 1024^2 references ---------------------------------------------------
@@ -399,10 +509,25 @@ cv::Mat1b EdgeBand(const cv::Mat1f& truth, const cv::Mat1b& valid, int radius) {
 
 struct Score {
   int64_t facing = 0, wrong_edge = 0, wrong_else = 0;
+  double abs_error = 0;  // sum over facing pixels of |V - V_true|
+  // Point-like lights, shadow rays only (AddAcne): false shadows (truth lit, pass blocked) over
+  // all facing pixels, edge band included, and those of them that are acne.
+  int64_t false_shadow = 0;
+  int64_t acne = 0;              // blocking hit within kAcneFootprints footprints of the origin
+  int64_t acne_same_object = 0;  // blocking hit on the pixel's own true object (any distance)
+  int64_t not_traced = 0;        // the pass's normal estimate faces away: no ray (not acne)
+  int64_t no_hit = 0;            // re-traced ray (double set-up) hits nothing (float set-up did)
+  bool acne_measured = false;
 };
 
-void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& truth,
-              const Light& light, Score* s) {
+// A false shadow is acne when the ray is blocked within this many pixel footprints (z / f) of
+// its (already offset) origin: that blocker is some mesh's approximation of the very surface the
+// ray starts from, not a separate occluder (the meshes of all references agree within a fraction
+// of a footprint; a real occluder that close would be a contact).
+constexpr double kAcneFootprints = 2.0;
+
+// Light-facing pixels by the TRUE normals of the synthetic render (the population scored).
+cv::Mat1b FacingMask(const ReferenceImage& ref, const Light& light) {
   const int H = ref.height(), W = ref.width();
   cv::Mat1b facing(H, W, uchar(0));
   for (int v = 0; v < H; ++v)
@@ -413,14 +538,83 @@ void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& 
       if (ClassifyPoint(light, p, Eigen::Vector3d(nf[0], nf[1], nf[2])) == PixelSkip::kNone)
         facing(v, u) = 255;
     }
+  return facing;
+}
+
+void AddScore(const ReferenceImage& ref, const cv::Mat1f& vis, const cv::Mat1f& truth,
+              const Light& light, Score* s) {
+  const int H = ref.height(), W = ref.width();
+  const cv::Mat1b facing = FacingMask(ref, light);
   const cv::Mat1b band = EdgeBand(truth, facing, 2);
   const float tol = light.kind == LightKind::kArea ? 0.25f : 0.5f;
   for (int v = 0; v < H; ++v)
     for (int u = 0; u < W; ++u) {
       if (!facing(v, u)) continue;
       ++s->facing;
-      if (std::abs(vis(v, u) - truth(v, u)) > tol) (band(v, u) ? s->wrong_edge : s->wrong_else)++;
+      const float e = std::abs(vis(v, u) - truth(v, u));
+      s->abs_error += e;
+      if (e > tol) (band(v, u) ? s->wrong_edge : s->wrong_else)++;
     }
+}
+
+// Acne among the false shadows of a point-like light: each light-facing pixel that the truth
+// lights and the pass shadows is re-traced with SceneBvh::Intersect (the pass's own ray rule:
+// SpawnShadowRay with the estimated normal, ShadowRayOffset with the pass's bounds) and its
+// blocking hit classified by distance (kAcneFootprints) and by true object (the hit point
+// projected into the camera of the reference whose mesh was hit, that pixel's object id).
+void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
+             const std::vector<ReferenceImage>& refs, const SceneBvh& bvh, double max_error,
+             const cv::Mat1f& vis, const cv::Mat1f& truth, const Light& light, Score* s) {
+  if (light.kind == LightKind::kArea) return;
+  s->acne_measured = true;
+  const VisibilityInput in{&ref, &normals, max_error};
+  const cv::Mat1b facing = FacingMask(ref, light);
+  std::vector<ShadowRay> rays;
+  std::vector<double> footprints;
+  std::vector<int> objects;
+  for (int v = 0; v < ref.height(); ++v)
+    for (int u = 0; u < ref.width(); ++u) {
+      if (!facing(v, u) || !(truth(v, u) > 0.5f) || !(vis(v, u) < 0.5f)) continue;
+      ++s->false_shadow;
+      Eigen::Vector3d x, n;
+      double fp;
+      if (!PixelSurface(in, u, v, &x, &n, &fp)) continue;
+      const LightSample ls = SampleLight(light, x, 0);
+      if (!(n.dot(ls.wi) > 0)) {
+        ++s->not_traced;
+        continue;
+      }
+      const Eigen::Vector3d pl = x - bvh.origin();
+      ShadowRay r;
+      if (!SpawnShadowRay(pl, n, ls.wi, ls.distance, ShadowRayOffset(pl, fp, max_error, 0.5), &r)) {
+        ++s->no_hit;
+        continue;
+      }
+      rays.push_back(r);
+      footprints.push_back(fp);
+      objects.push_back(ref.object_id.empty() ? -1 : ref.object_id(v, u));
+    }
+  std::vector<RayHit> hits(rays.size());
+  bvh.Intersect(rays, hits);
+  for (size_t k = 0; k < rays.size(); ++k) {
+    const RayHit& h = hits[k];
+    if (!h.hit) {
+      ++s->no_hit;
+      continue;
+    }
+    if (h.t < kAcneFootprints * footprints[k]) ++s->acne;
+    const ShadowRay& r = rays[k];
+    const Eigen::Vector3d hit_world =
+        bvh.origin() + Eigen::Vector3d(r.org[0], r.org[1], r.org[2]) +
+        static_cast<double>(h.t) * Eigen::Vector3d(r.dir[0], r.dir[1], r.dir[2]);
+    if (h.mesh_id >= refs.size() || refs[h.mesh_id].object_id.empty()) continue;
+    const ReferenceImage& hr = refs[h.mesh_id];
+    const Eigen::Vector3d q = hr.camera.Project(hit_world);
+    const int hu = static_cast<int>(std::lround(q.x())), hv = static_cast<int>(std::lround(q.y()));
+    if (q.z() > 0 && hu >= 0 && hv >= 0 && hu < hr.width() && hv < hr.height() &&
+        hr.object_id(hv, hu) == objects[k] && objects[k] >= 0)
+      ++s->acne_same_object;
+  }
 }
 
 // Median pixel footprint z / f of a reference's foreground (as core/scene.cpp sizes the
@@ -435,14 +629,106 @@ double MedianFootprint(const ReferenceImage& ref) {
   return 1.0 / (static_cast<double>(d[d.size() / 2]) * ref.camera.focal_pixels());
 }
 
+// One line of docs/results/visibility.csv.
+struct Row {
+  std::string scene, light, method;
+  int references = 0;
+  double simplify = 0;
+  int resolution = 0;
+  Score s;
+  double ms = 0;
+  int64_t rays = 0;
+  size_t triangles = 0;
+  int samples = 1;            // light samples per pixel (area lights: strata)
+  double error_target = 0;    // area lights: VisibilityBudget::error_target (0 = all strata)
+  double scale = 1;           // MakeScene scale
+  double error_estimate = 0;  // area lights: the pass's mean standard error
+};
+
+const char* kCsvHeader =
+    "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
+    "facing_pixels,rays,shadow_triangles,samples,error_target,scale,mean_abs_error,"
+    "error_estimate,false_shadow,acne,acne_same_object\n";
+
+void Emit(std::ofstream& csv, const Row& r) {
+  const Score& s = r.s;
+  const double f = s.facing > 0 ? 1.0 / s.facing : 0.0;
+  csv << r.scene << ',' << r.light << ',' << r.method << ',' << r.references << ',' << r.simplify
+      << ',' << r.resolution << ',' << s.wrong_edge * f << ',' << s.wrong_else * f << ',' << r.ms
+      << ',' << s.facing << ',' << r.rays << ',' << r.triangles << ',' << r.samples << ','
+      << r.error_target << ',' << r.scale << ',' << s.abs_error * f << ',' << r.error_estimate
+      << ',';
+  if (s.acne_measured)
+    csv << s.false_shadow * f << ',' << s.acne * f << ',' << s.acne_same_object * f;
+  else
+    csv << ",,";
+  csv << '\n';
+  csv.flush();
+  std::printf(
+      "%-8s %-14s %-11s refs=%d simplify=%.1f res=%4d samples=%d target=%g scale=%g "
+      "wrong_edge=%.4f wrong_elsewhere=%.4f mae=%.4f time=%.1f ms",
+      r.scene.c_str(), r.light.c_str(), r.method.c_str(), r.references, r.simplify, r.resolution,
+      r.samples, r.error_target, r.scale, s.wrong_edge * f, s.wrong_else * f, s.abs_error * f,
+      r.ms);
+  if (s.acne_measured)
+    std::printf(
+        " false_shadow=%.4f%% acne=%.4f%% same_object=%.4f%% (not traced %lld, no hit %lld)",
+        100 * s.false_shadow * f, 100 * s.acne * f, 100 * s.acne_same_object * f,
+        static_cast<long long>(s.not_traced), static_cast<long long>(s.no_hit));
+  std::printf("\n");
+}
+
+std::string ShapeName(AreaShape s) {
+  return s == AreaShape::kRectangle ? "rectangle" : s == AreaShape::kDisk ? "disk" : "sphere";
+}
+
+// Shadow rays against a prepared scene's full-resolution shadow BVH, all references.
+Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, const SceneBvh& bvh,
+           double max_error, const Light& light, const std::vector<cv::Mat1f>& truth,
+           const VisibilityOptions& options) {
+  Row row;
+  row.method = "shadow_rays";
+  row.references = static_cast<int>(p.refs.size());
+  row.samples = SampleCount(light);
+  row.error_target = options.budget.error_target;
+  row.scale = g_scale;
+  row.triangles = bvh.num_triangles();
+  double se = 0;
+  for (size_t i = 0; i < p.refs.size(); ++i) {
+    VisibilityInput in{&p.refs[i], &p.pre[i].normals, max_error};
+    in.surface = &surfaces[i];
+    LightUpdateStats st;
+    const double t0 = NowMs();
+    auto v = ComputeVisibility(bvh, in, light, options, &st);
+    row.ms += NowMs() - t0;
+    row.rays += st.rays_traced;
+    se += st.error_estimate;
+    AddScore(p.refs[i], *v, truth[i], light, &row.s);
+    AddAcne(p.refs[i], p.pre[i].normals, p.refs, bvh, max_error, *v, truth[i], light, &row.s);
+  }
+  row.error_estimate = se / std::max<size_t>(1, p.refs.size());
+  return row;
+}
+
+std::vector<VisibilitySurface> Surfaces(const Prepared& p) {
+  std::vector<VisibilitySurface> surfaces;
+  for (size_t i = 0; i < p.refs.size(); ++i)
+    surfaces.push_back(
+        *VisibilitySurface::Build(VisibilityInput{&p.refs[i], &p.pre[i].normals, 0.0}, p.origin));
+  return surfaces;
+}
+
+// The table: (1) every scene x 1, 2, 4 references x light kind x {shadow rays at four
+// simplification bounds, shadow map at five resolutions}, scale 1; (2) area lights of each shape,
+// 4 references: the samples / error-target knob against a 256-sample truth; (3) the scale rows:
+// 4 references, point-like lights, shadow rays, scene scaled by 1e-3 and 1e4 (acne).
 void Table(int size) {
   if (std::system("mkdir -p docs/results") != 0)
     std::fprintf(stderr, "cannot create docs/results\n");
   std::ofstream csv("docs/results/visibility.csv");
-  csv << "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
-         "facing_pixels,rays,shadow_triangles\n";
-  for (const std::string& name :
-       {std::string("teapot"), std::string("tabletop"), std::string("maze")}) {
+  csv << kCsvHeader;
+  const std::vector<std::string> scenes = {"teapot", "tabletop", "maze"};
+  for (const std::string& name : scenes) {
     for (int count : {1, 2, 4}) {
       Prepared p = Prepare(name, count, size);
       // Shadow meshes per simplification bound (median footprints; 0 = full resolution), veil
@@ -479,62 +765,96 @@ void Table(int size) {
         var.bvh = *SceneBvh::Build(EmbreeDevice::Default(), ptrs, bo);
         variants.push_back(std::move(var));
       }
-      std::vector<VisibilitySurface> surfaces;
-      for (size_t i = 0; i < p.refs.size(); ++i)
-        surfaces.push_back(*VisibilitySurface::Build(
-            VisibilityInput{&p.refs[i], &p.pre[i].normals, 0.0}, p.origin));
+      const std::vector<VisibilitySurface> surfaces = Surfaces(p);
       std::vector<const ComponentMesh*> meshes;
       for (const auto& m : p.shadow) meshes.push_back(&m);
       for (const Light& light : BenchLights(p.scene)) {
         std::vector<cv::Mat1f> truth;
         for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
-        auto emit = [&](const char* method, double simplify, int res, const Score& s, double ms,
-                        int64_t rays, size_t triangles) {
-          const double f = s.facing > 0 ? 1.0 / s.facing : 0.0;
-          csv << name << ',' << LightKindName(light.kind) << ',' << method << ',' << count << ','
-              << simplify << ',' << res << ',' << s.wrong_edge * f << ',' << s.wrong_else * f << ','
-              << ms << ',' << s.facing << ',' << rays << ',' << triangles << '\n';
-          std::printf(
-              "%-8s %-11s %-11s refs=%d simplify=%.1f res=%4d wrong_edge=%.4f "
-              "wrong_elsewhere=%.4f time=%.1f ms\n",
-              name.c_str(), LightKindName(light.kind).c_str(), method, count, simplify, res,
-              s.wrong_edge * f, s.wrong_else * f, ms);
-        };
         for (const Variant& var : variants) {
-          Score rs;
-          double ms = 0;
-          int64_t rays = 0;
-          for (size_t i = 0; i < p.refs.size(); ++i) {
-            VisibilityInput in{&p.refs[i], &p.pre[i].normals, var.max_error};
-            in.surface = &surfaces[i];
-            LightUpdateStats st;
-            const double t0 = NowMs();
-            auto v = ComputeVisibility(*var.bvh, in, light, {}, &st);
-            ms += NowMs() - t0;
-            rays += st.rays_traced;
-            AddScore(p.refs[i], *v, truth[i], light, &rs);
-          }
-          emit("shadow_rays", var.bound, 0, rs, ms, rays, var.triangles);
+          Row row = RayRow(p, surfaces, *var.bvh, var.max_error, light, truth, {});
+          row.scene = name;
+          row.light = LightKindName(light.kind);
+          row.simplify = var.bound;
+          row.triangles = var.triangles;
+          Emit(csv, row);
         }
         for (int res : {256, 512, 1024, 2048, 4096}) {
           ShadowMapOptions o;
           o.resolution = res;
           auto map = ShadowMap::Build(meshes, light, o);
-          Score ss;
+          Row row;
+          row.scene = name;
+          row.light = LightKindName(light.kind);
+          row.method = "shadow_map";
+          row.references = count;
+          row.resolution = res;
+          row.samples = 1;  // the map is looked up once per pixel (area: from the centre)
+          row.scale = g_scale;
+          row.triangles = variants[0].triangles;
           double lookup = 0;
           for (size_t i = 0; i < p.refs.size(); ++i) {
             VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
             const double t1 = NowMs();
             auto v = ShadowMapVisibility(*map, in, light);
             lookup += NowMs() - t1;
-            AddScore(p.refs[i], *v, truth[i], light, &ss);
+            AddScore(p.refs[i], *v, truth[i], light, &row.s);
           }
-          emit("shadow_map", 0, res, ss, map->build_ms() + lookup, 0, variants[0].triangles);
+          row.ms = map->build_ms() + lookup;
+          Emit(csv, row);
         }
-        csv.flush();
       }
     }
   }
+  // (2) Area lights: error against time. Light "area_<shape>": the bench's area light with that
+  // emitter shape (rectangle half-size = disk radius = sphere radius = 0.04 scene diagonals);
+  // truth: TrueVisibility with 256 jittered samples on the true geometry.
+  for (const std::string& name : scenes) {
+    Prepared p = Prepare(name, 4, size);
+    const std::vector<VisibilitySurface> surfaces = Surfaces(p);
+    const Light base = BenchLights(p.scene)[3];
+    for (AreaShape shape : {AreaShape::kRectangle, AreaShape::kDisk, AreaShape::kSphere}) {
+      Light light = base;
+      light.shape = shape;
+      light.radius = base.half_size.x();
+      std::vector<cv::Mat1f> truth;
+      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 256));
+      struct Setting {
+        int samples;
+        double target;
+      };
+      for (const Setting& set : {Setting{4, 0}, Setting{16, 0}, Setting{64, 0}, Setting{64, 0.1},
+                                 Setting{64, 0.05}, Setting{64, 0.02}}) {
+        Light l = light;
+        l.samples = set.samples;
+        VisibilityOptions o;
+        o.budget.error_target = set.target;
+        Row row = RayRow(p, surfaces, *p.bvh, 0.0, l, truth, o);
+        row.scene = name;
+        row.light = "area_" + ShapeName(shape);
+        Emit(csv, row);
+      }
+    }
+  }
+  // (3) Scale rows (acne at 1e-3 and 1e4; the scale-1 rows are above).
+  const double scale0 = g_scale;
+  for (double scale : {1e-3, 1e4}) {
+    g_scale = scale * scale0;
+    for (const std::string& name : scenes) {
+      Prepared p = Prepare(name, 4, size);
+      const std::vector<VisibilitySurface> surfaces = Surfaces(p);
+      for (const Light& light : BenchLights(p.scene)) {
+        if (light.kind == LightKind::kArea) continue;
+        std::vector<cv::Mat1f> truth;
+        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
+        Row row = RayRow(p, surfaces, *p.bvh, 0.0, light, truth, {});
+        row.scene = name;
+        row.light = LightKindName(light.kind);
+        Emit(csv, row);
+      }
+    }
+  }
+  g_scale = scale0;
   std::printf("wrote docs/results/visibility.csv\n");
 }
 
@@ -661,14 +981,21 @@ int main(int argc, char** argv) {
       relight::LightMove();
       return 0;
     }
+    if (std::strcmp(argv[i], "--quality") == 0 && i + 1 < argc) {
+      const std::string q = argv[++i];
+      relight::g_quality = q == "high"  ? relight::BvhQuality::kHigh
+                           : q == "low" ? relight::BvhQuality::kLow
+                                        : relight::BvhQuality::kMedium;
+      continue;
+    }
     if (std::strcmp(argv[i], "--ratios") == 0) {
-      relight::PrintRatios();
+      relight::PrintRatios(i + 1 < argc ? std::max(1, std::atoi(argv[i + 1])) : 9);
       return 0;
     }
   }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
-  relight::PrintRatios();
+  relight::PrintRatios(9);
   return 0;
 }

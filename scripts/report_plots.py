@@ -6,7 +6,8 @@
 
 Inputs (columns as the benchmarks write them; extra columns are tolerated, missing ones are
 named in the README's "Data issues"):
-  visibility.csv      bench/visibility_bench --table   shadows: wrong-pixel fraction vs ms
+  visibility.csv      bench/visibility_bench --table   shadows: wrong-pixel fraction vs ms; rows
+                      area_<shape> (samples / error_target knob), rows scale != 1 (acne check)
   views.csv           bench/views_bench --table        views: PSNR / coverage vs ms per frame
   preprocess.csv      bench/preprocess_bench --table   normals: ours vs OpenCV RgbdNormals
   preprocess_eps.csv  scripts/report (ε sweep: preprocess_bench --epsilon E, epsilon column added)
@@ -221,6 +222,32 @@ def self_test():
     # CSV parsing: numbers become floats, text stays text, empty cells become None.
     assert _parse("1.5") == 1.5 and _parse("nan") != _parse("nan") and _parse("ab") == "ab"
     assert _parse("") is None
+    # Acne rows: the most-references full-resolution shadow-ray rows per (scene, light), sorted
+    # by scale; area lights, simplified meshes, shadow maps and rows without acne are left out.
+    vr = [dict(method="shadow_rays", scene="s", light="point", references=4, simplify=0,
+               scale=sc, false_shadow=0.002, acne=a, acne_same_object=0.001)
+          for sc, a in ((10000, 0.0003), (0.001, 0.0001), (1, 0.0002))]
+    vr += [dict(method="shadow_rays", scene="s", light="point", references=2, simplify=0,
+                scale=1, acne=0.9), dict(method="shadow_rays", scene="s", light="point",
+                references=4, simplify=0.5, scale=1, acne=0.9),
+           dict(method="shadow_map", scene="s", light="point", references=4, acne=None),
+           dict(method="shadow_rays", scene="s", light="area", references=4, simplify=0,
+                acne=None)]
+    ac = acne_rows(vr)
+    assert list(ac) == [("s", "point")] and [x[0] for x in ac[("s", "point")]] == [
+        0.001, 1, 10000], ac
+    assert "NOT met" not in "".join(acne_section(vr)) and "worst 0.0300 %" in "".join(
+        acne_section(vr)), acne_section(vr)
+    # Area knob rows: grouped by light, samples and target; time is the median.
+    kr = [dict(method="shadow_rays", light="area_disk", samples=16, error_target=0, wrong=w,
+               mean_abs_error=m, time_ms=t, error_estimate=0) for w, m, t in
+          ((0.01, 0.02, 10.0), (0.03, 0.04, 30.0), (0.02, 0.03, 11.0))]
+    kr.append(dict(method="shadow_map", light="area_disk", samples=1, error_target=0,
+                   wrong=0.5, mean_abs_error=0.5, time_ms=1.0, error_estimate=0))
+    k = area_knob_rows(kr)
+    assert list(k) == ["area_disk"] and len(k["area_disk"]) == 1, k
+    s_, tg, w, m, ms, _ = k["area_disk"][0]
+    assert s_ == 16 and tg == 0 and abs(w - 0.02) < 1e-12 and abs(m - 0.03) < 1e-12 and ms == 11.0
     print("report_plots self-test: ok")
 
 
@@ -348,7 +375,10 @@ def config_label(knobs, key):
 
 VIS_KEYS = ["scene", "light", "method", "references", "resolution"]
 VIS_OPTIONAL_KNOBS = ["simplify", "samples", "area_samples", "error_target", "target"]
-VIS_METRICS = ["wrong_edge", "wrong_elsewhere", "time_ms", "facing_pixels", "rays"]
+VIS_METRICS = ["wrong_edge", "wrong_elsewhere", "time_ms", "facing_pixels", "rays",
+               "mean_abs_error", "error_estimate", "false_shadow", "acne", "acne_same_object",
+               "shadow_triangles"]
+ACNE_TARGET = 0.0005  # issue 4: self-shadowing <= 0.05 % at scales 1e-3, 1 and 1e4
 SHADOW_TOL = dict(tol_rel=0.10, tol_abs=0.001)  # 10 % of the best or 0.1 percentage point
 SHADOW_UNITS = " (value: wrong-pixel fraction; 0.001 = 0.1 percentage point)"
 
@@ -368,8 +398,13 @@ def shadows(t, outdir, issues, recs):
         return md + ["_No data._", ""]
     for r in t.rows:
         r["wrong"] = (r["wrong_edge"] or 0.0) + (r["wrong_elsewhere"] or 0.0)
+    # Rows of a scaled scene (column `scale` != 1) are the acne check: they go to their own table
+    # below, not into the plots and averages (each configuration once, at scale 1).
+    all_rows = t.rows
+    scaled = [r for r in all_rows if _finite(r.get("scale")) and r["scale"] != 1]
+    t.rows = [r for r in all_rows if r not in scaled]
     opt = [c for c in VIS_OPTIONAL_KNOBS if c in t.columns]
-    extra, ignored = infer_knobs(t.rows, t.columns, VIS_KEYS + opt, VIS_METRICS)
+    extra, ignored = infer_knobs(t.rows, t.columns, VIS_KEYS + opt, VIS_METRICS + ["scale"])
     if ignored:
         issues.append("`%s`: extra column(s) %s not plotted." %
                       (t.name, ", ".join("`%s`" % c for c in ignored)))
@@ -478,8 +513,83 @@ def shadows(t, outdir, issues, recs):
         recs.append(("shadow rays: simplification bound, area-light samples / error target", "—",
                      "not varied in `%s` (setting columns present: %s; none varies across the "
                      "shadow-ray rows): nothing to choose from yet" % (t.name, have), None))
+    md += area_knob_section(t.rows)
+    md += acne_section(all_rows)
+    t.rows = all_rows
     md += [details("Full table `%s` (%d rows)" % (t.name, len(t.rows)), md_csv(t)), ""]
     return md
+
+
+def area_knob_rows(rows):
+    """Shadow-ray rows of the area-light knob (light named area_<shape>), grouped by light:
+    {light: [(samples, error_target, wrong, mean_abs_error, time_ms, error_estimate)]}, averaged
+    over scenes and reference counts (time: median)."""
+    rows = [r for r in rows if r.get("method") == "shadow_rays" and
+            str(r.get("light", "")).startswith("area_")]
+    out = {}
+    for (light, samples, target), g in group_mean(
+            rows, ["light", "samples", "error_target"],
+            ["wrong", "mean_abs_error", "time_ms", "error_estimate"]):
+        out.setdefault(light, []).append((samples, target, g["wrong"], g["mean_abs_error"],
+                                          g["time_ms"], g["error_estimate"]))
+    return out
+
+
+def area_knob_section(rows):
+    knob = area_knob_rows(rows)
+    if not knob:
+        return []
+    md = ["### Area lights: samples and error target against time", "",
+          "Rows `area_<shape>`: the shadow-ray pass with `samples` strata and (when > 0) the "
+          "adaptive error target, against a 256-sample truth on the true geometry; wrong = "
+          "|V - V_true| > 0.25; MAE = mean |V - V_true| over light-facing pixels; estimate = the "
+          "pass's own mean standard error. Averaged over scenes (time: median).", ""]
+    for light, lst in knob.items():
+        table = [[s, tg, 100 * w, mae, ms, est] for s, tg, w, mae, ms, est in lst]
+        md += ["**%s**" % light, "",
+               md_table(["samples", "error target", "wrong (%)", "MAE", "time (ms)",
+                         "error estimate"], table), ""]
+    return md
+
+
+def acne_rows(rows):
+    """Acne check rows: shadow rays with an acne measurement, grouped by (scene, light), one
+    entry per scale: {(scene, light): [(scale, false_shadow, acne, acne_same_object)]} from the
+    4-reference full-resolution rows (simplify 0, plain light kinds)."""
+    sel = [r for r in rows if r.get("method") == "shadow_rays" and _finite(r.get("acne")) and
+           (r.get("simplify") in (0, None)) and not str(r.get("light", "")).startswith("area")]
+    if not sel:
+        return {}
+    most = max(r.get("references") or 0 for r in sel)
+    out = {}
+    for r in sel:
+        if (r.get("references") or 0) != most:
+            continue
+        out.setdefault((r["scene"], r["light"]), []).append(
+            (r.get("scale", 1), r.get("false_shadow"), r["acne"], r.get("acne_same_object")))
+    for v in out.values():
+        v.sort(key=lambda x: x[0] if _finite(x[0]) else 1)
+    return out
+
+
+def acne_section(rows):
+    ac = acne_rows(rows)
+    if not ac:
+        return []
+    table, worst = [], 0.0
+    for (scene, light), lst in ac.items():
+        for scale, fs, acne, same in lst:
+            worst = max(worst, acne)
+            table.append([scene, light, scale, 100 * (fs or 0), 100 * acne, 100 * (same or 0)])
+    verdict = "met" if worst <= ACNE_TARGET else "NOT met"
+    return ["### Acne (self-shadowing) at scene scales 1e-3, 1, 1e4", "",
+            "False shadow: light-facing pixels the truth lights and the pass shadows (edge band "
+            "included). Acne: those whose blocking hit is within 2 pixel footprints of the ray's "
+            "origin; same object: those blocked by the pixel's own true object at any distance. "
+            "Most references, full-resolution shadow meshes. Target acne <= %.2f %%: %s (worst "
+            "%.4f %%)." % (100 * ACNE_TARGET, verdict, 100 * worst), "",
+            md_table(["scene", "light", "scale", "false shadow (%)", "acne (%)",
+                      "same object (%)"], table), ""]
 
 
 # ---- Views ---------------------------------------------------------------------------------------
