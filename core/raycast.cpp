@@ -250,13 +250,16 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   };
   // Per-task scratch (allocated once per task, reused for every pixel).
   struct Scratch {
-    Sample own, other, blended;
-    std::vector<double> quality;
+    Sample own, blended;
+    std::vector<Sample> samples;  // per source: its reprojected sample
+    std::vector<double> quality, weight;
     std::vector<uint8_t> seen;
   };
   tbb::enumerable_thread_specific<Scratch> scratch([&] {
     Scratch sc;
     sc.quality.resize(n_src);
+    sc.weight.resize(n_src);
+    sc.samples.resize(n_src);
     sc.seen.resize(n_src);
     return sc;
   });
@@ -265,9 +268,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   auto resolve = [&](const RayHit& hit, int u, int v, bool may_skip, int64_t& spec_count) {
     Scratch& sc = scratch.local();
     Sample& own = sc.own;
-    Sample& other = sc.other;
     Sample& blended = sc.blended;
     std::vector<double>& quality = sc.quality;
+    std::vector<double>& weight = sc.weight;
     std::vector<uint8_t>& seen = sc.seen;
     const size_t i = hit.mesh_id;
     const SourceView& si = views[i];
@@ -302,6 +305,29 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
       q_best = std::max(q_best, quality[j]);
     }
     const bool blend = n_src > 1 && kRayCastQualityExponent > 0;
+    // Candidates: the hit source and every other source that sees X (sc.samples[j] for j != i).
+    const Eigen::Vector3d to_eye = eye - X;
+    auto side = [&](const Sample& s) {  // +1 faces the desired eye, -1 faces away, 0 unknown
+      const double d = s.normal.cast<double>().dot(to_eye);
+      return d > 0 ? 1 : (d < 0 ? -1 : 0);
+    };
+    int n_front = side(own) > 0 ? 1 : 0;
+    if (blend) {
+      for (size_t j = 0; j < n_src; ++j) {
+        if (j == i) continue;
+        weight[j] = QualityWeight(quality[j], q_best);
+        if (!(weight[j] > kRayCastMinWeight)) continue;  // negligible next to the best source
+        double zj = 0;
+        if (!Reproject(views[j], X, n_lights, sc.samples[j], zj)) continue;
+        seen[j] = true;
+        n_front += side(sc.samples[j]) > 0 ? 1 : 0;
+      }
+    }
+    // A sheet seen from both sides (an open surface: the truth's normal faces each viewer) has
+    // opposite normals in references on opposite sides; their data (normal, visibility, cache)
+    // describe the other side. When any candidate faces the desired eye, candidates facing away
+    // are left out; otherwise all are kept.
+    const bool own_ok = n_front == 0 || side(own) >= 0;
     int best = static_cast<int>(i);
     double best_w = -1;
     double w_sum = 0;
@@ -320,20 +346,16 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     };
     // Weight of the hit source: at least a small floor so that a grazing hit (quality
     // 0) still counts when nothing else sees the point.
-    const double w_own = blend ? std::max(1e-6, QualityWeight(quality[i], q_best)) : 1.0;
-    add(own, w_own, static_cast<int>(i));
-    if (blend) {
-      for (size_t j = 0; j < n_src; ++j) {
-        if (j == i) continue;
-        const double w = QualityWeight(quality[j], q_best);
-        if (!(w > kRayCastMinWeight)) continue;  // negligible next to the best source
-        double zj = 0;
-        if (!Reproject(views[j], X, n_lights, other, zj)) continue;
-        // Opposite normals: the other source sees another sheet (a thin part's back).
-        if (other.normal.dot(own.normal) < 0) continue;
-        seen[j] = true;
-        add(other, w, static_cast<int>(j));
+    if (own_ok)
+      add(own, blend ? std::max(1e-6, QualityWeight(quality[i], q_best)) : 1.0,
+          static_cast<int>(i));
+    for (size_t j = 0; j < n_src; ++j) {
+      if (j == i || !seen[j]) continue;
+      if (n_front > 0 && side(sc.samples[j]) < 0) {
+        seen[j] = false;
+        continue;
       }
+      add(sc.samples[j], weight[j], static_cast<int>(j));
     }
     // An edge-on triangle that no other source confirms is most likely a skirt across a
     // depth step that the segmentation kept (a steep slope next to a jump looks alike): look

@@ -15,8 +15,12 @@
 //     a corner counts when its depth agrees with X's depth in j within kRayCastLooseDepth
 //     (relative) and it lies in the component of the anchor (the counting corner of largest
 //     weight); weights are renormalised over counting corners; j sees X only when the
-//     interpolated disparity agrees within kRayCastDepthTolerance (relative: |delta z_j - 1|) and
-//     its interpolated normal does not oppose source i's.
+//     interpolated disparity agrees within kRayCastDepthTolerance (relative: |delta z_j - 1|).
+//   - sides: a zero-thickness sheet seen from both sides has opposite normals in references on
+//     opposite sides (each reference's normals face its camera, as the truth's face each viewer),
+//     and each side's data (normal, visibility, cache) describe that side only. When any
+//     candidate's interpolated normal faces the desired eye (n . (eye - X) > 0), candidates whose
+//     normal faces away are left out, the hit source's included; otherwise all are kept.
 //   - quality q_j = f_j cos(theta_j) / r_j, reference pixels per unit length along the surface in
 //     j's most stretched direction (theta_j between the surface normal, source i's interpolated
 //     one or else the geometric one, and the ray to C_j; r_j the range); weight

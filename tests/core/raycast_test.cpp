@@ -205,6 +205,59 @@ TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
   EXPECT_GT(checked, 500);
 }
 
+// A zero-thickness sheet seen from both sides: each reference's normals face its own camera, so
+// the two references' data describe opposite sides (here: front lit, back in shadow). Their
+// meshes coincide, so the closest hit picks either. Every pixel seen from the front side must
+// show the front reference's data alone: normal +z, visibility 1 (analytic shading).
+TEST(RaycastTest, SheetSeenFromBothSidesUsesTheSideFacingTheEye) {
+  const std::vector<Rect> sheet = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.2, 1.2, {0.8f, 0.6f, 0.4f}, 10.0}};
+  const Camera front = MakeCamera(80, 80, 60, {0.2, 0.1, 3.0}, {0, 0, 0});
+  const Camera back = MakeCamera(80, 80, 60, {-0.3, 0.2, -3.0}, {0, 0, 0});
+  auto fx = Build(sheet, {front, back});
+  ASSERT_GT(fx->refs[0].normals(40, 40)[2], 0.99f);   // faces the front camera
+  ASSERT_LT(fx->refs[1].normals(40, 40)[2], -0.99f);  // faces the back camera
+  const cv::Mat1f lit(80, 80, 1.0f), dark(80, 80, 0.0f);
+  fx->sources[0].visibility = {&lit};
+  fx->sources[1].visibility = {&dark};
+  const std::vector<Light> lights = {PointLight({0.4, -0.3, 2.0}, 6.0f)};
+  RenderOptions opt;
+  opt.use_shading_cache = false;
+  for (const Eigen::Vector3d& eye :
+       {Eigen::Vector3d(0.9, 0.2, 2.6), Eigen::Vector3d(-0.7, -0.5, 2.8)}) {
+    const Camera des = MakeCamera(64, 64, 45, eye, {0, 0, 0});
+    auto f = RenderRayCast(des, *fx->bvh, fx->sources, lights, MaterialTable{}, opt);
+    ASSERT_TRUE(f.ok()) << f.status();
+    int checked = 0, from_front = 0;
+    for (int v = 0; v < 64; ++v) {
+      for (int u = 0; u < 64; ++u) {
+        const auto hit = HitScene(sheet, des.center(), des.Ray(u, v));
+        if (!hit || !f->valid(v, u)) continue;
+        const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
+        // Away from the border (the silhouette fallback) and the albedo checker's lines.
+        if (std::abs(X.x()) < 0.05 || std::abs(X.y()) < 0.05 || std::abs(X.x()) > 1.1 ||
+            std::abs(X.y()) > 1.1) {
+          continue;
+        }
+        SurfacePoint p;
+        p.position = X;
+        p.normal = Eigen::Vector3f(0, 0, 1);
+        p.albedo = testing_views::AlbedoAt(sheet[0], X);
+        const Eigen::Vector3f expect = ShadeViewIndependent(p, MaterialTable{}.default_material,
+                                                            lights, std::vector<float>{1.0f});
+        // Tolerance: float vertices and bilinear weights, 1e-3 relative.
+        for (int c = 0; c < 3; ++c) {
+          EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
+        }
+        from_front += f->source_reference(v, u) == 0 ? 1 : 0;
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 1500);
+    EXPECT_EQ(from_front, checked);
+  }
+}
+
 TEST(RaycastTest, NearestSurfaceWinsAcrossReferences) {
   const auto scene = TwoPlanes();
   const Camera a = MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
