@@ -142,20 +142,31 @@ double ProcessCpuSeconds() {
 // Frame of 512^2 from k x 512^2 references (far view), two lights. Counters: cpu_ms_per_frame =
 // process CPU time (all threads) per frame; fps_2cores = 2000 / cpu_ms_per_frame, the frame rate
 // two cores reach when they parallelise perfectly (not inflated by other processes' load, unlike
-// the wall time); frames_per_s = wall-clock rate of this run.
+// the wall time); frames_per_s = wall-clock rate of this run; warp_ms / shade_ms = the frame's own
+// split of its wall time (Frame::warp_ms, shade_ms), mean per frame.
 void BM_Frame(benchmark::State& state, ViewMode mode, bool cache) {
   Setup& s = Shared512();
   const Camera cam = ViewBetween(s.scene, kFarView, 512, 512);
   const double cpu0 = ProcessCpuSeconds();
+  double warp_ms = 0, shade_ms = 0;
   for (auto _ : state) {
     auto f = RenderFrame(s, mode, static_cast<int>(state.range(0)), cache, cam);
-    if (!f.ok()) state.SkipWithError("render failed");
+    if (!f.ok()) {
+      state.SkipWithError("render failed");
+      break;
+    }
+    warp_ms += f->warp_ms;
+    shade_ms += f->shade_ms;
     benchmark::DoNotOptimize(f);
   }
   const double cpu_ms =
       1000.0 * (ProcessCpuSeconds() - cpu0) / std::max<double>(1.0, state.iterations());
   state.counters["cpu_ms_per_frame"] = cpu_ms;
   state.counters["fps_2cores"] = cpu_ms > 0 ? 2000.0 / cpu_ms : 0.0;
+  // The renderer's own split of the wall time (Frame::warp_ms / shade_ms), per frame.
+  const double n = std::max<double>(1.0, static_cast<double>(state.iterations()));
+  state.counters["warp_ms"] = warp_ms / n;
+  state.counters["shade_ms"] = shade_ms / n;
   state.counters["frames_per_s"] =
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
@@ -401,12 +412,53 @@ int RunDiagnose(const std::string& name, int res) {
   return 0;
 }
 
+// --dump-frames=DIR: forward-warp frames (teapot 512, tabletop 256; near, far and reference-0
+// views; 1, 2, 4 references; cache off/on) written as raw planes (rgb, valid, depth,
+// source_reference, source_pixel) to DIR/<scene>_<res>_<view>_<k>_<cache>.raw, to compare the
+// pixels of two builds byte for byte (scripts: cmp). A regression tool, not a benchmark.
+int RunDumpFrames(const std::string& dir) {
+  for (const auto& [name, res] :
+       std::vector<std::pair<std::string, int>>{{"teapot", 512}, {"tabletop", 256}}) {
+    auto s = MakeSetup(name, res);
+    if (!s) return 1;
+    const std::vector<std::pair<std::string, Camera>> views = {
+        {"near", ViewBetween(s->scene, kNearView, res, res)},
+        {"far", ViewBetween(s->scene, kFarView, res, res)},
+        {"ref0", s->refs[0].camera}};
+    for (const auto& [view_name, cam] : views) {
+      for (int k : {1, 2, 4}) {
+        for (bool cache : {false, true}) {
+          auto f = RenderFrame(*s, ViewMode::kForwardWarp, k, cache, cam);
+          if (!f.ok()) return 1;
+          const std::string path = absl::StrCat(dir, "/", name, "_", res, "_", view_name, "_", k,
+                                                "_", cache ? 1 : 0, ".raw");
+          std::ofstream out(path, std::ios::binary);
+          for (const cv::Mat* m :
+               {static_cast<const cv::Mat*>(&f->rgb), static_cast<const cv::Mat*>(&f->valid),
+                static_cast<const cv::Mat*>(&f->depth),
+                static_cast<const cv::Mat*>(&f->source_reference),
+                static_cast<const cv::Mat*>(&f->source_pixel)}) {
+            const cv::Mat c = m->clone();  // continuous
+            out.write(reinterpret_cast<const char*>(c.data),
+                      static_cast<std::streamsize>(c.total() * c.elemSize()));
+          }
+          if (!out) {
+            std::fprintf(stderr, "cannot write %s\n", path.c_str());
+            return 1;
+          }
+        }
+      }
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 }  // namespace relight
 
 int main(int argc, char** argv) {
   // --table[=path] [--scenes=a,b] [--resolutions=256,512]: the CSV table instead of benchmarks.
-  std::string table, diagnose;
+  std::string table, diagnose, dump;
   std::vector<std::string> scenes = {"teapot"};
   std::vector<int> resolutions = {256, 512, 1024};
   auto split = [](const std::string& s) {
@@ -426,12 +478,14 @@ int main(int argc, char** argv) {
     if (a == "--table") table = std::string(RELIGHT_SOURCE_DIR) + "/docs/results/views.csv";
     if (a.rfind("--table=", 0) == 0) table = a.substr(8);
     if (a.rfind("--diagnose=", 0) == 0) diagnose = a.substr(11);
+    if (a.rfind("--dump-frames=", 0) == 0) dump = a.substr(14);
     if (a.rfind("--scenes=", 0) == 0) scenes = split(a.substr(9));
     if (a.rfind("--resolutions=", 0) == 0) {
       resolutions.clear();
       for (const std::string& r : split(a.substr(14))) resolutions.push_back(std::stoi(r));
     }
   }
+  if (!dump.empty()) return relight::RunDumpFrames(dump);
   if (!diagnose.empty()) {
     return relight::RunDiagnose(scenes.front(), std::stoi(diagnose));
   }

@@ -40,20 +40,24 @@ std::vector<std::unique_ptr<ViewWorkspace>>& Pool() {
   return pool;
 }
 
-using Layer = ViewWorkspace::Layer;
-using Warped = ViewWorkspace::Warped;
+using LayerSample = ViewWorkspace::LayerSample;
+using WarpedPoint = ViewWorkspace::WarpedPoint;
 
 bool SamePlaneSize(const cv::Mat& m, const Camera& c) {
   return m.rows == c.height() && m.cols == c.width();
 }
 
-inline void Write(Layer& layer, int index, float z, int32_t source) {
+// One source's layer, seen through the interleaved buffer: sample(pixel) = base[pixel * stride].
+struct LayerView {
+  LayerSample* base;
+  size_t stride;
+  LayerSample& at(size_t pixel) const { return base[pixel * stride]; }
+};
+
+inline void Write(const LayerView& layer, size_t index, float z, int32_t source) {
   // Later writes win (occlusion-compatible order) unless clearly behind the stored surface.
-  const float stored = layer.depth[index];
-  if (z <= stored * static_cast<float>(1.0 + kBlendDepthTolerance)) {
-    layer.depth[index] = z;
-    layer.source[index] = source;
-  }
+  LayerSample& stored = layer.at(index);
+  if (z <= stored.depth * static_cast<float>(1.0 + kBlendDepthTolerance)) stored = {z, source};
 }
 
 struct Corner {
@@ -61,20 +65,32 @@ struct Corner {
   int32_t source;
 };
 
-// Rasterises one triangle into the layer: pixel centres inside (inclusive edges) take the nearest
-// corner's source pixel and the linearly interpolated disparity (affine in the image for a plane).
-void RasteriseTriangle(const Corner& a, const Corner& b, const Corner& c, int width, int height,
-                       Layer& layer) {
+// Rounds half away from zero, as std::lround, for |x| < 2^24 (warped coordinates are bounded by
+// kMaxWarpCoordinate): the truncation and x - trunc(x) are exact there.
+inline int RoundHalfAway(double x) {
+  int i = static_cast<int>(x);
+  const double frac = x - i;
+  if (frac >= 0.5) ++i;
+  if (frac <= -0.5) --i;
+  return i;
+}
+
+// Rasterises one triangle into the layer, rows [band_y0, band_y1] of the desired view only:
+// pixel centres inside (inclusive edges) take the nearest corner's source pixel and the linearly
+// interpolated disparity (affine in the image for a plane).
+void RasteriseTriangle(const Corner& a, const Corner& b, const Corner& c, int width, int band_y0,
+                       int band_y1, const LayerView& layer) {
   const double area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
   if (!(std::abs(area) > 1e-12)) return;  // degenerate: the corners' point splats cover it
-  const double min_x = std::min({a.x, b.x, c.x}), max_x = std::max({a.x, b.x, c.x});
   const double min_y = std::min({a.y, b.y, c.y}), max_y = std::max({a.y, b.y, c.y});
   // Coordinates are bounded by kMaxWarpCoordinate, so the casts are defined.
+  const int y0 = std::max(band_y0, static_cast<int>(std::ceil(min_y)));
+  const int y1 = std::min(band_y1, static_cast<int>(std::floor(max_y)));
+  if (y0 > y1) return;
+  const double min_x = std::min({a.x, b.x, c.x}), max_x = std::max({a.x, b.x, c.x});
   const int x0 = std::max(0, static_cast<int>(std::ceil(min_x)));
   const int x1 = std::min(width - 1, static_cast<int>(std::floor(max_x)));
-  const int y0 = std::max(0, static_cast<int>(std::ceil(min_y)));
-  const int y1 = std::min(height - 1, static_cast<int>(std::floor(max_y)));
-  if (x0 > x1 || y0 > y1) return;
+  if (x0 > x1) return;
   const double inv_area = 1.0 / area;
   for (int py = y0; py <= y1; ++py) {
     for (int px = x0; px <= x1; ++px) {
@@ -90,7 +106,7 @@ void RasteriseTriangle(const Corner& a, const Corner& b, const Corner& c, int wi
         source = b.source;
       else if (wc > wa && wc > wb)
         source = c.source;
-      Write(layer, py * width + px, static_cast<float>(1.0 / delta), source);
+      Write(layer, static_cast<size_t>(py) * width + px, static_cast<float>(1.0 / delta), source);
     }
   }
 }
@@ -108,85 +124,108 @@ bool Connected(const ViewSource& s, int u, int v, bool right) {
   return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
 }
 
-// Warps every reference pixel by the warping equation (double), rows in parallel.
-void WarpPixels(const Camera& desired, const ViewSource& source, Warped& out) {
-  const Camera& ref = source.ref->camera;
-  const int w = ref.width(), h = ref.height();
-  // Sizes only: every delta is written below; x, y only where delta > 0.
-  out.x.resize(static_cast<size_t>(w) * h);
-  out.y.resize(out.x.size());
-  out.delta.resize(out.x.size());
-  const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
-  const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
-  tbb::parallel_for(tbb::blocked_range<int>(0, h, 16), [&](const tbb::blocked_range<int>& rows) {
-    for (int v = rows.begin(); v < rows.end(); ++v) {
-      const float* disp = source.ref->disparity.ptr<float>(v);
-      const Eigen::Vector3d row = M.col(1) * v + M.col(2);
-      float* out_delta = out.delta.data() + static_cast<size_t>(v) * w;
-      std::fill(out_delta, out_delta + w, 0.0f);
-      for (int u = 0; u < w; ++u) {
-        const double d1 = disp[u];
-        if (!(d1 > 0)) continue;  // background / points at infinity: skipped (header)
-        const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
-        const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
-        if (!(y.z() > kMinY3 * y_norm)) continue;  // behind the desired camera or on its plane
-        const double inv = 1.0 / y.z();
-        const double x2 = y.x() * inv, v2 = y.y() * inv;
-        if (!(std::abs(x2) < kMaxWarpCoordinate && std::abs(v2) < kMaxWarpCoordinate)) continue;
-        const double delta2 = d1 * inv;  // delta2 = delta1 / y3 = 1 / z2
-        if (!(delta2 > 0) || !std::isfinite(delta2)) continue;
-        const size_t i = static_cast<size_t>(v) * w + u;
-        out.x[i] = static_cast<float>(x2);
-        out.y[i] = static_cast<float>(v2);
-        out.delta[i] = static_cast<float>(delta2);
-      }
-    }
-  });
+// The warping equation (ARCHITECTURE.md §3) for reference pixels (u, v), u in [u0, u1], in
+// double: y = delta1 a + M [u, v, 1]^T with a = P2^-1 (C1 - C2), M = P2^-1 P1; the row's part
+// M [0, v, 1]^T is evaluated once. Dropped pixels get delta = 0 (header comment).
+void WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M, int v,
+             int u0, int u1, WarpedPoint* pts) {
+  const float* disp = source.ref->disparity.ptr<float>(v);
+  const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+  for (int u = u0; u <= u1; ++u) {
+    pts[u].delta = 0.0f;
+    const double d1 = disp[u];
+    if (!(d1 > 0)) continue;  // background / points at infinity: skipped (header)
+    const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
+    const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
+    if (!(y.z() > kMinY3 * y_norm)) continue;  // behind the desired camera or on its plane
+    const double inv = 1.0 / y.z();
+    const double x2 = y.x() * inv, v2 = y.y() * inv;
+    if (!(std::abs(x2) < kMaxWarpCoordinate && std::abs(v2) < kMaxWarpCoordinate)) continue;
+    const double delta2 = d1 * inv;  // delta2 = delta1 / y3 = 1 / z2
+    if (!(delta2 > 0) || !std::isfinite(delta2)) continue;
+    const float delta_f = static_cast<float>(delta2);
+    if (!(delta_f > 0.0f)) continue;  // underflows float: the splat would drop it anyway
+    pts[u] = {static_cast<float>(x2), static_cast<float>(v2), delta_f,
+              static_cast<float>(1.0 / static_cast<double>(delta_f))};
+  }
 }
 
-// Splats one reference into its layer in occlusion-compatible order.
-void SplatReference(const Camera& desired, const ViewSource& source, const Warped& wp,
-                    Layer& layer) {
+// Warps one reference and splats it into its layer in occlusion-compatible order. The warp is
+// evaluated row by row as the sheets reach the rows (two rows of warped points at a time, the
+// anchor row and the one below it), so the points never make a round trip through memory.
+void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
+                 std::span<const WarpSheet> sheets, int dw, int dh,
+                 std::vector<WarpedPoint>& rows_buffer, const LayerView& layer) {
   const int w = source.ref->width(), h = source.ref->height();
-  const int dw = desired.width(), dh = desired.height();
-  auto corner = [&](int u, int v, Corner& c) {
-    const int i = v * w + u;
-    if (!(wp.delta[i] > 0.0f)) return false;
-    c = Corner{wp.x[i], wp.y[i], wp.delta[i], i};
-    return true;
-  };
-  for (const WarpSheet& sheet : OcclusionCompatibleOrder(source.ref->camera, desired)) {
+  const bool seg = source.segmentation != nullptr;
+  rows_buffer.resize(2 * static_cast<size_t>(w));
+  for (const WarpSheet& sheet : sheets) {
+    // Columns this sheet reads: its anchors and their right neighbours.
+    const int u_lo = std::min(sheet.col_begin, sheet.col_end - sheet.col_step);
+    const int u_hi = std::min(w - 1, std::max(sheet.col_begin, sheet.col_end - sheet.col_step) + 1);
+    int cached[2] = {-1, -1};  // reference row held by each half of rows_buffer (v & 1)
+    auto warped_row = [&](int v) {
+      WarpedPoint* r = rows_buffer.data() + static_cast<size_t>(v & 1) * w;
+      if (cached[v & 1] != v) {
+        WarpRow(source, a, M, v, u_lo, u_hi, r);
+        cached[v & 1] = v;
+      }
+      return r;
+    };
     for (int v = sheet.row_begin; v != sheet.row_end; v += sheet.row_step) {
+      const bool last_row = v + 1 >= h;
+      const WarpedPoint* p0 = warped_row(v);
+      const WarpedPoint* p1 = last_row ? nullptr : warped_row(v + 1);
+      const uint8_t* right0 = seg ? source.segmentation->connect_right.ptr<uint8_t>(v) : nullptr;
+      const uint8_t* right1 =
+          seg && !last_row ? source.segmentation->connect_right.ptr<uint8_t>(v + 1) : nullptr;
+      const uint8_t* down0 = seg ? source.segmentation->connect_down.ptr<uint8_t>(v) : nullptr;
+      const int32_t row_index = v * w;
       for (int u = sheet.col_begin; u != sheet.col_end; u += sheet.col_step) {
-        Corner c00;
-        if (!corner(u, v, c00)) continue;
-        // Point splat on the nearest desired pixel.
-        const long px = std::lround(c00.x), py = std::lround(c00.y);
+        const WarpedPoint& q00 = p0[u];
+        if (!(q00.delta > 0.0f)) continue;
+        const int32_t i00 = row_index + u;
+        // Point splat on the nearest desired pixel. A point's depth is its own, not the depth at
+        // the desired pixel centre: it fills an empty pixel or covers a clearly farther surface,
+        // but yields to quads of its surface (which interpolate the exact depth).
+        const int px = RoundHalfAway(q00.x), py = RoundHalfAway(q00.y);
         if (px >= 0 && px < dw && py >= 0 && py < dh) {
-          // A point's depth is its own, not the depth at the desired pixel centre: it fills an
-          // empty pixel or covers a clearly farther surface, but yields to quads of its surface
-          // (which interpolate the exact depth).
-          const int di = static_cast<int>(py * dw + px);
-          const float z = static_cast<float>(1.0 / c00.delta);
-          if (z * static_cast<float>(1.0 + kBlendDepthTolerance) < layer.depth[di]) {
-            layer.depth[di] = z;
-            layer.source[di] = c00.source;
+          LayerSample& stored = layer.at(static_cast<size_t>(py) * dw + px);
+          if (q00.z * static_cast<float>(1.0 + kBlendDepthTolerance) < stored.depth) {
+            stored = {q00.z, i00};
           }
         }
         // The quad anchored here (top-left corner), as two triangles of its component.
-        if (u + 1 >= w || v + 1 >= h) continue;
-        const bool r0 = Connected(source, u, v, true), d0 = Connected(source, u, v, false);
-        const bool r1 = Connected(source, u, v + 1, true), d1 = Connected(source, u + 1, v, false);
-        Corner c10, c01, c11;
-        const bool has10 = corner(u + 1, v, c10), has01 = corner(u, v + 1, c01),
-                   has11 = corner(u + 1, v + 1, c11);
-        if (r0 && d0 && has10 && has01) RasteriseTriangle(c00, c10, c01, dw, dh, layer);
-        if (r1 && d1 && has10 && has01 && has11) RasteriseTriangle(c10, c11, c01, dw, dh, layer);
+        if (u + 1 >= w || last_row) continue;
+        const bool r0 = seg ? right0[u] != 0 : Connected(source, u, v, true);
+        const bool r1 = seg ? right1[u] != 0 : Connected(source, u, v + 1, true);
+        if (!(r0 || r1)) continue;  // each triangle needs one of them
+        const WarpedPoint& q10 = p0[u + 1];
+        const WarpedPoint& q01 = p1[u];
+        if (!(q10.delta > 0.0f && q01.delta > 0.0f)) continue;  // both triangles need them
+        const bool d0 = seg ? down0[u] != 0 : Connected(source, u, v, false);
+        const bool d1 = seg ? down0[u + 1] != 0 : Connected(source, u + 1, v, false);
+        const Corner c10{q10.x, q10.y, q10.delta, i00 + 1};
+        const Corner c01{q01.x, q01.y, q01.delta, i00 + w};
+        if (r0 && d0) {
+          const Corner c00{q00.x, q00.y, q00.delta, i00};
+          RasteriseTriangle(c00, c10, c01, dw, 0, dh - 1, layer);
+        }
+        const WarpedPoint& q11 = p1[u + 1];
+        if (r1 && d1 && q11.delta > 0.0f) {
+          const Corner c11{q11.x, q11.y, q11.delta, i00 + w + 1};
+          RasteriseTriangle(c10, c11, c01, dw, 0, dh - 1, layer);
+        }
       }
     }
   }
 }
 
+// A plane of the frame is reusable when only the workspace still refers to it.
+bool Released(const cv::Mat& m, int rows, int cols, int type) {
+  if (m.u == nullptr || m.rows != rows || m.cols != cols || m.type() != type) return false;
+  return __atomic_load_n(&m.u->refcount, __ATOMIC_ACQUIRE) == 1;
+}
 }  // namespace
 
 WorkspaceLease::WorkspaceLease(ViewWorkspace* given) : given_(given) {
@@ -219,6 +258,31 @@ Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options) {
   frame.depth = cv::Mat1f(dh, dw, kInf);
   frame.source_reference = cv::Mat1i(dh, dw, -1);
   frame.source_pixel = cv::Mat1i(dh, dw, -1);
+  return frame;
+}
+
+Frame AcquireFrame(const Camera& desired, ViewWorkspace& ws) {
+  const int dw = desired.width(), dh = desired.height();
+  Frame& r = ws.recycled;
+  const bool reuse = Released(r.rgb, dh, dw, CV_32FC3) && Released(r.valid, dh, dw, CV_8UC1) &&
+                     Released(r.depth, dh, dw, CV_32FC1) &&
+                     Released(r.source_reference, dh, dw, CV_32SC1) &&
+                     Released(r.source_pixel, dh, dw, CV_32SC1);
+  if (!reuse) {
+    r = Frame{};  // drops the workspace's references; the caller keeps its frame
+    r.rgb.create(dh, dw);
+    r.valid.create(dh, dw);
+    r.depth.create(dh, dw);
+    r.source_reference.create(dh, dw);
+    r.source_pixel.create(dh, dw);
+  }
+  Frame frame;
+  frame.camera = desired;
+  frame.rgb = r.rgb;  // shallow: the planes are shared until the caller releases them
+  frame.valid = r.valid;
+  frame.depth = r.depth;
+  frame.source_reference = r.source_reference;
+  frame.source_pixel = r.source_pixel;
   return frame;
 }
 
@@ -553,20 +617,25 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
 
   WorkspaceLease lease(workspace);
   ViewWorkspace& ws = lease.get();
-  if (ws.warped.size() < n_src) ws.warped.resize(n_src);
   if (ws.layers.size() < n_src) ws.layers.resize(n_src);
-  std::vector<Warped>& warped = ws.warped;
-  std::vector<Layer>& layers = ws.layers;
-  for (size_t i = 0; i < n_src; ++i) WarpPixels(desired, sources[i], warped[i]);
-  tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
-    layers[i].depth.assign(n_pixels, kInf);
-    layers[i].source.assign(n_pixels, -1);
-    SplatReference(desired, sources[i], warped[i], layers[i]);
-  });
+  if (ws.warped_rows.size() < n_src) ws.warped_rows.resize(n_src);
 
-  Frame frame = MakeEmptyFrame(desired, options);
+  // Pass 1, one task per source: warp and splat into the source's layer.
+  tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
+    const Camera& ref = sources[i].ref->camera;
+    const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
+    const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
+    ws.layers[i].assign(n_pixels, LayerSample{kInf, -1});
+    SplatSource(sources[i], a, M, OcclusionCompatibleOrder(ref, desired), dw, dh, ws.warped_rows[i],
+                LayerView{ws.layers[i].data(), 1});
+  });
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();
+
+  // Pass 2, rows in parallel: composite the layers and shade into the frame.
+  Frame frame = AcquireFrame(desired, ws);
+  std::vector<const LayerSample*> layer(n_src);
+  for (size_t i = 0; i < n_src; ++i) layer[i] = ws.layers[i].data();
 
   // Sources whose centre coincides with the desired centre take every pixel they reach alone.
   std::vector<uint8_t> coincident(n_src, 0);
@@ -576,12 +645,19 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
   }
   const bool specular = materials.any_specular();
+  // The §4.5 cache by reference pixel index (continuous planes), or null: reshade.
+  std::vector<const cv::Vec3f*> cache(n_src, nullptr);
   std::vector<uint8_t> use_cache(n_src, 0);
   for (size_t i = 0; i < n_src; ++i) {
     use_cache[i] = options.use_shading_cache && sources[i].view_independent != nullptr &&
                    !sources[i].view_independent->empty();
+    if (use_cache[i] && sources[i].view_independent->isContinuous()) {
+      cache[i] = sources[i].view_independent->ptr<cv::Vec3f>(0);
+    }
   }
   const Eigen::Vector3d eye = desired.center();
+  const cv::Vec3f background(options.background.x(), options.background.y(),
+                             options.background.z());
   std::atomic<int64_t> specular_pixels{0};
 
   tbb::parallel_for(tbb::blocked_range<int>(0, dh, 8), [&](const tbb::blocked_range<int>& rows) {
@@ -595,38 +671,50 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     std::vector<Candidate> cands;
     cands.reserve(n_src);
     for (int v = rows.begin(); v < rows.end(); ++v) {
+      cv::Vec3f* out_rgb = frame.rgb.ptr<cv::Vec3f>(v);
+      uint8_t* out_valid = frame.valid.ptr<uint8_t>(v);
+      float* out_depth = frame.depth.ptr<float>(v);
+      int32_t* out_ref = frame.source_reference.ptr<int32_t>(v);
+      int32_t* out_pixel = frame.source_pixel.ptr<int32_t>(v);
       for (int u = 0; u < dw; ++u) {
         const size_t di = static_cast<size_t>(v) * dw + u;
         // A coincident source that reached this pixel excludes the others.
         bool coincident_hit = false;
         if (any_coincident) {
-          for (size_t i = 0; i < n_src; ++i) {
-            coincident_hit |= coincident[i] && layers[i].source[di] >= 0;
-          }
+          for (size_t i = 0; i < n_src; ++i)
+            coincident_hit |= coincident[i] && layer[i][di].source >= 0;
         }
         auto usable = [&](size_t i) {
-          return layers[i].source[di] >= 0 && (!coincident_hit || coincident[i]);
+          return layer[i][di].source >= 0 && (!coincident_hit || coincident[i]);
         };
         float z_min = kInf;
         for (size_t i = 0; i < n_src; ++i) {
-          if (usable(i)) z_min = std::min(z_min, layers[i].depth[di]);
+          if (usable(i)) z_min = std::min(z_min, layer[i][di].depth);
         }
-        if (!(z_min < kInf)) continue;
+        if (!(z_min < kInf)) {  // nothing landed: background
+          out_rgb[u] = background;
+          out_valid[u] = 0;
+          out_depth[u] = kInf;
+          out_ref[u] = -1;
+          out_pixel[u] = -1;
+          continue;
+        }
         const float z_max = z_min * static_cast<float>(1.0 + kBlendDepthTolerance);
         cands.clear();
         for (size_t i = 0; i < n_src; ++i) {
-          if (usable(i) && layers[i].depth[di] <= z_max) {
-            cands.push_back({i, layers[i].source[di], layers[i].depth[di]});
-          }
+          if (usable(i) && layer[i][di].depth <= z_max)
+            cands.push_back({i, layer[i][di].source, layer[i][di].depth});
         }
-        // Blend weights: one candidate needs none (exactness of the identity warp).
-        const Eigen::Vector3d ray = desired.Ray(u, v);
-        const Eigen::Vector3d X = eye + static_cast<double>(z_min) * ray;
-        const Eigen::Vector3d to_eye = -ray.normalized();
         Eigen::Vector3f sum = Eigen::Vector3f::Zero();
         double weight_sum = 0, best_weight = -1;
         size_t best = 0;
-        bool ran_specular = false;
+        // Blend weights: one candidate needs none (exactness of the identity warp).
+        Eigen::Vector3d X = Eigen::Vector3d::Zero(), to_eye = Eigen::Vector3d::Zero();
+        if (cands.size() > 1) {
+          const Eigen::Vector3d ray = desired.Ray(u, v);
+          X = eye + static_cast<double>(z_min) * ray;
+          to_eye = -ray.normalized();
+        }
         for (size_t k = 0; k < cands.size(); ++k) {
           const Candidate& c = cands[k];
           const ViewSource& s = sources[c.ref];
@@ -634,13 +722,17 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
           if (cands.size() > 1) {
             const Eigen::Vector3d b = s.ref->camera.center() - X;
             const double d = b.norm();
-            // theta as the chord |a^ - b^| = 2 sin(theta / 2); d = 0 would put the reference's
-            // centre on the surface: give it the smallest distance a pixel can have (1e-9).
+            // theta as the chord |a^ - b^| = 2 sin(theta / 2); d = 0 would put the
+            // reference's centre on the surface: give it the smallest distance a pixel can
+            // have (1e-9).
             const double chord = d > 0 ? (to_eye - b / d).norm() : 0.0;
             weight = 1.0 / ((chord + kBlendAngle0) * std::max(d, 1e-9));
           }
           Eigen::Vector3f colour;
-          if (use_cache[c.ref]) {
+          if (cache[c.ref] != nullptr) {
+            const cv::Vec3f& cv = cache[c.ref][c.pixel];
+            colour = Eigen::Vector3f(cv[0], cv[1], cv[2]);
+          } else if (use_cache[c.ref]) {
             const int rw = s.ref->width();
             const cv::Vec3f cv = (*s.view_independent)(c.pixel / rw, c.pixel % rw);
             colour = Eigen::Vector3f(cv[0], cv[1], cv[2]);
@@ -674,15 +766,14 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             Eigen::Vector3f spec =
                 ShadeSpecular(SourceSurfacePoint(s, cands[best].pixel), m, eye, lights, vis);
             if (spec.allFinite()) rgb += spec;
-            ran_specular = true;
+            ++spec_count;
           }
         }
-        if (ran_specular) ++spec_count;
-        frame.rgb(v, u) = cv::Vec3f(rgb.x(), rgb.y(), rgb.z());
-        frame.valid(v, u) = 255;
-        frame.depth(v, u) = z_min;
-        frame.source_reference(v, u) = static_cast<int>(cands[best].ref);
-        frame.source_pixel(v, u) = cands[best].pixel;
+        out_rgb[u] = cv::Vec3f(rgb.x(), rgb.y(), rgb.z());
+        out_valid[u] = 255;
+        out_depth[u] = z_min;
+        out_ref[u] = static_cast<int32_t>(cands[best].ref);
+        out_pixel[u] = cands[best].pixel;
       }
     }
     specular_pixels += spec_count;

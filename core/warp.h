@@ -41,6 +41,11 @@
 // highest-weight candidate. The view-independent shading (ambient + diffuse, cached or not) is
 // blended; the view-dependent specular is evaluated once, at the highest-weight candidate.
 //
+// Execution: pass 1 runs one TBB task per reference: its rows are warped as the sheets reach
+// them (two rows of warped points at a time) and splatted into the reference's own layer, so no
+// warped coordinates go through memory and layers need no synchronisation. Pass 2 composites and
+// shades blocks of desired rows in parallel and writes every output pixel once (background
+// included) into planes recycled from the previous frame (AcquireFrame).
 // Holes: the validity mask marks pixels where a reference pixel landed. Invalid pixels inside the
 // morphological closing of the valid mask with a (2 r + 1)^2 square, r = RenderOptions.hole_radius,
 // are holes; the rest is background. Holes are filled per RenderOptions.hole_fill: background
@@ -106,19 +111,28 @@ void SourceVisibility(const ViewSource& source, int pixel, size_t num_lights,
                       std::vector<float>& out);
 
 // Per-frame buffers of the forward warp and the ray cast, reused across frames so that a frame
-// allocates (and page-faults) nothing but its output planes. A workspace serves one render at a
-// time; its contents between renders are unspecified. Renders given no workspace borrow one from
-// a process-wide pool that keeps at most kWorkspacePoolSize idle workspaces (thread-safe).
+// allocates (and page-faults) nothing. A workspace serves one render at a time; its contents
+// between renders are unspecified. Renders given no workspace borrow one from a process-wide pool
+// that keeps at most kWorkspacePoolSize idle workspaces (thread-safe).
 struct ViewWorkspace {
-  struct Layer {                  // one source warped into the desired view
-    std::vector<float> depth;     // per desired pixel; +inf: nothing landed
-    std::vector<int32_t> source;  // reference pixel index, -1: nothing landed
+  // One source's sample at one desired pixel.
+  struct LayerSample {
+    float depth;     // z in the desired view; +inf: nothing landed
+    int32_t source;  // reference pixel index, -1: nothing landed
   };
-  struct Warped {  // per reference pixel: desired position, disparity in the desired view
-    std::vector<float> x, y, delta;  // delta = 0: dropped (then x, y are unspecified)
+  // A reference pixel after the warping equation.
+  struct WarpedPoint {
+    float x, y;   // desired image position (pixels)
+    float delta;  // disparity in the desired view, 1 / z2; 0: dropped (x, y, z unspecified)
+    float z;      // float(1.0 / double(delta)): the point splat's depth
   };
-  std::vector<Layer> layers;
-  std::vector<Warped> warped;
+  // Per source: its layer (per desired pixel, row-major) and the two warped reference rows the
+  // splat reads at a time (row v in rows[(v & 1) * W ...]).
+  std::vector<std::vector<LayerSample>> layers;
+  std::vector<std::vector<WarpedPoint>> warped_rows;
+  // The last output planes handed out; reused by the next render when the caller has released
+  // every plane (cv::Mat reference count 1), else replaced by fresh ones.
+  Frame recycled;
   std::vector<uint64_t> splat_keys;  // SplatBorderPixels
   cv::Mat1f splat_limit;             // the ray cast's depth limit for SplatBorderPixels
 };
@@ -141,6 +155,10 @@ class WorkspaceLease {
 // A frame of the desired camera's size with nothing in it: background colour, valid 0, depth
 // +inf, sources -1.
 Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options);
+// A frame of the desired camera's size whose planes have unspecified contents (the caller writes
+// every pixel): ws.recycled's planes when the previous frame's owner has released them all, else
+// fresh ones (then remembered in ws.recycled).
+Frame AcquireFrame(const Camera& desired, ViewWorkspace& ws);
 
 // Square splats of the sources' border pixels (foreground pixels with a 4-neighbour that is
 // outside the image, background, or not connected in the segmentation; without a segmentation,

@@ -334,6 +334,51 @@ TEST(WarpTest, WorkspaceReuseGivesIdenticalFrames) {
   }
 }
 
+// Output planes are recycled only when the caller has released the previous frame: a frame the
+// caller still holds (even one plane of it) keeps its pixels through later renders, and a released
+// one is reused with every pixel rewritten (same pixels as a fresh render).
+TEST(WarpTest, HeldFramesAreNeverOverwritten) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(64, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera d1 = MakeCamera(64, 64, 60, {0.1, 0.5, 2.7}, {0, 0, 0});
+  const Camera d2 = MakeCamera(64, 64, 60, {-0.5, -0.4, 2.4}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a);
+  const std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f)};
+  const std::vector<ViewSource> src = {SourceOf(ra)};
+  RenderOptions opt;
+  opt.background = {0.25f, 0.5f, 0.75f};
+  auto render = [&](const Camera& cam, ViewWorkspace* ws) {
+    auto f = RenderForwardWarp(cam, src, lights, MaterialTable{}, opt, ws);
+    EXPECT_TRUE(f.ok()) << f.status();
+    return f.ok() ? *std::move(f) : Frame{};
+  };
+  const Frame fresh1 = render(d1, nullptr), fresh2 = render(d2, nullptr);
+  ASSERT_GT(cv::norm(fresh1.rgb, fresh2.rgb, cv::NORM_INF), 0.0);  // the views differ
+  ViewWorkspace ws;
+  Frame held = render(d1, &ws);
+  const cv::Mat1i held_pixel = held.source_pixel;  // one plane kept beyond the frame
+  const Frame second = render(d2, &ws);
+  EXPECT_NE(second.rgb.data, held.rgb.data);
+  EXPECT_EQ(cv::norm(held.rgb, fresh1.rgb, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(second.rgb, fresh2.rgb, cv::NORM_INF), 0.0);
+  held = Frame{};  // released except source_pixel: still no reuse of any plane
+  const uchar* second_rgb = second.rgb.data;
+  Frame third = render(d1, &ws);
+  EXPECT_EQ(cv::norm(held_pixel, fresh1.source_pixel, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(third.rgb, fresh1.rgb, cv::NORM_INF), 0.0);
+  EXPECT_NE(third.rgb.data, second_rgb);  // `second` is still held
+  // Released: the next frame reuses the planes and rewrites every pixel (background included).
+  const uchar* third_rgb = third.rgb.data;
+  third = Frame{};
+  const Frame fourth = render(d2, &ws);
+  EXPECT_EQ(fourth.rgb.data, third_rgb);
+  EXPECT_EQ(cv::norm(fourth.rgb, fresh2.rgb, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(fourth.valid, fresh2.valid, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::countNonZero(fourth.depth != fresh2.depth), 0);  // +inf == +inf
+  EXPECT_EQ(cv::norm(fourth.source_reference, fresh2.source_reference, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(fourth.source_pixel, fresh2.source_pixel, cv::NORM_INF), 0.0);
+}
+
 TEST(WarpTest, SpecularPassSkippedForDiffuseMaterials) {
   const auto scene = TwoPlanes();
   const Camera a = MakeCamera(48, 48, 60, {0.1, 0.2, 3.0}, {0, 0, 0});
