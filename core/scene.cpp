@@ -90,18 +90,6 @@ class SceneState {
 
 namespace {
 
-void Accumulate(const LightUpdateStats& s, LightUpdateStats& total) {
-  total.rays_traced += s.rays_traced;
-  total.pixels_lit_tested += s.pixels_lit_tested;
-  total.skipped_background += s.skipped_background;
-  total.skipped_facing_away += s.skipped_facing_away;
-  total.skipped_outside_cone += s.skipped_outside_cone;
-  total.skipped_out_of_range += s.skipped_out_of_range;
-  total.skipped_unchanged += s.skipped_unchanged;
-  total.error_estimate = std::max(total.error_estimate, s.error_estimate);
-  total.retraced = total.retraced || s.retraced;
-}
-
 // Median pixel footprint z / f of a reference's foreground (scene units), 0 when all background.
 double MedianFootprint(const ReferenceImage& ref) {
   std::vector<float> d;
@@ -160,10 +148,16 @@ void Scene::Publish(std::shared_ptr<const SceneState> state) {
   state_ = std::move(state);
 }
 
-Status Scene::AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress) {
+Status Scene::AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress,
+                           const std::atomic<bool>* cancel) {
   const auto start = Clock::now();
   auto report = [&](PreprocessStage stage, double fraction) {
     if (progress) progress(stage, fraction);
+  };
+  auto cancelled = [&]() -> Status {
+    if (cancel != nullptr && cancel->load())
+      return absl::CancelledError(absl::StrCat("reference \"", id, "\": cancelled; nothing added"));
+    return absl::OkStatus();
   };
   if (id.empty()) return absl::InvalidArgumentError("reference id must not be empty");
   if (ref.name.empty()) ref.name = id;
@@ -184,6 +178,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   segmentation.disparity_quantum = std::max(segmentation.disparity_quantum, ref.disparity_quantum);
   report(PreprocessStage::kSegment, 0.0);
   auto prep = std::make_shared<PreprocessedReference>(Preprocess(ref, segmentation, mesh_options));
+  RELIGHT_RETURN_IF_ERROR(cancelled());
   report(PreprocessStage::kNormals, 1.0);
   std::shared_ptr<const ComponentMesh> shadow_mesh;
   const double footprint = MedianFootprint(ref);
@@ -200,6 +195,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   shadow_mesh = std::make_shared<ComponentMesh>(
       DropGrazingTriangles(*shadow_mesh, ref.camera, kDefaultMinViewAngleDeg));
   report(PreprocessStage::kSimplify, 1.0);
+  RELIGHT_RETURN_IF_ERROR(cancelled());
 
   std::lock_guard<std::mutex> write(write_mutex_);
   const std::shared_ptr<const SceneState> old = Snapshot();
@@ -256,6 +252,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   }
   next->references[added].info.preprocess_ms = MillisecondsSince(start);
   next->ResetShadingCache();
+  RELIGHT_RETURN_IF_ERROR(cancelled());  // the last point where the reference can be refused
   Publish(std::move(next));
   report(PreprocessStage::kDone, 1.0);
   return absl::OkStatus();
@@ -320,7 +317,7 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
                             options, &stats);
     if (!mask.ok()) return mask.status();
     entry.visibility[ref_id] = *std::move(mask);
-    Accumulate(stats, total);
+    total.Add(stats);
   }
   next->lights[id] = std::move(entry);
   next->ResetShadingCache();  // colour changes still change the cached shading

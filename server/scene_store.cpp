@@ -221,7 +221,8 @@ void SceneStore::ReleaseUpload(Reservation& r) {
 
 StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPlan& plan,
                                                  const v1::UploadHeader& header, std::string bytes,
-                                                 const ProgressFn& progress) {
+                                                 const ProgressFn& progress,
+                                                 const std::atomic<bool>* cancel) {
   if (r.existing) return *r.existing;
   auto release = [&](Status s) {
     ReleaseUpload(r);
@@ -241,7 +242,7 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
     if (r.entry->deleted) return release(SceneNotFound(plan.scene));
   }
   StatusOr<v1::Reference> ref =
-      AddReference(r.entry, plan.reference, std::move(*image), 0, progress);
+      AddReference(r.entry, plan.reference, std::move(*image), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());
   v1::StoredReference stored;
   *stored.mutable_header() = header;
@@ -269,11 +270,11 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
 
 StatusOr<v1::Reference> SceneStore::AddReference(const std::shared_ptr<SceneEntry>& entry,
                                                  const std::string& id, ReferenceImage image,
-                                                 int64_t masked_pixels,
-                                                 const ProgressFn& progress) {
+                                                 int64_t masked_pixels, const ProgressFn& progress,
+                                                 const std::atomic<bool>* cancel) {
   const int w = image.width(), h = image.height();
   const Camera camera = image.camera;
-  RELIGHT_RETURN_IF_ERROR(entry->scene->AddReference(id, std::move(image), progress));
+  RELIGHT_RETURN_IF_ERROR(entry->scene->AddReference(id, std::move(image), progress, cancel));
   v1::Reference ref;
   ref.set_name(ReferenceName(entry->id, id));
   *ref.mutable_camera() = CameraToProto(camera);

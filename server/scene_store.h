@@ -84,15 +84,19 @@ class SceneStore {
   // RESOURCE_EXHAUSTED beyond --max-references.
   StatusOr<Reservation> ReserveUpload(const UploadPlan& plan, const v1::UploadHeader& header);
   // Decodes, preprocesses, persists and publishes the reference. On error the reservation is
-  // released and nothing stays behind.
+  // released and nothing stays behind. `cancel` (the client went away) set before the scene
+  // publishes the reference refuses it with CANCELLED; after publication the upload stands (a
+  // retry with the same request id answers it).
   StatusOr<v1::Reference> CommitUpload(Reservation& reservation, const UploadPlan& plan,
                                        const v1::UploadHeader& header, std::string bytes,
-                                       const ProgressFn& progress);
+                                       const ProgressFn& progress,
+                                       const std::atomic<bool>* cancel = nullptr);
   void ReleaseUpload(Reservation& reservation);
   // Adds an already decoded reference (demo scenes, reload).
   StatusOr<v1::Reference> AddReference(const std::shared_ptr<SceneEntry>& entry,
                                        const std::string& id, ReferenceImage image,
-                                       int64_t masked_pixels, const ProgressFn& progress);
+                                       int64_t masked_pixels, const ProgressFn& progress,
+                                       const std::atomic<bool>* cancel = nullptr);
   Status DeleteReference(const ReferenceId& id);
   StatusOr<std::vector<v1::Reference>> ListReferences(const std::string& scene) const;
 

@@ -1,5 +1,6 @@
 #include "server/upload_stream.h"
 
+#include <atomic>
 #include <chrono>
 #include <deque>
 #include <mutex>
@@ -18,6 +19,13 @@ using Reactor = grpc::ServerBidiReactor<v1::UploadReferenceRequest, v1::UploadRe
 // Shared by the reactor and pool tasks; `reactor` is cleared in OnDone, under `mu`, so a pool
 // task never touches a finished call.
 struct UploadSession : std::enable_shared_from_this<UploadSession> {
+  // The session lives until both the call and the pool's commit let go of it, so
+  // ServerStats.active_uploads counts an upload until its commit has finished or given up.
+  explicit UploadSession(SceneStore* s) : store(s) { ++store->active_uploads; }
+  ~UploadSession() { --store->active_uploads; }
+  UploadSession(const UploadSession&) = delete;
+  UploadSession& operator=(const UploadSession&) = delete;
+
   SceneStore* store = nullptr;
   WorkerPool* pool = nullptr;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
@@ -32,6 +40,9 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
   std::string bytes;
   uint32_t crc = 0;
   bool committing = false;
+  // Set when the client cancels while the pool commits: Scene::AddReference then refuses the
+  // reference unless it is already published (see SceneStore::CommitUpload).
+  std::atomic<bool> cancelled{false};
 
   v1::UploadReferenceResponse out;
   bool write_in_flight = false;
@@ -151,7 +162,7 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
       Progress(StageToProto(stage), fraction);
     };
     StatusOr<v1::Reference> ref =
-        store->CommitUpload(reservation, plan, header, std::move(bytes), progress);
+        store->CommitUpload(reservation, plan, header, std::move(bytes), progress, &cancelled);
     std::lock_guard<std::mutex> lock(mu);
     committing = false;
     if (!ref.ok()) {
@@ -174,6 +185,7 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
     write_in_flight = false;
     if (!ok && !finish) finish = grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
     if (!ok) {
+      if (committing) cancelled = true;  // nobody will read the answer
       pending_progress.reset();
       final_message.reset();
     }
@@ -182,7 +194,10 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
 
   void OnCancelled() {
     std::lock_guard<std::mutex> lock(mu);
-    if (committing) return;  // Commit finishes the call when it is done
+    if (committing) {  // Commit finishes the call when it is done
+      cancelled = true;
+      return;
+    }
     if (have_header) store->ReleaseUpload(reservation);
     Fail(absl::CancelledError("upload cancelled by the client"));
   }
@@ -190,11 +205,10 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
 
 class UploadReactor final : public Reactor {
  public:
-  UploadReactor(SceneStore* store, WorkerPool* pool) : session_(std::make_shared<UploadSession>()) {
-    session_->store = store;
+  UploadReactor(SceneStore* store, WorkerPool* pool)
+      : session_(std::make_shared<UploadSession>(store)) {
     session_->pool = pool;
     session_->reactor = this;
-    ++store->active_uploads;
     std::lock_guard<std::mutex> lock(session_->mu);
     StartRead(&session_->in);
   }
@@ -207,7 +221,6 @@ class UploadReactor final : public Reactor {
       session_->reactor = nullptr;
       if (!session_->committing) session_->store->ReleaseUpload(session_->reservation);
     }
-    --session_->store->active_uploads;
     delete this;
   }
 

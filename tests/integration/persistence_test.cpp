@@ -97,5 +97,64 @@ TEST(Persistence, RestartKeepsScenesAndKillDuringUploadLeavesNothing) {
   fs::remove_all(dir);
 }
 
+// The client cancels after every byte arrived, while the server preprocesses (1024^2: hundreds of
+// milliseconds): the stream ends CANCELLED, no reference appears in memory or on disk, and the
+// same request id uploads afresh.
+TEST(Persistence, CancelDuringPreprocessingLeavesNothing) {
+  const std::string dir = TempDir("data");
+  SynthRefs synth = MakeTeapotRefs(1, 1024);
+  auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  ASSERT_TRUE(CreateScene(*stub, "c").ok());
+  v1::UploadHeader header = MakeHeader("c", "big", synth.exr[0], synth.refs[0].camera);
+  header.set_request_id("upload-1");
+  {
+    auto ctx = Ctx();
+    auto stream = stub->UploadReference(ctx.get());
+    v1::UploadReferenceRequest first;
+    *first.mutable_header() = header;
+    ASSERT_TRUE(stream->Write(first));
+    constexpr size_t kChunk = 1 << 20;
+    for (size_t off = 0; off < synth.exr[0].size(); off += kChunk) {
+      v1::UploadReferenceRequest m;
+      m.set_chunk(synth.exr[0].substr(off, kChunk));
+      ASSERT_TRUE(stream->Write(m));
+    }
+    ASSERT_TRUE(stream->WritesDone());
+    v1::UploadReferenceResponse resp;
+    ASSERT_TRUE(stream->Read(&resp));  // the first progress: the bytes are verified
+    ASSERT_TRUE(resp.has_progress());
+    ASSERT_NE(resp.progress().stage(), v1::PREPROCESS_STAGE_DONE) << "preprocessing too fast";
+    ctx->TryCancel();
+    while (stream->Read(&resp)) {
+    }
+    EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::CANCELLED);
+  }
+  for (int i = 0; i < 400; ++i) {  // until the server's commit has given up
+    v1::ServerStats st;
+    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
+    if (st.active_uploads() == 0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/c");
+  v1::ListReferencesResponse refs;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  EXPECT_EQ(refs.references_size(), 0) << "a cancelled upload landed";
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find("big"), std::string::npos) << e.path();
+  EXPECT_NE(server->Log().find("cancelled"), std::string::npos) << server->Log();
+  // The request id was not consumed: the retry preprocesses and lands.
+  UploadResult retry = Upload(*stub, header, synth.exr[0], 1 << 20);
+  ASSERT_TRUE(retry.status.ok()) << retry.status.error_message();
+  EXPECT_EQ(retry.reference.name(), "scenes/c/references/big");
+  EXPECT_FALSE(retry.progress.empty());
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  EXPECT_EQ(refs.references_size(), 1);
+  EXPECT_EQ(server->Stop(SIGTERM), 0);
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace relight::testing
