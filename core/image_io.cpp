@@ -10,11 +10,14 @@
 #include <ImfOutputFile.h>
 #include <ImfPartType.h>
 #include <ImfStringAttribute.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <bit>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -550,16 +553,61 @@ StatusOr<cv::Mat3f> DecodeSrgbColour(std::string_view bytes, const std::string& 
   return SrgbBgr8ToLinearRgb(bgr);
 }
 
-cv::Mat LinearRgbToSrgbBgr8(const cv::Mat3f& rgb, float exposure_stops) {
-  cv::Mat out(rgb.rows, rgb.cols, CV_8UC3);
-  for (int v = 0; v < rgb.rows; ++v) {
-    cv::Vec3b* o = out.ptr<cv::Vec3b>(v);
-    for (int u = 0; u < rgb.cols; ++u) {
-      const cv::Vec3f c = rgb(v, u);
-      o[u] = cv::Vec3b(LinearToSrgb8(c[2], exposure_stops), LinearToSrgb8(c[1], exposure_stops),
-                       LinearToSrgb8(c[0], exposure_stops));
+// LinearToSrgb8 by table: the 8-bit code of x is the number of thresholds T[k] <= x, where T[k]
+// (k = 1..255) is the smallest float with LinearToSrgb8(T[k]) >= k, found by bisection over the
+// float bit patterns of [0, 1] with LinearToSrgb8 itself. The table therefore reproduces
+// LinearToSrgb8 exactly (it is monotone), at eight compares instead of a pow per channel.
+// NaN compares false everywhere and gives 0, as LinearToSrgb8 does.
+class SrgbEncodeTable {
+ public:
+  SrgbEncodeTable() {
+    t_[0] = 0.0f;  // never compared (the search starts above it)
+    for (int k = 1; k < 256; ++k) {
+      uint32_t lo = 0, hi = std::bit_cast<uint32_t>(1.0f);  // f(lo) < k <= f(hi)
+      while (hi - lo > 1) {
+        const uint32_t mid = lo + (hi - lo) / 2;
+        (LinearToSrgb8(std::bit_cast<float>(mid)) >= k ? hi : lo) = mid;
+      }
+      t_[k] = std::bit_cast<float>(hi);
     }
   }
+  // `x` is the exposed linear value (linear * 2^exposure).
+  uint8_t Encode(float x) const {
+    int k = 0;
+    for (int step = 128; step > 0; step >>= 1) k += x >= t_[k + step] ? step : 0;
+    return static_cast<uint8_t>(k);
+  }
+
+ private:
+  std::array<float, 256> t_;
+};
+
+const SrgbEncodeTable& SrgbTable() {
+  static const SrgbEncodeTable table;
+  return table;
+}
+
+// Rows in parallel: a 512^2 frame is 786 k channel encodes, on every streamed frame.
+template <typename WritePixel>
+void ForEachEncodedPixel(const cv::Mat3f& rgb, float exposure_stops, WritePixel write) {
+  const SrgbEncodeTable& table = SrgbTable();
+  const float scale = std::exp2(exposure_stops);  // the product LinearToSrgb8 forms, in float
+  tbb::parallel_for(tbb::blocked_range<int>(0, rgb.rows, 16),
+                    [&](const tbb::blocked_range<int>& r) {
+                      for (int v = r.begin(); v < r.end(); ++v) {
+                        const cv::Vec3f* in = rgb.ptr<cv::Vec3f>(v);
+                        for (int u = 0; u < rgb.cols; ++u)
+                          write(v, u, table.Encode(in[u][0] * scale),
+                                table.Encode(in[u][1] * scale), table.Encode(in[u][2] * scale));
+                      }
+                    });
+}
+
+cv::Mat LinearRgbToSrgbBgr8(const cv::Mat3f& rgb, float exposure_stops) {
+  cv::Mat out(rgb.rows, rgb.cols, CV_8UC3);
+  ForEachEncodedPixel(rgb, exposure_stops, [&](int v, int u, uint8_t r, uint8_t g, uint8_t b) {
+    out.ptr<cv::Vec3b>(v)[u] = cv::Vec3b(b, g, r);
+  });
   return out;
 }
 
@@ -973,11 +1021,14 @@ StatusOr<std::string> EncodeImage(const cv::Mat3f& linear_rgb, ImageEncoding enc
       return EncodeExrRgb(linear_rgb, exposure_stops, Imf::NO_COMPRESSION);
     case ImageEncoding::kRaw: {
       std::string out(static_cast<size_t>(linear_rgb.rows) * linear_rgb.cols * 3, '\0');
-      size_t i = 0;
-      for (int v = 0; v < linear_rgb.rows; ++v)
-        for (int u = 0; u < linear_rgb.cols; ++u)
-          for (int k = 0; k < 3; ++k)
-            out[i++] = static_cast<char>(LinearToSrgb8(linear_rgb(v, u)[k], exposure_stops));
+      const size_t row_bytes = static_cast<size_t>(linear_rgb.cols) * 3;
+      ForEachEncodedPixel(linear_rgb, exposure_stops,
+                          [&](int v, int u, uint8_t r, uint8_t g, uint8_t b) {
+                            char* o = out.data() + v * row_bytes + static_cast<size_t>(u) * 3;
+                            o[0] = static_cast<char>(r);
+                            o[1] = static_cast<char>(g);
+                            o[2] = static_cast<char>(b);
+                          });
       return out;
     }
     case ImageEncoding::kPng:

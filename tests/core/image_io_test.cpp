@@ -822,6 +822,46 @@ TEST(EncodeImageTest, RawIsToneMappedSrgb) {
   EXPECT_FALSE(EncodeImage(cv::Mat3f(), ImageEncoding::kPng).ok());
 }
 
+// The 8-bit encoders use a threshold table; it must equal LinearToSrgb8 (the reference formula)
+// everywhere: at every code boundary and a few ulps around it, on random values, and on the
+// special values, with and without exposure.
+TEST(EncodeImageTest, TableToneMapEqualsLinearToSrgb8) {
+  std::vector<float> values = {0.0f,
+                               -0.0f,
+                               -1.0f,
+                               kNaN,
+                               std::numeric_limits<float>::infinity(),
+                               -std::numeric_limits<float>::infinity(),
+                               std::numeric_limits<float>::denorm_min(),
+                               1.0f,
+                               1e30f};
+  for (int k = 0; k <= 256; ++k) {
+    const float boundary = SrgbToLinear((static_cast<float>(k) - 0.5f) / 255.0f);
+    float up = boundary, down = boundary;
+    for (int i = 0; i < 4; ++i) {
+      values.push_back(up);
+      values.push_back(down);
+      up = std::nextafter(up, 2.0f);
+      down = std::nextafter(down, -1.0f);
+    }
+  }
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> any(-0.1f, 1.5f);
+  while (values.size() % 3 != 0 || values.size() < 30000) values.push_back(any(rng));
+  const int pixels = static_cast<int>(values.size() / 3);
+  cv::Mat3f img(1, pixels);
+  std::memcpy(img.ptr<float>(0), values.data(), values.size() * sizeof(float));
+  for (const float exposure : {0.0f, 1.5f, -2.0f}) {
+    auto raw = EncodeImage(img, ImageEncoding::kRaw, exposure);
+    ASSERT_TRUE(raw.ok());
+    ASSERT_EQ(raw->size(), values.size());
+    int mismatches = 0;
+    for (size_t i = 0; i < values.size(); ++i)
+      mismatches += uint8_t((*raw)[i]) != LinearToSrgb8(values[i], exposure);
+    EXPECT_EQ(mismatches, 0) << "exposure " << exposure;
+  }
+}
+
 TEST(EncodeImageTest, FilesRoundTrip) {
   const std::string dir = TempDir("images");
   cv::Mat3f img(6, 9);
