@@ -25,6 +25,7 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <numbers>
 #include <optional>
 #include <string>
 #include <vector>
@@ -85,6 +86,13 @@ struct Prepared {
 // bound in median pixel footprints (0 = full resolution).
 double g_min_view_angle = kDefaultMinViewAngleDeg;
 double g_scale = 1.0;  // --scale: MakeScene's scale (acne at 1e-3 ... 1e4)
+// --factor: VisibilityOptions::footprint_factor of the diagnosis modes (--diagnose, --acne).
+double g_footprint_factor = VisibilityOptions{}.footprint_factor;
+VisibilityOptions FactorOptions() {
+  VisibilityOptions o;
+  o.footprint_factor = g_footprint_factor;
+  return o;
+}
 
 Prepared Prepare(const std::string& name, int count, int size, bool with_truth = true) {
   Prepared p;
@@ -216,13 +224,22 @@ RTCIntersectContext Context(bool coherent) {
   return ctx;
 }
 
-int64_t RunService(Throughput& t) {
+template <ShadowTracing kTracing>
+int64_t RunServiceWith(Throughput& t) {
   VisibilityInput in{&t.p.refs[0], &t.p.pre[0].normals, 0.0};
   in.surface = &*t.surface;
   LightUpdateStats stats;
-  auto v = ComputeVisibility(*t.p.bvh, in, t.light, {}, &stats);
+  VisibilityOptions o;
+  o.tracing = kTracing;
+  auto v = ComputeVisibility(*t.p.bvh, in, t.light, o, &stats);
   benchmark::DoNotOptimize(v);
   return stats.rays_traced;
+}
+// The service's default (VisibilityOptions{}.tracing).
+int64_t RunService(Throughput& t) {
+  return VisibilityOptions{}.tracing == ShadowTracing::kStream
+             ? RunServiceWith<ShadowTracing::kStream>(t)
+             : RunServiceWith<ShadowTracing::kPackets16>(t);
 }
 
 // Compacted rays, packets of N (4, 8, 16): copy ShadowRay -> RTCRayN, trace.
@@ -356,14 +373,17 @@ struct Method {
 
 void PrintRatios(int reps) {
   Throughput& t = *Tp();
-  std::vector<Method> m = {{"service pass", RunService, {}, {}},
-                           {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
-                           {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
-                           {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
-                           {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
-                           {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},
-                           {"bare rtcOccluded1M incoherent", RunStream<false>, {}, {}},
-                           {"one rtcOccluded1 per ray", RunSingle, {}, {}}};
+  std::vector<Method> m = {
+      {"service pass (default tracing)", RunService, {}, {}},
+      {"service pass, packets of 16", RunServiceWith<ShadowTracing::kPackets16>, {}, {}},
+      {"service pass, rtcOccluded1M streams", RunServiceWith<ShadowTracing::kStream>, {}, {}},
+      {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
+      {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
+      {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
+      {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
+      {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},
+      {"bare rtcOccluded1M incoherent", RunStream<false>, {}, {}},
+      {"one rtcOccluded1 per ray", RunSingle, {}, {}}};
   const double load0 = LoadAverage();
   for (auto& x : m) x.run(t);  // warm-up (page in buffers, TBB workers)
   for (int rep = 0; rep < reps; ++rep) {
@@ -420,15 +440,18 @@ void PrintRatios(int reps) {
                 med(x.wall), mx(x.wall), med(x.cpu), static_cast<double>(x.faults) / reps);
   // The reference for the 0.90 target: the faster of the two bare 16-wide loops.
   const double svc = med(m[0].wall), svc_cpu = med(m[0].cpu);
-  const double bare = std::max(med(m[1].wall), med(m[2].wall));
-  const double bare_cpu = std::max(med(m[1].cpu), med(m[2].cpu));
-  double best_bare = 0;
-  for (size_t j = 1; j + 1 < m.size(); ++j) best_bare = std::max(best_bare, med(m[j].wall));
+  const double bare = std::max(med(m[3].wall), med(m[4].wall));
+  const double bare_cpu = std::max(med(m[3].cpu), med(m[4].cpu));
+  double best_bare = 0, best_bare_cpu = 0;
+  for (size_t j = 3; j + 1 < m.size(); ++j) {
+    best_bare = std::max(best_bare, med(m[j].wall));
+    best_bare_cpu = std::max(best_bare_cpu, med(m[j].cpu));
+  }
   const double single = med(m.back().wall), single_cpu = med(m.back().cpu);
   std::printf(
-      "  service / bare16 (faster of the two) = %.3f wall, %.3f CPU (target >= 0.90); service / "
-      "fastest bare loop = %.3f wall\n",
-      svc / bare, svc_cpu / bare_cpu, svc / best_bare);
+      "  service / bare16 (faster of the two) = %.3f wall, %.3f CPU; service / fastest bare loop "
+      "= %.3f wall, %.3f CPU (target >= 0.90)\n",
+      svc / bare, svc_cpu / bare_cpu, svc / best_bare, svc_cpu / best_bare_cpu);
   std::printf(
       "  service / one-ray-per-call = %.2f wall, %.2f CPU (target >= 2); fastest bare loop / "
       "one-ray-per-call = %.2f (the ceiling of that ratio on these rays)\n",
@@ -586,7 +609,8 @@ void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
       }
       const Eigen::Vector3d pl = x - bvh.origin();
       ShadowRay r;
-      if (!SpawnShadowRay(pl, n, ls.wi, ls.distance, ShadowRayOffset(pl, fp, max_error, 0.5), &r)) {
+      if (!SpawnShadowRay(pl, n, ls.wi, ls.distance,
+                          ShadowRayOffset(pl, fp, max_error, g_footprint_factor), &r)) {
         ++s->no_hit;
         continue;
       }
@@ -872,7 +896,7 @@ void Diagnose(const std::string& name, int count, int size) {
   std::map<int, int64_t> lit_by_object;
   for (size_t i = 0; i < p.refs.size(); ++i) {
     VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
-    const cv::Mat1f vis = *ComputeVisibility(*p.bvh, in, light);
+    const cv::Mat1f vis = *ComputeVisibility(*p.bvh, in, light, FactorOptions());
     const cv::Mat1f truth = p.truth->TrueVisibility(p.refs[i], light, 16);
     const ReferenceImage& ref = p.refs[i];
     cv::Mat1b facing_mask(ref.height(), ref.width(), uchar(0));
@@ -903,7 +927,8 @@ void Diagnose(const std::string& name, int count, int size) {
         const Eigen::Vector3d pl = x - p.bvh->origin();
         const LightSample ls = SampleLight(light, x, 0);
         ShadowRay r;
-        if (!SpawnShadowRay(pl, n, ls.wi, ls.distance, ShadowRayOffset(pl, fp, 0.0, 0.5), &r))
+        if (!SpawnShadowRay(pl, n, ls.wi, ls.distance,
+                            ShadowRayOffset(pl, fp, 0.0, g_footprint_factor), &r))
           continue;
         const RayHit h =
             p.bvh->Intersect(Eigen::Vector3f(r.org[0], r.org[1], r.org[2]),
@@ -956,6 +981,78 @@ void Diagnose(const std::string& name, int count, int size) {
       q(stretch, 1.0));
 }
 
+// ---- Acne diagnosis: what the acne pixels (AddAcne's rule) have in common -----------------------
+void DiagnoseAcne(const std::string& name, int count, int size, int light_index) {
+  Prepared p = Prepare(name, count, size);
+  const Light light = BenchLights(p.scene)[light_index];
+  std::vector<double> t_fp, cos_est, cos_true, normal_err, edge_fp;
+  int64_t own = 0, other = 0, total = 0, false_lit = 0;
+  Score score;
+  for (size_t i = 0; i < p.refs.size(); ++i) {
+    const ReferenceImage& ref = p.refs[i];
+    VisibilityInput in{&ref, &p.pre[i].normals, 0.0};
+    const cv::Mat1f vis = *ComputeVisibility(*p.bvh, in, light, FactorOptions());
+    const cv::Mat1f truth = p.truth->TrueVisibility(ref, light, 16);
+    const cv::Mat1b facing = FacingMask(ref, light);
+    AddScore(ref, vis, truth, light, &score);
+    for (int v = 0; v < ref.height(); ++v)
+      for (int u = 0; u < ref.width(); ++u) {
+        if (facing(v, u) && truth(v, u) < 0.5f && vis(v, u) > 0.5f) ++false_lit;
+        if (!facing(v, u) || !(truth(v, u) > 0.5f) || !(vis(v, u) < 0.5f)) continue;
+        Eigen::Vector3d x, n;
+        double fp;
+        if (!PixelSurface(in, u, v, &x, &n, &fp)) continue;
+        const LightSample ls = SampleLight(light, x, 0);
+        if (!(n.dot(ls.wi) > 0)) continue;
+        const Eigen::Vector3d pl = x - p.bvh->origin();
+        ShadowRay r;
+        if (!SpawnShadowRay(pl, n, ls.wi, ls.distance,
+                            ShadowRayOffset(pl, fp, 0.0, g_footprint_factor), &r))
+          continue;
+        const RayHit h =
+            p.bvh->Intersect(Eigen::Vector3f(r.org[0], r.org[1], r.org[2]),
+                             Eigen::Vector3f(r.dir[0], r.dir[1], r.dir[2]), r.tnear, r.tfar);
+        if (!h.hit || !(h.t < kAcneFootprints * fp)) continue;
+        ++total;
+        (h.mesh_id == i ? own : other)++;
+        t_fp.push_back(h.t / fp);
+        const cv::Vec3f tn = ref.normals(v, u);
+        const Eigen::Vector3d nt(tn[0], tn[1], tn[2]);
+        cos_est.push_back(n.dot(ls.wi));
+        cos_true.push_back(nt.dot(ls.wi));
+        normal_err.push_back(std::acos(std::clamp(n.dot(nt), -1.0, 1.0)) * 180 / std::numbers::pi);
+        const ComponentMesh& m = p.shadow[h.mesh_id];
+        const Triangle& tri = m.triangles[h.triangle_id];
+        double longest = 0;
+        for (int k = 0; k < 3; ++k)
+          longest = std::max(
+              longest,
+              (m.vertices[tri.v[k]] - m.vertices[tri.v[(k + 1) % 3]]).cast<double>().norm());
+        edge_fp.push_back(longest / fp);
+      }
+  }
+  auto q = [](std::vector<double> v, double f) {
+    if (v.empty()) return 0.0;
+    std::sort(v.begin(), v.end());
+    return v[static_cast<size_t>(f * (v.size() - 1))];
+  };
+  const double f = 100.0 / std::max<int64_t>(1, score.facing);
+  std::printf(
+      "%s %s refs=%d size=%d factor=%g angle=%g: %lld acne pixels (%.4f%%; own mesh %lld, other "
+      "%lld); wrong edge %.3f%%, elsewhere %.3f%%, false lit %.3f%% (all facing pixels)\n",
+      name.c_str(), LightKindName(light.kind).c_str(), count, size, g_footprint_factor,
+      g_min_view_angle, static_cast<long long>(total), total * f, static_cast<long long>(own),
+      static_cast<long long>(other), score.wrong_edge * f, score.wrong_else * f, false_lit * f);
+  auto line = [&](const char* what, const std::vector<double>& v) {
+    std::printf("  %-28s p10 %.3f p50 %.3f p90 %.3f\n", what, q(v, 0.1), q(v, 0.5), q(v, 0.9));
+  };
+  line("hit t / footprint", t_fp);
+  line("cos(light, estimated normal)", cos_est);
+  line("cos(light, true normal)", cos_true);
+  line("normal error (deg)", normal_err);
+  line("hit triangle edge / fp", edge_fp);
+}
+
 }  // namespace
 }  // namespace relight
 
@@ -969,12 +1066,21 @@ int main(int argc, char** argv) {
       relight::g_scale = std::atof(argv[++i]);
       continue;
     }
+    if (std::strcmp(argv[i], "--factor") == 0 && i + 1 < argc) {
+      relight::g_footprint_factor = std::atof(argv[++i]);
+      continue;
+    }
     if (std::strcmp(argv[i], "--angle") == 0 && i + 1 < argc) {
       relight::g_min_view_angle = std::atof(argv[++i]);
       continue;
     }
     if (std::strcmp(argv[i], "--diagnose") == 0 && i + 3 < argc) {
       relight::Diagnose(argv[i + 1], std::atoi(argv[i + 2]), std::atoi(argv[i + 3]));
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--acne") == 0 && i + 4 < argc) {
+      relight::DiagnoseAcne(argv[i + 1], std::atoi(argv[i + 2]), std::atoi(argv[i + 3]),
+                            std::atoi(argv[i + 4]));
       return 0;
     }
     if (std::strcmp(argv[i], "--move") == 0) {

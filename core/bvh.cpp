@@ -49,6 +49,22 @@ RELIGHT_SAME_FIELD(id);
 RELIGHT_SAME_FIELD(flags);
 #undef RELIGHT_SAME_FIELD
 static_assert(sizeof(ShadowPacket16) == sizeof(RTCRay16));
+#define RELIGHT_SAME_FIELD1(f) \
+  static_assert(offsetof(ShadowRay1, f) == offsetof(RTCRay, f), "ShadowRay1::" #f)
+RELIGHT_SAME_FIELD1(org_x);
+RELIGHT_SAME_FIELD1(org_y);
+RELIGHT_SAME_FIELD1(org_z);
+RELIGHT_SAME_FIELD1(tnear);
+RELIGHT_SAME_FIELD1(dir_x);
+RELIGHT_SAME_FIELD1(dir_y);
+RELIGHT_SAME_FIELD1(dir_z);
+RELIGHT_SAME_FIELD1(time);
+RELIGHT_SAME_FIELD1(tfar);
+RELIGHT_SAME_FIELD1(mask);
+RELIGHT_SAME_FIELD1(id);
+RELIGHT_SAME_FIELD1(flags);
+#undef RELIGHT_SAME_FIELD1
+static_assert(sizeof(ShadowRay1) == sizeof(RTCRay));
 static_assert(alignof(ShadowPacket16) >= alignof(RTCRay16));
 
 constexpr unsigned kFtzDaz = _MM_FLUSH_ZERO_ON | _MM_DENORMALS_ZERO_ON;  // MXCSR bits
@@ -195,6 +211,21 @@ void SceneBvh::Occluded16(const int32_t* valid, ShadowPacket16* packet) const {
   // library code.
   rtcOccluded16(reinterpret_cast<const int*>(valid), scene_, &context,
                 reinterpret_cast<RTCRay16*>(packet));
+}
+
+void SceneBvh::OccludedStream(std::span<ShadowRay1> rays, bool coherent) const {
+  if (rays.empty()) return;
+  EnableFlushToZero();
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  // M is an unsigned int: long spans go in pieces.
+  constexpr size_t kMaxM = size_t{1} << 30;
+  for (size_t b = 0; b < rays.size(); b += kMaxM) {
+    const size_t m = std::min(kMaxM, rays.size() - b);
+    rtcOccluded1M(scene_, &context, reinterpret_cast<RTCRay*>(rays.data() + b),
+                  static_cast<unsigned>(m), sizeof(ShadowRay1));
+  }
 }
 
 void SceneBvh::OccludedSingle(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const {

@@ -60,6 +60,19 @@ struct alignas(64) ShadowPacket16 {
   uint32_t flags[16];
 };
 
+// One shadow ray in Embree's RTCRay layout (checked in bvh.cpp), for streams: SceneBvh::
+// OccludedStream traces an array of them in place (tfar < 0 on return: blocked).
+struct ShadowRay1 {
+  float org_x, org_y, org_z;
+  float tnear;
+  float dir_x, dir_y, dir_z;
+  float time;
+  float tfar;
+  uint32_t mask;  // all ones
+  uint32_t id;
+  uint32_t flags;
+};
+
 struct RayHit {
   bool hit = false;
   float t = 0;
@@ -98,6 +111,9 @@ class SceneBvh {
   // One coherent packet, traced in place: lanes with valid[i] == -1 are traced (valid[i] == 0 are
   // not); a blocked lane's tfar becomes negative. `valid` and `packet` are 64-byte aligned.
   void Occluded16(const int32_t* valid, ShadowPacket16* packet) const;
+  // A stream of rays traced in place (rtcOccluded1M): a blocked ray's tfar becomes negative.
+  // `coherent` sets Embree's coherent-stream flag (FIELD-NOTES: usually slower for streams).
+  void OccludedStream(std::span<ShadowRay1> rays, bool coherent = false) const;
   // The same, one rtcOccluded1 call per ray (the baseline the benchmark compares with).
   void OccludedSingle(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const;
   // Closest hit of one ray in the local frame.

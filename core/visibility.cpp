@@ -509,12 +509,71 @@ void BuildRowArea(const Pass& pass, int tile_row, std::vector<ShadowRay> rays[3]
   }
 }
 
-// Area lights: reusable per-thread buffers of a pass (no allocation per tile row once warm).
+// Reusable per-thread buffers of a pass (no allocation per tile row once warm): area lights'
+// rays, point-like lights' streams (ShadowTracing::kStream), indexed by Mode.
 struct RowBuffers {
   std::vector<ShadowRay> rays[3];
   std::vector<RayRef> refs[3];
   std::vector<uint8_t> occluded;
+  std::vector<ShadowRay1> stream[3];
+  std::vector<int32_t> stream_pixel[3];
 };
+
+// Point-like lights, ShadowTracing::kStream: the row's packets are generated as in
+// TraceRowPackets, their traced lanes compacted into one stream per BVH, traced by
+// rtcOccluded1M.
+void TraceRowStream(const Pass& pass, const PointLikeConsts& k, int tile_row, RowBuffers* buf,
+                    LightUpdateStats* c) {
+  const std::vector<PointPacket16>& packets = pass.surface->packets();
+  const int64_t b = pass.surface->packet_row_begin()[tile_row];
+  const int64_t e = pass.surface->packet_row_begin()[tile_row + 1];
+  alignas(64) ShadowPacket16 rays;
+  alignas(64) int32_t valid[16];
+  alignas(64) int32_t enable[16];
+  const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
+  for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
+    buf->stream[m].clear();
+    buf->stream_pixel[m].clear();
+  }
+  for (int64_t p = b; p < e; ++p) {
+    const PointPacket16& in = packets[p];
+    unsigned secondary_bits = 0;
+    if (mode != nullptr) {
+      for (int i = 0; i < 16; ++i) {
+        const Mode m = in.pixel[i] >= 0 ? static_cast<Mode>(mode[in.pixel[i]]) : kKeep;
+        if (in.pixel[i] >= 0 && m == kKeep) ++c->skipped_unchanged;
+        enable[i] = m == kKeep ? 0 : -1;
+        if (m == kTraceSecondary) secondary_bits |= 1u << i;
+      }
+    }
+    const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, &rays, valid);
+    c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
+    c->skipped_out_of_range += std::popcount(o.range);
+    c->skipped_outside_cone += std::popcount(o.cone);
+    c->skipped_facing_away += std::popcount(o.facing);
+    c->rays_traced += std::popcount(o.trace);
+    const unsigned decided = o.lit | o.range | o.cone | o.facing;
+    for (unsigned bits = decided; bits != 0; bits &= bits - 1) {
+      const int i = std::countr_zero(bits);
+      pass.out[in.pixel[i]] = (o.lit >> i) & 1u ? 1.0f : 0.0f;
+    }
+    for (unsigned bits = o.trace; bits != 0; bits &= bits - 1) {
+      const int i = std::countr_zero(bits);
+      const int m = (secondary_bits >> i) & 1u ? kTraceSecondary : kTracePrimary;
+      buf->stream[m].push_back(ShadowRay1{rays.org_x[i], rays.org_y[i], rays.org_z[i],
+                                          rays.tnear[i], rays.dir_x[i], rays.dir_y[i],
+                                          rays.dir_z[i], 0.0f, rays.tfar[i], 0xFFFFFFFFu, 0u, 0u});
+      buf->stream_pixel[m].push_back(in.pixel[i]);
+    }
+  }
+  for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
+    std::vector<ShadowRay1>& s = buf->stream[m];
+    if (s.empty()) continue;
+    pass.bvh[m]->OccludedStream(s);
+    const std::vector<int32_t>& pix = buf->stream_pixel[m];
+    for (size_t i = 0; i < s.size(); ++i) pass.out[pix[i]] = s[i].tfar < 0.0f ? 0.0f : 1.0f;
+  }
+}
 
 void TraceRow(const Pass& pass, int tile_row, RowBuffers* buf, LightUpdateStats* c) {
   for (auto& r : buf->rays) r.clear();
@@ -646,12 +705,17 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     // Point-like lights: one sample per pixel, packets of the surface traced in place.
     const PointLikeConsts k =
         MakePointLikeConsts(plan, options.footprint_factor, in.occluder_max_error);
+    const bool stream = options.tracing == ShadowTracing::kStream;
     tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
                       [&](const tbb::blocked_range<int>& r) {
                         LightUpdateStats c;
+                        RowBuffers* buf = stream ? &buffers.local() : nullptr;
                         for (int row = r.begin(); row < r.end(); ++row) {
                           InitRows(pass, row);
-                          TraceRowPackets(pass, k, row, &c);
+                          if (stream)
+                            TraceRowStream(pass, k, row, buf, &c);
+                          else
+                            TraceRowPackets(pass, k, row, &c);
                         }
                         counts.local().Add(c);
                       });

@@ -123,8 +123,16 @@ class VisibilitySurface {
 // 12.5 degrees of the view ray; measured in docs/visibility.md).
 inline constexpr double kDefaultMinViewAngleDeg = 12.5;
 
+// How a point-like pass hands its rays to Embree (docs/visibility.md, "Throughput").
+enum class ShadowTracing {
+  kPackets16,  // each PointPacket16 generated into a ShadowPacket16 and traced in place
+  kStream,     // a tile row's rays compacted into one rtcOccluded1M stream (incoherent flag)
+};
+
 struct VisibilityOptions {
   VisibilityBudget budget;  // area lights: error target / time budget (0 = all samples)
+  // Point-like lights only (area lights trace packets of 16 per tile and sample).
+  ShadowTracing tracing = ShadowTracing::kPackets16;
   // Origin offset in units of the pixel footprint z / f. 0.5 keeps two references' meshes of the
   // same surface apart (acne test at scales 1e-3..1e4) while leaking light only within half a pixel
   // of a contact.

@@ -822,5 +822,44 @@ TEST(Visibility, InvalidInputIsAnErrorNamingThePlane) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// Both ways of handing point-like rays to Embree (in-place packets of 16, rtcOccluded1M streams)
+// trace the same rays: identical masks and counts, full passes and incremental updates.
+TEST(Visibility, StreamAndPacketTracingGiveTheSameMasks) {
+  AddRemoveFixture f;
+  const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
+  Light spot = PointLight({-3, 0, 3});
+  spot.kind = LightKind::kSpot;
+  spot.direction = Eigen::Vector3d(3, 0, -3);
+  spot.spot_outer_deg = 30;
+  spot.spot_inner_deg = 20;
+  Light dir;
+  dir.kind = LightKind::kDirectional;
+  dir.direction = Eigen::Vector3d(1, 0.2, -1);
+  VisibilityOptions packets, stream;
+  packets.tracing = ShadowTracing::kPackets16;
+  stream.tracing = ShadowTracing::kStream;
+  for (const Light& light : {PointLight({-3, 0, 3}), spot, dir}) {
+    SCOPED_TRACE(LightKindName(light.kind));
+    LightUpdateStats sp, ss;
+    auto a = ComputeVisibility(*both, Input(f.a), light, packets, &sp);
+    auto b = ComputeVisibility(*both, Input(f.a), light, stream, &ss);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(Differences(*a, *b), 0);
+    EXPECT_EQ(sp.rays_traced, ss.rays_traced);
+    EXPECT_EQ(sp.skipped_facing_away, ss.skipped_facing_away);
+    EXPECT_EQ(sp.skipped_outside_cone, ss.skipped_outside_cone);
+    EXPECT_GT(sp.rays_traced, 1000);
+    EXPECT_GT(CountBelow(*a, f.a, 0.5f), 50);
+    // Incremental: reference B added (secondary BVH for the lit pixels).
+    auto before = ComputeVisibility(*only_a, Input(f.a), light, packets);
+    ASSERT_TRUE(before.ok());
+    auto up = UpdateForAddedOccluders(*both, *only_b, Input(f.a), light, *before, packets);
+    auto us = UpdateForAddedOccluders(*both, *only_b, Input(f.a), light, *before, stream);
+    ASSERT_TRUE(up.ok() && us.ok());
+    EXPECT_EQ(Differences(*up, *us), 0);
+    EXPECT_EQ(Differences(*us, *a), 0);
+  }
+}
+
 }  // namespace
 }  // namespace relight
