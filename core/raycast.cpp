@@ -250,7 +250,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   };
   // Per-task scratch (allocated once per task, reused for every pixel).
   struct Scratch {
-    Sample own, blended;
+    Sample blended;
     std::vector<Sample> samples;  // per source: its reprojected sample
     std::vector<double> quality, weight;
     std::vector<uint8_t> seen;
@@ -267,7 +267,6 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   // hit is an unconfirmed edge-on triangle.
   auto resolve = [&](const RayHit& hit, int u, int v, bool may_skip, int64_t& spec_count) {
     Scratch& sc = scratch.local();
-    Sample& own = sc.own;
     Sample& blended = sc.blended;
     std::vector<double>& quality = sc.quality;
     std::vector<double>& weight = sc.weight;
@@ -286,76 +285,82 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     const Eigen::Vector3d to_ci = si.C - X;
     const double ng_den = ng.norm() * to_ci.norm();
     const double cos_own = ng_den > 0 ? std::abs(ng.dot(to_ci)) / ng_den : 0.0;
-    // The hit source: barycentric interpolation on its triangle.
-    ClearSample(own, n_lights);
-    for (int c = 0; c < 3; ++c) Accumulate(si, static_cast<int>(tri.v[c]), b[c], n_lights, own);
-    own.pixel = static_cast<int>(tri.v[best_corner]);
-    // Reference normal for the quality weights: interpolated, else geometric, facing
-    // the desired camera.
-    Eigen::Vector3d n_ref = own.normal.cast<double>();
-    if (!(n_ref.norm() > 1e-6)) n_ref = hit.geometric_normal.cast<double>();
-    const double n_len = n_ref.norm();
-    if (n_len > 0) n_ref /= n_len;
-    if (n_ref.dot(eye - X) < 0) n_ref = -n_ref;
-    // Quality per source; the hit source always sees X.
-    double q_best = 0;
-    for (size_t j = 0; j < n_src; ++j) {
-      seen[j] = j == i;
-      quality[j] = Quality(views[j], X, n_ref);  // cheap; the reprojection comes later
-      q_best = std::max(q_best, quality[j]);
-    }
+    // Candidates: every source that sees X, the hit source included, all sampled alike
+    // (bilinear reprojection), so that the frame does not depend on which of several coincident
+    // sheets the closest hit picked (that choice flips with float rounding, e.g. when the scene
+    // is scaled). The hit source always sees X: barycentric on its triangle where the
+    // reprojection rejects X (corners excluded at a depth step the triangle spans).
     const bool blend = n_src > 1 && kRayCastQualityExponent > 0;
-    // Candidates: the hit source and every other source that sees X (sc.samples[j] for j != i).
-    const Eigen::Vector3d to_eye = eye - X;
-    auto side = [&](const Sample& s) {  // +1 faces the desired eye, -1 faces away, 0 unknown
-      const double d = s.normal.cast<double>().dot(to_eye);
-      return d > 0 ? 1 : (d < 0 ? -1 : 0);
-    };
-    int n_front = side(own) > 0 ? 1 : 0;
-    if (blend) {
-      for (size_t j = 0; j < n_src; ++j) {
-        if (j == i) continue;
-        weight[j] = QualityWeight(quality[j], q_best);
-        if (!(weight[j] > kRayCastMinWeight)) continue;  // negligible next to the best source
-        double zj = 0;
-        if (!Reproject(views[j], X, n_lights, sc.samples[j], zj)) continue;
-        seen[j] = true;
-        n_front += side(sc.samples[j]) > 0 ? 1 : 0;
-      }
+    std::vector<Sample>& samples = sc.samples;
+    for (size_t j = 0; j < n_src; ++j) {
+      double zj = 0;
+      seen[j] = (j == i || blend) && Reproject(views[j], X, n_lights, samples[j], zj);
+    }
+    if (!seen[i]) {
+      Sample& own = samples[i];
+      ClearSample(own, n_lights);
+      for (int c = 0; c < 3; ++c) Accumulate(si, static_cast<int>(tri.v[c]), b[c], n_lights, own);
+      own.pixel = static_cast<int>(tri.v[best_corner]);
+      seen[i] = true;
     }
     // A sheet seen from both sides (an open surface: the truth's normal faces each viewer) has
     // opposite normals in references on opposite sides; their data (normal, visibility, cache)
     // describe the other side. When any candidate faces the desired eye, candidates facing away
     // are left out; otherwise all are kept.
-    const bool own_ok = n_front == 0 || side(own) >= 0;
+    const Eigen::Vector3d to_eye = eye - X;
+    auto side = [&](const Sample& s) {  // +1 faces the desired eye, -1 faces away, 0 unknown
+      const double d = s.normal.cast<double>().dot(to_eye);
+      return d > 0 ? 1 : (d < 0 ? -1 : 0);
+    };
+    int n_front = 0;
+    for (size_t j = 0; j < n_src; ++j) n_front += seen[j] && side(samples[j]) > 0 ? 1 : 0;
+    // Surface normal for the quality weights: the plain mean of the candidates' normals (not the
+    // hit source's, for the reason above), else the hit triangle's geometric normal; facing the
+    // desired eye.
+    Eigen::Vector3d n_ref = Eigen::Vector3d::Zero();
+    for (size_t j = 0; j < n_src; ++j) {
+      if (seen[j] && n_front > 0 && side(samples[j]) < 0) seen[j] = false;
+      if (seen[j]) n_ref += samples[j].normal.cast<double>();
+    }
+    if (!(n_ref.norm() > 1e-6)) n_ref = hit.geometric_normal.cast<double>();
+    const double n_len = n_ref.norm();
+    if (n_len > 0) n_ref /= n_len;
+    if (n_ref.dot(to_eye) < 0) n_ref = -n_ref;
+    // Quality per source (q_best over all sources, seen or not); weights below
+    // kRayCastMinWeight are left out, unless no candidate is above it (a point seen only
+    // edge-on: then every candidate counts equally).
+    double q_best = 0;
+    for (size_t j = 0; j < n_src; ++j) {
+      quality[j] = Quality(views[j], X, n_ref);
+      q_best = std::max(q_best, quality[j]);
+    }
+    bool any_weight = false;
+    for (size_t j = 0; j < n_src; ++j) {
+      weight[j] = blend ? QualityWeight(quality[j], q_best) : 1.0;
+      any_weight |= seen[j] && weight[j] > kRayCastMinWeight;
+    }
     int best = static_cast<int>(i);
     double best_w = -1;
     double w_sum = 0;
     ClearSample(blended, n_lights);
-    auto add = [&](const Sample& s, double w, int j) {
-      blended.normal += static_cast<float>(w) * s.normal;
-      blended.albedo += static_cast<float>(w) * s.albedo;
-      blended.cached += static_cast<float>(w) * s.cached;
-      for (size_t l = 0; l < n_lights; ++l) blended.vis[l] += static_cast<float>(w) * s.vis[l];
+    for (size_t j = 0; j < n_src; ++j) {
+      if (!seen[j]) continue;
+      const double w = any_weight ? weight[j] : 1.0;
+      if (!(w > kRayCastMinWeight)) {
+        seen[j] = false;  // negligible next to the best source
+        continue;
+      }
+      const Sample& sj = samples[j];
+      blended.normal += static_cast<float>(w) * sj.normal;
+      blended.albedo += static_cast<float>(w) * sj.albedo;
+      blended.cached += static_cast<float>(w) * sj.cached;
+      for (size_t l = 0; l < n_lights; ++l) blended.vis[l] += static_cast<float>(w) * sj.vis[l];
       w_sum += w;
       if (w > best_w) {
         best_w = w;
-        best = j;
-        blended.pixel = s.pixel;
+        best = static_cast<int>(j);
+        blended.pixel = sj.pixel;
       }
-    };
-    // Weight of the hit source: at least a small floor so that a grazing hit (quality
-    // 0) still counts when nothing else sees the point.
-    if (own_ok)
-      add(own, blend ? std::max(1e-6, QualityWeight(quality[i], q_best)) : 1.0,
-          static_cast<int>(i));
-    for (size_t j = 0; j < n_src; ++j) {
-      if (j == i || !seen[j]) continue;
-      if (n_front > 0 && side(sc.samples[j]) < 0) {
-        seen[j] = false;
-        continue;
-      }
-      add(sc.samples[j], weight[j], static_cast<int>(j));
     }
     // An edge-on triangle that no other source confirms is most likely a skirt across a
     // depth step that the segmentation kept (a steep slope next to a jump looks alike): look
@@ -365,7 +370,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
       for (size_t j = 0; j < n_src; ++j) confirmed |= j != i && seen[j];
       if (!confirmed) return false;
     }
-    const float inv = static_cast<float>(1.0 / w_sum);  // w_sum >= w_own > 0
+    const float inv = static_cast<float>(1.0 / w_sum);  // w_sum > 0: the hit source is seen
     blended.normal *= inv;
     blended.albedo *= inv;
     blended.cached *= inv;

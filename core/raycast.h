@@ -9,27 +9,31 @@
 // At a hit on triangle (i0, i1, i2) of source i with Embree barycentrics (b1, b2), b0 = 1 - b1 -
 // b2, the surface point X = C + t P x (exact on the mesh) gathers the data of every source that
 // sees it, weighted by sampling quality (as MPEG's RVS/TMIV weigh by triangle quality):
-//   - source i: b-weighted sums of the three pixels' normal, albedo, visibility per light and
-//     (with the §4.5 cache) cached view-independent colour;
-//   - any other source j: X projected into j, bilinear weights of the four surrounding pixels;
-//     a corner counts when its depth agrees with X's depth in j within kRayCastLooseDepth
-//     (relative) and it lies in the component of the anchor (the counting corner of largest
-//     weight); weights are renormalised over counting corners; j sees X only when the
-//     interpolated disparity agrees within kRayCastDepthTolerance (relative: |delta z_j - 1|).
+//   - every source j, the hit source i included: X projected into j, bilinear weights of the
+//     four surrounding pixels; a corner counts when its depth agrees with X's depth in j within
+//     kRayCastLooseDepth (relative) and it lies in the component of the anchor (the counting
+//     corner of largest weight); weights are renormalised over counting corners; j sees X only
+//     when the interpolated disparity agrees within kRayCastDepthTolerance (relative:
+//     |delta z_j - 1|). Source i always sees X: where its reprojection rejects X, the
+//     b-weighted sums of its triangle's three pixels are used.
 //   - sides: a zero-thickness sheet seen from both sides has opposite normals in references on
 //     opposite sides (each reference's normals face its camera, as the truth's face each viewer),
 //     and each side's data (normal, visibility, cache) describe that side only. When any
 //     candidate's interpolated normal faces the desired eye (n . (eye - X) > 0), candidates whose
 //     normal faces away are left out, the hit source's included; otherwise all are kept.
 //   - quality q_j = f_j cos(theta_j) / r_j, reference pixels per unit length along the surface in
-//     j's most stretched direction (theta_j between the surface normal, source i's interpolated
-//     one or else the geometric one, and the ray to C_j; r_j the range); weight
-//     w_j = (q_j / q_max)^kRayCastQualityExponent over all sources (q_max the best quality of any
-//     source, seen or not); sources below kRayCastMinWeight are not reprojected; source i has
-//     weight >= 1e-6 so that a point seen only edge-on keeps its data.
+//     j's most stretched direction (theta_j between the surface normal n, the normalised plain
+//     sum of the candidates' normals or else the hit triangle's geometric normal, facing the eye,
+//     and the ray to C_j; r_j the range); weight w_j = (q_j / q_max)^kRayCastQualityExponent
+//     (q_max the best quality of any source, seen or not); candidates with w_j <=
+//     kRayCastMinWeight are left out unless none is above it (a point seen only edge-on: then
+//     all candidates count equally).
 // Why: where several references' meshes sample one surface they coincide within float and
-// approximation error, so which one the closest hit picks is arbitrary; an obliquely seen
-// reference's long triangles interpolate normals and shadows poorly (docs/views.md measures it).
+// approximation error, so which one the closest hit picks is arbitrary (it flips with float
+// rounding, e.g. when the whole scene is scaled). Nothing above depends on that choice (only on
+// X): the hit source is sampled like the others and the quality normal is not its normal.
+// An obliquely seen reference's long triangles interpolate normals and shadows poorly
+// (docs/views.md measures it): hence the weights.
 //   - blended normal (normalised; zero sum or no normals: ambient only), albedo, visibility;
 //     without the cache the blended point is shaded (ShadeViewIndependent); with the cache the
 //     blended cached values are used (Gouraud; differs slightly, measured in docs/views.md);
@@ -59,8 +63,8 @@ namespace relight {
 
 inline constexpr double kRayCastLooseDepth = 0.05;      // corner depth agreement, relative
 inline constexpr double kRayCastDepthTolerance = 0.01;  // interpolated depth agreement
-inline constexpr double kRayCastQualityExponent = 1.0;  // sharpness of the weights (measured)
-inline constexpr double kRayCastMinWeight = 1e-3;       // below: the source is left out
+inline constexpr double kRayCastQualityExponent = 2.0;  // sharpness of the weights (measured)
+inline constexpr double kRayCastMinWeight = 1e-3;       // at or below: the source is left out
 inline constexpr double kRayCastGrazingCos = 0.2;       // own |cos| below: possible skirt
 inline constexpr double kRayCastSplatHalfSize = 0.25;   // silhouette splat square, ref. pixels
 inline constexpr double kRayCastMissJitter = 1e-3;      // pixels: retrace offset of missed rays

@@ -145,7 +145,7 @@ TEST(RaycastTest, ReferenceCameraCoversEveryForegroundPixel) {
 // Two references of one plane, one frontal, one at 70 degrees; their meshes coincide, so which
 // one the closest hit picks is arbitrary. The visibility planes disagree on purpose (frontal: lit,
 // oblique: shadowed): every pixel must show the quality-weighted blend of raycast.h,
-// w_j = q_j / q_max with q_j = f cos(theta_j) / r_j, computed here from the analytic plane.
+// w_j = (q_j / q_max)^kRayCastQualityExponent with q_j = f cos(theta_j) / r_j, computed here from the analytic plane.
 TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
   // Checker period 10: its only lines inside the rectangle are x = 0 and y = 0.
   const std::vector<Rect> plane = {
@@ -187,7 +187,8 @@ TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
         return c.focal_pixels() * n.dot(b) / b.squaredNorm();
       };
       const double qf = q(frontal), qo = q(oblique), qmax = std::max(qf, qo);
-      const double wf = qf / qmax, wo = qo / qmax;
+      const double wf = std::pow(qf / qmax, kRayCastQualityExponent);
+      const double wo = std::pow(qo / qmax, kRayCastQualityExponent);
       const float vis = static_cast<float>(wf / (wf + wo));  // lit 1, dark 0
       SurfacePoint p;
       p.position = X;

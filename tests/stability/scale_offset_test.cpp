@@ -130,12 +130,6 @@ void ExpectFramesMatch(const Frame& a, const Frame& b, double scale, const char*
                                   std::to_string(rgb_diff));
 }
 
-// Known-issue checks are skipped unless RELIGHT_STABILITY_KNOWN_ISSUES is set (docs/stability.md).
-bool KnownIssuesEnabled() {
-  const char* e = std::getenv("RELIGHT_STABILITY_KNOWN_ISSUES");
-  return e != nullptr && *e != '\0' && *e != '0';
-}
-
 TEST_P(ScaleOffsetTest, MasksAndFramesMatchTheUnscaledScene) {
   const ScaleCase& sc = GetParam();
   const Result& base = Baseline();
@@ -176,17 +170,15 @@ TEST_P(ScaleOffsetTest, MasksAndFramesMatchTheUnscaledScene) {
   ExpectFramesMatch(got.frame, base.frame, sc.scale, "warp");
 }
 
-// Ray-cast frames at every scale: finite, same validity and colour as at scale 1.
+// Ray-cast frames at every scale: finite, same validity and colour as at scale 1 (known issue 2
+// of docs/stability.md, fixed: the blend no longer depends on which coincident sheet the closest
+// hit picked; measured 0 differing pixels at every scale).
 TEST_P(ScaleOffsetTest, RayCastFramesMatchTheUnscaledScene) {
   const ScaleCase& sc = GetParam();
   const Result& base = Baseline();
   const Result got = RunPipeline(sc.scale, sc.offset);
   ASSERT_FALSE(got.raycast.rgb.empty());
   ASSERT_TRUE(FrameIsFinite(got.raycast));
-  if (sc.scale != 1.0 && !KnownIssuesEnabled())
-    GTEST_SKIP() << "known issue: RenderRayCast colours differ by up to 12 % on ~1 % of the "
-                    "pixels between scale 1 and any other scale (same source pixels); run with "
-                    "RELIGHT_STABILITY_KNOWN_ISSUES=1 (docs/stability.md)";
   ExpectFramesMatch(got.raycast, base.raycast, sc.scale, "raycast");
 }
 
