@@ -243,13 +243,14 @@ int64_t RunService(Throughput& t) {
 }
 
 // Compacted rays, packets of N (4, 8, 16): copy ShadowRay -> RTCRayN, trace.
-template <int N, typename RayN, void (*Occluded)(const int*, RTCScene, RTCIntersectContext*, RayN*)>
+template <int N, typename RayN, void (*Occluded)(const int*, RTCScene, RTCIntersectContext*, RayN*),
+          bool kCoherent = true>
 int64_t RunBareN(Throughput& t) {
   const size_t n = t.rays.size(), chunk = t.chunk;
   std::vector<uint8_t> occ(n);
   tbb::parallel_for(size_t{0}, (n + chunk - 1) / chunk, [&](size_t c) {
     Ftz();
-    RTCIntersectContext ctx = Context(true);
+    RTCIntersectContext ctx = Context(kCoherent);
     alignas(64) RayN r;
     alignas(64) int valid[N];
     const size_t end = std::min(n, (c + 1) * chunk);
@@ -271,6 +272,9 @@ int64_t RunBareN(Throughput& t) {
   return static_cast<int64_t>(n);
 }
 int64_t RunBare16(Throughput& t) { return RunBareN<16, RTCRay16, rtcOccluded16>(t); }
+int64_t RunBare16Incoherent(Throughput& t) {
+  return RunBareN<16, RTCRay16, rtcOccluded16, false>(t);
+}
 int64_t RunBare8(Throughput& t) { return RunBareN<8, RTCRay8, rtcOccluded8>(t); }
 int64_t RunBare4(Throughput& t) { return RunBareN<4, RTCRay4, rtcOccluded4>(t); }
 
@@ -379,6 +383,7 @@ void PrintRatios(int reps) {
       {"service pass, rtcOccluded1M streams", RunServiceWith<ShadowTracing::kStream>, {}, {}},
       {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
       {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
+      {"bare rtcOccluded16 incoherent, compacted", RunBare16Incoherent, {}, {}},
       {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
       {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
       {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},

@@ -21,6 +21,9 @@ namespace relight {
 namespace {
 
 constexpr int kTile = 4;  // 4x4 pixel tiles: one coherent packet of 16 per sample index
+// Point-like passes: the smallest range of packets one TBB task traces (about 512 rays; a task
+// costs ~1 us, a packet ~1 us).
+constexpr int64_t kPacketsPerTask = 32;
 constexpr double kUnitRoundoff = 0x1p-24;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
@@ -391,13 +394,11 @@ void InitRows(const Pass& pass, int tile_row) {
     std::fill_n(pass.out + begin, count, 0.0f);
 }
 
-// Point-like lights: one tile row of packets, generated and traced in place (the packet stays in
+// Point-like lights: packets [b, e), each generated and traced in place (the packet stays in
 // L1 between generation and traversal). Pixels decided without a ray are written directly.
-void TraceRowPackets(const Pass& pass, const PointLikeConsts& k, int tile_row,
-                     LightUpdateStats* c) {
+void TracePackets(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e,
+                  LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();
-  const int64_t b = pass.surface->packet_row_begin()[tile_row];
-  const int64_t e = pass.surface->packet_row_begin()[tile_row + 1];
   alignas(64) ShadowPacket16 rays;
   alignas(64) int32_t valid[16];
   alignas(64) int32_t enable[16];
@@ -520,13 +521,11 @@ struct RowBuffers {
 };
 
 // Point-like lights, ShadowTracing::kStream: the row's packets are generated as in
-// TraceRowPackets, their traced lanes compacted into one stream per BVH, traced by
+// TracePackets, their traced lanes compacted into one stream per BVH, traced by
 // rtcOccluded1M.
-void TraceRowStream(const Pass& pass, const PointLikeConsts& k, int tile_row, RowBuffers* buf,
-                    LightUpdateStats* c) {
+void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e, RowBuffers* buf,
+                 LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();
-  const int64_t b = pass.surface->packet_row_begin()[tile_row];
-  const int64_t e = pass.surface->packet_row_begin()[tile_row + 1];
   alignas(64) ShadowPacket16 rays;
   alignas(64) int32_t valid[16];
   alignas(64) int32_t enable[16];
@@ -706,17 +705,20 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     const PointLikeConsts k =
         MakePointLikeConsts(plan, options.footprint_factor, in.occluder_max_error);
     const bool stream = options.tracing == ShadowTracing::kStream;
-    tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
+    // Rows are initialised first (memory-bound), then the packets are traced in ranges of equal
+    // size: tile rows hold from 0 to W / 4 packets, so ranges of rows would balance badly.
+    tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 4),
                       [&](const tbb::blocked_range<int>& r) {
+                        for (int row = r.begin(); row < r.end(); ++row) InitRows(pass, row);
+                      });
+    const int64_t npackets = static_cast<int64_t>(surface->packets().size());
+    tbb::parallel_for(tbb::blocked_range<int64_t>(0, npackets, kPacketsPerTask),
+                      [&](const tbb::blocked_range<int64_t>& r) {
                         LightUpdateStats c;
-                        RowBuffers* buf = stream ? &buffers.local() : nullptr;
-                        for (int row = r.begin(); row < r.end(); ++row) {
-                          InitRows(pass, row);
-                          if (stream)
-                            TraceRowStream(pass, k, row, buf, &c);
-                          else
-                            TraceRowPackets(pass, k, row, &c);
-                        }
+                        if (stream)
+                          TraceStream(pass, k, r.begin(), r.end(), &buffers.local(), &c);
+                        else
+                          TracePackets(pass, k, r.begin(), r.end(), &c);
                         counts.local().Add(c);
                       });
   }
