@@ -34,6 +34,9 @@ struct SourceView {
   const cv::Vec3f* albedo = nullptr;
   const cv::Vec3f* cache = nullptr;  // null: not used
   std::vector<const float*> vis;     // per light; null = fully visible
+  // Every source has its cache and no material is specular: shading reads only the cached
+  // colour (and the normal for the blend), so albedo and visibility are not gathered.
+  bool cached_only = false;
 };
 
 // Reference data interpolated at one surface point.
@@ -52,12 +55,13 @@ inline void Accumulate(const SourceView& sv, int pixel, float weight, size_t num
     const cv::Vec3f& n = sv.normals[pixel];
     out.normal += weight * Eigen::Vector3f(n[0], n[1], n[2]);
   }
-  const cv::Vec3f& a = sv.albedo[pixel];
-  out.albedo += weight * Eigen::Vector3f(a[0], a[1], a[2]);
   if (sv.cache != nullptr) {
     const cv::Vec3f& c = sv.cache[pixel];
     out.cached += weight * Eigen::Vector3f(c[0], c[1], c[2]);
   }
+  if (sv.cached_only) return;  // albedo and visibility are not read in this frame
+  const cv::Vec3f& a = sv.albedo[pixel];
+  out.albedo += weight * Eigen::Vector3f(a[0], a[1], a[2]);
   for (size_t l = 0; l < num_lights; ++l) {
     float v = 1.0f;
     if (l < sv.vis.size() && sv.vis[l] != nullptr) {
@@ -143,6 +147,7 @@ inline double Quality(const SourceView& sv, const Eigen::Vector3d& X, const Eige
 inline double QualityWeight(double q, double q_best) {
   if (!(q_best > 0)) return 1.0;
   const double r = q / q_best;
+  if constexpr (kRayCastQualityExponent == 2.0) return r * r;  // the default: no pow per pixel
   return std::pow(r, kRayCastQualityExponent);
 }
 
@@ -216,6 +221,11 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   const Eigen::Vector3d eye = desired.center();
   const Eigen::Vector3f org = (eye - bvh.origin()).cast<float>();
   const bool specular = materials.any_specular();
+  {
+    bool all_have_cache = true;
+    for (const SourceView& sv : views) all_have_cache &= sv.cache != nullptr;
+    for (SourceView& sv : views) sv.cached_only = all_have_cache && !specular;
+  }
   std::atomic<int64_t> specular_pixels{0};
   std::atomic<int64_t> trace_us{0};
   std::atomic<int64_t> missed{0};
@@ -292,9 +302,20 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     // reprojection rejects X (corners excluded at a depth step the triangle spans).
     const bool blend = n_src > 1 && kRayCastQualityExponent > 0;
     std::vector<Sample>& samples = sc.samples;
+    // Sources clearly behind the hit triangle's plane (as seen from the eye) can only see the
+    // other side of a sheet or another surface: not reprojected (a knife edge only where their
+    // weight would be ~0 anyway, |cos| <= kRayCastBehindCos).
+    const double ng_eye = ng.dot(eye - X);
     for (size_t j = 0; j < n_src; ++j) {
       double zj = 0;
-      seen[j] = (j == i || blend) && Reproject(views[j], X, n_lights, samples[j], zj);
+      bool try_j = j == i || blend;
+      if (try_j && j != i) {
+        const Eigen::Vector3d to_cj = views[j].C - X;
+        const double den = ng.norm() * to_cj.norm();
+        const double cos_j = den > 0 ? (ng_eye < 0 ? -1.0 : 1.0) * ng.dot(to_cj) / den : 1.0;
+        try_j = !(cos_j < -kRayCastBehindCos);
+      }
+      seen[j] = try_j && Reproject(views[j], X, n_lights, samples[j], zj);
     }
     if (!seen[i]) {
       Sample& own = samples[i];
@@ -375,7 +396,10 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     blended.albedo *= inv;
     blended.cached *= inv;
     for (size_t l = 0; l < n_lights; ++l) blended.vis[l] *= inv;
-    const Material& m = SourceMaterial(*views[best].s, materials, blended.pixel);
+    // The material is read only for shading from the blended data or for specular.
+    const Material& m = views[best].cached_only
+                            ? materials.default_material
+                            : SourceMaterial(*views[best].s, materials, blended.pixel);
     const bool all_cached = [&] {
       for (size_t j = 0; j < n_src; ++j) {
         if (seen[j] && views[j].cache == nullptr) return false;
@@ -401,6 +425,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
         pixel_of.resize(rays.size());
         thread_local std::vector<Pending> pending;
         thread_local std::vector<int> missed_px;
+        thread_local std::vector<uint8_t> band_hit;  // per column: a usable hit in the tile row
         pending.clear();
         missed_px.clear();
         int64_t spec_count = 0, miss_count = 0;
@@ -426,17 +451,33 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           bvh.Intersect(std::span<const ShadowRay>(rays.data(), n),
                         std::span<RayHit>(hits.data(), n));
           trace_us += static_cast<int64_t>(MsSince(tt) * 1000.0);
+          // Columns of this tile row with any usable hit (for the retrace of misses below).
+          band_hit.assign(static_cast<size_t>(dw), 0);
+          for (size_t k = 0; k < n; ++k) {
+            if (usable(hits[k])) band_hit[pixel_of[k] % dw] = 1;
+          }
           for (size_t k = 0; k < n; ++k) {
             const RayHit& hit = hits[k];
             const int u = pixel_of[k] % dw, v = pixel_of[k] / dw;
             if (!usable(hit)) {
-              missed_px.push_back(pixel_of[k]);  // (a bad id cannot happen for a matching BVH)
+              // (a bad id cannot happen for a matching BVH)
+              bool near_hit = false;
+              for (int du = -kRayCastMissReach; du <= kRayCastMissReach && !near_hit; ++du) {
+                near_hit = u + du >= 0 && u + du < dw && band_hit[u + du];
+              }
+              if (near_hit) {
+                missed_px.push_back(pixel_of[k]);
+              } else {
+                ++miss_count;
+              }
               continue;
             }
             if (!resolve(hit, u, v, true, spec_count)) pending.push_back({pixel_of[k], hit, hit});
           }
           // A ray exactly through a mesh vertex can slip between its triangles (float edge
-          // tests): missed rays are retraced once kRayCastMissJitter pixels off the centre.
+          // tests): missed rays within kRayCastMissReach columns of a hit of the same tile row
+          // (a vertex slip is surrounded by hits; far from every hit lies background) are
+          // retraced once kRayCastMissJitter pixels off the centre.
           if (!missed_px.empty()) {
             const size_t m = missed_px.size();
             for (size_t k = 0; k < m; ++k) {
