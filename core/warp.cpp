@@ -30,6 +30,7 @@ constexpr double kMaxWarpCoordinate = 16777216.0;
 constexpr double kInsideEps = 1e-9;
 constexpr uint64_t kNoSplat = ~uint64_t{0};
 constexpr double kMaxSplatRadius = 8.0;  // desired pixels: bounds a splat's cost
+constexpr int kPrefetchAhead = 8;        // compositing: desired pixels between prefetch and use
 
 std::mutex& PoolMutex() {
   static std::mutex m;
@@ -60,11 +61,6 @@ inline void Write(const LayerView& layer, size_t index, float z, int32_t source)
   if (z <= stored.depth * static_cast<float>(1.0 + kBlendDepthTolerance)) stored = {z, source};
 }
 
-struct Corner {
-  double x, y, delta;
-  int32_t source;
-};
-
 // Rounds half away from zero, as std::lround, for |x| < 2^24 (warped coordinates are bounded by
 // kMaxWarpCoordinate): the truncation and x - trunc(x) are exact there.
 inline int RoundHalfAway(double x) {
@@ -75,37 +71,48 @@ inline int RoundHalfAway(double x) {
   return i;
 }
 
-// Rasterises one triangle into the layer, rows [band_y0, band_y1] of the desired view only:
-// pixel centres inside (inclusive edges) take the nearest corner's source pixel and the linearly
-// interpolated disparity (affine in the image for a plane).
-void RasteriseTriangle(const Corner& a, const Corner& b, const Corner& c, int width, int band_y0,
-                       int band_y1, const LayerView& layer) {
-  const double area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
-  if (!(std::abs(area) > 1e-12)) return;  // degenerate: the corners' point splats cover it
-  const double min_y = std::min({a.y, b.y, c.y}), max_y = std::max({a.y, b.y, c.y});
-  // Coordinates are bounded by kMaxWarpCoordinate, so the casts are defined.
-  const int y0 = std::max(band_y0, static_cast<int>(std::ceil(min_y)));
-  const int y1 = std::min(band_y1, static_cast<int>(std::floor(max_y)));
+// Integer ceil / floor of a float; exact for |x| < 2^31 (warped coordinates are below 2^24).
+inline int CeilToInt(float x) {
+  const int i = static_cast<int>(x);  // truncates toward zero
+  return i + (static_cast<float>(i) < x ? 1 : 0);
+}
+inline int FloorToInt(float x) {
+  const int i = static_cast<int>(x);
+  return i - (static_cast<float>(i) > x ? 1 : 0);
+}
+
+// Rasterises one triangle of warped points into the layer: pixel centres inside (inclusive
+// edges) take the nearest corner's source pixel and the linearly interpolated disparity (affine in
+// the image for a plane). Most triangles are about half a desired pixel in size and cover no
+// pixel centre or one, so the centre bounding box is found first, in float (the points are float:
+// exact), and the double-precision barycentrics only run for the centres inside it.
+void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint& b,
+                       int32_t b_source, const WarpedPoint& c, int32_t c_source, int width,
+                       int height, const LayerView& layer) {
+  const int y0 = std::max(0, CeilToInt(std::min(a.y, std::min(b.y, c.y))));
+  const int y1 = std::min(height - 1, FloorToInt(std::max(a.y, std::max(b.y, c.y))));
   if (y0 > y1) return;
-  const double min_x = std::min({a.x, b.x, c.x}), max_x = std::max({a.x, b.x, c.x});
-  const int x0 = std::max(0, static_cast<int>(std::ceil(min_x)));
-  const int x1 = std::min(width - 1, static_cast<int>(std::floor(max_x)));
+  const int x0 = std::max(0, CeilToInt(std::min(a.x, std::min(b.x, c.x))));
+  const int x1 = std::min(width - 1, FloorToInt(std::max(a.x, std::max(b.x, c.x))));
   if (x0 > x1) return;
+  const double ax = a.x, ay = a.y, bx = b.x, by = b.y, cx = c.x, cy = c.y;
+  const double area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+  if (!(std::abs(area) > 1e-12)) return;  // degenerate: the corners' point splats cover it
   const double inv_area = 1.0 / area;
   for (int py = y0; py <= y1; ++py) {
     for (int px = x0; px <= x1; ++px) {
       // Barycentric weights of a, b, c at the pixel centre.
-      const double wb = ((px - a.x) * (c.y - a.y) - (py - a.y) * (c.x - a.x)) * inv_area;
-      const double wc = ((b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)) * inv_area;
+      const double wb = ((px - ax) * (cy - ay) - (py - ay) * (cx - ax)) * inv_area;
+      const double wc = ((bx - ax) * (py - ay) - (by - ay) * (px - ax)) * inv_area;
       const double wa = 1.0 - wb - wc;
       if (wa < -kInsideEps || wb < -kInsideEps || wc < -kInsideEps) continue;
       const double delta = wa * a.delta + wb * b.delta + wc * c.delta;
       if (!(delta > 0)) continue;  // convex combination of positive disparities; guard anyway
-      int32_t source = a.source;
+      int32_t source = a_source;
       if (wb > wa && wb >= wc)
-        source = b.source;
+        source = b_source;
       else if (wc > wa && wc > wb)
-        source = c.source;
+        source = c_source;
       Write(layer, static_cast<size_t>(py) * width + px, static_cast<float>(1.0 / delta), source);
     }
   }
@@ -205,16 +212,10 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         if (!(q10.delta > 0.0f && q01.delta > 0.0f)) continue;  // both triangles need them
         const bool d0 = seg ? down0[u] != 0 : Connected(source, u, v, false);
         const bool d1 = seg ? down0[u + 1] != 0 : Connected(source, u + 1, v, false);
-        const Corner c10{q10.x, q10.y, q10.delta, i00 + 1};
-        const Corner c01{q01.x, q01.y, q01.delta, i00 + w};
-        if (r0 && d0) {
-          const Corner c00{q00.x, q00.y, q00.delta, i00};
-          RasteriseTriangle(c00, c10, c01, dw, 0, dh - 1, layer);
-        }
+        if (r0 && d0) RasteriseTriangle(q00, i00, q10, i00 + 1, q01, i00 + w, dw, dh, layer);
         const WarpedPoint& q11 = p1[u + 1];
         if (r1 && d1 && q11.delta > 0.0f) {
-          const Corner c11{q11.x, q11.y, q11.delta, i00 + w + 1};
-          RasteriseTriangle(c10, c11, c01, dw, 0, dh - 1, layer);
+          RasteriseTriangle(q10, i00 + 1, q11, i00 + w + 1, q01, i00 + w, dw, dh, layer);
         }
       }
     }
@@ -656,6 +657,8 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     }
   }
   const Eigen::Vector3d eye = desired.center();
+  std::vector<Eigen::Vector3d> centre(n_src);
+  for (size_t i = 0; i < n_src; ++i) centre[i] = sources[i].ref->camera.center();
   const cv::Vec3f background(options.background.x(), options.background.y(),
                              options.background.z());
   std::atomic<int64_t> specular_pixels{0};
@@ -676,8 +679,17 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
       float* out_depth = frame.depth.ptr<float>(v);
       int32_t* out_ref = frame.source_reference.ptr<int32_t>(v);
       int32_t* out_pixel = frame.source_pixel.ptr<int32_t>(v);
+      // The desired ray of pixel (u, v) is P [u, v, 1]^T = ray_row + u P.col(0).
+      const Eigen::Vector3d ray_row = desired.P().col(1) * v + desired.P().col(2);
       for (int u = 0; u < dw; ++u) {
         const size_t di = static_cast<size_t>(v) * dw + u;
+        // The cache colours a few pixels ahead: their reads are scattered over the references.
+        if (u + kPrefetchAhead < dw) {
+          for (size_t i = 0; i < n_src; ++i) {
+            const int32_t p = layer[i][di + kPrefetchAhead].source;
+            if (cache[i] != nullptr && p >= 0) __builtin_prefetch(cache[i] + p);
+          }
+        }
         // A coincident source that reached this pixel excludes the others.
         bool coincident_hit = false;
         if (any_coincident) {
@@ -711,21 +723,23 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
         // Blend weights: one candidate needs none (exactness of the identity warp).
         Eigen::Vector3d X = Eigen::Vector3d::Zero(), to_eye = Eigen::Vector3d::Zero();
         if (cands.size() > 1) {
-          const Eigen::Vector3d ray = desired.Ray(u, v);
+          const Eigen::Vector3d ray = ray_row + desired.P().col(0) * u;
           X = eye + static_cast<double>(z_min) * ray;
-          to_eye = -ray.normalized();
+          const double ray_norm = ray.norm();  // >= 1: the ray's camera-z is 1
+          to_eye = ray * (-1.0 / ray_norm);
         }
         for (size_t k = 0; k < cands.size(); ++k) {
           const Candidate& c = cands[k];
           const ViewSource& s = sources[c.ref];
           double weight = 1.0;
           if (cands.size() > 1) {
-            const Eigen::Vector3d b = s.ref->camera.center() - X;
+            const Eigen::Vector3d b = centre[c.ref] - X;
             const double d = b.norm();
-            // theta as the chord |a^ - b^| = 2 sin(theta / 2); d = 0 would put the
-            // reference's centre on the surface: give it the smallest distance a pixel can
-            // have (1e-9).
-            const double chord = d > 0 ? (to_eye - b / d).norm() : 0.0;
+            // theta as the chord |a^ - b^| = 2 sin(theta / 2) = sqrt(2 - 2 cos theta) of the unit
+            // vectors to the eye and to the reference centre; d = 0 would put the reference's
+            // centre on the surface: chord 0 and the smallest distance a pixel can have (1e-9).
+            const double chord =
+                d > 0 ? std::sqrt(std::max(0.0, 2.0 - 2.0 * to_eye.dot(b) / d)) : 0.0;
             weight = 1.0 / ((chord + kBlendAngle0) * std::max(d, 1e-9));
           }
           Eigen::Vector3f colour;
