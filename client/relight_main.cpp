@@ -43,13 +43,15 @@ const char* kUsage =
                       | --area-sphere=X,Y,Z --radius=R)  [--intensity=R,G,B] [--samples=N]
                       [--inner=DEG --outer=DEG] [--range=R] [--error-target=E] [--time-budget-ms=T]
   light move SCENE ID --to=X,Y,Z      light remove SCENE ID      light list SCENE
-  render SCENE (--camera=CAMERA.json | --ref=REF) --out=FILE.{png,jpg,exr} [--exposure=STOPS]
-         [--hole-fill=background|nearest|inpaint]
-  stream SCENE (--camera=CAMERA.json | --ref=REF) [--frames=N] [--encoding=jpeg|png|raw|exr]
-         [--quality=Q] [--move-light=ID]   streams N frames (default 100) while orbiting the
+  render SCENE CAMERA --out=FILE.{png,jpg,exr} [--exposure=STOPS]
+         [--hole-fill=background|nearest|inpaint] [--mode=forward|raycast]
+  stream SCENE CAMERA [--frames=N] [--encoding=jpeg|png|raw|exr]
+         [--quality=Q] [--move-light=ID] [--mode=forward|raycast]   streams N frames (default 100) while orbiting the
          camera (or moving light ID), prints frames/s and latency percentiles
   mask SCENE REF LIGHT --out=FILE.png   saves the reference's visibility mask of the light
   stats                      server gauges
+CAMERA is --camera=CAMERA.json, --ref=REF (that reference's camera) or --between=REF_A,REF_B[,T]
+  (T in [0, 1], default 0.5: centre and intrinsics linear, rotation slerp from A to B)
 )";
 
 struct Client {
@@ -502,7 +504,44 @@ int CmdLight(Client& c, const Args& a) {
 }
 
 // ---- cameras, render, stream, mask --------------------------------------------------------
-// The camera from --camera=FILE.json or --ref=REF (that reference's camera).
+// --mode=forward|raycast (default forward) into the request's settings.
+int ParseViewMode(const Args& a, v1::RenderSettings* settings) {
+  const std::string mode = a.Get("mode", "forward");
+  if (mode != "forward" && mode != "raycast")
+    return Usage("--mode=forward|raycast, got \"" + mode + "\"");
+  settings->set_mode(mode == "raycast" ? v1::VIEW_MODE_RAY_CAST : v1::VIEW_MODE_FORWARD_WARP);
+  return kExitOk;
+}
+
+// The view a fraction t of the way from camera a to camera b: intrinsics and centre linear,
+// rotation by quaternion slerp (the shorter arc). Both have the same image size (checked by the
+// caller). t = 0 gives a, t = 1 gives b (up to rounding).
+v1::Camera CameraBetween(const v1::Camera& a, const v1::Camera& b, double t) {
+  auto rotation = [](const v1::Camera& c) {
+    Eigen::Matrix3d r;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) r(i, j) = c.world_to_camera(4 * i + j);
+    return r;
+  };
+  auto centre = [](const v1::Camera& c, const Eigen::Matrix3d& r) {  // C = -R^T t
+    const Eigen::Vector3d tr(c.world_to_camera(3), c.world_to_camera(7), c.world_to_camera(11));
+    return Eigen::Vector3d(-r.transpose() * tr);
+  };
+  const Eigen::Matrix3d ra = rotation(a), rb = rotation(b);
+  const Eigen::Quaterniond q = Eigen::Quaterniond(ra).slerp(t, Eigen::Quaterniond(rb));
+  const Eigen::Matrix3d r = q.normalized().toRotationMatrix();
+  const Eigen::Vector3d c = (1 - t) * centre(a, ra) + t * centre(b, rb);
+  const Eigen::Vector3d tr = -r * c;
+  v1::Camera out = a;
+  for (int i = 0; i < 9; ++i) out.set_k(i, (1 - t) * a.k(i) + t * b.k(i));
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) out.set_world_to_camera(4 * i + j, r(i, j));
+    out.set_world_to_camera(4 * i + 3, tr(i));
+  }
+  return out;
+}
+
+// The camera of CAMERA (see the usage text): a file, a reference's camera, or a view between two.
 int ResolveCamera(Client& c, const Args& a, const std::string& scene, v1::Camera* out) {
   if (a.Has("camera")) {
     std::string json;
@@ -512,20 +551,48 @@ int ResolveCamera(Client& c, const Args& a, const std::string& scene, v1::Camera
     *out = CameraToProto(*cam);
     return kExitOk;
   }
-  if (!a.Has("ref")) return Usage("needs --camera=FILE.json or --ref=REF");
+  if (!a.Has("ref") && !a.Has("between"))
+    return Usage("needs --camera=FILE.json, --ref=REF or --between=REF_A,REF_B[,T]");
+  std::vector<std::string> ids = {a.Get("ref")};
+  double t = 0.5;
+  if (!a.Has("ref")) {
+    ids.clear();
+    std::stringstream list(a.Get("between"));
+    for (std::string item; std::getline(list, item, ',');) ids.push_back(item);
+    if (ids.size() == 3) {
+      char* end = nullptr;
+      t = std::strtod(ids[2].c_str(), &end);
+      if (ids[2].empty() || *end != '\0' || !(t >= 0 && t <= 1))
+        return Usage("--between: T must be a number in [0, 1], got \"" + ids[2] + "\"");
+      ids.pop_back();
+    }
+    if (ids.size() != 2) return Usage("--between needs REF_A,REF_B[,T]");
+  }
   v1::ListReferencesRequest req;
   req.set_parent(Scene(scene));
   v1::ListReferencesResponse resp;
   grpc::Status s = c.stub->ListReferences(c.Context().get(), req, &resp);
-  if (!s.ok()) return Fail(s, "camera of --ref");
-  const std::string name = "scenes/" + scene + "/references/" + a.Get("ref");
-  for (const auto& r : resp.references())
-    if (r.name() == name) {
-      *out = r.camera();
-      return kExitOk;
-    }
-  return Fail(grpc::Status(grpc::StatusCode::NOT_FOUND, "reference \"" + name + "\" not found"),
-              "camera of --ref");
+  if (!s.ok()) return Fail(s, "camera of the reference");
+  std::vector<v1::Camera> cameras;
+  for (const std::string& id : ids) {
+    const std::string name = "scenes/" + scene + "/references/" + id;
+    auto it = std::find_if(resp.references().begin(), resp.references().end(),
+                           [&](const v1::Reference& r) { return r.name() == name; });
+    if (it == resp.references().end())
+      return Fail(grpc::Status(grpc::StatusCode::NOT_FOUND, "reference \"" + name + "\" not found"),
+                  "camera of the reference");
+    cameras.push_back(it->camera());
+  }
+  if (cameras.size() == 1) {
+    *out = cameras[0];
+    return kExitOk;
+  }
+  if (cameras[0].width() != cameras[1].width() || cameras[0].height() != cameras[1].height() ||
+      cameras[0].k_size() != 9 || cameras[1].k_size() != 9 ||
+      cameras[0].world_to_camera_size() != 16 || cameras[1].world_to_camera_size() != 16)
+    return Usage("--between: the two references' cameras differ in image size");
+  *out = CameraBetween(cameras[0], cameras[1], t);
+  return kExitOk;
 }
 
 v1::Encoding EncodingFor(const std::string& path) {
@@ -554,6 +621,7 @@ int CmdRender(Client& c, const Args& a) {
   req.mutable_settings()->set_hole_fill(fill == "nearest"   ? v1::HOLE_FILL_NEAREST
                                         : fill == "inpaint" ? v1::HOLE_FILL_INPAINT
                                                             : v1::HOLE_FILL_BACKGROUND);
+  if (int rc = ParseViewMode(a, req.mutable_settings()); rc != kExitOk) return rc;
   v1::Frame frame;
   grpc::Status s = c.stub->RenderView(c.Context().get(), req, &frame);
   if (!s.ok()) return Fail(s, "render");
@@ -602,6 +670,7 @@ int CmdStream(Client& c, const Args& a) {
                                        : v1::ENCODING_JPEG);
   settings.set_jpeg_quality(std::atoi(a.Get("quality", "0").c_str()));
   settings.set_refine_delay_ms(-1);
+  if (int rc = ParseViewMode(a, &settings); rc != kExitOk) return rc;
   std::optional<v1::Light> moving;
   if (a.Has("move-light")) {
     v1::ListLightsRequest lreq;

@@ -218,6 +218,18 @@ StatusOr<RenderPlan> ValidateRenderSettings(const v1::RenderSettings& s, const s
       return absl::InvalidArgumentError(
           absl::StrCat(field, ".hole_fill: unknown value ", static_cast<int>(s.hole_fill())));
   }
+  switch (s.mode()) {
+    case v1::VIEW_MODE_UNSPECIFIED:
+    case v1::VIEW_MODE_FORWARD_WARP:
+      plan.options.mode = ViewMode::kForwardWarp;
+      break;
+    case v1::VIEW_MODE_RAY_CAST:
+      plan.options.mode = ViewMode::kRayCast;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, ".mode: unknown value ", static_cast<int>(s.mode())));
+  }
   if (s.has_background()) {
     Eigen::Vector3f bg(s.background().r(), s.background().g(), s.background().b());
     if (!bg.allFinite() || (bg.array() < 0).any())

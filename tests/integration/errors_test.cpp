@@ -134,6 +134,10 @@ TEST_F(Errors, LightsAndViews) {
   ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
                "settings.jpeg_quality");
   rv.clear_settings();
+  rv.mutable_settings()->set_mode(static_cast<v1::ViewMode>(7));
+  ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
+               "settings.mode");
+  rv.clear_settings();
   rv.mutable_camera()->set_height(0);
   ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
                "camera.height");

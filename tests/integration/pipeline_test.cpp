@@ -79,6 +79,27 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   EXPECT_GT(lit, kSize * kSize / 20);  // the teapot and the ground are there
   EXPECT_GT(frame.coverage(), 0.05);
 
+  // The ray-cast mode over the wire is the in-process ray-cast frame.
+  rv.mutable_settings()->set_mode(v1::VIEW_MODE_RAY_CAST);
+  v1::Frame cast;
+  s = stub->RenderView(Ctx().get(), rv, &cast);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  RenderOptions ray_cast;
+  ray_cast.mode = ViewMode::kRayCast;
+  StatusOr<Frame> local_cast = local.Render(view, ray_cast);
+  ASSERT_TRUE(local_cast.ok());
+  StatusOr<std::string> local_cast_raw = EncodeImage(local_cast->rgb, ImageEncoding::kRaw);
+  ASSERT_TRUE(local_cast_raw.ok());
+  ASSERT_EQ(cast.data().size(), local_cast_raw->size());
+  int cast_diff = 0, differs_from_forward = 0;
+  for (size_t i = 0; i < local_cast_raw->size(); ++i) {
+    const int a = static_cast<uint8_t>(cast.data()[i]);
+    cast_diff = std::max(cast_diff, std::abs(a - static_cast<uint8_t>((*local_cast_raw)[i])));
+    differs_from_forward += a != static_cast<uint8_t>(frame.data()[i]);
+  }
+  EXPECT_LE(cast_diff, 1);
+  EXPECT_GT(differs_from_forward, 0) << "the mode did not reach the renderer";
+
   // The CLI renders the same view to PNG and lists what the server holds.
   const std::string dir = TempDir("pipeline");
   const std::string cam_path = dir + "/view.json";
@@ -95,6 +116,25 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   StatusOr<cv::Mat3f> png = ReadImageFile(dir + "/v.png");
   ASSERT_TRUE(png.ok()) << png.status();
   EXPECT_EQ(png->cols, kSize);
+  // --between: T = 0 is reference r0's own view; T = 0.5 a new one in between.
+  run = RunClient(*server, "render tea --ref=r0 --out=" + dir + "/r0.png");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  run = RunClient(*server, "render tea --between=r0,r1,0 --out=" + dir + "/b0.png");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  run = RunClient(*server, "render tea --between=r0,r1 --out=" + dir + "/b5.png");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  {
+    StatusOr<cv::Mat3f> r0 = ReadImageFile(dir + "/r0.png");
+    StatusOr<cv::Mat3f> b0 = ReadImageFile(dir + "/b0.png");
+    StatusOr<cv::Mat3f> b5 = ReadImageFile(dir + "/b5.png");
+    ASSERT_TRUE(r0.ok() && b0.ok() && b5.ok());
+    EXPECT_LE(cv::norm(*r0, *b0, cv::NORM_INF), 1.5 / 255) << "T = 0 is not r0's view";
+    EXPECT_GT(cv::norm(*r0, *b5, cv::NORM_L1) / r0->total(), 1e-3) << "T = 0.5 is r0's view";
+  }
+  EXPECT_EQ(RunClient(*server, "render tea --between=r0,r1,2 --out=" + dir + "/x.png").exit_code,
+            2);
+  EXPECT_NE(RunClient(*server, "render tea --between=r0,nope --out=" + dir + "/x.png").exit_code,
+            0);
   run = RunClient(*server, "references tea");
   EXPECT_EQ(run.exit_code, 0);
   EXPECT_NE(run.output.find("scenes/tea/references/r1"), std::string::npos) << run.output;

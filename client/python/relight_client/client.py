@@ -37,6 +37,7 @@ _DEPTH_KINDS = {"z": pb.DEPTH_KIND_Z, "range": pb.DEPTH_KIND_RANGE,
                 "disparity": pb.DEPTH_KIND_DISPARITY}
 _HOLE_FILLS = {"background": pb.HOLE_FILL_BACKGROUND, "nearest": pb.HOLE_FILL_NEAREST,
                "inpaint": pb.HOLE_FILL_INPAINT}
+_VIEW_MODES = {"forward": pb.VIEW_MODE_FORWARD_WARP, "raycast": pb.VIEW_MODE_RAY_CAST}
 
 
 class RelightError(Exception):
@@ -124,15 +125,17 @@ def _rgb(v):
 
 
 def _settings(encoding="jpeg", jpeg_quality=0, exposure=0.0, hole_fill="background",
-              refine_delay_ms=0, max_message_bytes=0):
+              refine_delay_ms=0, max_message_bytes=0, mode="forward"):
     if encoding not in _ENCODINGS:
         raise ValueError(f"encoding: one of {sorted(_ENCODINGS)}, got {encoding!r}")
     if hole_fill not in _HOLE_FILLS:
         raise ValueError(f"hole_fill: one of {sorted(_HOLE_FILLS)}, got {hole_fill!r}")
+    if mode not in _VIEW_MODES:
+        raise ValueError(f"mode: one of {sorted(_VIEW_MODES)}, got {mode!r}")
     return pb.RenderSettings(encoding=_ENCODINGS[encoding], jpeg_quality=jpeg_quality,
                              exposure=exposure, hole_fill=_HOLE_FILLS[hole_fill],
                              refine_delay_ms=refine_delay_ms,
-                             max_message_bytes=max_message_bytes)
+                             max_message_bytes=max_message_bytes, mode=_VIEW_MODES[mode])
 
 
 def frame_image(frame, data=None):
@@ -401,9 +404,12 @@ class Client:
         return self._unary("RenderView", self._stub.RenderView, pb.RenderViewRequest(
             scene=scene_name(scene), camera=cam, settings=_settings(encoding, **settings)))
 
-    def render(self, scene, camera=None, ref=None, exposure=0.0, hole_fill="background"):
-        """One RAW frame as an H x W x 3 uint8 numpy array (8-bit sRGB)."""
-        f = self.render_frame(scene, camera, ref, "raw", exposure=exposure, hole_fill=hole_fill)
+    def render(self, scene, camera=None, ref=None, exposure=0.0, hole_fill="background",
+               mode="forward"):
+        """One RAW frame as an H x W x 3 uint8 numpy array (8-bit sRGB). `mode`: "forward"
+        (McMillan warp) or "raycast" (primary rays into the meshes)."""
+        f = self.render_frame(scene, camera, ref, "raw", exposure=exposure, hole_fill=hole_fill,
+                              mode=mode)
         return frame_image(f).copy()
 
     def open_stream(self, scene, camera=None, ref=None, encoding="jpeg", **settings):

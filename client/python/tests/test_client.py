@@ -130,6 +130,17 @@ class ClientTest(unittest.TestCase):
         self.assertEqual(cpp.shape, image.shape)
         diff = np.abs(cpp.astype(int) - image.astype(int))
         self.assertEqual(int(diff.max()), 0, f"{int((diff > 0).sum())} values differ")
+        # The ray-cast mode reaches the server and matches the C++ client's ray-cast frame.
+        cast = self.c.render("teapot", ref="ref1", mode="raycast")
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, "cast.png")
+            run = self.cli("render", "teapot", "--ref=ref1", "--mode=raycast", f"--out={out}")
+            self.assertEqual(run.returncode, 0, run.stdout + run.stderr)
+            cpp_cast = read_png_rgb8(out)
+        self.assertEqual(int(np.abs(cpp_cast.astype(int) - cast.astype(int)).max()), 0)
+        self.assertGreater(int((cast != image).sum()), 0, "mode=raycast rendered the forward warp")
+        with self.assertRaises(ValueError):
+            self.c.render("teapot", ref="ref1", mode="sideways")
 
     def test_light_edit_answers_stats_and_changes_the_frame(self):
         before = self.c.render("teapot", ref="ref0")
