@@ -26,6 +26,7 @@ struct SourceView {
   const ViewSource* s = nullptr;
   int w = 0, h = 0;
   Eigen::Matrix3d Pinv;  // K R: Pinv (X - C) = z [u, v, 1]
+  Eigen::Matrix3d P;     // pixel-to-ray: X = C + z P [u, v, 1]
   Eigen::Vector3d C;
   double f = 1;  // focal length in pixels (sampling density scale)
   const float* disparity = nullptr;
@@ -133,6 +134,62 @@ bool Reproject(const SourceView& sv, const Eigen::Vector3d& X, size_t num_lights
   return true;
 }
 
+// Silhouette test of a border splat (header: "Silhouettes"). Y = the desired pixel centre's ray
+// `ray` from `eye` met with the tangent plane of border pixel `pixel` of source `sj`. Every source
+// k votes with the 3 x 3 pixels nearest to Y's projection: a pixel whose surface lies on the
+// plane where its ray crosses it (within kRayCastLooseDepth) is a foreground sample P; one that
+// is background, or whose surface lies beyond the crossing B, says B is free space; one in front
+// says nothing. True when the nearest foreground sample is within kRayCastOutlineBias times the
+// distance of the nearest free-space crossing (3D distances): the outline is put between what
+// any reference saw filled and what any reference saw empty, at alpha / (1 + alpha) of the gap
+// (alpha = 1: midway; smaller: nearer the samples, because a limb curves away from the tangent
+// plane the extension assumes).
+bool SilhouetteSplatHolds(std::span<const SourceView> views, const SourceView& sj, int pixel,
+                          const Eigen::Vector3d& eye, const Eigen::Vector3d& ray) {
+  const int uj = pixel % sj.w, vj = pixel / sj.w;
+  const double dj = sj.disparity[pixel];
+  if (!(dj > 0)) return false;
+  const Eigen::Vector3d Xb = sj.C + sj.P * Eigen::Vector3d(uj, vj, 1.0) / dj;
+  Eigen::Vector3d nb = sj.C - Xb;
+  if (sj.normals != nullptr) {
+    const cv::Vec3f& n = sj.normals[pixel];
+    const Eigen::Vector3d n3(n[0], n[1], n[2]);
+    if (n3.allFinite() && n3.norm() > 1e-6) nb = n3;
+  }
+  const double den = nb.dot(ray);
+  if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) return false;  // edge-on plane
+  const double t = nb.dot(Xb - eye) / den;
+  if (!(t > 0) || !std::isfinite(t)) return false;
+  const Eigen::Vector3d Y = eye + t * ray;
+  double d_fg = (Y - Xb).norm(), d_bg = std::numeric_limits<double>::infinity();
+  for (const SourceView& sk : views) {
+    const Eigen::Vector3d p = sk.Pinv * (Y - sk.C);
+    if (!(p.z() > 0)) continue;
+    const double x = p.x() / p.z(), y = p.y() / p.z();
+    if (!(std::abs(x) < 1e9 && std::abs(y) < 1e9)) continue;  // also NaN
+    const int cu = static_cast<int>(std::lround(x)), cv = static_cast<int>(std::lround(y));
+    const double plane_k = nb.dot(Xb - sk.C);
+    for (int dv = -1; dv <= 1; ++dv) {
+      for (int du = -1; du <= 1; ++du) {
+        const int u = cu + du, v = cv + dv;
+        if (u < 0 || v < 0 || u >= sk.w || v >= sk.h) continue;  // outside: no evidence
+        const Eigen::Vector3d dir = sk.P * Eigen::Vector3d(u, v, 1.0);
+        const double dd = nb.dot(dir);
+        if (!(std::abs(dd) > 1e-12 * nb.norm() * dir.norm())) continue;
+        const double s = plane_k / dd;  // depth (camera z) where pixel (u, v)'s ray meets the plane
+        if (!(s > 0)) continue;
+        const double d = sk.disparity[v * sk.w + u];
+        if (d > 0 && std::abs(d * s - 1.0) <= kRayCastLooseDepth) {
+          d_fg = std::min(d_fg, (sk.C + dir / d - Y).norm());  // a sample of this surface
+        } else if (!(d > 0) || d * s < 1.0 - kRayCastLooseDepth) {
+          d_bg = std::min(d_bg, (sk.C + s * dir - Y).norm());  // the ray passes the plane freely
+        }
+      }
+    }
+  }
+  return d_fg <= kRayCastOutlineBias * d_bg;
+}
+
 // Sampling quality of source sv at X with unit normal n: reference pixels per unit length on the
 // surface in its most stretched direction, f cos(theta) / r (theta between n and the ray to the
 // reference centre, r the range). 0 when the reference sees the surface edge-on or from behind.
@@ -198,6 +255,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     sv.w = s.ref->width();
     sv.h = s.ref->height();
     sv.Pinv = s.ref->camera.P_inverse();
+    sv.P = s.ref->camera.P();
     sv.C = s.ref->camera.center();
     sv.f = std::max(1e-9, s.ref->camera.focal_pixels());
     sv.disparity = s.ref->disparity.ptr<float>(0);
@@ -552,6 +610,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           int j = -1, pixel = -1;
           float z = kInf;
           if (!splats.At(di, j, pixel, z)) continue;
+          if (!SilhouetteSplatHolds(views, views[j], pixel, eye, desired.Ray(u, v))) continue;
           ClearSample(s, n_lights);
           Accumulate(views[j], pixel, 1.0f, n_lights, s);
           s.pixel = pixel;
