@@ -6,7 +6,8 @@
 //       the same run; the ratio's target is <= 1.3;
 //   (b) one viewer streaming JPEG with pipelined camera moves (--depth in flight): frames/s
 //       (target >= 60), next to the in-process Render + EncodeImage time that bounds it (the
-//       server renders one frame per viewer at a time);
+//       server renders one frame per viewer at a time, and overlaps its encode with the next
+//       render, so the stream may beat the serial in-process bound);
 //   (c) --viewers viewers on one scene for --seconds, each moving its camera, while another client
 //       edits a light: failed calls (target 0).
 // Every time is wall-clock milliseconds on this machine; the load average is printed because the
@@ -367,8 +368,9 @@ int Run(const Flags& flags) {
                   "FrameTimings render_ms+encode_ms"});
   rows.push_back({"one_viewer_latency_p50", latency_p50, "ms", "", "FrameTimings.latency_ms"});
   rows.push_back({"inprocess_render_encode_p50", render_p50, "ms", "", "Render+EncodeImage"});
-  rows.push_back({"inprocess_fps_bound", bound_fps, "frames/s", "",
-                  "1000 / in-process Render+Encode (one render per viewer at a time)"});
+  rows.push_back(
+      {"inprocess_fps_bound", bound_fps, "frames/s", "",
+       "1000 / serial in-process Render+Encode (the server overlaps encode N with render N+1)"});
 
   // ---- (c) many viewers on one scene -----------------------------------------------------
   std::atomic<int> failed_c{0};

@@ -131,8 +131,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     MaybeRender();
   }
 
+  // One render at a time per viewer; the next may start while the previous frame encodes (the
+  // encoder is single-threaded, the renderer uses every core: overlapping them keeps both busy).
   void MaybeRender() {
     if (finish_ || !started_ || render_running_ || !reactor_) return;
+    if (encodes_running_ > kMaxEncodesOverlapped) return;
     if (rendered_generation_ != generation_) {
       LaunchRender(false);
       return;
@@ -177,25 +180,38 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     info.refined = job.refined;
     info.jpeg_quality = job.refined ? std::max(job.plan.jpeg_quality, 98) : job.plan.jpeg_quality;
     info.render_start_unix_us = NowUnixUs();
-    StatusOr<std::vector<v1::Frame>> chunks = absl::UnknownError("not rendered");
+    StatusOr<Frame> frame = store_->Render(*entry_, job.camera, job.plan.options);
     {
-      StatusOr<Frame> frame = store_->Render(*entry_, job.camera, job.plan.options);
-      if (frame.ok()) {
-        std::lock_guard<std::mutex> lock(mu_);
-        info.frame_number = ++frame_counter_;
+      std::lock_guard<std::mutex> lock(mu_);
+      render_running_ = false;
+      if (!frame.ok()) {
+        RequestFinish(ToGrpcStatus(frame.status()));
+        return;
       }
-      chunks = frame.ok() ? EncodeFrame(*frame, job.plan, info, job.plan.max_message_bytes)
-                          : StatusOr<std::vector<v1::Frame>>(frame.status());
+      // Frame numbers follow render order (renders never overlap), so a smaller number is an
+      // older view even if its encode finishes later.
+      info.frame_number = ++frame_counter_;
+      rendered_generation_ = std::max(rendered_generation_, job.generation);
+      if (job.refined) refined_generation_ = job.generation;
+      ++encodes_running_;
+      MaybeRender();
     }
+    StatusOr<std::vector<v1::Frame>> chunks =
+        EncodeFrame(*frame, job.plan, info, job.plan.max_message_bytes);
     std::lock_guard<std::mutex> lock(mu_);
-    render_running_ = false;
+    --encodes_running_;
     if (!chunks.ok()) {
       RequestFinish(ToGrpcStatus(chunks.status()));
       return;
     }
-    rendered_generation_ = std::max(rendered_generation_, job.generation);
-    if (job.refined) refined_generation_ = job.generation;
     if (finish_ || !reactor_) return;
+    if (info.frame_number < newest_queued_frame_) {  // a newer frame overtook this one
+      ++frames_dropped_;
+      ++store_->frames_dropped;
+      MaybeRender();
+      return;
+    }
+    newest_queued_frame_ = info.frame_number;
     if (!pending_.empty()) {
       ++frames_dropped_;
       ++store_->frames_dropped;
@@ -307,6 +323,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           refine_timer_generation_ = 0;
   Clock::time_point change_time_ = Clock::now(), pending_change_time_, current_change_time_;
   bool render_running_ = false;
+  // A render may start while this many frames encode; one that ends before the previous encode
+  // does makes it one more, briefly. Bounds the frames held in memory per viewer.
+  static constexpr int kMaxEncodesOverlapped = 1;
+  int encodes_running_ = 0;
+  int64_t newest_queued_frame_ = 0;  // frame number of the newest frame handed to the writer
   int64_t frame_counter_ = 0, frames_sent_ = 0, frames_dropped_ = 0;
   std::deque<v1::ViewResponse> pending_;  // the newest rendered frame, not started
   std::deque<v1::ViewResponse> current_;  // the rest of the frame being written

@@ -119,6 +119,45 @@ TEST(Viewers, OneLightEditReachesEveryViewerAndClosingFreesThem) {
   EXPECT_NE(log.find("viewer 2 closed"), std::string::npos) << log;
 }
 
+// Camera moves faster than frames: the server renders frame N+1 while N encodes and drops what
+// is overtaken, yet a viewer sees frame numbers and camera sequences only move forward, and the
+// stream settles on the last camera it sent.
+TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
+  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/teapot");
+  v1::ListReferencesResponse refs;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  ASSERT_EQ(refs.references_size(), 4);
+  Viewer v = OpenViewer(*stub, refs.references(0).camera());
+  constexpr int kMoves = 40;
+  for (int i = 1; i <= kMoves; ++i) {
+    v1::ViewRequest move;
+    move.set_sequence(i + 1);  // the opening message was sequence 1
+    *move.mutable_camera() = refs.references(i % 4).camera();
+    ASSERT_TRUE(v.stream->Write(move));
+  }
+  int64_t last_number = 0, last_sequence = 0;
+  int frames = 0;
+  v1::Frame f;
+  while (last_sequence < kMoves + 1 && v.NextFrame(&f)) {
+    ++frames;
+    EXPECT_GT(f.frame_number(), last_number);
+    EXPECT_GE(f.camera_sequence(), last_sequence);
+    last_number = f.frame_number();
+    last_sequence = f.camera_sequence();
+  }
+  EXPECT_EQ(last_sequence, kMoves + 1);
+  EXPECT_GE(frames, 2);
+  v.stream->WritesDone();
+  v1::ViewResponse r;
+  while (v.stream->Read(&r)) {
+  }
+  EXPECT_TRUE(v.stream->Finish().ok());
+}
+
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
   auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
   ASSERT_TRUE(server);
