@@ -382,8 +382,9 @@ PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
 }
 
 // Initialises the image rows of one tile row of the result: the previous mask (incremental
-// updates) or zeros (background and left-out pixels are 0). Done inside the row's task, so the
-// 4-byte-per-pixel result is zeroed and paged in by the threads that then write it, not serially.
+// updates) or zeros (background and left-out pixels are 0). Called from TBB tasks (area lights:
+// the row's own task; point-like lights: a parallel loop before tracing), so the 4-byte-per-pixel
+// result is zeroed and paged in by several threads, not by a serial fill.
 void InitRows(const Pass& pass, int tile_row) {
   const int W = pass.surface->width(), H = pass.surface->height();
   const int v0 = tile_row * kTile, v1 = std::min(H, v0 + kTile);
