@@ -133,11 +133,13 @@ bool Connected(const ViewSource& s, int u, int v, bool right) {
 
 // The warping equation (ARCHITECTURE.md §3) for reference pixels (u, v), u in [u0, u1], in
 // double: y = delta1 a + M [u, v, 1]^T with a = P2^-1 (C1 - C2), M = P2^-1 P1; the row's part
-// M [0, v, 1]^T is evaluated once. Dropped pixels get delta = 0 (header comment).
-void WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M, int v,
-             int u0, int u1, WarpedPoint* pts) {
+// M [0, v, 1]^T is evaluated once. Dropped pixels get delta = 0 (header comment). Returns the
+// span [first, last] of the points kept (first > last: none).
+std::pair<int, int> WarpRow(const ViewSource& source, const Eigen::Vector3d& a,
+                            const Eigen::Matrix3d& M, int v, int u0, int u1, WarpedPoint* pts) {
   const float* disp = source.ref->disparity.ptr<float>(v);
   const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+  int first = u1 + 1, last = u0 - 1;
   for (int u = u0; u <= u1; ++u) {
     pts[u].delta = 0.0f;
     const double d1 = disp[u];
@@ -154,7 +156,10 @@ void WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Ma
     if (!(delta_f > 0.0f)) continue;  // underflows float: the splat would drop it anyway
     pts[u] = {static_cast<float>(x2), static_cast<float>(v2), delta_f,
               static_cast<float>(1.0 / static_cast<double>(delta_f))};
+    first = std::min(first, u);
+    last = u;
   }
+  return {first, last};
 }
 
 // Warps one reference and splats it into its layer in occlusion-compatible order. The warp is
@@ -170,11 +175,12 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
     // Columns this sheet reads: its anchors and their right neighbours.
     const int u_lo = std::min(sheet.col_begin, sheet.col_end - sheet.col_step);
     const int u_hi = std::min(w - 1, std::max(sheet.col_begin, sheet.col_end - sheet.col_step) + 1);
-    int cached[2] = {-1, -1};  // reference row held by each half of rows_buffer (v & 1)
+    int cached[2] = {-1, -1};     // reference row held by each half of rows_buffer (v & 1)
+    std::pair<int, int> span[2];  // its kept points' columns
     auto warped_row = [&](int v) {
       WarpedPoint* r = rows_buffer.data() + static_cast<size_t>(v & 1) * w;
       if (cached[v & 1] != v) {
-        WarpRow(source, a, M, v, u_lo, u_hi, r);
+        span[v & 1] = WarpRow(source, a, M, v, u_lo, u_hi, r);
         cached[v & 1] = v;
       }
       return r;
@@ -188,7 +194,20 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
           seg && !last_row ? source.segmentation->connect_right.ptr<uint8_t>(v + 1) : nullptr;
       const uint8_t* down0 = seg ? source.segmentation->connect_down.ptr<uint8_t>(v) : nullptr;
       const int32_t row_index = v * w;
-      for (int u = sheet.col_begin; u != sheet.col_end; u += sheet.col_step) {
+      // Anchors outside the span of the row's kept points do nothing: the sheet's columns,
+      // clipped to that span (in the direction of travel).
+      const auto [first, last] = span[v & 1];
+      int u_begin = sheet.col_begin, u_end = sheet.col_end;
+      if (sheet.col_step > 0) {
+        u_begin = std::max(u_begin, first);
+        u_end = std::min(u_end, last + 1);
+        if (u_begin >= u_end) continue;
+      } else {
+        u_begin = std::min(u_begin, last);
+        u_end = std::max(u_end, first - 1);
+        if (u_begin <= u_end) continue;
+      }
+      for (int u = u_begin; u != u_end; u += sheet.col_step) {
         const WarpedPoint& q00 = p0[u];
         if (!(q00.delta > 0.0f)) continue;
         const int32_t i00 = row_index + u;
