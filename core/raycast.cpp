@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <limits>
+#include <opencv2/imgproc.hpp>
 
 namespace relight {
 namespace {
@@ -30,7 +31,9 @@ struct SourceView {
   Eigen::Vector3d C;
   double f = 1;  // focal length in pixels (sampling density scale)
   const float* disparity = nullptr;
-  const int* labels = nullptr;         // null: no segmentation (loose depth test only)
+  const int* labels = nullptr;           // null: no segmentation (loose depth test only)
+  const uchar* connect_right = nullptr;  // Segmentation planes; null: kFallbackConnectStep
+  const uchar* connect_down = nullptr;
   const cv::Vec3f* normals = nullptr;  // null: unknown
   const cv::Vec3f* albedo = nullptr;
   const cv::Vec3f* cache = nullptr;  // null: not used
@@ -131,6 +134,53 @@ bool Reproject(const SourceView& sv, const Eigen::Vector3d& X, size_t num_lights
   }
   out.pixel = idx[anchor];
   z_out = z;
+  return true;
+}
+
+// Pixels (u, v) and its right (right = true) or lower neighbour lie on one surface: the
+// segmentation's connectivity, else a relative disparity step <= kFallbackConnectStep (as the
+// forward warp's quads). The neighbour must be inside the image.
+bool ConnectedTo(const SourceView& sv, int u, int v, bool right) {
+  const int idx = v * sv.w + u;
+  if (sv.connect_right != nullptr) return (right ? sv.connect_right : sv.connect_down)[idx] != 0;
+  const float a = sv.disparity[idx], b = sv.disparity[right ? idx + 1 : idx + sv.w];
+  if (!(a > 0.0f) || !(b > 0.0f)) return false;
+  return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
+}
+
+// A foreground pixel with a 4-neighbour outside the image, in the background, or not connected:
+// its mesh ends at its centre.
+bool IsBorderPixel(const SourceView& sv, int u, int v) {
+  if (!(sv.disparity[v * sv.w + u] > 0)) return false;
+  if (u == 0 || v == 0 || u + 1 == sv.w || v + 1 == sv.h) return true;
+  return !ConnectedTo(sv, u - 1, v, true) || !ConnectedTo(sv, u, v, true) ||
+         !ConnectedTo(sv, u, v - 1, false) || !ConnectedTo(sv, u, v, false);
+}
+
+// The square splat of border pixel `pixel` of source sj (half size `half` reference pixels, in
+// the pixel's tangent plane: its normal, else facing the reference) is met by the desired ray
+// eye + t ray (camera-z 1: t = desired depth) at a point that sj sees within the square.
+bool BorderSquareHit(const SourceView& sj, int pixel, const Eigen::Vector3d& eye,
+                     const Eigen::Vector3d& ray, double half, double& t_out) {
+  const int uj = pixel % sj.w, vj = pixel / sj.w;
+  const double dj = sj.disparity[pixel];
+  if (!(dj > 0)) return false;
+  const Eigen::Vector3d Xb = sj.C + sj.P * Eigen::Vector3d(uj, vj, 1.0) / dj;
+  Eigen::Vector3d nb = sj.C - Xb;
+  if (sj.normals != nullptr) {
+    const cv::Vec3f& n = sj.normals[pixel];
+    const Eigen::Vector3d n3(n[0], n[1], n[2]);
+    if (n3.allFinite() && n3.norm() > 1e-6) nb = n3;
+  }
+  const double den = nb.dot(ray);
+  if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) return false;  // edge-on plane
+  const double t = nb.dot(Xb - eye) / den;
+  if (!(t > 0) || !std::isfinite(t)) return false;
+  const Eigen::Vector3d q = sj.Pinv * (eye + t * ray - sj.C);
+  if (!(q.z() > 0)) return false;
+  const double du = q.x() / q.z() - uj, dv = q.y() / q.z() - vj;
+  if (!(std::abs(du) <= half + 1e-3 && std::abs(dv) <= half + 1e-3)) return false;
+  t_out = t;
   return true;
 }
 
@@ -240,8 +290,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           absl::StrCat("view source ", i, ": ray cast needs its full-resolution mesh"));
     }
   }
-  WorkspaceLease lease(workspace);
-  ViewWorkspace& ws = lease.get();
+  // The ray cast needs no ViewWorkspace buffers: its only per-frame plane besides the output is
+  // the silhouette mask below, kept per thread.
+  (void)workspace;
   const int dw = desired.width(), dh = desired.height();
   const size_t n_src = sources.size();
   const size_t n_lights = lights.size();
@@ -264,6 +315,12 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                         s.segmentation->labels.cols == sv.w
                     ? s.segmentation->labels.ptr<int>(0)
                     : nullptr;
+    if (sv.labels != nullptr && s.segmentation->connect_right.rows == sv.h &&
+        s.segmentation->connect_right.cols == sv.w && s.segmentation->connect_down.rows == sv.h &&
+        s.segmentation->connect_down.cols == sv.w) {
+      sv.connect_right = s.segmentation->connect_right.ptr<uchar>(0);
+      sv.connect_down = s.segmentation->connect_down.ptr<uchar>(0);
+    }
     const cv::Mat3f& normals = s.normals != nullptr ? *s.normals : s.ref->normals;
     sv.normals = normals.empty() ? nullptr : normals.ptr<cv::Vec3f>(0);
     sv.albedo = s.ref->shading_albedo().ptr<cv::Vec3f>(0);
@@ -591,26 +648,63 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
         missed += miss_count;
       });
 
-  // Silhouette fallback (header): missed pixels take the nearest border-pixel splat.
+  // Silhouette fallback (header): a missed pixel within kRayCastSilhouetteReach pixels of a hit
+  // takes the nearest border-pixel square splat that the references' samples confirm.
   if (missed.load() > 0) {
-    ws.splat_limit.create(dh, dw);
-    for (int v = 0; v < dh; ++v) {
-      const uchar* valid = frame.valid.ptr<uchar>(v);
-      float* limit = ws.splat_limit.ptr<float>(v);
-      for (int u = 0; u < dw; ++u) limit[u] = valid[u] ? 0.0f : kInf;  // 0: nothing lands
-    }
-    const BorderSplats splats =
-        SplatBorderPixels(desired, sources, ws.splat_limit, kRayCastSplatHalfSize, ws);
+    constexpr int reach = kRayCastSilhouetteReach;
+    const cv::Mat kernel = cv::Mat::ones(2 * reach + 1, 2 * reach + 1, CV_8U);
+    thread_local cv::Mat1b near_hit_buffer;  // reused across frames (no per-frame allocation)
+    cv::Mat1b& near_hit = near_hit_buffer;   // this thread's; the workers read it by reference
+    cv::dilate(frame.valid, near_hit, kernel);
     tbb::parallel_for(tbb::blocked_range<int>(0, dh, 16), [&](const tbb::blocked_range<int>& rows) {
       Sample s;
       int64_t spec_count = 0;
       for (int v = rows.begin(); v < rows.end(); ++v) {
         for (int u = 0; u < dw; ++u) {
-          const size_t di = static_cast<size_t>(v) * dw + u;
-          int j = -1, pixel = -1;
-          float z = kInf;
-          if (!splats.At(di, j, pixel, z)) continue;
-          if (!SilhouetteSplatHolds(views, views[j], pixel, eye, desired.Ray(u, v))) continue;
+          if (frame.valid(v, u) || !near_hit(v, u)) continue;
+          // Seed depths: the nearest and farthest hit around (a silhouette may lie on either).
+          float z_lo = kInf, z_hi = 0;
+          for (int dv = -reach; dv <= reach; ++dv) {
+            for (int du = -reach; du <= reach; ++du) {
+              const int uu = u + du, vv = v + dv;
+              if (uu < 0 || vv < 0 || uu >= dw || vv >= dh || !frame.valid(vv, uu)) continue;
+              z_lo = std::min(z_lo, frame.depth(vv, uu));
+              z_hi = std::max(z_hi, frame.depth(vv, uu));
+            }
+          }
+          if (!(z_lo <= z_hi)) continue;
+          const Eigen::Vector3d ray = desired.Ray(u, v);
+          int best_j = -1, best_pixel = -1;
+          double best_t = std::numeric_limits<double>::infinity();
+          for (const float z0 : {z_lo, z_hi}) {
+            const Eigen::Vector3d Y0 = eye + static_cast<double>(z0) * ray;
+            for (size_t j = 0; j < n_src; ++j) {
+              const SourceView& sj = views[j];
+              const Eigen::Vector3d p = sj.Pinv * (Y0 - sj.C);
+              if (!(p.z() > 0)) continue;
+              const double x = p.x() / p.z(), y = p.y() / p.z();
+              if (!(x > -2 && y > -2 && x < sj.w + 1 && y < sj.h + 1)) continue;  // also NaN
+              const int cu = static_cast<int>(std::lround(x)),
+                        cv = static_cast<int>(std::lround(y));
+              for (int dv = -1; dv <= 1; ++dv) {
+                for (int du = -1; du <= 1; ++du) {
+                  const int bu = cu + du, bv = cv + dv;
+                  if (bu < 0 || bv < 0 || bu >= sj.w || bv >= sj.h) continue;
+                  if (!IsBorderPixel(sj, bu, bv)) continue;
+                  const int pixel = bv * sj.w + bu;
+                  double t = 0;
+                  if (!BorderSquareHit(sj, pixel, eye, ray, kRayCastSplatHalfSize, t)) continue;
+                  if (!(t < best_t)) continue;
+                  if (!SilhouetteSplatHolds(views, sj, pixel, eye, ray)) continue;
+                  best_t = t;
+                  best_j = static_cast<int>(j);
+                  best_pixel = pixel;
+                }
+              }
+            }
+          }
+          if (best_j < 0) continue;
+          const int j = best_j, pixel = best_pixel;
           ClearSample(s, n_lights);
           Accumulate(views[j], pixel, 1.0f, n_lights, s);
           s.pixel = pixel;
@@ -620,7 +714,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
               shade(s, sp.position, m, views[j].cache != nullptr, spec_count);
           frame.rgb(v, u) = cv::Vec3f(colour.x(), colour.y(), colour.z());
           frame.valid(v, u) = 255;
-          frame.depth(v, u) = z;
+          frame.depth(v, u) = static_cast<float>(best_t);
           frame.source_reference(v, u) = j;
           frame.source_pixel(v, u) = pixel;
         }

@@ -69,6 +69,7 @@ inline constexpr double kRayCastGrazingCos = 0.2;       // own |cos| below: poss
 inline constexpr double kRayCastBehindCos = 0.05;       // behind the hit plane: not sampled
 inline constexpr double kRayCastSplatHalfSize = 0.5;    // silhouette splat square, ref. pixels
 inline constexpr double kRayCastOutlineBias = 0.4;      // d_fg <= bias d_bg (measured)
+inline constexpr int kRayCastSilhouetteReach = 2;       // pixels: misses this near a hit
 inline constexpr double kRayCastMissJitter = 1e-3;      // pixels: retrace offset of missed rays
 inline constexpr int kRayCastMissReach = 2;             // columns: misses near a hit retraced
 inline constexpr int kRayCastMaxRetraces = 3;           // rounds of looking behind skirts
