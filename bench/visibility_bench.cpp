@@ -1,10 +1,16 @@
 // Visibility benchmarks (docs/visibility.md).
 //
-//   visibility_bench                 Google Benchmark: service pass vs bare Embree loop vs one ray
-//                                    per call over the same rays, then a ratio summary (medians of
-//                                    interleaved repetitions, one run).
+//   visibility_bench                 Google Benchmark: service pass vs bare Embree loops vs one ray
+//                                    per call over the same rays, then the ratio summary.
+//   visibility_bench [--quality low|medium|high] --ratios [reps]
+//                                    the ratio summary alone: service (both tracings), bare loops
+//                                    (service packets, compacted 16/8/4, 1M streams), one ray per
+//                                    call; medians of interleaved repetitions in one run.
 //   visibility_bench --move          light-move update time with 4 x 1024^2 references (tabletop)
 //   visibility_bench --table [size]  accuracy/time table -> docs/results/visibility.csv
+//   visibility_bench [--scale S] [--angle A] [--factor F] --diagnose SCENE REFS SIZE
+//   visibility_bench [--scale S] [--angle A] [--factor F] --acne SCENE REFS SIZE LIGHT_INDEX
+//                                    who casts the false shadows / what the acne pixels share
 //
 // Scenes come from core/synth (MakeScene, ReferenceCameras, GroundTruth); the pipeline's own
 // preprocessing (core/mesh Preprocess: segmentation, meshes, normals) makes the shadow meshes.
