@@ -180,7 +180,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     info.refined = job.refined;
     info.jpeg_quality = job.refined ? std::max(job.plan.jpeg_quality, 98) : job.plan.jpeg_quality;
     info.render_start_unix_us = NowUnixUs();
-    StatusOr<Frame> frame = store_->Render(*entry_, job.camera, job.plan.options);
+    // The refined frame at rest is ray cast (no holes, exact occlusion: docs/views.md), whatever
+    // mode the fast frames use.
+    RenderOptions options = job.plan.options;
+    if (job.refined) options.mode = ViewMode::kRayCast;
+    StatusOr<Frame> frame = store_->Render(*entry_, job.camera, options);
     {
       std::lock_guard<std::mutex> lock(mu_);
       render_running_ = false;

@@ -150,7 +150,51 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
     last_sequence = f.camera_sequence();
   }
   EXPECT_EQ(last_sequence, kMoves + 1);
-  EXPECT_GE(frames, 2);
+  EXPECT_GE(frames, 1);  // one when every move arrived before the first render started
+  v.stream->WritesDone();
+  v1::ViewResponse r;
+  while (v.stream->Read(&r)) {
+  }
+  EXPECT_TRUE(v.stream->Finish().ok());
+}
+
+// Progressive: a still viewer gets a fast frame, then one refined frame, which is the ray-cast
+// view at JPEG quality 98 (byte-equal to RenderView asking for exactly that).
+TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
+  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/teapot");
+  v1::ListReferencesResponse refs;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
+  ASSERT_EQ(refs.references_size(), 4);
+  Viewer v;
+  v.ctx = Ctx(120);
+  v.stream = stub->StreamViews(v.ctx.get());
+  v1::ViewRequest req;
+  req.set_scene("scenes/teapot");
+  *req.mutable_camera() = refs.references(1).camera();
+  req.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
+  req.mutable_settings()->set_refine_delay_ms(50);
+  ASSERT_TRUE(v.stream->Write(req));
+  v1::Frame fast, refined;
+  ASSERT_TRUE(v.NextFrame(&fast));
+  EXPECT_FALSE(fast.refined());
+  ASSERT_TRUE(v.NextFrame(&refined));
+  EXPECT_TRUE(refined.refined());
+  EXPECT_GT(refined.frame_number(), fast.frame_number());
+
+  v1::RenderViewRequest rv;
+  rv.set_scene("scenes/teapot");
+  *rv.mutable_camera() = refs.references(1).camera();
+  rv.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
+  rv.mutable_settings()->set_jpeg_quality(98);
+  rv.mutable_settings()->set_mode(v1::VIEW_MODE_RAY_CAST);
+  v1::Frame expected;
+  ASSERT_TRUE(stub->RenderView(Ctx().get(), rv, &expected).ok());
+  EXPECT_TRUE(refined.data() == expected.data()) << "the refined frame is not the ray-cast view";
+  EXPECT_FALSE(fast.data() == expected.data());
   v.stream->WritesDone();
   v1::ViewResponse r;
   while (v.stream->Read(&r)) {
