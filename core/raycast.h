@@ -45,13 +45,31 @@
 // (tnear = t (1 + kRayCastRetraceStep), up to kRayCastMaxRetraces rounds; a ray that then misses
 // keeps its first hit).
 // Misses: a ray exactly through a mesh vertex can slip between its triangles (float edge tests);
-// each missed ray is retraced once kRayCastMissJitter pixels off the centre.
+// each missed ray within kRayCastMissReach columns of a usable hit of its tile row (4 rows) is
+// retraced once kRayCastMissJitter pixels off the centre (misses far from every hit are
+// background: not retraced).
 // Silhouettes: a pixel centre just outside a component's outer border (where the true surface
 // still is, up to one reference pixel) misses the mesh; so does every border pixel centre when
-// the desired camera equals a reference's. Missed pixels take the nearest square splat of the
-// sources' border pixels (SplatBorderPixels, half size kRayCastSplatHalfSize), shaded from that
-// reference pixel alone. Larger squares cover more of the true silhouette and also more of the
-// background beyond it (docs/views.md measures the trade-off). Misses left keep the background.
+// the desired camera equals a reference's. A missed pixel within kRayCastSilhouetteReach pixels
+// of a hit (a (2 reach + 1)^2 dilation of the valid mask) seeds two points on its ray, at the
+// nearest and farthest depth of the hits around it; in every source, the 3 x 3 pixels nearest to
+// each seed's projection that are border pixels (foreground with a 4-neighbour outside the
+// image, in the background, or not connected in the segmentation; without one, a relative
+// disparity step > kFallbackConnectStep) are candidates. A candidate holds when the ray meets
+// its square splat (its tangent plane: its normal, else facing its reference; the point seen by
+// the reference within +-kRayCastSplatHalfSize (+1e-3) of the pixel) at depth t > 0, and the
+// references' samples put the outline beyond that point: every source votes with the 3 x 3
+// pixels nearest to it, a pixel on the tangent plane (kRayCastLooseDepth) being a foreground
+// sample, a background pixel or one whose surface lies beyond its ray's crossing of the plane
+// being free space at the crossing, one in front saying nothing; the nearest foreground sample
+// must lie within kRayCastOutlineBias times the distance of the nearest free-space crossing (3D).
+// The nearest candidate that holds (smallest t) shades the pixel from that reference pixel alone,
+// depth t. Why: the meshes stop up to a reference pixel short of the outline, and each
+// reference's splats alone, OR-ed over several references, put it beyond the truth nearly
+// everywhere (the outline is known only between the farthest foreground sample and the nearest
+// free-space sample of any reference); the bias < 1 because a limb curves away from the tangent
+// plane the square assumes (docs/views.md measures it). Misses left keep the background; an
+// isolated reference pixel (no hit within the reach) is not drawn.
 #pragma once
 
 #include <span>
@@ -80,7 +98,8 @@ inline constexpr float kRayCastRetraceStep = 1e-4f;     // relative tnear step b
 StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options);
-// The same with caller-owned per-frame buffers (null: borrowed from a small process-wide pool).
+// The same signature as RenderForwardWarp's workspace overload; the ray cast keeps no buffers in
+// a ViewWorkspace (its one per-frame mask is kept per thread), so `workspace` is not used.
 StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options,

@@ -145,7 +145,8 @@ TEST(RaycastTest, ReferenceCameraCoversEveryForegroundPixel) {
 // Two references of one plane, one frontal, one at 70 degrees; their meshes coincide, so which
 // one the closest hit picks is arbitrary. The visibility planes disagree on purpose (frontal: lit,
 // oblique: shadowed): every pixel must show the quality-weighted blend of raycast.h,
-// w_j = (q_j / q_max)^kRayCastQualityExponent with q_j = f cos(theta_j) / r_j, computed here from the analytic plane.
+// w_j = (q_j / q_max)^kRayCastQualityExponent with q_j = f cos(theta_j) / r_j, computed here from
+// the analytic plane.
 TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
   // Checker period 10: its only lines inside the rectangle are x = 0 and y = 0.
   const std::vector<Rect> plane = {
@@ -256,6 +257,54 @@ TEST(RaycastTest, SheetSeenFromBothSidesUsesTheSideFacingTheEye) {
     }
     EXPECT_GT(checked, 1500);
     EXPECT_EQ(from_front, checked);
+  }
+}
+
+// The outline of a plane's straight edge seen by three references (each mesh stops up to a
+// reference pixel short of it): the silhouette fallback must cover nearly all true foreground
+// pixels and put frame pixels beyond the true edge only within a pixel of it, and fewer of them
+// than it covers (the references' free-space samples bound the outline; OR-ing every reference's
+// half-pixel splats put almost every edge pixel beyond it).
+TEST(RaycastTest, SilhouetteFallbackStaysAtTheOutline) {
+  const std::vector<Rect> plane = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.9, 0.7, {0.6f, 0.6f, 0.6f}, 10.0}};
+  const std::vector<Camera> cams = {MakeCamera(96, 96, 50, {0.3, -2.4, 2.0}, {0, 0, 0}),
+                                    MakeCamera(96, 96, 50, {2.2, 0.6, 2.1}, {0, 0, 0}),
+                                    MakeCamera(96, 96, 50, {-1.9, 1.2, 2.3}, {0, 0, 0})};
+  auto fx = Build(plane, cams);
+  for (const Camera& des : {MakeCamera(128, 128, 45, {1.5, -1.4, 2.4}, {0, 0, 0}),
+                            MakeCamera(128, 128, 45, {-1.2, -0.9, 2.9}, {0.05, 0, 0})}) {
+    auto f = RenderRayCast(des, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+    ASSERT_TRUE(f.ok()) << f.status();
+    int fg = 0, covered = 0, over = 0, far_over = 0;
+    for (int v = 0; v < 128; ++v) {
+      for (int u = 0; u < 128; ++u) {
+        const Eigen::Vector3d r = des.Ray(u, v);
+        const auto hit = HitScene(plane, des.center(), r);
+        if (hit) {
+          ++fg;
+          covered += f->valid(v, u) ? 1 : 0;
+        }
+        if (!f->valid(v, u)) continue;
+        // Distance of the pixel centre's ray beyond the rectangle, on the infinite plane z = 0.
+        const double t = -des.center().z() / r.z();
+        const Eigen::Vector3d X = des.center() + t * r;
+        const double out = std::max(std::abs(X.x()) - 0.9, std::abs(X.y()) - 0.7);
+        if (!hit) {
+          ++over;
+          // Beyond the true edge by more than one desired pixel's footprint t / f?
+          if (out > t / des.focal_pixels()) ++far_over;
+        }
+      }
+    }
+    ASSERT_GT(fg, 4000);
+    EXPECT_GE(covered, 0.97 * fg) << covered << " of " << fg;  // measured 97.9 and 98.2 %
+    EXPECT_EQ(far_over, 0);
+    // Measured: 1 and 2 pixels beyond the edge against 104 and 94 missed (the bias < 1 of
+    // raycast.h); accepting every splat (the OR of the references) gives hundreds beyond.
+    EXPECT_LE(over, fg - covered) << over << " over, " << fg - covered << " missed";
+    RecordProperty("over", over);
+    RecordProperty("missed", fg - covered);
   }
 }
 
