@@ -43,6 +43,8 @@ struct ReferenceEntry {
 
 struct LightEntry {
   Light light;
+  // The largest error estimate the visibility below reached (0 = exact); see Scene::RefineLight.
+  double error_estimate = 0;
   // Visibility per reference id: one value per reference pixel in [0, 1].
   std::map<std::string, cv::Mat1f> visibility;
 };
@@ -319,8 +321,42 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
     entry.visibility[ref_id] = *std::move(mask);
     total.Add(stats);
   }
+  // A change that traced nothing keeps the old masks, and with them their error.
+  entry.error_estimate = total.retraced || previous_light == nullptr
+                             ? total.error_estimate
+                             : previous->second.error_estimate;
   next->lights[id] = std::move(entry);
   next->ResetShadingCache();  // colour changes still change the cached shading
+  Publish(std::move(next));
+  total.milliseconds = MillisecondsSince(start);
+  return total;
+}
+
+StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id,
+                                              const VisibilityBudget& budget) {
+  const auto start = Clock::now();
+  std::lock_guard<std::mutex> write(write_mutex_);
+  const std::shared_ptr<const SceneState> old = Snapshot();
+  const auto found = old->lights.find(id);
+  if (found == old->lights.end())
+    return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
+  LightUpdateStats total;
+  if (!(found->second.error_estimate > std::max(0.0, budget.error_target))) return total;
+  auto next = std::make_shared<SceneState>(*old);
+  LightEntry& entry = next->lights[id];
+  VisibilityOptions options;
+  options.budget = budget;
+  for (size_t i = 0; i < next->references.size(); ++i) {
+    LightUpdateStats stats;
+    auto mask =
+        ComputeVisibility(*next->shadow_bvh, next->InputFor(i), entry.light, options, &stats);
+    if (!mask.ok()) return mask.status();
+    entry.visibility[next->references[i].id] = *std::move(mask);
+    total.Add(stats);
+  }
+  total.retraced = true;
+  entry.error_estimate = total.error_estimate;
+  next->ResetShadingCache();
   Publish(std::move(next));
   total.milliseconds = MillisecondsSince(start);
   return total;

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -128,8 +129,11 @@ class Scene {
   Scene& operator=(const Scene&) = delete;
 
   // Validates, preprocesses and adds a reference, rebuilds the BVH and retraces every light (the
-  // new meshes can cast shadows on old references). ALREADY_EXISTS for a used id.
-  Status AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress = {});
+  // new meshes can cast shadows on old references). ALREADY_EXISTS for a used id. When `cancel`
+  // becomes true before the new state is published (checked between stages and last under the
+  // write lock), nothing is added and the answer is CANCELLED; once published, the reference stays.
+  Status AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress = {},
+                      const std::atomic<bool>* cancel = nullptr);
   Status RemoveReference(const std::string& id);
   std::vector<ReferenceInfo> References() const;
 
@@ -137,6 +141,12 @@ class Scene {
   // nothing; otherwise only this light is retraced.
   StatusOr<LightUpdateStats> SetLight(const std::string& id, const Light& light,
                                       const VisibilityBudget& budget = {});
+  // Progressive refinement: retraces light `id` with `budget` when the visibility it holds was
+  // approximate (an area light traced under an error target or time budget) with an error
+  // estimate above budget.error_target (0 = exact); otherwise traces nothing (retraced = false).
+  // NOT_FOUND for an unknown id.
+  StatusOr<LightUpdateStats> RefineLight(const std::string& id,
+                                         const VisibilityBudget& budget = {});
   Status RemoveLight(const std::string& id);
   std::map<std::string, Light> Lights() const;
 

@@ -103,6 +103,51 @@ TEST(SceneTest, ColourChangeTracesNothingAndMoveBackRestoresTheMask) {
   EXPECT_EQ(MaxAbsDiff(*back, *mask0), 0.0) << "stale cache after moving the light back";
 }
 
+// Progressive refinement of an area light traced under an error target: RefineLight retraces it
+// exactly (bit-equal to an exact SetLight on a fresh scene), once; a colour change in between
+// keeps the approximate masks and so still refines.
+TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
+  const Fixture& f = Teapot();
+  Scene scene, exact_scene;
+  for (size_t i = 0; i < 2; ++i) {
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+    ASSERT_TRUE(exact_scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  }
+  Light area = PointAbove(f.scene);
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kSphere;
+  area.radius = 0.08 * f.scene.bounds.diagonal().norm();
+  area.samples = 64;
+  VisibilityBudget coarse;
+  coarse.error_target = 0.2;
+  auto approximate = scene.SetLight("soft", area, coarse);
+  ASSERT_TRUE(approximate.ok()) << approximate.status();
+  ASSERT_GT(approximate->error_estimate, 0.0) << "the coarse pass was exact: nothing to refine";
+  Light recoloured = area;
+  recoloured.intensity *= 0.5f;
+  auto colour = scene.SetLight("soft", recoloured, coarse);
+  ASSERT_TRUE(colour.ok());
+  EXPECT_FALSE(colour->retraced);
+  ASSERT_TRUE(exact_scene.SetLight("soft", recoloured).ok());
+
+  auto refined = scene.RefineLight("soft");
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_TRUE(refined->retraced);
+  EXPECT_GT(refined->rays_traced, approximate->rays_traced);
+  EXPECT_EQ(refined->error_estimate, 0.0);
+  for (const char* ref : {"r0", "r1"}) {
+    auto got = scene.VisibilityMask(ref, "soft");
+    auto want = exact_scene.VisibilityMask(ref, "soft");
+    ASSERT_TRUE(got.ok() && want.ok());
+    EXPECT_EQ(MaxAbsDiff(*got, *want), 0.0) << ref;
+  }
+  auto again = scene.RefineLight("soft");
+  ASSERT_TRUE(again.ok());
+  EXPECT_FALSE(again->retraced);
+  EXPECT_EQ(again->rays_traced, 0);
+  EXPECT_EQ(scene.RefineLight("nope").status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST(SceneTest, IncrementalReferenceChangesEqualFromScratch) {
   const Fixture& f = Teapot();
   const Light light = PointAbove(f.scene);
