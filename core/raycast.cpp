@@ -653,23 +653,32 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   if (missed.load() > 0) {
     constexpr int reach = kRayCastSilhouetteReach;
     const cv::Mat kernel = cv::Mat::ones(2 * reach + 1, 2 * reach + 1, CV_8U);
-    thread_local cv::Mat1b near_hit_buffer;  // reused across frames (no per-frame allocation)
-    cv::Mat1b& near_hit = near_hit_buffer;   // this thread's; the workers read it by reference
-    cv::dilate(frame.valid, near_hit, kernel);
+    // The ray-cast hits as they were before the fallback (the fallback reads its seeds there, so
+    // that pixels it fills never seed others: no dependence on the order of rows or threads).
+    // Per thread, reused across frames (no per-frame allocation); the workers read this
+    // thread's buffers by reference.
+    thread_local cv::Mat1b near_hit_buffer, valid_buffer;
+    thread_local cv::Mat1f depth_buffer;
+    cv::Mat1b& near_hit = near_hit_buffer;
+    cv::Mat1b& valid0 = valid_buffer;
+    cv::Mat1f& depth0 = depth_buffer;
+    frame.valid.copyTo(valid0);
+    frame.depth.copyTo(depth0);
+    cv::dilate(valid0, near_hit, kernel);
     tbb::parallel_for(tbb::blocked_range<int>(0, dh, 16), [&](const tbb::blocked_range<int>& rows) {
       Sample s;
       int64_t spec_count = 0;
       for (int v = rows.begin(); v < rows.end(); ++v) {
         for (int u = 0; u < dw; ++u) {
-          if (frame.valid(v, u) || !near_hit(v, u)) continue;
+          if (valid0(v, u) || !near_hit(v, u)) continue;
           // Seed depths: the nearest and farthest hit around (a silhouette may lie on either).
           float z_lo = kInf, z_hi = 0;
           for (int dv = -reach; dv <= reach; ++dv) {
             for (int du = -reach; du <= reach; ++du) {
               const int uu = u + du, vv = v + dv;
-              if (uu < 0 || vv < 0 || uu >= dw || vv >= dh || !frame.valid(vv, uu)) continue;
-              z_lo = std::min(z_lo, frame.depth(vv, uu));
-              z_hi = std::max(z_hi, frame.depth(vv, uu));
+              if (uu < 0 || vv < 0 || uu >= dw || vv >= dh || !valid0(vv, uu)) continue;
+              z_lo = std::min(z_lo, depth0(vv, uu));
+              z_hi = std::max(z_hi, depth0(vv, uu));
             }
           }
           if (!(z_lo <= z_hi)) continue;
@@ -694,7 +703,13 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                   const int pixel = bv * sj.w + bu;
                   double t = 0;
                   if (!BorderSquareHit(sj, pixel, eye, ray, kRayCastSplatHalfSize, t)) continue;
-                  if (!(t < best_t)) continue;
+                  // Nearest wins; within 1e-3 relative (coincident sheets of several
+                  // references, whose order flips with rounding) the lower source, then pixel.
+                  const bool tie = best_j >= 0 && std::abs(t - best_t) <= 1e-3 * best_t;
+                  const bool better = tie ? (static_cast<int>(j) < best_j ||
+                                             (static_cast<int>(j) == best_j && pixel < best_pixel))
+                                          : t < best_t;
+                  if (!better) continue;
                   if (!SilhouetteSplatHolds(views, sj, pixel, eye, ray)) continue;
                   best_t = t;
                   best_j = static_cast<int>(j);

@@ -172,7 +172,8 @@ TEST_P(ScaleOffsetTest, MasksAndFramesMatchTheUnscaledScene) {
 
 // Ray-cast frames at every scale: finite, same validity and colour as at scale 1 (known issue 2
 // of docs/stability.md, fixed: the blend no longer depends on which coincident sheet the closest
-// hit picked; measured 1-6 differing pixels at every scale, all drawn by the silhouette fallback).
+// hit picked, nor the silhouette fallback on near-equal depths; measured 0 differing pixels at
+// every scale).
 TEST_P(ScaleOffsetTest, RayCastFramesMatchTheUnscaledScene) {
   const ScaleCase& sc = GetParam();
   const Result& base = Baseline();
