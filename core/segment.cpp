@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <initializer_list>
 #include <numeric>
 
 namespace relight {
@@ -10,6 +11,9 @@ namespace {
 
 // Rounding of three float-stored disparities entering a second difference: 4 ulp of the largest.
 constexpr double kFloatNoise = 4.0 * 1.1920929e-07;
+// How far along a narrow face (pixels) an edge looks for the place where the face is two pixels
+// across (Segment(), narrow faces).
+constexpr int kNarrowReach = 32;
 
 int Find(std::vector<int32_t>& parent, int32_t x) {
   while (parent[x] != x) {
@@ -65,8 +69,21 @@ double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double big) {
 
 }  // namespace
 
-bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
-                            const EdgeTolerance& tolerance) {
+namespace {
+
+// Storage and quantisation noise of a difference of disparities up to `big` (AllowedExcess with
+// no geometric allowance).
+double NoiseBound(const EdgeTolerance& t, double big) {
+  EdgeTolerance noise = t;
+  noise.epsilon = 0.0;
+  noise.jump_spacings = 0.0;
+  return AllowedExcess(noise, big, big, big);
+}
+
+// The edge test of segment.h; `extra` are further slopes (disparity per pixel along the edge) of
+// the planes the two pixels are known to lie on (narrow faces, Segment()).
+bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
+                   std::initializer_list<double> extra, const EdgeTolerance& tolerance) {
   // Both pixels must be surfaces; NaN fails these comparisons and splits.
   if (!(d0 > 0.0) || !(d1 > 0.0)) return false;
   const double step = d1 - d0;
@@ -84,6 +101,10 @@ bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool ha
     hi = std::max(hi, s);
     big = std::max(big, d2);
   }
+  for (const double s : extra) {
+    lo = std::min(lo, s);
+    hi = std::max(hi, s);
+  }
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
   // Next to background (an outer neighbour inside the image with no surface) that side's slope
   // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
@@ -95,6 +116,13 @@ bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool ha
     return excess <= AllowedExcess(relative, d0, d1, big);
   }
   return excess <= AllowedExcess(tolerance, d0, d1, big);
+}
+
+}  // namespace
+
+bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
+                            const EdgeTolerance& tolerance) {
+  return EdgeConnected(dm1, d0, d1, d2, has_m1, has_2, {}, tolerance);
 }
 
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
@@ -134,6 +162,73 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     }
     return false;
   };
+  // Narrow faces (docs/preprocessing.md): a face seen nearly edge-on covers one or two pixels
+  // across but many along its length (a box side at 89°). Across it both one-sided slopes are
+  // secants onto the neighbouring faces, so the steep step inside it, or the crease where it
+  // meets the next face, looks like a jump. Along its length the face is measurable. For pixel q
+  // of an edge along e and n perpendicular (either side): q, q + n, q + 2n collinear in disparity,
+  // the parallel edges (q + n, q + n + e) and (q + 2n, q + 2n + e) with equal steps (one plane
+  // over that 2 x 3 block, to the noise bound), and that plane's gradient along n different from
+  // the gradients of the columns just outside it on both sides (q + n - e and q + n + 2e): it is
+  // a separate face two pixels across, not the boundary between two surfaces of equal gradient
+  // (every horizontal plane has the same zero gradient along rows for a camera without roll).
+  // Its step along e is then a slope of q's own surface and joins the interval of the excess
+  // test. narrow_slope: that slope along e at q, or false.
+  auto narrow_slope = [&](int qu, int qv, int eu, int ev, int nu, int nv, const EdgeTolerance& t,
+                          double* slope) {
+    auto d = [&](int i, int j) { return at(qu + i * eu + j * nu, qv + i * ev + j * nv); };
+    const double a0 = d(0, 0);
+    if (!(a0 > 0.0)) return false;
+    // Along n from q: q + j n, q + (j + 1) n with j = 1 .. kNarrowReach must continue q's line
+    // (collinear with q and the pixels between); the first such pair whose 2 x 2 block with the
+    // column on either side (o = +1: towards e, -1: away) is a verified narrow face gives the
+    // slope (the face may be two pixels across on either side of q's column there).
+    double prev = a0, step_n = 0.0;
+    for (int j = 1; j <= kNarrowReach; ++j) {
+      const double a1 = d(0, j), a2 = d(0, j + 1);
+      if (!(a1 > 0.0) || !(a2 > 0.0)) return false;
+      const double noise0 = NoiseBound(t, std::max({a0, a1, a2}));
+      if (j == 1) step_n = a1 - a0;
+      if (!(std::fabs((a1 - prev) - step_n) <= noise0)) return false;  // left q's line
+      if (!(std::fabs((a2 - a1) - step_n) <= noise0)) return false;
+      prev = a1;
+      for (const int o : {1, -1}) {
+        const double b1 = d(o, j), b2 = d(o, j + 1), o1 = d(-o, j), o2 = d(-o, j + 1);
+        const double p1 = d(2 * o, j), p2 = d(2 * o, j + 1);
+        if (!(b1 > 0.0) || !(b2 > 0.0) || !(o1 > 0.0) || !(o2 > 0.0) || !(p1 > 0.0) || !(p2 > 0.0))
+          continue;
+        const double noise = NoiseBound(t, std::max({a0, a1, a2, b1, b2, o1, o2, p1, p2}));
+        if (!(std::fabs((b1 - a1) - (b2 - a2)) <= noise)) continue;  // one plane across e
+        // Its gradient along n: not 0 (the gradient of every plane parallel to the image's n
+        // axis, e.g. all horizontal planes along rows for a camera without roll: two of them at
+        // different heights pass the check above) and not that of the columns just outside it.
+        const double g = a2 - a1;
+        if (!(std::fabs(g) > noise)) continue;
+        if (!(std::fabs((o2 - o1) - g) > noise) || !(std::fabs((p2 - p1) - g) > noise)) continue;
+        *slope = o * (b1 - a1);  // along +e
+        return true;
+      }
+    }
+    return false;
+  };
+  // The edge (u0, v0) -> (u0 + eu, v0 + ev) with the narrow-face slopes of both its pixels.
+  auto narrow_face_connects = [&](int u0, int v0, int eu, int ev, const EdgeTolerance& t) {
+    const int nu = ev, nv = eu;  // perpendicular
+    const int u1 = u0 + eu, v1 = v0 + ev;
+    double s[4];
+    int n = 0;
+    for (int side : {-1, 1}) {
+      double slope;
+      if (narrow_slope(u0, v0, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
+      if (narrow_slope(u1, v1, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
+    }
+    if (n == 0) return false;
+    for (int k = n; k < 4; ++k) s[k] = s[0];  // pad: repeats do not widen the interval
+    const bool has_m1 = u0 - eu >= 0 && v0 - ev >= 0;
+    const bool has_2 = u1 + eu < W && v1 + ev < H;
+    return EdgeConnected(at(u0 - eu, v0 - ev), at(u0, v0), at(u1, v1), at(u1 + eu, v1 + ev), has_m1,
+                         has_2, {s[0], s[1], s[2], s[3]}, t);
+  };
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     uint8_t* cr = seg.connect_right[v];
@@ -144,6 +239,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(at(u - 1, v) > 0.0) &&
           !(at(u + 2, v) > 0.0))
         cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1, tol_row);
+      if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
+        cr[u] = narrow_face_connects(u, v, 1, 0, tol_row);
     }
   }
   // And along columns (row pointers so the inner loop runs along memory).
@@ -158,6 +255,7 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
                                      dm1 != nullptr, d2 != nullptr, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
         cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0, tol_col);
+      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f) cd[u] = narrow_face_connects(u, v, 0, 1, tol_col);
     }
   }
 

@@ -229,6 +229,69 @@ TEST(SegmentTest, CreasesStayConnected) {
   }
 }
 
+TEST(SegmentTest, FaceSeenEdgeOnStaysConnected) {
+  // A staircase step z = h(s), s = x cos a + y sin a (a = 2°: the riser's image runs slightly
+  // slanted, so it covers one pixel across in some rows and two in others): a tread at z = 3,
+  // a riser rising to z = 3.75 and a tread at z = 3.75. The riser is 0.7° from the line of sight
+  // (89.3° from its normal), about 80 footprints of depth per pixel and 1.2 px across: both
+  // one-sided slopes across it are secants onto the treads, so its creases and its inner step
+  // look like jumps in a row. It is one continuous surface (ground truth: the graph of a
+  // continuous h), so it must be one component; the narrow-face rule (segment.cpp) measures the
+  // riser along its length. Without it edges beside the riser split (rows stay joined through
+  // the treads, so the component count alone would not show it).
+  const int w = 256, h = 32;
+  const Camera cam = MakeCamera(w, h, 30.0);
+  const double alpha = 2.0 * M_PI / 180.0, ca = std::cos(alpha), sa = std::sin(alpha);
+  const double ray_angle = std::atan(0.2), riser_angle = ray_angle + 0.7 * M_PI / 180.0;
+  const double s1 = 0.6, k = 1.0 / std::tan(riser_angle);  // riser: dz/ds = k
+  const double s2 = s1 + 0.75 / k;
+  const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int, int) {
+    // Ray C + z r (r has camera-z 1); s(z) = (C.x + z r.x) ca + (C.y + z r.y) sa = s0 + z rs.
+    const double s0 = C.x() * ca + C.y() * sa, rs = r.x() * ca + r.y() * sa;
+    const double z_low = 3.0;  // first tread
+    if (s0 + z_low * rs <= s1) return z_low;
+    const double z_riser = (3.0 + k * (s0 - s1)) / (1.0 - k * rs);  // z = 3 + k (s - s1)
+    if (z_riser > 0 && s0 + z_riser * rs <= s2) return z_riser;
+    return 3.75;
+  });
+  ASSERT_EQ(CountForeground(ref), w * h);
+  const Segmentation seg = Segment(ref);
+  EXPECT_EQ(seg.num_components(), 1);
+  int split = 0;  // every edge of the image lies on the continuous surface
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u) {
+      if (u + 1 < w) split += seg.connect_right(v, u) == 0;
+      if (v + 1 < h) split += seg.connect_down(v, u) == 0;
+    }
+  EXPECT_EQ(split, 0);
+}
+
+TEST(SegmentTest, JumpBetweenPlanesOfEqualGradientStillSplits) {
+  // Rows of a synthetic depth map: v < 12 on plane P, v = 12 on plane A, v = 13 on plane B 20
+  // footprints behind A, v > 13 on plane Q. A and B have normals orthogonal to the camera's x
+  // axis (like horizontal planes for a camera without roll): disparity constant along rows, so
+  // the 2 x 2 blocks across the A|B boundary look like one plane across it. P and Q have other
+  // gradients along rows. The A|B edges are a 20-footprint jump and must split (a narrow-face
+  // rule without its "gradient along the face is not 0" check connected them).
+  const int w = 64, h = 28;
+  const Camera cam = MakeCamera(w, h);
+  const double f = cam.K()(0, 0);
+  const Eigen::Vector3d na = Eigen::Vector3d(0, -0.3, -1).normalized();
+  const Eigen::Vector3d np = Eigen::Vector3d(0.4, -0.3, -1).normalized();
+  const Eigen::Vector3d nq = Eigen::Vector3d(-0.4, -0.3, -1).normalized();
+  const Eigen::Vector3d X12 = cam.center() + 3.0 * cam.Ray(w / 2, 12);  // A at z = 3 on row 12
+  const double ca = na.dot(X12), cb = ca * (1.0 + 20.0 / f);            // B: 20 footprints back
+  const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int, int v) {
+    if (v < 12) return PlaneDepth(np, np.dot(X12 - 0.02 * Eigen::Vector3d::UnitY()), C, r);
+    if (v == 12) return PlaneDepth(na, ca, C, r);
+    if (v == 13) return PlaneDepth(na, cb, C, r);
+    return PlaneDepth(nq, nq.dot(X12 * (1.0 + 20.0 / f)), C, r);
+  });
+  ASSERT_EQ(CountForeground(ref), w * h);
+  const Segmentation seg = Segment(ref);
+  for (int u = 2; u + 2 < w; ++u) EXPECT_EQ(seg.connect_down(12, u), 0) << u;
+}
+
 TEST(SegmentTest, ThinPolesSurvive) {
   // A wall at z = 5 and a vertical pole of width w pixels at z = 2 in front of it.
   for (int w : {1, 2, 3}) {
