@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <functional>
 #include <iostream>
 #include <thread>
 
@@ -90,6 +91,12 @@ int Run(int argc, char** argv) {
     }
   }
   relight::server::WorkerPool pool(threads);
+  // Approximate area-light visibility is made exact once the light has been still this long.
+  store.SetRefinementScheduler(
+      [&pool](std::chrono::milliseconds delay, std::function<void()> task) {
+        pool.SubmitAfter(delay, std::move(task));
+      },
+      std::chrono::milliseconds(300));
   relight::server::RelightService service(&store, &pool);
 
   relight::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds = MakeCredentials(o);

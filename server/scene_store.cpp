@@ -348,7 +348,51 @@ StatusOr<v1::LightChange> SceneStore::ApplyLight(SceneEntry& entry, const LightE
   *change.mutable_stats() = StatsToProto(stats);
   std::lock_guard<std::mutex> lock(entry.mu);
   entry.lights[plan.light_id] = change.light();
+  ++entry.light_edits[plan.light_id];
   return change;
+}
+
+void SceneStore::SetRefinementScheduler(Scheduler schedule, std::chrono::milliseconds delay) {
+  schedule_ = std::move(schedule);
+  refine_delay_ = delay;
+}
+
+void SceneStore::MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
+                                         const std::string& light_id,
+                                         const v1::LightChange& change) {
+  if (!schedule_ || !(change.stats().error_estimate() > 0)) return;
+  int64_t edit = 0;
+  {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    edit = entry->light_edits[light_id];
+  }
+  // The store outlives the pool that runs the task (relightd_main); the entry may not.
+  schedule_(refine_delay_, [this, weak = std::weak_ptr<SceneEntry>(entry), light_id, edit] {
+    if (std::shared_ptr<SceneEntry> e = weak.lock()) Refine(*e, light_id, edit);
+  });
+}
+
+void SceneStore::Refine(SceneEntry& entry, const std::string& light_id, int64_t edit) {
+  v1::Light light;
+  {
+    std::lock_guard<std::mutex> mutation(entry.mutation_mu);
+    {
+      std::lock_guard<std::mutex> lock(entry.mu);
+      auto it = entry.lights.find(light_id);
+      if (entry.deleted || it == entry.lights.end() || entry.light_edits[light_id] != edit)
+        return;  // deleted, or edited again: that edit schedules its own refinement
+      light = it->second;
+    }
+    StatusOr<LightUpdateStats> stats = entry.scene->RefineLight(light_id);
+    if (!stats.ok()) {
+      LogWarning(absl::StrCat("refining ", light.name(), ": ", stats.status().message()));
+      return;
+    }
+    if (!stats->retraced) return;
+    LogInfo(absl::StrCat("refined ", light.name(), ": exact visibility, ", stats->rays_traced,
+                         " rays in ", stats->milliseconds, " ms"));
+  }
+  Emit(entry, v1::SceneEvent::KIND_LIGHT_UPDATED, light.name(), &light);
 }
 
 StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
@@ -366,6 +410,7 @@ StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
   }
   Emit(*entry, v1::SceneEvent::KIND_LIGHT_CREATED, change.light().name(), &change.light());
+  MaybeScheduleRefinement(entry, plan.light_id, change);
   return change;
 }
 
@@ -384,6 +429,7 @@ StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
   }
   Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, change.light().name(), &change.light());
+  MaybeScheduleRefinement(entry, plan.light_id, change);
   return change;
 }
 

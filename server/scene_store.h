@@ -10,6 +10,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -43,6 +44,8 @@ struct SceneEntry {
   mutable std::mutex mu;  // guards what follows
   v1::Scene meta;         // name, display name, create time (counts filled by Describe)
   std::map<std::string, v1::Light> lights;
+  std::map<std::string, int64_t> light_edits;  // edits per light id: a refinement of an older edit
+                                               // is skipped
   std::map<std::string, v1::Reference> references;
   std::map<std::string, v1::StoredReference> stored;  // as persisted, by reference id
   std::map<std::string, std::string> request_ids;     // idempotency key -> reference id
@@ -105,6 +108,13 @@ class SceneStore {
   StatusOr<v1::LightChange> UpdateLight(const LightEditPlan& plan);  // NOT_FOUND
   Status DeleteLight(const LightId& id);                             // NOT_FOUND
   StatusOr<std::vector<v1::Light>> ListLights(const std::string& scene) const;
+  // Progressive refinement: after a light edit whose visibility is approximate (an area light
+  // under an error target or time budget), `schedule(delay, task)` is asked to run a task that,
+  // if the light has not been edited since, retraces it exactly (Scene::RefineLight) and tells the
+  // scene's observers (KIND_LIGHT_UPDATED), so viewers re-render with the better shadows. Without
+  // a scheduler nothing is refined. Call before serving.
+  using Scheduler = std::function<void(std::chrono::milliseconds, std::function<void()>)>;
+  void SetRefinementScheduler(Scheduler schedule, std::chrono::milliseconds delay);
 
   // ---- Queries ----
   // FAILED_PRECONDITION when the scene has no references yet.
@@ -134,11 +144,16 @@ class SceneStore {
   Status PersistLights(SceneEntry& entry);
   int64_t MemoryBytes() const;
   StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan);
+  void MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
+                               const std::string& light_id, const v1::LightChange& change);
+  void Refine(SceneEntry& entry, const std::string& light_id, int64_t edit);
 
   Limits limits_;
   SceneOptions scene_options_;
   DataDir data_dir_;
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+  Scheduler schedule_;
+  std::chrono::milliseconds refine_delay_{0};
 
   mutable std::mutex mu_;
   std::map<std::string, std::shared_ptr<SceneEntry>> scenes_;

@@ -202,6 +202,65 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   EXPECT_TRUE(v.stream->Finish().ok());
 }
 
+// Progressive refinement of shadows: an area light created under a coarse error target answers
+// with approximate visibility; once it is still, the server retraces it exactly, tells watchers
+// (KIND_LIGHT_UPDATED, no client edit) and the mask changes.
+TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
+  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  auto wctx = Ctx(60);
+  v1::WatchSceneRequest wr;
+  wr.set_name("scenes/teapot");
+  auto watch = stub->WatchScene(wctx.get(), wr);
+  for (int i = 0; i < 200; ++i) {  // until the watcher is subscribed
+    v1::ServerStats st;
+    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
+    if (st.active_watchers() == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  v1::CreateLightRequest cl;
+  cl.set_parent("scenes/teapot");
+  cl.set_light_id("soft");
+  v1::AreaLight* area = cl.mutable_light()->mutable_area();
+  area->set_shape(v1::AREA_SHAPE_SPHERE);
+  area->mutable_center()->set_x(1.5);
+  area->mutable_center()->set_y(-1.0);
+  area->mutable_center()->set_z(2.5);
+  area->set_radius(0.4);
+  area->set_samples(64);
+  area->mutable_radiance()->set_r(20);
+  area->mutable_radiance()->set_g(20);
+  area->mutable_radiance()->set_b(20);
+  cl.mutable_budget()->set_error_target(0.2);
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  ASSERT_GT(change.stats().error_estimate(), 0.0) << "the coarse pass was exact";
+  v1::GetVisibilityMaskRequest mreq;
+  mreq.set_reference("scenes/teapot/references/ref0");
+  mreq.set_light("scenes/teapot/lights/soft");
+  v1::VisibilityMask coarse;
+  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &coarse).ok());
+
+  v1::SceneEvent ev;
+  bool created = false, refined = false;
+  while (!refined && watch->Read(&ev)) {
+    if (ev.resource() != "scenes/teapot/lights/soft") continue;
+    created = created || ev.kind() == v1::SceneEvent::KIND_LIGHT_CREATED;
+    refined = ev.kind() == v1::SceneEvent::KIND_LIGHT_UPDATED;
+  }
+  EXPECT_TRUE(created);
+  ASSERT_TRUE(refined) << server->Log();
+  v1::VisibilityMask exact;
+  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &exact).ok());
+  EXPECT_NE(exact.values(), coarse.values()) << "the refinement changed no pixel";
+  EXPECT_NE(server->Log().find("refined scenes/teapot/lights/soft"), std::string::npos)
+      << server->Log();
+  wctx->TryCancel();
+  (void)watch->Finish();
+}
+
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
   auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
   ASSERT_TRUE(server);
