@@ -290,8 +290,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           absl::StrCat("view source ", i, ": ray cast needs its full-resolution mesh"));
     }
   }
-  // The ray cast needs no ViewWorkspace buffers: its only per-frame plane besides the output is
-  // the silhouette mask below, kept per thread.
+  // The ray cast needs no ViewWorkspace buffers (its silhouette fallback copies two planes of
+  // the frame when any ray missed).
   (void)workspace;
   const int dw = desired.width(), dh = desired.height();
   const size_t n_src = sources.size();
@@ -655,15 +655,10 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     const cv::Mat kernel = cv::Mat::ones(2 * reach + 1, 2 * reach + 1, CV_8U);
     // The ray-cast hits as they were before the fallback (the fallback reads its seeds there, so
     // that pixels it fills never seed others: no dependence on the order of rows or threads).
-    // Per thread, reused across frames (no per-frame allocation); the workers read this
-    // thread's buffers by reference.
-    thread_local cv::Mat1b near_hit_buffer, valid_buffer;
-    thread_local cv::Mat1f depth_buffer;
-    cv::Mat1b& near_hit = near_hit_buffer;
-    cv::Mat1b& valid0 = valid_buffer;
-    cv::Mat1f& depth0 = depth_buffer;
-    frame.valid.copyTo(valid0);
-    frame.depth.copyTo(depth0);
+    // Local to the call (not thread_local: a TBB thread waiting in the parallel_for below may
+    // start another frame).
+    cv::Mat1b valid0 = frame.valid.clone(), near_hit;
+    cv::Mat1f depth0 = frame.depth.clone();
     cv::dilate(valid0, near_hit, kernel);
     tbb::parallel_for(tbb::blocked_range<int>(0, dh, 16), [&](const tbb::blocked_range<int>& rows) {
       Sample s;

@@ -101,7 +101,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options);
 // The same signature as RenderForwardWarp's workspace overload; the ray cast keeps no buffers in
-// a ViewWorkspace (its one per-frame mask is kept per thread), so `workspace` is not used.
+// a ViewWorkspace, so `workspace` is not used.
 StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                               std::span<const ViewSource> sources, std::span<const Light> lights,
                               const MaterialTable& materials, const RenderOptions& options,
