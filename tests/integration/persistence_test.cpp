@@ -131,17 +131,10 @@ TEST(Persistence, CancelDuringPreprocessingLeavesNothing) {
     }
     EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::CANCELLED);
   }
-  for (int i = 0; i < 400; ++i) {  // until the server's commit has given up
-    v1::ServerStats st;
-    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
-    if (st.active_uploads() == 0) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  v1::ListReferencesRequest lr;
-  lr.set_parent("scenes/c");
-  v1::ListReferencesResponse refs;
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  EXPECT_EQ(refs.references_size(), 0) << "a cancelled upload landed";
+  // Until the server's commit has given up.
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_uploads() == 0; }));
+  EXPECT_EQ(ListReferences(*stub, "c").size(), 0u) << "a cancelled upload landed";
   for (const auto& e : fs::recursive_directory_iterator(dir))
     EXPECT_EQ(e.path().filename().string().find("big"), std::string::npos) << e.path();
   EXPECT_NE(server->Log().find("cancelled"), std::string::npos) << server->Log();
@@ -150,8 +143,7 @@ TEST(Persistence, CancelDuringPreprocessingLeavesNothing) {
   ASSERT_TRUE(retry.status.ok()) << retry.status.error_message();
   EXPECT_EQ(retry.reference.name(), "scenes/c/references/big");
   EXPECT_FALSE(retry.progress.empty());
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  EXPECT_EQ(refs.references_size(), 1);
+  EXPECT_EQ(ListReferences(*stub, "c").size(), 1u);
   EXPECT_EQ(server->Stop(SIGTERM), 0);
   fs::remove_all(dir);
 }

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <thread>
@@ -214,6 +215,27 @@ inline UploadResult Upload(v1::Relight::Stub& stub, const v1::UploadHeader& head
   }
   r.status = stream->Finish();
   return r;
+}
+
+// Polls GetServerStats every 10 ms until `done` holds (true) or `tries` polls passed (false).
+inline bool WaitForStats(v1::Relight::Stub& stub,
+                         const std::function<bool(const v1::ServerStats&)>& done, int tries = 400) {
+  for (int i = 0; i < tries; ++i) {
+    v1::ServerStats st;
+    if (stub.GetServerStats(Ctx().get(), {}, &st).ok() && done(st)) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return false;
+}
+
+// The references of "scenes/{scene}" in the server's order; empty when the call fails.
+inline std::vector<v1::Reference> ListReferences(v1::Relight::Stub& stub,
+                                                 const std::string& scene) {
+  v1::ListReferencesRequest req;
+  req.set_parent("scenes/" + scene);
+  v1::ListReferencesResponse resp;
+  if (!stub.ListReferences(Ctx().get(), req, &resp).ok()) return {};
+  return {resp.references().begin(), resp.references().end()};
 }
 
 inline grpc::Status CreateScene(v1::Relight::Stub& stub, const std::string& id) {

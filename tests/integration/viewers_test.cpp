@@ -21,6 +21,15 @@ struct Viewer {
   }
 };
 
+// Half-closes, drains and returns the stream's status.
+grpc::Status CloseViewer(Viewer& v) {
+  v.stream->WritesDone();
+  v1::ViewResponse r;
+  while (v.stream->Read(&r)) {
+  }
+  return v.stream->Finish();
+}
+
 Viewer OpenViewer(v1::Relight::Stub& stub, const v1::Camera& camera) {
   Viewer v;
   v.ctx = Ctx(120);
@@ -44,14 +53,11 @@ TEST(Viewers, OneLightEditReachesEveryViewerAndClosingFreesThem) {
   auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::ListReferencesRequest lr;
-  lr.set_parent("scenes/teapot");
-  v1::ListReferencesResponse refs;
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  ASSERT_EQ(refs.references_size(), 4);
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_EQ(refs.size(), 4u);
 
-  Viewer a = OpenViewer(*stub, refs.references(0).camera());
-  Viewer b = OpenViewer(*stub, refs.references(2).camera());
+  Viewer a = OpenViewer(*stub, refs.at(0).camera());
+  Viewer b = OpenViewer(*stub, refs.at(2).camera());
   v1::Frame a0, b0;
   ASSERT_TRUE(a.NextFrame(&a0));
   ASSERT_TRUE(b.NextFrame(&b0));
@@ -126,17 +132,14 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
   auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::ListReferencesRequest lr;
-  lr.set_parent("scenes/teapot");
-  v1::ListReferencesResponse refs;
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  ASSERT_EQ(refs.references_size(), 4);
-  Viewer v = OpenViewer(*stub, refs.references(0).camera());
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_EQ(refs.size(), 4u);
+  Viewer v = OpenViewer(*stub, refs.at(0).camera());
   constexpr int kMoves = 40;
   for (int i = 1; i <= kMoves; ++i) {
     v1::ViewRequest move;
     move.set_sequence(i + 1);  // the opening message was sequence 1
-    *move.mutable_camera() = refs.references(i % 4).camera();
+    *move.mutable_camera() = refs.at(i % 4).camera();
     ASSERT_TRUE(v.stream->Write(move));
   }
   int64_t last_number = 0, last_sequence = 0;
@@ -151,11 +154,7 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
   }
   EXPECT_EQ(last_sequence, kMoves + 1);
   EXPECT_GE(frames, 1);  // one when every move arrived before the first render started
-  v.stream->WritesDone();
-  v1::ViewResponse r;
-  while (v.stream->Read(&r)) {
-  }
-  EXPECT_TRUE(v.stream->Finish().ok());
+  EXPECT_TRUE(CloseViewer(v).ok());
 }
 
 // Progressive: a still viewer gets a fast frame, then one refined frame, which is the ray-cast
@@ -164,17 +163,14 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::ListReferencesRequest lr;
-  lr.set_parent("scenes/teapot");
-  v1::ListReferencesResponse refs;
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  ASSERT_EQ(refs.references_size(), 4);
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_EQ(refs.size(), 4u);
   Viewer v;
   v.ctx = Ctx(120);
   v.stream = stub->StreamViews(v.ctx.get());
   v1::ViewRequest req;
   req.set_scene("scenes/teapot");
-  *req.mutable_camera() = refs.references(1).camera();
+  *req.mutable_camera() = refs.at(1).camera();
   req.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
   req.mutable_settings()->set_refine_delay_ms(50);
   ASSERT_TRUE(v.stream->Write(req));
@@ -187,7 +183,7 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
 
   v1::RenderViewRequest rv;
   rv.set_scene("scenes/teapot");
-  *rv.mutable_camera() = refs.references(1).camera();
+  *rv.mutable_camera() = refs.at(1).camera();
   rv.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
   rv.mutable_settings()->set_jpeg_quality(98);
   rv.mutable_settings()->set_mode(v1::VIEW_MODE_RAY_CAST);
@@ -195,11 +191,7 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   ASSERT_TRUE(stub->RenderView(Ctx().get(), rv, &expected).ok());
   EXPECT_TRUE(refined.data() == expected.data()) << "the refined frame is not the ray-cast view";
   EXPECT_FALSE(fast.data() == expected.data());
-  v.stream->WritesDone();
-  v1::ViewResponse r;
-  while (v.stream->Read(&r)) {
-  }
-  EXPECT_TRUE(v.stream->Finish().ok());
+  EXPECT_TRUE(CloseViewer(v).ok());
 }
 
 // Progressive refinement of shadows: an area light created under a coarse error target answers
@@ -213,12 +205,9 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   v1::WatchSceneRequest wr;
   wr.set_name("scenes/teapot");
   auto watch = stub->WatchScene(wctx.get(), wr);
-  for (int i = 0; i < 200; ++i) {  // until the watcher is subscribed
-    v1::ServerStats st;
-    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
-    if (st.active_watchers() == 1) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
+  // The watcher has no handshake: wait until the server counts it.
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
   v1::CreateLightRequest cl;
   cl.set_parent("scenes/teapot");
   cl.set_light_id("soft");
@@ -270,18 +259,12 @@ TEST(Viewers, StreamLightEditsAndWatchEvents) {
   v1::WatchSceneRequest wr;
   wr.set_name("scenes/teapot");
   auto watch = stub->WatchScene(wctx.get(), wr);
-  v1::ListReferencesRequest lr;
-  lr.set_parent("scenes/teapot");
-  v1::ListReferencesResponse refs;
-  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs).ok());
-  // Wait until the watcher is subscribed (it has no handshake): poll the gauge.
-  for (int i = 0; i < 200; ++i) {
-    v1::ServerStats st;
-    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
-    if (st.active_watchers() == 1) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  Viewer v = OpenViewer(*stub, refs.references(1).camera());
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_EQ(refs.size(), 4u);
+  // The watcher has no handshake: wait until the server counts it.
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
+  Viewer v = OpenViewer(*stub, refs.at(1).camera());
   v1::ViewRequest edit;
   auto* create = edit.add_light_edits()->mutable_create();
   create->set_parent("scenes/teapot");
