@@ -115,10 +115,12 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
   return s;
 }
 
-StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam) {
+StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam,
+                            bool quad_splats = true) {
   RenderOptions opt;
   opt.mode = mode;
   opt.use_shading_cache = cache;
+  opt.quad_splats = quad_splats;
   const std::vector<ViewSource> src = s.Sources(k);
   if (mode == ViewMode::kRayCast) {
     return RenderRayCast(cam, *s.bvh.at(k), src, s.lights, s.scene.materials, opt);
@@ -229,7 +231,9 @@ int RunTable(const std::string& path, const std::vector<std::string>& scenes,
     std::fprintf(stderr, "cannot write %s\n", path.c_str());
     return 1;
   }
-  csv << "scene,mode,refs,resolution,view,cache,psnr,ssim,coverage,ms_per_frame\n";
+  // splat: forward warp's footprint (quads = RenderOptions::quad_splats, points = point splats
+  // only); "-" for the ray cast, which has none.
+  csv << "scene,mode,refs,resolution,view,cache,splat,psnr,ssim,coverage,ms_per_frame\n";
   for (const std::string& name : scenes) {
     for (int res : resolutions) {
       auto s = MakeSetup(name, res);
@@ -242,16 +246,26 @@ int RunTable(const std::string& path, const std::vector<std::string>& scenes,
         for (int v = 0; v < res; ++v) {
           for (int u = 0; u < res; ++u) fg(v, u) = s->gt->TracePixel(cam, u, v).hit ? 255 : 0;
         }
-        for (ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
+        struct Variant {
+          ViewMode mode;
+          bool quads;
+          const char* splat;
+        };
+        for (const Variant& variant : {Variant{ViewMode::kForwardWarp, true, "quads"},
+                                       Variant{ViewMode::kForwardWarp, false, "points"},
+                                       Variant{ViewMode::kRayCast, true, "-"}}) {
+          const ViewMode mode = variant.mode;
           for (int k : {1, 2, 4}) {
             for (bool cache : {false, true}) {
-              auto f = RenderFrame(*s, mode, k, cache, cam);  // warm-up and the scored frame
+              if (!variant.quads && !cache) continue;  // the splat knob, measured with the cache
+              // Warm-up and the scored frame.
+              auto f = RenderFrame(*s, mode, k, cache, cam, variant.quads);
               if (!f.ok()) return 1;
               const int reps = res >= 1024 ? 3 : (res >= 512 ? 7 : 15);
               std::vector<double> ms;
               for (int r = 0; r < reps; ++r) {
                 const auto t0 = std::chrono::steady_clock::now();
-                auto g = RenderFrame(*s, mode, k, cache, cam);
+                auto g = RenderFrame(*s, mode, k, cache, cam, variant.quads);
                 ms.push_back(
                     std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                         .count());
@@ -260,10 +274,10 @@ int RunTable(const std::string& path, const std::vector<std::string>& scenes,
               std::nth_element(ms.begin(), ms.begin() + reps / 2, ms.end());
               const Score sc = ScoreFrame(*f, truth, fg);
               char line[256];
-              std::snprintf(line, sizeof(line), "%s,%s,%d,%d,%s,%d,%.3f,%.4f,%.5f,%.3f\n",
+              std::snprintf(line, sizeof(line), "%s,%s,%d,%d,%s,%d,%s,%.3f,%.4f,%.5f,%.3f\n",
                             name.c_str(), mode == ViewMode::kRayCast ? "raycast" : "forward", k,
-                            res, view_name.c_str(), cache ? 1 : 0, sc.psnr, sc.ssim, sc.coverage,
-                            ms[reps / 2]);
+                            res, view_name.c_str(), cache ? 1 : 0, variant.splat, sc.psnr, sc.ssim,
+                            sc.coverage, ms[reps / 2]);
               csv << line;
               std::fputs(line, stdout);
               std::fflush(stdout);

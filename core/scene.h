@@ -47,6 +47,10 @@ struct RenderOptions {
   HoleFill hole_fill = HoleFill::kBackground;
   // Use the per-reference cache of the view-independent shading (paper §4.5).
   bool use_shading_cache = true;
+  // Forward warp: rasterise every connected pixel quad of a reference in the desired view, which
+  // closes the cracks a magnifying view opens (core/warp.h). false: point splats only, the plain
+  // warp of the paper: cheaper, with cracks where the desired view samples more finely.
+  bool quad_splats = true;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
   // hole_fill; the rest stays background (core/warp.h). 0 disables hole filling.

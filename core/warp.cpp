@@ -165,8 +165,9 @@ std::pair<int, int> WarpRow(const ViewSource& source, const Eigen::Vector3d& a,
 // Warps one reference and splats it into its layer in occlusion-compatible order. The warp is
 // evaluated row by row as the sheets reach the rows (two rows of warped points at a time, the
 // anchor row and the one below it), so the points never make a round trip through memory.
+// quads = false leaves out the quads: point splats only (RenderOptions::quad_splats).
 void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
-                 std::span<const WarpSheet> sheets, int dw, int dh,
+                 std::span<const WarpSheet> sheets, int dw, int dh, bool quads,
                  std::vector<WarpedPoint>& rows_buffer, const LayerView& layer) {
   const int w = source.ref->width(), h = source.ref->height();
   const bool seg = source.segmentation != nullptr;
@@ -222,7 +223,7 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
           }
         }
         // The quad anchored here (top-left corner), as two triangles of its component.
-        if (u + 1 >= w || last_row) continue;
+        if (!quads || u + 1 >= w || last_row) continue;
         const bool r0 = seg ? right0[u] != 0 : Connected(source, u, v, true);
         const bool r1 = seg ? right1[u] != 0 : Connected(source, u, v + 1, true);
         if (!(r0 || r1)) continue;  // each triangle needs one of them
@@ -646,8 +647,8 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
     const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
     ws.layers[i].assign(n_pixels, LayerSample{kInf, -1});
-    SplatSource(sources[i], a, M, OcclusionCompatibleOrder(ref, desired), dw, dh, ws.warped_rows[i],
-                LayerView{ws.layers[i].data(), 1});
+    SplatSource(sources[i], a, M, OcclusionCompatibleOrder(ref, desired), dw, dh,
+                options.quad_splats, ws.warped_rows[i], LayerView{ws.layers[i].data(), 1});
   });
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();

@@ -159,6 +159,43 @@ TEST(WarpTest, AnalyticPlaneLandsWhereProjectSays) {
   EXPECT_GT(inside, 2000);
 }
 
+// The splat knob: a view magnifying a plane 2x (the reference's pixels land 2 desired pixels
+// apart) is closed by quad splats and cracked by point splats alone, which reach at most one
+// desired pixel per reference pixel.
+TEST(WarpTest, QuadSplatsCloseTheCracksOfAMagnifiedView) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
+  const Camera ref_cam = MakeCamera(40, 40, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(80, 80, 60, {0.0, 0.0, 3.0}, {0, 0, 0});  // same view, 2x pixels
+  const ReferenceImage ref = RenderRects(plane, ref_cam);
+  const ViewSource src = SourceOf(ref);
+  RenderOptions points;
+  points.quad_splats = false;
+  points.hole_radius = 0;
+  RenderOptions quads = points;
+  quads.quad_splats = true;
+  const Frame with_quads = Warp(des, std::span(&src, 1), {}, MaterialTable{}, quads);
+  const Frame with_points = Warp(des, std::span(&src, 1), {}, MaterialTable{}, points);
+  int plane_pixels = 0, covered_quads = 0, covered_points = 0;
+  for (int v = 0; v < 80; ++v) {
+    for (int u = 0; u < 80; ++u) {
+      // Interior of the plane as the desired camera sees it, two pixels in from its outline.
+      const Eigen::Vector3d r = des.Ray(u, v);
+      const auto hit = HitScene(plane, des.center(), r);
+      if (!hit) continue;
+      const Eigen::Vector3d X = des.center() + hit->second * r;
+      if (!(std::abs(X.x()) < 0.9 && std::abs(X.y()) < 0.9)) continue;
+      ++plane_pixels;
+      covered_quads += with_quads.valid(v, u) != 0;
+      covered_points += with_points.valid(v, u) != 0;
+    }
+  }
+  ASSERT_GT(plane_pixels, 1000);
+  EXPECT_EQ(covered_quads, plane_pixels);
+  // One desired pixel per reference pixel at most: about a quarter of the magnified plane.
+  EXPECT_LT(covered_points, plane_pixels / 3);
+  EXPECT_GT(covered_points, plane_pixels / 6);
+}
+
 // Two references, a side view: the visible surface (front plane over back plane) wins, checked
 // against analytic ray casting; blending draws on both references.
 TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
