@@ -8,6 +8,7 @@
 //                                    call; medians of interleaved repetitions in one run.
 //   visibility_bench --move          light-move update time with 4 x 1024^2 references (tabletop)
 //   visibility_bench --table [size]  accuracy/time table -> docs/results/visibility.csv
+//   visibility_bench --area [size] [csv]  the table's area-light rows only (and sampling error)
 //   visibility_bench [--scale S] [--angle A] [--factor F] --diagnose SCENE REFS SIZE
 //   visibility_bench [--scale S] [--angle A] [--factor F] --acne SCENE REFS SIZE LIGHT_INDEX
 //                                    who casts the false shadows / what the acne pixels share
@@ -720,7 +721,7 @@ std::string ShapeName(AreaShape s) {
 // Shadow rays against a prepared scene's full-resolution shadow BVH, all references.
 Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, const SceneBvh& bvh,
            double max_error, const Light& light, const std::vector<cv::Mat1f>& truth,
-           const VisibilityOptions& options) {
+           const VisibilityOptions& options, std::vector<cv::Mat1f>* masks = nullptr) {
   Row row;
   row.method = "shadow_rays";
   row.references = static_cast<int>(p.refs.size());
@@ -740,6 +741,7 @@ Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, co
     se += st.error_estimate;
     AddScore(p.refs[i], *v, truth[i], light, &row.s);
     AddAcne(p.refs[i], p.pre[i].normals, p.refs, bvh, max_error, *v, truth[i], light, &row.s);
+    if (masks != nullptr) masks->push_back(*v);
   }
   row.error_estimate = se / std::max<size_t>(1, p.refs.size());
   return row;
@@ -751,6 +753,53 @@ std::vector<VisibilitySurface> Surfaces(const Prepared& p) {
     surfaces.push_back(
         *VisibilitySurface::Build(VisibilityInput{&p.refs[i], &p.pre[i].normals, 0.0}, p.origin));
   return surfaces;
+}
+
+// Area lights: error against time. Light "area_<shape>": the bench's area light with that
+// emitter shape (rectangle half-size = disk radius = sphere radius = 0.04 scene diagonals);
+// truth: TrueVisibility with 256 jittered samples on the true geometry. Settings: 4, 16, 64
+// strata (exact passes) and 64 strata with error targets 0.1, 0.05, 0.02, 0.01. Each adaptive
+// row also prints its mean absolute difference to the exact 64-strata pass (the sampling error
+// alone, which error_estimate estimates) beside the reported estimate.
+void AreaRows(const std::vector<std::string>& scenes, int size, std::ofstream& csv) {
+  for (const std::string& name : scenes) {
+    Prepared p = Prepare(name, 4, size);
+    const std::vector<VisibilitySurface> surfaces = Surfaces(p);
+    const Light base = BenchLights(p.scene)[3];
+    for (AreaShape shape : {AreaShape::kRectangle, AreaShape::kDisk, AreaShape::kSphere}) {
+      Light light = base;
+      light.shape = shape;
+      light.radius = base.half_size.x();
+      std::vector<cv::Mat1f> truth;
+      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 256));
+      struct Setting {
+        int samples;
+        double target;
+      };
+      std::vector<cv::Mat1f> exact;  // the 64-strata exact pass
+      for (const Setting& set : {Setting{4, 0}, Setting{16, 0}, Setting{64, 0}, Setting{64, 0.1},
+                                 Setting{64, 0.05}, Setting{64, 0.02}, Setting{64, 0.01}}) {
+        Light l = light;
+        l.samples = set.samples;
+        VisibilityOptions o;
+        o.budget.error_target = set.target;
+        std::vector<cv::Mat1f> masks;
+        Row row = RayRow(p, surfaces, *p.bvh, 0.0, l, truth, o, &masks);
+        row.scene = name;
+        row.light = "area_" + ShapeName(shape);
+        Emit(csv, row);
+        if (set.samples == 64 && set.target == 0) exact = masks;
+        if (set.target > 0 && exact.size() == masks.size()) {
+          Score vs_exact;
+          for (size_t i = 0; i < masks.size(); ++i)
+            AddScore(p.refs[i], masks[i], exact[i], l, &vs_exact);
+          const double mae_exact = vs_exact.abs_error / std::max<int64_t>(1, vs_exact.facing);
+          std::printf("  sampling error (vs exact 64) %.5f, estimate %.5f, ratio %.2f\n", mae_exact,
+                      row.error_estimate, mae_exact > 0 ? row.error_estimate / mae_exact : 0.0);
+        }
+      }
+    }
+  }
 }
 
 // The table: (1) every scene x 1, 2, 4 references x light kind x {shadow rays at four
@@ -841,36 +890,7 @@ void Table(int size) {
       }
     }
   }
-  // (2) Area lights: error against time. Light "area_<shape>": the bench's area light with that
-  // emitter shape (rectangle half-size = disk radius = sphere radius = 0.04 scene diagonals);
-  // truth: TrueVisibility with 256 jittered samples on the true geometry.
-  for (const std::string& name : scenes) {
-    Prepared p = Prepare(name, 4, size);
-    const std::vector<VisibilitySurface> surfaces = Surfaces(p);
-    const Light base = BenchLights(p.scene)[3];
-    for (AreaShape shape : {AreaShape::kRectangle, AreaShape::kDisk, AreaShape::kSphere}) {
-      Light light = base;
-      light.shape = shape;
-      light.radius = base.half_size.x();
-      std::vector<cv::Mat1f> truth;
-      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 256));
-      struct Setting {
-        int samples;
-        double target;
-      };
-      for (const Setting& set : {Setting{4, 0}, Setting{16, 0}, Setting{64, 0}, Setting{64, 0.1},
-                                 Setting{64, 0.05}, Setting{64, 0.02}}) {
-        Light l = light;
-        l.samples = set.samples;
-        VisibilityOptions o;
-        o.budget.error_target = set.target;
-        Row row = RayRow(p, surfaces, *p.bvh, 0.0, l, truth, o);
-        row.scene = name;
-        row.light = "area_" + ShapeName(shape);
-        Emit(csv, row);
-      }
-    }
-  }
+  AreaRows(scenes, size, csv);
   // (3) Scale rows (acne at 1e-3 and 1e4; the scale-1 rows are above).
   const double scale0 = g_scale;
   for (double scale : {1e-3, 1e4}) {
@@ -1071,6 +1091,15 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--table") == 0) {
       relight::Table(i + 1 < argc ? std::atoi(argv[i + 1]) : 256);
+      return 0;
+    }
+    if (std::strcmp(argv[i], "--area") == 0) {
+      // Area rows only, to a CSV of their own (same columns as --table).
+      const int size = i + 1 < argc ? std::atoi(argv[i + 1]) : 256;
+      const char* path = i + 2 < argc ? argv[i + 2] : "visibility_area.csv";
+      std::ofstream csv(path);
+      csv << relight::kCsvHeader;
+      relight::AreaRows({"teapot", "tabletop", "maze"}, size, csv);
       return 0;
     }
     if (std::strcmp(argv[i], "--scale") == 0 && i + 1 < argc) {

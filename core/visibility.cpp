@@ -62,33 +62,64 @@ struct LightPlan {
   double cos_outer = -1;
 };
 
-// Greedy farthest-point order of the side x side stratum centres, so that any prefix covers the
-// emitter evenly (the first 4 samples of 16 fall in the four quadrants).
+// Order in which an adaptive pass visits the side x side strata: deterministic (incremental
+// updates and the exact pass see the same samples), and every batch of 4 holds one stratum per
+// quadrant of the emitter, so a prefix of 4 j samples is balanced (j per quadrant; a penumbra
+// edge crossing the emitter is not over- or under-counted by an uneven prefix).
+// side = 2^k: position -> stratum by base-4 digit reversal (the position's lowest digit picks
+// the quadrant, the next the sub-quadrant, ...), each digit through {0, 3, 1, 2} so that two
+// successive samples of one (sub-)quadrant lie diagonally apart, and the coordinates XOR side/4
+// so that the first batch is the 2 x 2 lattice of spacing side / 2 at strata side/4 and
+// 3 side/4 per axis (for 64 strata columns 2 and 6: the spread of a 4-stratum light's centres,
+// not the emitter's corners, which a penumbra reaches last). Other sides: the same first
+// lattice, then greedy farthest-point order.
 std::vector<int> StratumOrder(int strata) {
   const int side =
       std::max(1, static_cast<int>(std::lround(std::sqrt(static_cast<double>(strata)))));
   std::vector<int> order;
   order.reserve(strata);
+  if (side * side == strata && std::has_single_bit(static_cast<unsigned>(side))) {
+    const int k = std::countr_zero(static_cast<unsigned>(side));
+    const int digit[4] = {0, 3, 1, 2};
+    const int mask = side / 4;
+    for (int pos = 0; pos < strata; ++pos) {
+      int x = 0, y = 0;
+      for (int i = 0; i < k; ++i) {
+        const int d = digit[(pos >> (2 * i)) & 3];
+        x |= (d & 1) << (k - 1 - i);
+        y |= (d >> 1) << (k - 1 - i);
+      }
+      order.push_back((y ^ mask) * side + (x ^ mask));
+    }
+    return order;
+  }
   std::vector<double> dist(strata, kInf);
   std::vector<bool> used(strata, false);
-  int next = 0;
-  for (int k = 0; k < strata; ++k) {
-    order.push_back(next);
-    used[next] = true;
-    const double nx = next % side, ny = next / side;
+  auto take = [&](int s) {
+    order.push_back(s);
+    used[s] = true;
+    const double sx = s % side, sy = s / side;
+    for (int i = 0; i < strata; ++i) {
+      const double dx = i % side - sx, dy = i / side - sy;
+      dist[i] = std::min(dist[i], dx * dx + dy * dy);
+    }
+  };
+  if (side >= 2) {
+    const int a = side / 4, b = std::min(side - 1, a + side / 2);
+    for (int y : {a, b})
+      for (int x : {a, b})
+        if (y * side + x < strata && !used[y * side + x]) take(y * side + x);
+  }
+  while (static_cast<int>(order.size()) < strata) {
     int best = -1;
     double best_d = -1;
     for (int i = 0; i < strata; ++i) {
-      if (used[i]) continue;
-      const double dx = i % side - nx, dy = i / side - ny;
-      dist[i] = std::min(dist[i], dx * dx + dy * dy);
-      if (dist[i] > best_d) {
+      if (!used[i] && dist[i] > best_d) {
         best_d = dist[i];
         best = i;
       }
     }
-    if (best < 0) break;
-    next = best;
+    take(best);
   }
   return order;
 }
@@ -174,16 +205,12 @@ struct Accum {
   double sum_w = 0, sum_wu = 0, sum_w2 = 0;
 };
 
-// Standard error of V = sum w u / sum w after n of N strata: binomial variance with the effective
-// sample count (sum w)^2 / sum w^2 and the finite-population correction (N - n) / (N - 1) (the
-// strata are the population: with all N traced the value is exact, as shading defines it).
+// Estimators of one pixel's area-light V (declared, with their formulas, in visibility.h).
 double StandardError(const Accum& a, int n, int strata) {
-  if (!(a.sum_w > 0)) return kInf;  // no light-facing sample yet: unknown
-  if (n >= strata) return 0.0;
-  const double p = std::clamp(a.sum_wu / a.sum_w, 0.0, 1.0);
-  const double n_eff = a.sum_w * a.sum_w / std::max(a.sum_w2, 1e-300);
-  const double fpc = strata > 1 ? static_cast<double>(strata - n) / (strata - 1) : 0.0;
-  return std::sqrt(std::max(0.0, p * (1 - p) / n_eff * fpc));
+  return AreaStoppingError(a.sum_w, a.sum_wu, a.sum_w2, n, strata);
+}
+double ExpectedAbsError(const Accum& a, int n, int strata) {
+  return AreaReportedError(a.sum_w, a.sum_wu, a.sum_w2, n, strata);
 }
 
 struct RayRef {
@@ -701,6 +728,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   tbb::enumerable_thread_specific<RowBuffers> buffers;
 
   int taken = 0;
+  std::vector<int32_t> point_of;  // adaptive area passes: pixel -> surface point (-1: none)
   if (!plan.area) {
     // Point-like lights: one sample per pixel, packets of the surface traced in place.
     const PointLikeConsts k =
@@ -741,13 +769,39 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     if (taken >= strata) break;
     if (budget_ms > 0 && elapsed_ms() >= budget_ms) break;
     // Points below the error target stop; a target of 0 with only a time budget refines all.
+    // A point whose samples all agree (V^ = 0 or 1) next to a sampled 4-neighbour whose V^
+    // differs from it by more than the target is at a shadow edge or in a penumbra that its own
+    // samples have not reached yet: it goes on sampling (until its samples disagree and its
+    // standard error meets the target, or its neighbours agree, or all strata are traced).
+    // Decided on the state after the batch: independent of the order of the points.
+    if (target > 0 && point_of.empty()) {
+      point_of.assign(static_cast<size_t>(W) * H, -1);
+      for (size_t i = 0; i < npts; ++i)
+        point_of[surface->points()[i].pixel] = static_cast<int32_t>(i);
+    }
+    auto estimate = [&](size_t i) { return accum[i].sum_wu / accum[i].sum_w; };
+    auto at_edge = [&](size_t i) {
+      const Accum& a = accum[i];
+      if (!(a.sum_w > 0) || (a.sum_wu > 0 && a.sum_wu < a.sum_w)) return false;
+      const double vi = estimate(i);
+      const int pixel = surface->points()[i].pixel, u = pixel % W, v = pixel / W;
+      const int du[4] = {-1, 1, 0, 0}, dv[4] = {0, 0, -1, 1};
+      for (int k = 0; k < 4; ++k) {
+        const int nu = u + du[k], nv = v + dv[k];
+        if (nu < 0 || nv < 0 || nu >= W || nv >= H) continue;
+        const int32_t j = point_of[static_cast<size_t>(nv) * W + nu];
+        if (j < 0 || active[j] == 0 || !(accum[j].sum_w > 0)) continue;
+        if (std::abs(estimate(j) - vi) > target) return true;
+      }
+      return false;
+    };
     int64_t remaining = 0;
     for (size_t i = 0; i < npts; ++i) {
       if (active[i] != 1) continue;
       const double se = StandardError(accum[i], taken, strata);
-      if (target > 0 && se <= target) {
+      if (target > 0 && se <= target && !at_edge(i)) {
         active[i] = 2;  // converged: stops sampling
-        stopped_se[i] = static_cast<float>(se);
+        stopped_se[i] = static_cast<float>(ExpectedAbsError(accum[i], taken, strata));
       } else {
         ++remaining;
       }
@@ -765,7 +819,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     float& o = out.ptr<float>(0)[surface->points()[i].pixel];
     if (a.sum_w > 0) {
       o = static_cast<float>(std::clamp(a.sum_wu / a.sum_w, 0.0, 1.0));
-      se_sum += active[i] == 1 ? StandardError(a, taken, strata) : stopped_se[i];
+      se_sum += active[i] == 1 ? ExpectedAbsError(a, taken, strata) : stopped_se[i];
       ++se_count;
     } else {
       o = 0.0f;
@@ -784,6 +838,28 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
 }
 
 }  // namespace
+
+// Why smoothed: the plain p (1 - p) / m is 0 when the samples agree, which stopped such pixels
+// after the first batch and missed penumbrae its first samples did not reach (the estimate was
+// 2-50x below the measured error, docs/visibility.md).
+double AreaStoppingError(double sum_w, double sum_wu, double sum_w2, int n, int strata) {
+  if (!(sum_w > 0)) return kInf;  // no light-facing sample yet: unknown
+  if (n >= strata) return 0.0;
+  const double p = std::clamp(sum_wu / sum_w, 0.0, 1.0);
+  // sum_w2 > 0 whenever sum_w > 0 (every sample has w > 0); the max guards underflow.
+  const double m = sum_w * sum_w / std::max(sum_w2, 1e-300);
+  const double ps = (p * m + 0.5) / (m + 1);
+  const double fpc = strata > 1 ? static_cast<double>(strata - n) / (strata - 1) : 0.0;
+  return std::sqrt(std::max(0.0, ps * (1 - ps) / (m + 1) * fpc));
+}
+
+double AreaReportedError(double sum_w, double sum_wu, double sum_w2, int n, int strata) {
+  if (!(sum_w > 0) || n >= strata) return 0.0;
+  const double p = std::clamp(sum_wu / sum_w, 0.0, 1.0);
+  const double m = sum_w * sum_w / std::max(sum_w2, 1e-300);
+  const double fpc = strata > 1 ? static_cast<double>(strata - n) / (strata - 1) : 0.0;
+  return std::sqrt(2.0 / std::numbers::pi) * std::sqrt(std::max(0.0, p * (1 - p) / m * fpc));
+}
 
 bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p_world,
                   Eigen::Vector3d* n, double* footprint) {

@@ -137,11 +137,27 @@ struct VisibilityOptions {
   // same surface apart (acne test at scales 1e-3..1e4) while leaking light only within half a pixel
   // of a contact.
   double footprint_factor = 0.5;
-  // Area lights with an error target: samples in the first batch (pixels whose first batch is all
-  // lit or all blocked stop there) and in each later batch.
+  // Area lights with an error target: samples in the first batch and in each later batch (a
+  // pixel stops when AreaStoppingError meets the target and no 4-neighbour's estimate differs
+  // from its all-agreeing one by more than the target).
   int first_batch = 4;
   int later_batch = 4;
 };
+
+// ---- Area-light estimator (adaptive passes) -----------------------------------------------------
+// After n of `strata` strata of one pixel, with sum_w = sum of sample weights w_s (irradiance x
+// cos), sum_wu = sum of the unblocked ones' weights, sum_w2 = sum of w_s^2; V^ = sum_wu / sum_w,
+// effective count m = sum_w^2 / sum_w2, finite-population correction f = (N - n) / (N - 1).
+// Stopping rule: the standard error of the smoothed proportion p~ = (V^ m + 1/2) / (m + 1)
+// (Agresti-Coull at z = 1), sqrt(p~ (1 - p~) / (m + 1) f): never 0 before all strata are traced,
+// so a pixel whose samples all agree stops only when n is large enough for the target (64
+// strata: 8 / 12 / 28 samples for 0.1 / 0.05 / 0.02). +inf when sum_w = 0, 0 when n >= strata.
+double AreaStoppingError(double sum_w, double sum_wu, double sum_w2, int n, int strata);
+// Reported error (LightUpdateStats::error_estimate is its mean over sampled pixels): the expected
+// absolute error sqrt(2 / pi) sqrt(V^ (1 - V^) / m f) of the plain estimate; 0 when the samples
+// all agree (those pixels are nearly always exactly lit or blocked once the stopping rule and the
+// neighbour rule have let them stop) or when n >= strata.
+double AreaReportedError(double sum_w, double sum_wu, double sum_w2, int n, int strata);
 
 // ---- Ray offsets -------------------------------------------------------------------------------
 // Float error bound of a point in the BVH's local frame: gamma(8) * (|x| + |y| + |z|), gamma(n) =

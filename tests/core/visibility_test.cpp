@@ -633,6 +633,150 @@ TEST(Visibility, AreaLightAdaptiveSamplingStopsEarlyAndReportsError) {
   EXPECT_GE(budget_stats.error_estimate, adaptive_stats.error_estimate);
 }
 
+// Exact analytic area-light visibility over SampleLight's strata (the quantity the pass
+// estimates), per pixel of r; -1 where no sample faces the pixel or the pixel is background.
+cv::Mat1f AnalyticAreaVisibility(const AnalyticScene& scene, const RenderedReference& r,
+                                 const Light& area) {
+  cv::Mat1f truth(kSize, kSize, -1.0f);
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) {
+      const int idx = r.shape_index(v, u);
+      if (idx < 0) continue;
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const cv::Vec3f nf = r.normals(v, u);
+      const Eigen::Vector3d nn(nf[0], nf[1], nf[2]);
+      double sw = 0, swu = 0;
+      for (int s = 0; s < SampleCount(area); ++s) {
+        const LightSample ls = SampleLight(area, x, s);
+        const double w = ls.irradiance.sum() * std::max(0.0, nn.dot(ls.wi));
+        if (!(w > 0)) continue;
+        sw += w;
+        if (scene.Visible(x, idx, x + ls.wi * ls.distance)) swu += w;
+      }
+      if (sw > 0) truth(v, u) = static_cast<float>(swu / sw);
+    }
+  return truth;
+}
+
+// The stopping error of a pixel whose samples all agree is not 0 before all strata are traced;
+// a half-covered pixel reports the binomial error; independent closed forms (equal weights w = 1,
+// so m = n).
+TEST(Visibility, AreaEstimatorsAfterTheFirstBatch) {
+  // 4 of 64 agree: p~ = 0.5 / 5, sqrt(p~ (1 - p~) / 5 * 60 / 63).
+  const double agree = std::sqrt(0.1 * 0.9 / 5 * 60 / 63);
+  EXPECT_NEAR(AreaStoppingError(4, 4, 4, 4, 64), agree, 1e-12);
+  EXPECT_NEAR(AreaStoppingError(4, 0, 4, 4, 64), agree, 1e-12);  // all blocked: symmetric
+  // Half covered, 2 of 4 unblocked: p~ = 0.5, sqrt(0.25 / 5 * 60 / 63).
+  EXPECT_NEAR(AreaStoppingError(4, 2, 4, 4, 64), std::sqrt(0.25 / 5 * 60 / 63), 1e-12);
+  EXPECT_NEAR(AreaReportedError(4, 2, 4, 4, 64),
+              std::sqrt(2 / std::numbers::pi) * std::sqrt(0.25 / 4 * 60 / 63), 1e-12);
+  EXPECT_EQ(AreaReportedError(4, 4, 4, 4, 64), 0.0);
+  // Decreasing in n; 0 with every stratum; unknown without a light-facing sample.
+  EXPECT_LT(AreaStoppingError(12, 12, 12, 12, 64), AreaStoppingError(8, 8, 8, 8, 64));
+  EXPECT_EQ(AreaStoppingError(64, 64, 64, 64, 64), 0.0);
+  EXPECT_TRUE(std::isinf(AreaStoppingError(0, 0, 0, 4, 64)));
+}
+
+// A fully lit plane under a 64-stratum area light: every pixel's first batch agrees, yet none
+// stops there; with a target each stops at the smallest multiple of 4 samples whose smoothed
+// error meets it (8 / 12 / 28 for 0.1 / 0.05 / 0.02: fewer rays than the exact pass), V = 1.
+TEST(Visibility, AgreeingFirstBatchKeepsANonZeroErrorAndStopsWhenTheTargetAllows) {
+  const AnalyticScene scene = PlaneOnly();
+  const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = {0.2, 0.1, 4.0};
+  area.direction = {0, 0, -1};
+  area.half_size = {0.3, 0.3};
+  area.samples = 64;
+  VisibilityOptions first_only;
+  first_only.budget.time_budget_ms = 1e-6;  // spent at once: the first batch only
+  LightUpdateStats st;
+  auto quick = ComputeVisibility(*bvh, Input(r), area, first_only, &st);
+  ASSERT_TRUE(quick.ok());
+  const int64_t sampled = st.pixels_lit_tested - st.skipped_facing_away;
+  ASSERT_GT(sampled, 5000);
+  EXPECT_EQ(st.rays_traced, 4 * sampled);
+  for (const double target : {0.1, 0.05, 0.02}) {
+    VisibilityOptions o;
+    o.budget.error_target = target;
+    LightUpdateStats ts;
+    auto vis = ComputeVisibility(*bvh, Input(r), area, o, &ts);
+    ASSERT_TRUE(vis.ok());
+    for (int v = 0; v < kSize; ++v)
+      for (int u = 0; u < kSize; ++u) ASSERT_EQ((*vis)(v, u), 1.0f) << u << "," << v;
+    EXPECT_EQ(ts.error_estimate, 0.0);  // exactly lit: reported error 0
+    // The smallest n = 4 j with sqrt(p~ (1 - p~) / (n + 1) (64 - n) / 63) <= target,
+    // p~ = 0.5 / (n + 1) (weights nearly equal: m ~ n).
+    int n = 4;
+    while (n < 64) {
+      const double ps = 0.5 / (n + 1);
+      if (std::sqrt(ps * (1 - ps) / (n + 1) * (64.0 - n) / 63) <= target) break;
+      n += 4;
+    }
+    EXPECT_EQ(n, target == 0.1 ? 8 : target == 0.05 ? 12 : 28);
+    EXPECT_EQ(ts.rays_traced, n * sampled) << target;
+  }
+}
+
+// On an analytic penumbra (sphere over a plane, disk light, 64 strata): the error of the
+// adaptive pass against the analytic visibility over the same strata falls strictly as the
+// target falls and stays below the target; the reported estimate is within 2x of the sampling
+// error it estimates (the mean absolute difference to the exact 64-strata pass: the analytic
+// error also holds the mesh's own ~0.002, which no sample count removes); every target traces
+// fewer rays than the exact pass.
+TEST(Visibility, AreaLightErrorFallsWithTheTarget) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh, &ClosedSphere()});
+  Light area;
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kDisk;
+  area.position = {1.0, 0.5, 3.0};
+  area.direction = {0, 0, -1};
+  area.radius = 0.5;
+  area.samples = 64;
+  const cv::Mat1f truth = AnalyticAreaVisibility(scene, r, area);
+  LightUpdateStats exact_stats;
+  auto exact = ComputeVisibility(*bvh, Input(r), area, {}, &exact_stats);
+  ASSERT_TRUE(exact.ok());
+  double previous = 1.0;
+  for (const double target : {0.1, 0.05, 0.02, 0.01}) {
+    VisibilityOptions o;
+    o.budget.error_target = target;
+    LightUpdateStats st;
+    auto vis = ComputeVisibility(*bvh, Input(r), area, o, &st);
+    ASSERT_TRUE(vis.ok());
+    double err = 0, err_exact = 0, floor = 0;
+    int64_t n = 0;
+    for (int v = 0; v < kSize; ++v)
+      for (int u = 0; u < kSize; ++u) {
+        if (truth(v, u) < 0) continue;
+        err += std::abs(truth(v, u) - (*vis)(v, u));
+        err_exact += std::abs((*exact)(v, u) - (*vis)(v, u));
+        floor += std::abs((*exact)(v, u) - truth(v, u));
+        ++n;
+      }
+
+    ASSERT_GT(n, 1000);
+    const double mae = err / n, sampling = err_exact / n;
+    std::printf(
+        "target %.2f: error %.5f (exact pass %.5f), sampling error %.5f, estimate %.5f, rays "
+        "%lld of %lld\n",
+        target, mae, floor / n, sampling, st.error_estimate, static_cast<long long>(st.rays_traced),
+        static_cast<long long>(exact_stats.rays_traced));
+    EXPECT_LT(mae, previous) << target;
+    EXPECT_LE(mae, target) << target;
+    EXPECT_LT(st.rays_traced, exact_stats.rays_traced) << target;
+    EXPECT_LE(st.error_estimate, 2 * sampling) << target;
+    EXPECT_GE(st.error_estimate, 0.5 * sampling) << target;
+    previous = mae;
+  }
+}
+
 TEST(Visibility, SpotConeAndRangeAreLeftOutWithoutRays) {
   const AnalyticScene scene = PlaneOnly();
   const RenderedReference r = testing::RenderReference(scene, Look({0, -3, 3}, {0, 0, 0}));
