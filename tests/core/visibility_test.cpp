@@ -613,15 +613,16 @@ TEST(Visibility, AreaLightAdaptiveSamplingStopsEarlyAndReportsError) {
   auto fast = ComputeVisibility(*bvh, Input(r), area, adaptive, &adaptive_stats);
   ASSERT_TRUE(full.ok() && fast.ok());
   EXPECT_TRUE(testing::AllFinite01(*fast));
-  // Fully lit / blocked pixels stop after the first batch of 4: far fewer rays.
+  // Fully lit / blocked pixels stop after 12 of 64 samples (target 0.05): far fewer rays.
   EXPECT_LT(adaptive_stats.rays_traced, full_stats.rays_traced / 3);
   EXPECT_GT(adaptive_stats.error_estimate, 0.0);
   EXPECT_LE(adaptive_stats.error_estimate, 0.05);
   double diff = 0;
   for (int v = 0; v < kSize; ++v)
     for (int u = 0; u < kSize; ++u) diff += std::abs((*full)(v, u) - (*fast)(v, u));
-  // Penumbra pixels whose first 4 samples agree stop early: a small bias, bounded here.
-  EXPECT_LE(diff / (kSize * kSize), 0.02);
+  // Mean absolute difference to the exact pass (the sampling error; 0.0016 measured, with the
+  // old first-batch stop it was bounded by 0.02 only): well below the target.
+  EXPECT_LE(diff / (kSize * kSize), 0.005);
   // A spent time budget stops after the first batch: at most 4 rays per traced pixel.
   VisibilityOptions budget;
   budget.budget.time_budget_ms = 1e-6;
