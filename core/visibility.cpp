@@ -71,14 +71,17 @@ struct LightPlan {
 // successive samples of one (sub-)quadrant lie diagonally apart, and the coordinates XOR side/4
 // so that the first batch is the 2 x 2 lattice of spacing side / 2 at strata side/4 and
 // 3 side/4 per axis (for 64 strata columns 2 and 6: the spread of a 4-stratum light's centres,
-// not the emitter's corners, which a penumbra reaches last). Other sides: the same first
-// lattice, then greedy farthest-point order.
-std::vector<int> StratumOrder(int strata) {
+// not the emitter's corners, which a penumbra reaches last). Other sides (9, 36, 100 strata: no
+// quadrant balance): a first 2 x 2 lattice at side/4 and side - 1 - side/4, then greedy
+// farthest-point order. balanced = false (exact passes): greedy
+// farthest-point order from stratum 0, the order the exact pass has always summed in, so its
+// values stay bit-identical.
+std::vector<int> StratumOrder(int strata, bool balanced = true) {
   const int side =
       std::max(1, static_cast<int>(std::lround(std::sqrt(static_cast<double>(strata)))));
   std::vector<int> order;
   order.reserve(strata);
-  if (side * side == strata && std::has_single_bit(static_cast<unsigned>(side))) {
+  if (balanced && side * side == strata && std::has_single_bit(static_cast<unsigned>(side))) {
     const int k = std::countr_zero(static_cast<unsigned>(side));
     const int digit[4] = {0, 3, 1, 2};
     const int mask = side / 4;
@@ -104,8 +107,10 @@ std::vector<int> StratumOrder(int strata) {
       dist[i] = std::min(dist[i], dx * dx + dy * dy);
     }
   };
-  if (side >= 2) {
-    const int a = side / 4, b = std::min(side - 1, a + side / 2);
+  if (!balanced) {
+    take(0);
+  } else if (side >= 2) {
+    const int a = side / 4, b = side - 1 - a;  // symmetric: side 3 -> 0, 2; side 6 -> 1, 4
     for (int y : {a, b})
       for (int x : {a, b})
         if (y * side + x < strata && !used[y * side + x]) take(y * side + x);
@@ -685,7 +690,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   std::optional<VisibilitySurface> temp;
   RELIGHT_ASSIGN_OR_RETURN(const VisibilitySurface* surface, SurfaceFor(in, primary, &temp));
   const int W = in.reference->width(), H = in.reference->height();
-  const LightPlan plan = MakePlan(light, primary.origin());
+  LightPlan plan = MakePlan(light, primary.origin());  // order replaced below for exact passes
   // Not initialised here: every tile row's task initialises its rows first (InitRows).
   cv::Mat1f out(H, W);
   const cv::Mat1f prev = previous != nullptr && !previous->isContinuous() ? previous->clone()
@@ -718,6 +723,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   const double target = options.budget.error_target;
   const double budget_ms = options.budget.time_budget_ms;
   const bool adaptive = plan.area && (target > 0 || budget_ms > 0);
+  if (plan.area && !adaptive) plan.order = StratumOrder(plan.strata, /*balanced=*/false);
   const int first = adaptive ? std::clamp(options.first_batch, 1, strata) : strata;
   const int later = std::max(1, options.later_batch);
   const int tile_rows = static_cast<int>(surface->row_begin().size()) - 1;
