@@ -513,7 +513,7 @@ def shadows(t, outdir, issues, recs):
         recs.append(("shadow rays: simplification bound, area-light samples / error target", "—",
                      "not varied in `%s` (setting columns present: %s; none varies across the "
                      "shadow-ray rows): nothing to choose from yet" % (t.name, have), None))
-    md += area_knob_section(t.rows)
+    md += area_knob_section(t.rows, outdir)
     md += acne_section(all_rows)
     t.rows = all_rows
     md += [details("Full table `%s` (%d rows)" % (t.name, len(t.rows)), md_csv(t)), ""]
@@ -535,7 +535,37 @@ def area_knob_rows(rows):
     return out
 
 
-def area_knob_section(rows):
+def area_knob_plot(knob, outdir):
+    """area_lights.png: mean absolute visibility error against time per area-light shape, one
+    series for the exact passes (by sample count) and one for the adaptive error targets; the
+    Pareto front over both marked. Returns the file name, or None when nothing to plot."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(knob), figsize=(5.2 * len(knob), 4.2), squeeze=False)
+    for ax, (light, lst) in zip(axes[0], knob.items()):
+        pts = [(ms, mae) for _s, _t, _w, mae, ms, _e in lst]
+        for (s, tg, _w, mae, ms, _e), p in zip(lst, pts):
+            adaptive = _finite(tg) and tg > 0
+            ax.scatter([p[0]], [p[1]], color="tab:orange" if adaptive else "tab:blue",
+                       marker="^" if adaptive else "o", s=34, zorder=2,
+                       label="error target" if adaptive else "exact, N samples")
+            ax.annotate(("t=%s" % fmt(tg)) if adaptive else ("N=%s" % fmt(s)), p, fontsize=6,
+                        xytext=(3, 2), textcoords="offset points")
+        draw_front(ax, pts)
+        ax.set_xscale("log")
+        ax.set_title(light, fontsize=10)
+        ax.set_xlabel("time (ms, all references)")
+        ax.set_ylabel("mean |V - V_true|")
+        ax.grid(True, which="both", alpha=0.3)
+        dedup_legend(ax, fontsize=7)
+    fig.suptitle("Area lights: visibility error against time (samples and adaptive error target; "
+                 "black: Pareto front)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.savefig(os.path.join(outdir, "area_lights.png"), dpi=90)
+    plt.close(fig)
+    return "area_lights.png"
+
+
+def area_knob_section(rows, outdir=None):
     knob = area_knob_rows(rows)
     if not knob:
         return []
@@ -544,6 +574,8 @@ def area_knob_section(rows):
           "adaptive error target, against a 256-sample truth on the true geometry; wrong = "
           "|V - V_true| > 0.25; MAE = mean |V - V_true| over light-facing pixels; estimate = the "
           "pass's own mean standard error. Averaged over scenes (time: median).", ""]
+    if outdir is not None and area_knob_plot(knob, outdir):
+        md += ["![area lights](area_lights.png)", ""]
     for light, lst in knob.items():
         table = [[s, tg, 100 * w, mae, ms, est] for s, tg, w, mae, ms, est in lst]
         md += ["**%s**" % light, "",
