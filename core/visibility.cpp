@@ -701,7 +701,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   std::vector<Accum> accum(plan.area ? npts : 0);
   // Area lights, per surface point: 0 = no sampling (kept, skipped), 1 = sampling, 2 = converged.
   std::vector<uint8_t> active(plan.area ? npts : 0, 0);
-  std::vector<float> stopped_se(plan.area ? npts : 0, 0.0f);
+  std::vector<float> stopped_error(plan.area ? npts : 0, 0.0f);
   // Per-task counts, folded together at the end (LightUpdateStats::Add).
   tbb::combinable<LightUpdateStats> counts;
 
@@ -807,7 +807,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
       const double se = StandardError(accum[i], taken, strata);
       if (target > 0 && se <= target && !at_edge(i)) {
         active[i] = 2;  // converged: stops sampling
-        stopped_se[i] = static_cast<float>(ExpectedAbsError(accum[i], taken, strata));
+        stopped_error[i] = static_cast<float>(ExpectedAbsError(accum[i], taken, strata));
       } else {
         ++remaining;
       }
@@ -825,7 +825,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     float& o = out.ptr<float>(0)[surface->points()[i].pixel];
     if (a.sum_w > 0) {
       o = static_cast<float>(std::clamp(a.sum_wu / a.sum_w, 0.0, 1.0));
-      se_sum += active[i] == 1 ? ExpectedAbsError(a, taken, strata) : stopped_se[i];
+      se_sum += active[i] == 1 ? ExpectedAbsError(a, taken, strata) : stopped_error[i];
       ++se_count;
     } else {
       o = 0.0f;
