@@ -79,8 +79,10 @@ struct LightUpdateStats {
   int64_t skipped_out_of_range = 0;
   int64_t skipped_unchanged = 0;  // colour/intensity-only change: nothing traced
   double milliseconds = 0;
-  double error_estimate = 0;  // area lights: mean standard error reached (0 = exact)
-  bool retraced = false;      // false when the change needed no shadow rays
+  // Area lights under an error target / time budget: the mean expected absolute error of the
+  // pixels' visibility (AreaReportedError, core/visibility.h); 0 = exact.
+  double error_estimate = 0;
+  bool retraced = false;  // false when the change needed no shadow rays
 
   // Folds in the stats of another part of the same change (another reference, another tile row):
   // counts and milliseconds add up, error_estimate is the worse of the two, retraced if either.
