@@ -157,16 +157,17 @@ bool IsBorderPixel(const SourceView& sv, int u, int v) {
          !ConnectedTo(sv, u, v - 1, false) || !ConnectedTo(sv, u, v, false);
 }
 
-// The square splat of border pixel `pixel` of source sj (half size `half` reference pixels, in
-// the pixel's tangent plane: its normal, else facing the reference) is met by the desired ray
-// eye + t ray (camera-z 1: t = desired depth) at a point that sj sees within the square.
-bool BorderSquareHit(const SourceView& sj, int pixel, const Eigen::Vector3d& eye,
-                     const Eigen::Vector3d& ray, double half, double& t_out) {
+// The ray eye + t ray met with the tangent plane of pixel `pixel` of source sj (its normal, else
+// facing the reference): false for a background pixel, an edge-on plane or t <= 0. Xb = the
+// pixel's surface point, nb = the plane's normal (not unit).
+bool MeetTangentPlane(const SourceView& sj, int pixel, const Eigen::Vector3d& eye,
+                      const Eigen::Vector3d& ray, Eigen::Vector3d& Xb, Eigen::Vector3d& nb,
+                      double& t) {
   const int uj = pixel % sj.w, vj = pixel / sj.w;
   const double dj = sj.disparity[pixel];
   if (!(dj > 0)) return false;
-  const Eigen::Vector3d Xb = sj.C + sj.P * Eigen::Vector3d(uj, vj, 1.0) / dj;
-  Eigen::Vector3d nb = sj.C - Xb;
+  Xb = sj.C + sj.P * Eigen::Vector3d(uj, vj, 1.0) / dj;
+  nb = sj.C - Xb;
   if (sj.normals != nullptr) {
     const cv::Vec3f& n = sj.normals[pixel];
     const Eigen::Vector3d n3(n[0], n[1], n[2]);
@@ -174,8 +175,19 @@ bool BorderSquareHit(const SourceView& sj, int pixel, const Eigen::Vector3d& eye
   }
   const double den = nb.dot(ray);
   if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) return false;  // edge-on plane
-  const double t = nb.dot(Xb - eye) / den;
-  if (!(t > 0) || !std::isfinite(t)) return false;
+  t = nb.dot(Xb - eye) / den;
+  return t > 0 && std::isfinite(t);
+}
+
+// The square splat of border pixel `pixel` of source sj (half size `half` reference pixels, in
+// the pixel's tangent plane: its normal, else facing the reference) is met by the desired ray
+// eye + t ray (camera-z 1: t = desired depth) at a point that sj sees within the square.
+bool BorderSquareHit(const SourceView& sj, int pixel, const Eigen::Vector3d& eye,
+                     const Eigen::Vector3d& ray, double half, double& t_out) {
+  const int uj = pixel % sj.w, vj = pixel / sj.w;
+  Eigen::Vector3d Xb, nb;
+  double t = 0;
+  if (!MeetTangentPlane(sj, pixel, eye, ray, Xb, nb, t)) return false;
   const Eigen::Vector3d q = sj.Pinv * (eye + t * ray - sj.C);
   if (!(q.z() > 0)) return false;
   const double du = q.x() / q.z() - uj, dv = q.y() / q.z() - vj;
@@ -196,20 +208,9 @@ bool BorderSquareHit(const SourceView& sj, int pixel, const Eigen::Vector3d& eye
 // plane the extension assumes).
 bool SilhouetteSplatHolds(std::span<const SourceView> views, const SourceView& sj, int pixel,
                           const Eigen::Vector3d& eye, const Eigen::Vector3d& ray) {
-  const int uj = pixel % sj.w, vj = pixel / sj.w;
-  const double dj = sj.disparity[pixel];
-  if (!(dj > 0)) return false;
-  const Eigen::Vector3d Xb = sj.C + sj.P * Eigen::Vector3d(uj, vj, 1.0) / dj;
-  Eigen::Vector3d nb = sj.C - Xb;
-  if (sj.normals != nullptr) {
-    const cv::Vec3f& n = sj.normals[pixel];
-    const Eigen::Vector3d n3(n[0], n[1], n[2]);
-    if (n3.allFinite() && n3.norm() > 1e-6) nb = n3;
-  }
-  const double den = nb.dot(ray);
-  if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) return false;  // edge-on plane
-  const double t = nb.dot(Xb - eye) / den;
-  if (!(t > 0) || !std::isfinite(t)) return false;
+  Eigen::Vector3d Xb, nb;
+  double t = 0;
+  if (!MeetTangentPlane(sj, pixel, eye, ray, Xb, nb, t)) return false;
   const Eigen::Vector3d Y = eye + t * ray;
   double d_fg = (Y - Xb).norm(), d_bg = std::numeric_limits<double>::infinity();
   for (const SourceView& sk : views) {

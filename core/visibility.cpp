@@ -427,6 +427,29 @@ void InitRows(const Pass& pass, int tile_row) {
     std::fill_n(pass.out + begin, count, 0.0f);
 }
 
+// One packet of an update pass: `mode` (null: a full pass) enables the lanes to retrace and marks
+// those that go to the secondary BVH (secondary_bits); kept lanes count as skipped_unchanged.
+// Generates the packet and counts what it traces and what it leaves out, by reason.
+PacketOutcome GenerateCountedPacket(const PointLikeConsts& k, const PointPacket16& in,
+                                    const uint8_t* mode, int32_t* enable, ShadowPacket16* rays,
+                                    int32_t* valid, unsigned* secondary_bits, LightUpdateStats* c) {
+  if (mode != nullptr) {
+    for (int i = 0; i < 16; ++i) {
+      const Mode m = in.pixel[i] >= 0 ? static_cast<Mode>(mode[in.pixel[i]]) : kKeep;
+      if (in.pixel[i] >= 0 && m == kKeep) ++c->skipped_unchanged;
+      enable[i] = m == kKeep ? 0 : -1;
+      if (m == kTraceSecondary) *secondary_bits |= 1u << i;
+    }
+  }
+  const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, rays, valid);
+  c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
+  c->skipped_out_of_range += std::popcount(o.range);
+  c->skipped_outside_cone += std::popcount(o.cone);
+  c->skipped_facing_away += std::popcount(o.facing);
+  c->rays_traced += std::popcount(o.trace);
+  return o;
+}
+
 // Point-like lights: packets [b, e), each generated and traced in place (the packet stays in
 // L1 between generation and traversal). Pixels decided without a ray are written directly.
 void TracePackets(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e,
@@ -440,20 +463,8 @@ void TracePackets(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t
   for (int64_t p = b; p < e; ++p) {
     const PointPacket16& in = packets[p];
     unsigned secondary_bits = 0;
-    if (mode != nullptr) {
-      for (int i = 0; i < 16; ++i) {
-        const Mode m = in.pixel[i] >= 0 ? static_cast<Mode>(mode[in.pixel[i]]) : kKeep;
-        if (in.pixel[i] >= 0 && m == kKeep) ++c->skipped_unchanged;
-        enable[i] = m == kKeep ? 0 : -1;
-        if (m == kTraceSecondary) secondary_bits |= 1u << i;
-      }
-    }
-    const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, &rays, valid);
-    c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
-    c->skipped_out_of_range += std::popcount(o.range);
-    c->skipped_outside_cone += std::popcount(o.cone);
-    c->skipped_facing_away += std::popcount(o.facing);
-    c->rays_traced += std::popcount(o.trace);
+    const PacketOutcome o =
+        GenerateCountedPacket(k, in, mode, enable, &rays, valid, &secondary_bits, c);
     const unsigned to_secondary = o.trace & secondary_bits;
     if (to_secondary != 0) {
       // Incremental update: lanes that test the secondary BVH only; the primary call then leaves
@@ -570,20 +581,8 @@ void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t 
   for (int64_t p = b; p < e; ++p) {
     const PointPacket16& in = packets[p];
     unsigned secondary_bits = 0;
-    if (mode != nullptr) {
-      for (int i = 0; i < 16; ++i) {
-        const Mode m = in.pixel[i] >= 0 ? static_cast<Mode>(mode[in.pixel[i]]) : kKeep;
-        if (in.pixel[i] >= 0 && m == kKeep) ++c->skipped_unchanged;
-        enable[i] = m == kKeep ? 0 : -1;
-        if (m == kTraceSecondary) secondary_bits |= 1u << i;
-      }
-    }
-    const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, &rays, valid);
-    c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
-    c->skipped_out_of_range += std::popcount(o.range);
-    c->skipped_outside_cone += std::popcount(o.cone);
-    c->skipped_facing_away += std::popcount(o.facing);
-    c->rays_traced += std::popcount(o.trace);
+    const PacketOutcome o =
+        GenerateCountedPacket(k, in, mode, enable, &rays, valid, &secondary_bits, c);
     const unsigned decided = o.lit | o.range | o.cone | o.facing;
     for (unsigned bits = decided; bits != 0; bits &= bits - 1) {
       const int i = std::countr_zero(bits);
