@@ -21,6 +21,24 @@ struct Viewer {
   }
 };
 
+struct Watcher {
+  std::unique_ptr<grpc::ClientContext> ctx;
+  std::unique_ptr<grpc::ClientReader<v1::SceneEvent>> stream;
+  bool subscribed = false;  // the server counts it (WatchScene has no handshake)
+};
+
+// WatchScene on "scenes/{scene}", waiting until the server counts the watcher (the only one).
+Watcher OpenWatcher(v1::Relight::Stub& stub, const std::string& scene) {
+  Watcher w;
+  w.ctx = Ctx(60);
+  v1::WatchSceneRequest req;
+  req.set_name("scenes/" + scene);
+  w.stream = stub.WatchScene(w.ctx.get(), req);
+  w.subscribed =
+      WaitForStats(stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; });
+  return w;
+}
+
 // Half-closes, drains and returns the stream's status.
 grpc::Status CloseViewer(Viewer& v) {
   v.stream->WritesDone();
@@ -201,13 +219,10 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  auto wctx = Ctx(60);
-  v1::WatchSceneRequest wr;
-  wr.set_name("scenes/teapot");
-  auto watch = stub->WatchScene(wctx.get(), wr);
-  // The watcher has no handshake: wait until the server counts it.
-  ASSERT_TRUE(
-      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
+  Watcher w = OpenWatcher(*stub, "teapot");
+  ASSERT_TRUE(w.subscribed);
+  auto& watch = w.stream;
+  auto& wctx = w.ctx;
   v1::CreateLightRequest cl;
   cl.set_parent("scenes/teapot");
   cl.set_light_id("soft");
@@ -255,15 +270,12 @@ TEST(Viewers, StreamLightEditsAndWatchEvents) {
   ASSERT_TRUE(server);
   auto stub = server->Stub();
   // A watcher sees the light created through a viewer's stream.
-  auto wctx = Ctx(60);
-  v1::WatchSceneRequest wr;
-  wr.set_name("scenes/teapot");
-  auto watch = stub->WatchScene(wctx.get(), wr);
+  Watcher w = OpenWatcher(*stub, "teapot");
+  ASSERT_TRUE(w.subscribed);
+  auto& watch = w.stream;
+  auto& wctx = w.ctx;
   const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
-  // The watcher has no handshake: wait until the server counts it.
-  ASSERT_TRUE(
-      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
   Viewer v = OpenViewer(*stub, refs.at(1).camera());
   v1::ViewRequest edit;
   auto* create = edit.add_light_edits()->mutable_create();
