@@ -560,9 +560,56 @@ struct RowBuffers {
   std::vector<ShadowRay> rays[3];
   std::vector<RayRef> refs[3];
   std::vector<uint8_t> occluded;
-  std::vector<ShadowRay1> stream[3];
-  std::vector<int32_t> stream_pixel[3];
+  // Streams are written lane by lane without value-initialisation (a resize would zero 48 bytes
+  // per ray that are overwritten at once): capacity in rays, grown by EnsureStreamCapacity.
+  std::unique_ptr<ShadowRay1[]> stream[3];
+  std::unique_ptr<int32_t[]> stream_pixel[3];
+  size_t stream_capacity = 0;
 };
+
+void EnsureStreamCapacity(RowBuffers* buf, size_t rays) {
+  if (buf->stream_capacity >= rays) return;
+  for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
+    buf->stream[m] = std::make_unique_for_overwrite<ShadowRay1[]>(rays);
+    buf->stream_pixel[m] = std::make_unique_for_overwrite<int32_t[]>(rays);
+  }
+  buf->stream_capacity = rays;
+}
+
+// Appends the traced lanes `bits` of a generated packet to a stream in RTCRay layout: each group
+// of four lanes is transposed from structure-of-arrays into three 16-byte rows per ray
+// (org+tnear, dir+time, tfar+mask+id+flags), and the rows of traced lanes are stored at the
+// stream's end. Bits are copied unchanged (the same rays as the packet path).
+size_t AppendLanes(const ShadowPacket16& r, const PointPacket16& in, unsigned bits, ShadowRay1* out,
+                   int32_t* out_pixel, size_t n) {
+  static_assert(sizeof(ShadowRay1) == 12 * sizeof(float));
+  for (int g = 0; g < 16 && (bits >> g) != 0; g += 4) {
+    const unsigned lanes = (bits >> g) & 0xFu;
+    if (lanes == 0) continue;
+    __m128 a0 = _mm_load_ps(r.org_x + g), a1 = _mm_load_ps(r.org_y + g),
+           a2 = _mm_load_ps(r.org_z + g), a3 = _mm_load_ps(r.tnear + g);
+    __m128 b0 = _mm_load_ps(r.dir_x + g), b1 = _mm_load_ps(r.dir_y + g),
+           b2 = _mm_load_ps(r.dir_z + g), b3 = _mm_load_ps(r.time + g);
+    __m128 c0 = _mm_load_ps(r.tfar + g),
+           c1 = _mm_load_ps(reinterpret_cast<const float*>(r.mask + g)),
+           c2 = _mm_load_ps(reinterpret_cast<const float*>(r.id + g)),
+           c3 = _mm_load_ps(reinterpret_cast<const float*>(r.flags + g));
+    _MM_TRANSPOSE4_PS(a0, a1, a2, a3);
+    _MM_TRANSPOSE4_PS(b0, b1, b2, b3);
+    _MM_TRANSPOSE4_PS(c0, c1, c2, c3);
+    const __m128 rows[4][3] = {{a0, b0, c0}, {a1, b1, c1}, {a2, b2, c2}, {a3, b3, c3}};
+    for (unsigned l = lanes; l != 0; l &= l - 1) {
+      const int j = std::countr_zero(l);
+      float* dst = reinterpret_cast<float*>(out + n);
+      _mm_storeu_ps(dst, rows[j][0]);
+      _mm_storeu_ps(dst + 4, rows[j][1]);
+      _mm_storeu_ps(dst + 8, rows[j][2]);
+      out_pixel[n] = in.pixel[g + j];
+      ++n;
+    }
+  }
+  return n;
+}
 
 // Point-like lights, ShadowTracing::kStream: the row's packets are generated as in
 // TracePackets, their traced lanes compacted into one stream per BVH, traced by
@@ -574,10 +621,8 @@ void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t 
   alignas(64) int32_t valid[16];
   alignas(64) int32_t enable[16];
   const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
-  for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
-    buf->stream[m].clear();
-    buf->stream_pixel[m].clear();
-  }
+  EnsureStreamCapacity(buf, static_cast<size_t>(16 * (e - b)));
+  size_t n[3] = {0, 0, 0};
   for (int64_t p = b; p < e; ++p) {
     const PointPacket16& in = packets[p];
     unsigned secondary_bits = 0;
@@ -588,21 +633,21 @@ void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t 
       const int i = std::countr_zero(bits);
       pass.out[in.pixel[i]] = (o.lit >> i) & 1u ? 1.0f : 0.0f;
     }
-    for (unsigned bits = o.trace; bits != 0; bits &= bits - 1) {
-      const int i = std::countr_zero(bits);
-      const int m = (secondary_bits >> i) & 1u ? kTraceSecondary : kTracePrimary;
-      buf->stream[m].push_back(ShadowRay1{rays.org_x[i], rays.org_y[i], rays.org_z[i],
-                                          rays.tnear[i], rays.dir_x[i], rays.dir_y[i],
-                                          rays.dir_z[i], 0.0f, rays.tfar[i], 0xFFFFFFFFu, 0u, 0u});
-      buf->stream_pixel[m].push_back(in.pixel[i]);
-    }
+    const unsigned to_secondary = o.trace & secondary_bits;
+    n[kTracePrimary] =
+        AppendLanes(rays, in, o.trace & ~to_secondary, buf->stream[kTracePrimary].get(),
+                    buf->stream_pixel[kTracePrimary].get(), n[kTracePrimary]);
+    if (to_secondary != 0)
+      n[kTraceSecondary] =
+          AppendLanes(rays, in, to_secondary, buf->stream[kTraceSecondary].get(),
+                      buf->stream_pixel[kTraceSecondary].get(), n[kTraceSecondary]);
   }
   for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
-    std::vector<ShadowRay1>& s = buf->stream[m];
-    if (s.empty()) continue;
-    pass.bvh[m]->OccludedStream(s);
-    const std::vector<int32_t>& pix = buf->stream_pixel[m];
-    for (size_t i = 0; i < s.size(); ++i) pass.out[pix[i]] = s[i].tfar < 0.0f ? 0.0f : 1.0f;
+    if (n[m] == 0) continue;
+    ShadowRay1* s = buf->stream[m].get();
+    pass.bvh[m]->OccludedStream(std::span<ShadowRay1>(s, n[m]));
+    const int32_t* pix = buf->stream_pixel[m].get();
+    for (size_t i = 0; i < n[m]; ++i) pass.out[pix[i]] = s[i].tfar < 0.0f ? 0.0f : 1.0f;
   }
 }
 
