@@ -166,6 +166,37 @@ SceneBvh::~SceneBvh() {
   if (scene_ != nullptr) rtcReleaseScene(scene_);
 }
 
+namespace {
+
+// Copies rays[base, base + 16) (fewer at the end) into an Embree packet: valid[i] = -1 for the
+// lanes filled, 0 for the rest (Embree neither reads nor writes those). Returns the lanes filled.
+size_t LoadPacket(std::span<const ShadowRay> rays, size_t base, RTCRay16* packet, int* valid) {
+  const size_t n = std::min<size_t>(kPacket, rays.size() - base);
+  for (int i = 0; i < kPacket; ++i) {
+    if (static_cast<size_t>(i) >= n) {
+      valid[i] = 0;
+      continue;
+    }
+    const ShadowRay& r = rays[base + i];
+    valid[i] = -1;
+    packet->org_x[i] = r.org[0];
+    packet->org_y[i] = r.org[1];
+    packet->org_z[i] = r.org[2];
+    packet->dir_x[i] = r.dir[0];
+    packet->dir_y[i] = r.dir[1];
+    packet->dir_z[i] = r.dir[2];
+    packet->tnear[i] = r.tnear;
+    packet->tfar[i] = r.tfar;
+    packet->time[i] = 0.0f;
+    packet->mask[i] = 0xFFFFFFFFu;  // a zero mask returns no hits in Debian's build
+    packet->id[i] = 0;
+    packet->flags[i] = 0;
+  }
+  return n;
+}
+
+}  // namespace
+
 void SceneBvh::Occluded(std::span<const ShadowRay> rays, std::span<uint8_t> occluded) const {
   RELIGHT_CHECK(rays.size() == occluded.size());
   EnableFlushToZero();
@@ -175,27 +206,7 @@ void SceneBvh::Occluded(std::span<const ShadowRay> rays, std::span<uint8_t> occl
   alignas(64) RTCRay16 packet;
   alignas(64) int valid[kPacket];
   for (size_t base = 0; base < rays.size(); base += kPacket) {
-    const size_t n = std::min<size_t>(kPacket, rays.size() - base);
-    for (int i = 0; i < kPacket; ++i) {
-      if (static_cast<size_t>(i) >= n) {
-        valid[i] = 0;
-        continue;
-      }
-      const ShadowRay& r = rays[base + i];
-      valid[i] = -1;
-      packet.org_x[i] = r.org[0];
-      packet.org_y[i] = r.org[1];
-      packet.org_z[i] = r.org[2];
-      packet.dir_x[i] = r.dir[0];
-      packet.dir_y[i] = r.dir[1];
-      packet.dir_z[i] = r.dir[2];
-      packet.tnear[i] = r.tnear;
-      packet.tfar[i] = r.tfar;
-      packet.time[i] = 0.0f;
-      packet.mask[i] = 0xFFFFFFFFu;  // a zero mask returns no hits in Debian's build
-      packet.id[i] = 0;
-      packet.flags[i] = 0;
-    }
+    const size_t n = LoadPacket(rays, base, &packet, valid);
     rtcOccluded16(valid, scene_, &context, &packet);
     // On hit Embree sets tfar to -inf.
     for (size_t i = 0; i < n; ++i) occluded[base + i] = packet.tfar[i] < 0.0f ? 1 : 0;
@@ -270,26 +281,8 @@ void SceneBvh::Intersect(std::span<const ShadowRay> rays, std::span<RayHit> hits
   alignas(64) RTCRayHit16 packet;
   alignas(64) int valid[kPacket];
   for (size_t base = 0; base < rays.size(); base += kPacket) {
-    const size_t n = std::min<size_t>(kPacket, rays.size() - base);
+    const size_t n = LoadPacket(rays, base, &packet.ray, valid);
     for (int i = 0; i < kPacket; ++i) {
-      if (static_cast<size_t>(i) >= n) {
-        valid[i] = 0;
-        continue;
-      }
-      const ShadowRay& r = rays[base + i];
-      valid[i] = -1;
-      packet.ray.org_x[i] = r.org[0];
-      packet.ray.org_y[i] = r.org[1];
-      packet.ray.org_z[i] = r.org[2];
-      packet.ray.dir_x[i] = r.dir[0];
-      packet.ray.dir_y[i] = r.dir[1];
-      packet.ray.dir_z[i] = r.dir[2];
-      packet.ray.tnear[i] = r.tnear;
-      packet.ray.tfar[i] = r.tfar;
-      packet.ray.time[i] = 0.0f;
-      packet.ray.mask[i] = 0xFFFFFFFFu;
-      packet.ray.id[i] = 0;
-      packet.ray.flags[i] = 0;
       packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
       packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
     }
