@@ -550,6 +550,31 @@ TEST(Visibility, ZeroSizeAreaLightEqualsPointLight) {
 
 // Area light: the irradiance-weighted fraction over SampleLight's stratum centres, with exact
 // analytic occlusion per sample as the truth.
+// Exact analytic area-light visibility over SampleLight's strata (the quantity the pass
+// estimates), per pixel of r; -1 where no sample faces the pixel or the pixel is background.
+cv::Mat1f AnalyticAreaVisibility(const AnalyticScene& scene, const RenderedReference& r,
+                                 const Light& area) {
+  cv::Mat1f truth(kSize, kSize, -1.0f);
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u) {
+      const int idx = r.shape_index(v, u);
+      if (idx < 0) continue;
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const cv::Vec3f nf = r.normals(v, u);
+      const Eigen::Vector3d nn(nf[0], nf[1], nf[2]);
+      double sw = 0, swu = 0;
+      for (int s = 0; s < SampleCount(area); ++s) {
+        const LightSample ls = SampleLight(area, x, s);
+        const double w = ls.irradiance.sum() * std::max(0.0, nn.dot(ls.wi));
+        if (!(w > 0)) continue;
+        sw += w;
+        if (scene.Visible(x, idx, x + ls.wi * ls.distance)) swu += w;
+      }
+      if (sw > 0) truth(v, u) = static_cast<float>(swu / sw);
+    }
+  return truth;
+}
+
 TEST(Visibility, AreaLightSoftShadowMatchesAnalytic) {
   const AnalyticScene scene = PlaneAndSphere();
   const RenderedReference r = testing::RenderReference(scene, Look({0.5, -4, 4}, {0, 0, 0.3}));
@@ -566,27 +591,15 @@ TEST(Visibility, AreaLightSoftShadowMatchesAnalytic) {
   ASSERT_TRUE(vis.ok());
   EXPECT_TRUE(testing::AllFinite01(*vis));
   EXPECT_EQ(stats.error_estimate, 0.0);  // all strata traced: exact
+  const cv::Mat1f truth = AnalyticAreaVisibility(scene, r, area);
   double err = 0;
   int64_t n = 0, penumbra = 0;
   for (int v = 0; v < kSize; ++v)
     for (int u = 0; u < kSize; ++u) {
-      const int idx = r.shape_index(v, u);
-      if (idx < 0) continue;
-      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
-      const cv::Vec3f nf = r.normals(v, u);
-      const Eigen::Vector3d nn(nf[0], nf[1], nf[2]);
-      double sw = 0, swu = 0;
-      for (int s = 0; s < SampleCount(area); ++s) {
-        const LightSample ls = SampleLight(area, x, s);
-        const double w = ls.irradiance.sum() * std::max(0.0, nn.dot(ls.wi));
-        if (!(w > 0)) continue;
-        sw += w;
-        if (scene.Visible(x, idx, x + ls.wi * ls.distance)) swu += w;
-      }
-      if (!(sw > 0)) continue;
-      const double truth = swu / sw;
-      if (truth > 0.02 && truth < 0.98) ++penumbra;
-      err += std::abs(truth - (*vis)(v, u));
+      const float t = truth(v, u);
+      if (t < 0.0f) continue;  // background, or no sample faces the pixel
+      if (t > 0.02f && t < 0.98f) ++penumbra;
+      err += std::abs(t - (*vis)(v, u));
       ++n;
     }
   ASSERT_GT(n, 1000);
@@ -632,31 +645,6 @@ TEST(Visibility, AreaLightAdaptiveSamplingStopsEarlyAndReportsError) {
   EXPECT_LE(budget_stats.rays_traced,
             4 * (budget_stats.pixels_lit_tested - budget_stats.skipped_facing_away));
   EXPECT_GE(budget_stats.error_estimate, adaptive_stats.error_estimate);
-}
-
-// Exact analytic area-light visibility over SampleLight's strata (the quantity the pass
-// estimates), per pixel of r; -1 where no sample faces the pixel or the pixel is background.
-cv::Mat1f AnalyticAreaVisibility(const AnalyticScene& scene, const RenderedReference& r,
-                                 const Light& area) {
-  cv::Mat1f truth(kSize, kSize, -1.0f);
-  for (int v = 0; v < kSize; ++v)
-    for (int u = 0; u < kSize; ++u) {
-      const int idx = r.shape_index(v, u);
-      if (idx < 0) continue;
-      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
-      const cv::Vec3f nf = r.normals(v, u);
-      const Eigen::Vector3d nn(nf[0], nf[1], nf[2]);
-      double sw = 0, swu = 0;
-      for (int s = 0; s < SampleCount(area); ++s) {
-        const LightSample ls = SampleLight(area, x, s);
-        const double w = ls.irradiance.sum() * std::max(0.0, nn.dot(ls.wi));
-        if (!(w > 0)) continue;
-        sw += w;
-        if (scene.Visible(x, idx, x + ls.wi * ls.distance)) swu += w;
-      }
-      if (sw > 0) truth(v, u) = static_cast<float>(swu / sw);
-    }
-  return truth;
 }
 
 // The stopping error of a pixel whose samples all agree is not 0 before all strata are traced;
