@@ -512,11 +512,25 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     blended.albedo *= inv;
     blended.cached *= inv;
     for (size_t l = 0; l < n_lights; ++l) blended.vis[l] *= inv;
+    // The back side of an open sheet that no reference saw from the eye's side (every
+    // candidate's normal faces away, header "Back sides"): the references' shading (cache,
+    // visibility) describes the other side. Shaded afresh with the normal flipped to face the
+    // eye, visibility 1 (unknown), albedo and material of the best source's anchor pixel.
+    const bool back_side = n_front == 0 && blended.normal.cast<double>().dot(to_eye) < 0;
+    if (back_side) {
+      blended.normal = -blended.normal;
+      std::fill(blended.vis.begin(), blended.vis.end(), 1.0f);
+      if (views[best].cached_only) {
+        const cv::Vec3f& a = views[best].albedo[blended.pixel];
+        blended.albedo = Eigen::Vector3f(a[0], a[1], a[2]);
+      }
+    }
     // The material is read only for shading from the blended data or for specular.
-    const Material& m = views[best].cached_only
+    const Material& m = views[best].cached_only && !back_side
                             ? materials.default_material
                             : SourceMaterial(*views[best].s, materials, blended.pixel);
     const bool all_cached = [&] {
+      if (back_side) return false;
       for (size_t j = 0; j < n_src; ++j) {
         if (seen[j] && views[j].cache == nullptr) return false;
       }

@@ -260,6 +260,59 @@ TEST(RaycastTest, SheetSeenFromBothSidesUsesTheSideFacingTheEye) {
   }
 }
 
+// An open sheet seen from behind while its only reference saw its front: the reference's normal,
+// shadow and cache describe the front (lit here only by ambient: the light is behind the sheet,
+// the front in shadow). The frame must shade the back side: the normal flipped to face the eye
+// (as the truth's faces each viewer), visibility 1, the reference's albedo; with and without the
+// cache alike.
+TEST(RaycastTest, BackSideNoReferenceSawIsShadedFacingTheEye) {
+  const std::vector<Rect> sheet = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.2, 1.2, {0.8f, 0.6f, 0.4f}, 10.0}};
+  auto fx = Build(sheet, {MakeCamera(80, 80, 60, {0.2, 0.1, 3.0}, {0, 0, 0})});
+  ASSERT_GT(fx->refs[0].normals(40, 40)[2], 0.99f);  // faces the (front) reference
+  const cv::Mat1f dark(80, 80, 0.0f);
+  fx->sources[0].visibility = {&dark};
+  const std::vector<Light> lights = {PointLight({0.3, -0.2, -2.0}, 6.0f)};
+  MaterialTable materials;
+  materials.default_material.ambient = 0.2f;
+  const cv::Mat3f cache = ComputeViewIndependentShading(fx->sources[0], lights, materials);
+  fx->sources[0].view_independent = &cache;
+  const Camera des = MakeCamera(64, 64, 45, {0.6, -0.4, -2.7}, {0, 0, 0});
+  for (bool use_cache : {false, true}) {
+    RenderOptions opt;
+    opt.use_shading_cache = use_cache;
+    auto f = RenderRayCast(des, *fx->bvh, fx->sources, lights, materials, opt);
+    ASSERT_TRUE(f.ok()) << f.status();
+    int checked = 0;
+    for (int v = 0; v < 64; ++v) {
+      for (int u = 0; u < 64; ++u) {
+        const auto hit = HitScene(sheet, des.center(), des.Ray(u, v));
+        if (!hit || !f->valid(v, u)) continue;
+        const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
+        // Away from the border (the silhouette fallback) and the albedo checker's lines.
+        if (std::abs(X.x()) < 0.05 || std::abs(X.y()) < 0.05 || std::abs(X.x()) > 1.1 ||
+            std::abs(X.y()) > 1.1) {
+          continue;
+        }
+        SurfacePoint p;
+        p.position = X;
+        p.normal = Eigen::Vector3f(0, 0, -1);  // the back side, facing the eye
+        p.albedo = testing_views::AlbedoAt(sheet[0], X);
+        const Eigen::Vector3f expect =
+            ShadeViewIndependent(p, materials.default_material, lights, std::vector<float>{1.0f});
+        // The front's shading here is ambient only (0.2 albedo): the back side's is far brighter.
+        ASSERT_GT(expect.minCoeff(), 0.3f * p.albedo.minCoeff());
+        // Tolerance: float vertices and bilinear weights, 1e-3 relative.
+        for (int c = 0; c < 3; ++c) {
+          EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
+        }
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 1500) << use_cache;
+  }
+}
+
 // The outline of a plane's straight edge seen by three references (each mesh stops up to a
 // reference pixel short of it): the silhouette fallback must cover nearly all true foreground
 // pixels and put frame pixels beyond the true edge only within a pixel of it, and fewer of them
