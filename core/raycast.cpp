@@ -1,5 +1,6 @@
 #include "core/raycast.h"
 
+#include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
@@ -21,6 +22,10 @@ double MsSince(Clock::time_point t0) {
 }
 constexpr int kTile = 4;  // 4 x 4 pixels = one packet of 16
 constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr double kInfD = std::numeric_limits<double>::infinity();
+// Pixels: margin of the culling rectangle (float rays and bounds, the retrace jitter).
+constexpr double kCullPadPixels = 2.0;
+constexpr size_t kPrefetchAhead = 8;  // hits: distance of the memory hints in resolve()'s loop
 
 // Everything the per-pixel loop reads of one source, resolved once per frame.
 struct SourceView {
@@ -347,6 +352,43 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   std::atomic<int64_t> missed{0};
   const int tile_rows = (dh + kTile - 1) / kTile;
   const int tiles_x = (dw + kTile - 1) / kTile;
+  // Tiles whose rays cannot meet the BVH's bounding box are not traced (their pixels are
+  // misses, as tracing them would give): the box's corners projected into the desired image, a
+  // rectangle grown by kCullPadPixels (float rays and bounds); no culling when a corner is not
+  // in front of the desired camera.
+  int tile_u0 = 0, tile_u1 = tiles_x - 1, tile_v0 = 0, tile_v1 = tile_rows - 1;
+  {
+    RTCBounds b;
+    rtcGetSceneBounds(bvh.embree_scene(), &b);
+    const double lo[3] = {b.lower_x, b.lower_y, b.lower_z},
+                 hi[3] = {b.upper_x, b.upper_y, b.upper_z};
+    double u_min = kInfD, u_max = -kInfD, v_min = kInfD, v_max = -kInfD;
+    bool cull = lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2];  // empty scene: no culling
+    for (int c = 0; c < 8 && cull; ++c) {
+      const Eigen::Vector3d corner =
+          bvh.origin() + Eigen::Vector3d((c & 1) ? hi[0] : lo[0], (c & 2) ? hi[1] : lo[1],
+                                         (c & 4) ? hi[2] : lo[2]);
+      const Eigen::Vector3d p = desired.P_inverse() * (corner - eye);
+      if (!(p.z() > 1e-9 * (corner - eye).norm())) {
+        cull = false;  // at or behind the desired centre's plane
+        break;
+      }
+      u_min = std::min(u_min, p.x() / p.z());
+      u_max = std::max(u_max, p.x() / p.z());
+      v_min = std::min(v_min, p.y() / p.z());
+      v_max = std::max(v_max, p.y() / p.z());
+    }
+    if (cull && std::isfinite(u_min + u_max + v_min + v_max)) {
+      auto tile_of = [](double x, int n_tiles) {
+        return static_cast<int>(
+            std::clamp(std::floor(x / kTile), -1.0, static_cast<double>(n_tiles)));
+      };
+      tile_u0 = std::max(0, tile_of(u_min - kCullPadPixels, tiles_x));
+      tile_u1 = std::min(tiles_x - 1, tile_of(u_max + kCullPadPixels, tiles_x));
+      tile_v0 = std::max(0, tile_of(v_min - kCullPadPixels, tile_rows));
+      tile_v1 = std::min(tile_rows - 1, tile_of(v_max + kCullPadPixels, tile_rows));
+    }
+  }
 
   // Shades one desired pixel from blended samples; returns the colour.
   auto shade = [&](const Sample& blended, const Eigen::Vector3d& X, const Material& m,
@@ -391,8 +433,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   });
   // Shades desired pixel (u, v) from a usable hit; false (nothing written) when may_skip and the
   // hit is an unconfirmed edge-on triangle.
-  auto resolve = [&](const RayHit& hit, int u, int v, bool may_skip, int64_t& spec_count) {
-    Scratch& sc = scratch.local();
+  auto resolve = [&](Scratch& sc, const RayHit& hit, int u, int v, bool may_skip,
+                     int64_t& spec_count) {
     Sample& blended = sc.blended;
     std::vector<double>& quality = sc.quality;
     std::vector<double>& weight = sc.weight;
@@ -545,6 +587,28 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     return true;
   };
 
+  // Memory hint only (no effect on the pixels): the reference rows that resolve() will read for
+  // a hit, requested kPrefetchAhead hits early (the planes of four references do not stay in
+  // the cache from one tile row to the next; their loads dominated resolve()).
+  auto prefetch = [&](const RayHit& hit, int pixel) {
+    const Eigen::Vector3d X =
+        eye + static_cast<double>(hit.t) * desired.Ray(pixel % dw, pixel / dw);
+    for (const SourceView& sv : views) {
+      const Eigen::Vector3d p = sv.Pinv * (X - sv.C);
+      if (!(p.z() > 0)) continue;
+      const double x = p.x() / p.z(), y = p.y() / p.z();
+      if (!(x > 0 && y > 0 && x < sv.w - 1 && y < sv.h - 1)) continue;  // also NaN
+      const size_t idx =
+          static_cast<size_t>(y) * static_cast<size_t>(sv.w) + static_cast<size_t>(x);
+      for (const size_t i : {idx, idx + static_cast<size_t>(sv.w)}) {
+        __builtin_prefetch(sv.disparity + i);
+        if (sv.labels != nullptr) __builtin_prefetch(sv.labels + i);
+        if (sv.normals != nullptr) __builtin_prefetch(sv.normals + i);
+        if (sv.cache != nullptr) __builtin_prefetch(sv.cache + i);
+      }
+    }
+  };
+
   tbb::parallel_for(
       tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& range) {
         thread_local std::vector<ShadowRay> rays;
@@ -558,6 +622,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
         thread_local std::vector<uint8_t> band_hit;  // per column: a usable hit in the tile row
         pending.clear();
         missed_px.clear();
+        Scratch& sc = scratch.local();  // once per task, not per pixel
         int64_t spec_count = 0, miss_count = 0;
         for (int tr = range.begin(); tr < range.end(); ++tr) {
           // Rays in tile order: 16 consecutive rays form one 4 x 4 packet.
@@ -566,6 +631,10 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             for (int j = 0; j < kTile * kTile; ++j) {
               const int u = tx * kTile + j % kTile, v = tr * kTile + j / kTile;
               if (u >= dw || v >= dh) continue;
+              if (tr < tile_v0 || tr > tile_v1 || tx < tile_u0 || tx > tile_u1) {
+                ++miss_count;  // culled: cannot meet the bounding box
+                continue;
+              }
               const Eigen::Vector3d d = desired.Ray(u, v);
               rays[n] = ShadowRay{
                   {org.x(), org.y(), org.z()},
@@ -587,6 +656,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             if (usable(hits[k])) band_hit[pixel_of[k] % dw] = 1;
           }
           for (size_t k = 0; k < n; ++k) {
+            if (k + kPrefetchAhead < n && usable(hits[k + kPrefetchAhead])) {
+              prefetch(hits[k + kPrefetchAhead], pixel_of[k + kPrefetchAhead]);
+            }
             const RayHit& hit = hits[k];
             const int u = pixel_of[k] % dw, v = pixel_of[k] / dw;
             if (!usable(hit)) {
@@ -602,7 +674,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
               }
               continue;
             }
-            if (!resolve(hit, u, v, true, spec_count)) pending.push_back({pixel_of[k], hit, hit});
+            if (!resolve(sc, hit, u, v, true, spec_count))
+              pending.push_back({pixel_of[k], hit, hit});
           }
           // A ray exactly through a mesh vertex can slip between its triangles (float edge
           // tests): missed rays within kRayCastMissReach columns of a hit of the same tile row
@@ -624,7 +697,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             for (size_t k = 0; k < m; ++k) {
               const int u = missed_px[k] % dw, v = missed_px[k] / dw;
               if (usable(hits[k])) {
-                resolve(hits[k], u, v, false, spec_count);
+                resolve(sc, hits[k], u, v, false, spec_count);
               } else {
                 ++miss_count;
               }
@@ -650,8 +723,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             for (size_t k = 0; k < m; ++k) {
               const int u = pending[k].pixel % dw, v = pending[k].pixel / dw;
               if (!usable(hits[k])) {
-                resolve(pending[k].first, u, v, false, spec_count);
-              } else if (!resolve(hits[k], u, v, round < kRayCastMaxRetraces, spec_count)) {
+                resolve(sc, pending[k].first, u, v, false, spec_count);
+              } else if (!resolve(sc, hits[k], u, v, round < kRayCastMaxRetraces, spec_count)) {
                 pending[kept] = pending[k];
                 pending[kept++].last = hits[k];
               }
