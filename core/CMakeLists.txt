@@ -11,6 +11,8 @@ set(RELIGHT_CORE_SOURCES
   bvh.cpp
   lights.cpp
   visibility.cpp
+  shadow_packet.cpp
+  shadow_packet_avx512.cpp
   shadow_map.cpp
   warp.cpp
   shade.cpp
@@ -42,6 +44,10 @@ target_link_libraries(relight_cgal PRIVATE CGAL::CGAL relight_warnings
 target_include_directories(relight_cgal SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 add_library(relight_core STATIC ${_present})
+# The AVX-512 build of the shadow-packet generator (core/shadow_packet.h picks it at run time).
+# No FMA contraction: its bits must equal the SSE2 build's.
+set_source_files_properties(shadow_packet_avx512.cpp PROPERTIES
+  COMPILE_OPTIONS "-mavx512f;-ffp-contract=off")
 target_include_directories(relight_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(relight_core PUBLIC RELIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(relight_core

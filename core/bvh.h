@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/mesh.h"
+#include "core/packet_layout.h"  // ShadowPacket16
 #include "core/status.h"
 
 struct RTCDeviceTy;
@@ -43,21 +44,6 @@ struct ShadowRay {
   float tnear;
   float dir[3];
   float tfar;
-};
-
-// Sixteen shadow rays in structure-of-arrays form, the memory layout of Embree's RTCRay16 (checked
-// by static_asserts in bvh.cpp), so a caller can generate rays straight into the packet that
-// Embree traces. On return from SceneBvh::Occluded16 a valid lane's tfar is negative (-inf) when
-// the ray was blocked; invalid lanes are not read for hits and not written.
-struct alignas(64) ShadowPacket16 {
-  float org_x[16], org_y[16], org_z[16];
-  float tnear[16];
-  float dir_x[16], dir_y[16], dir_z[16];
-  float time[16];
-  float tfar[16];
-  uint32_t mask[16];  // all ones (a zero mask returns no hits in Debian's build)
-  uint32_t id[16];
-  uint32_t flags[16];
 };
 
 // One shadow ray in Embree's RTCRay layout (checked in bvh.cpp), for streams: SceneBvh::

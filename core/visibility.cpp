@@ -1,6 +1,6 @@
 #include "core/visibility.h"
 
-#include <emmintrin.h>  // SSE2 (baseline x86-64): the point-like packet generator
+#include <emmintrin.h>  // SSE2 (baseline x86-64): AppendLanes' transposes
 #include <tbb/blocked_range.h>
 #include <tbb/combinable.h>
 #include <tbb/enumerable_thread_specific.h>
@@ -16,6 +16,7 @@
 #include <optional>
 
 #include "core/log.h"
+#include "core/shadow_packet.h"
 
 namespace relight {
 namespace {
@@ -263,19 +264,7 @@ void CountSkip(Skip skip, LightUpdateStats* c) {
     ++c->skipped_out_of_range;
 }
 
-// ---- Point-like lights: packets of 16 points, SSE, no per-ray branches -------------------------
-// The light-dependent constants of a point-like pass, broadcast to SSE lanes (BVH frame, float).
-struct PointLikeConsts {
-  bool directional = false, spot = false;
-  __m128 lx, ly, lz;   // light position
-  __m128 tx, ty, tz;   // directional: unit direction toward the light
-  __m128 ax, ay, az;   // spot axis
-  __m128 cos_outer;    // spot
-  __m128 range;        // the largest float <= the light's range (float > range test exact)
-  __m128 light_error;  // float error bound of the light point (SpawnShadowRay's rule)
-  __m128 factor;       // footprint_factor
-  __m128 max_error;    // occluder_max_error
-};
+// ---- Point-like lights: packets of 16 points (core/shadow_packet.h), no per-ray branches ----
 
 float FloatAtMost(double x) {
   float f = static_cast<float>(x);
@@ -288,129 +277,22 @@ PointLikeConsts MakePointLikeConsts(const LightPlan& plan, double footprint_fact
   PointLikeConsts k;
   k.directional = plan.directional;
   k.spot = plan.spot;
-  auto set = [](double x) { return _mm_set1_ps(static_cast<float>(x)); };
-  k.lx = set(plan.local_position.x());
-  k.ly = set(plan.local_position.y());
-  k.lz = set(plan.local_position.z());
-  k.tx = set(plan.to_light.x());
-  k.ty = set(plan.to_light.y());
-  k.tz = set(plan.to_light.z());
-  k.ax = set(plan.axis.x());
-  k.ay = set(plan.axis.y());
-  k.az = set(plan.axis.z());
-  k.cos_outer = set(plan.cos_outer);
-  k.range = _mm_set1_ps(FloatAtMost(plan.unit.range));
-  k.light_error = set(FloatErrorBound(plan.local_position));
-  k.factor = set(footprint_factor);
-  k.max_error = set(occluder_max_error);
+  auto f = [](double x) { return static_cast<float>(x); };
+  k.lx = f(plan.local_position.x());
+  k.ly = f(plan.local_position.y());
+  k.lz = f(plan.local_position.z());
+  k.tx = f(plan.to_light.x());
+  k.ty = f(plan.to_light.y());
+  k.tz = f(plan.to_light.z());
+  k.ax = f(plan.axis.x());
+  k.ay = f(plan.axis.y());
+  k.az = f(plan.axis.z());
+  k.cos_outer = f(plan.cos_outer);
+  k.range = FloatAtMost(plan.unit.range);
+  k.light_error = f(FloatErrorBound(plan.local_position));
+  k.factor = f(footprint_factor);
+  k.max_error = f(occluder_max_error);
   return k;
-}
-
-// Per-lane outcome of one packet, as 16-bit lane masks (bit i = lane i).
-struct PacketOutcome {
-  unsigned trace = 0;   // a ray: valid lane of the packet
-  unsigned lit = 0;     // the light is within the offset bound: V = 1, no ray
-  unsigned range = 0;   // beyond the light's range: V = 0
-  unsigned cone = 0;    // outside the spot cone: V = 0
-  unsigned facing = 0;  // n . wi <= 0, or exactly at the light: V = 0
-};
-
-inline __m128 Dot(__m128 ax, __m128 ay, __m128 az, __m128 bx, __m128 by, __m128 bz) {
-  return _mm_add_ps(_mm_add_ps(_mm_mul_ps(ax, bx), _mm_mul_ps(ay, by)), _mm_mul_ps(az, bz));
-}
-
-// Classifies the enabled lanes of `in` (enable[i] = -1; null: every non-empty lane) and builds the
-// packet's rays. This is SpawnShadowRay + ClassifyPoint for point-like lights, in float: the point
-// is stored in float (the ray origin is float anyway), every float rounding here is below 1e-6
-// relative, far inside the offset (>= 8 u |p|_1 + a fraction of the footprint); the facing test
-// n . wi > 0 keeps its sign for n . wi down to ~1e-6 (test GrazingLightNoAcneAndFacingAwayTraces-
-// Nothing). The operations and their order are those of the scalar form (no FMA on baseline
-// x86-64), so every lane gets the same bits as one-ray-at-a-time float code. Lanes that trace no
-// ray hold zeros in `out` and valid[i] = 0.
-PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
-                             const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
-  PacketOutcome o;
-  const __m128 zero = _mm_setzero_ps();
-  const __m128 sign = _mm_set1_ps(-0.0f);
-  for (int g = 0; g < 16; g += 4) {
-    const __m128i pix = _mm_load_si128(reinterpret_cast<const __m128i*>(in.pixel + g));
-    __m128 on = _mm_castsi128_ps(_mm_cmpgt_epi32(pix, _mm_set1_epi32(-1)));
-    if (enable != nullptr)
-      on = _mm_and_ps(on, _mm_load_ps(reinterpret_cast<const float*>(enable + g)));
-    const __m128 px = _mm_load_ps(in.px + g), py = _mm_load_ps(in.py + g),
-                 pz = _mm_load_ps(in.pz + g);
-    const __m128 nx = _mm_load_ps(in.nx + g), ny = _mm_load_ps(in.ny + g),
-                 nz = _mm_load_ps(in.nz + g);
-    __m128 wx, wy, wz;
-    __m128 range_m = zero, at_m = zero, cone_m = zero;
-    if (k.directional) {
-      wx = k.tx, wy = k.ty, wz = k.tz;
-    } else {
-      const __m128 dx = _mm_sub_ps(k.lx, px), dy = _mm_sub_ps(k.ly, py), dz = _mm_sub_ps(k.lz, pz);
-      const __m128 r2 = Dot(dx, dy, dz, dx, dy, dz);
-      const __m128 dist = _mm_sqrt_ps(r2);
-      range_m = _mm_cmpgt_ps(dist, k.range);
-      at_m = _mm_cmpngt_ps(r2, zero);  // at the light: no direction, no irradiance
-      const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), dist);
-      wx = _mm_mul_ps(dx, inv), wy = _mm_mul_ps(dy, inv), wz = _mm_mul_ps(dz, inv);
-      if (k.spot)
-        cone_m = _mm_cmpngt_ps(_mm_xor_ps(Dot(k.ax, k.ay, k.az, wx, wy, wz), sign), k.cos_outer);
-    }
-    const __m128 facing_m = _mm_cmpngt_ps(Dot(nx, ny, nz, wx, wy, wz), zero);
-    // SpawnShadowRay: origin moved by `offset` along the normal (toward the light), tnear =
-    // offset, the ray stops short of the light by offset + the light point's float error.
-    const __m128 offset =
-        _mm_add_ps(_mm_add_ps(_mm_mul_ps(k.factor, _mm_load_ps(in.footprint + g)), k.max_error),
-                   _mm_load_ps(in.float_error + g));
-    const __m128 ox = _mm_add_ps(px, _mm_mul_ps(offset, nx));
-    const __m128 oy = _mm_add_ps(py, _mm_mul_ps(offset, ny));
-    const __m128 oz = _mm_add_ps(pz, _mm_mul_ps(offset, nz));
-    __m128 dirx = wx, diry = wy, dirz = wz;
-    __m128 tfar = _mm_set1_ps(std::numeric_limits<float>::infinity());
-    __m128 lit_m = zero;
-    if (!k.directional) {
-      const __m128 ex = _mm_sub_ps(k.lx, ox), ey = _mm_sub_ps(k.ly, oy), ez = _mm_sub_ps(k.lz, oz);
-      const __m128 len = _mm_sqrt_ps(Dot(ex, ey, ez, ex, ey, ez));
-      const __m128 stop = _mm_add_ps(offset, k.light_error);
-      lit_m = _mm_cmpngt_ps(len, _mm_add_ps(offset, stop));
-      const __m128 inv = _mm_div_ps(_mm_set1_ps(1.0f), len);
-      dirx = _mm_mul_ps(ex, inv), diry = _mm_mul_ps(ey, inv), dirz = _mm_mul_ps(ez, inv);
-      tfar = _mm_sub_ps(len, stop);
-    }
-    // The scalar decision order: range, at the light, cone, facing, light within the bound.
-    __m128 rest = on;
-    const __m128 range_out = _mm_and_ps(rest, range_m);
-    rest = _mm_andnot_ps(range_m, rest);
-    __m128 facing_out = _mm_and_ps(rest, at_m);
-    rest = _mm_andnot_ps(at_m, rest);
-    const __m128 cone_out = _mm_and_ps(rest, cone_m);
-    rest = _mm_andnot_ps(cone_m, rest);
-    facing_out = _mm_or_ps(facing_out, _mm_and_ps(rest, facing_m));
-    rest = _mm_andnot_ps(facing_m, rest);
-    const __m128 lit_out = _mm_and_ps(rest, lit_m);
-    const __m128 trace = _mm_andnot_ps(lit_m, rest);
-    // Lanes without a ray hold zeros (never NaN from the at-light division).
-    _mm_store_ps(out->org_x + g, _mm_and_ps(trace, ox));
-    _mm_store_ps(out->org_y + g, _mm_and_ps(trace, oy));
-    _mm_store_ps(out->org_z + g, _mm_and_ps(trace, oz));
-    _mm_store_ps(out->tnear + g, _mm_and_ps(trace, offset));
-    _mm_store_ps(out->dir_x + g, _mm_and_ps(trace, dirx));
-    _mm_store_ps(out->dir_y + g, _mm_and_ps(trace, diry));
-    _mm_store_ps(out->dir_z + g, _mm_and_ps(trace, dirz));
-    _mm_store_ps(out->time + g, zero);
-    _mm_store_ps(out->tfar + g, _mm_and_ps(trace, tfar));
-    _mm_store_si128(reinterpret_cast<__m128i*>(out->mask + g), _mm_set1_epi32(-1));
-    _mm_store_si128(reinterpret_cast<__m128i*>(out->id + g), _mm_setzero_si128());
-    _mm_store_si128(reinterpret_cast<__m128i*>(out->flags + g), _mm_setzero_si128());
-    _mm_store_si128(reinterpret_cast<__m128i*>(valid + g), _mm_castps_si128(trace));
-    const auto bits = [g](__m128 m) { return static_cast<unsigned>(_mm_movemask_ps(m)) << g; };
-    o.trace |= bits(trace);
-    o.lit |= bits(lit_out);
-    o.range |= bits(range_out);
-    o.cone |= bits(cone_out);
-    o.facing |= bits(facing_out);
-  }
-  return o;
 }
 
 // Initialises the image rows of one tile row of the result: the previous mask (incremental

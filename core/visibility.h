@@ -41,6 +41,7 @@
 #include "core/bvh.h"
 #include "core/camera.h"
 #include "core/lights.h"
+#include "core/packet_layout.h"  // PointPacket16
 #include "core/reference.h"
 #include "core/scene.h"  // LightUpdateStats, VisibilityBudget
 #include "core/status.h"
@@ -71,16 +72,6 @@ struct VisibilityPoint {
   float n[3];       // unit normal toward the camera's side (zero normals: toward the camera)
   float footprint;  // z / f, scene units per pixel (> 0)
   int32_t pixel;    // v * width + u
-};
-
-// Sixteen foreground points in structure-of-arrays form: one shadow-ray packet of a point-like
-// light (16 SSE lanes = 4 x 4). Lanes past the end of a tile row have pixel = -1.
-struct alignas(64) PointPacket16 {
-  float px[16], py[16], pz[16];  // VisibilityPoint::p
-  float nx[16], ny[16], nz[16];  // VisibilityPoint::n
-  float footprint[16];           // VisibilityPoint::footprint
-  float float_error[16];         // gamma(8) (|px| + |py| + |pz|), in float: the offset's float part
-  int32_t pixel[16];             // VisibilityPoint::pixel, -1 = empty lane
 };
 
 // The light-independent part of a visibility pass for one reference: the foreground pixels in

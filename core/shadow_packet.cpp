@@ -1,0 +1,79 @@
+#include "core/shadow_packet.h"
+
+#include <emmintrin.h>  // SSE2 (baseline x86-64)
+
+namespace relight {
+namespace {
+
+#include "core/shadow_packet_lanes.h"
+
+// Four lanes per step; masks are all-ones / all-zeros floats, as SSE compares return them.
+struct Sse2 {
+  using V = __m128;
+  using M = __m128;
+  static constexpr int kWidth = 4;
+  static V Zero() { return _mm_setzero_ps(); }
+  static V Set(float x) { return _mm_set1_ps(x); }
+  static V Load(const float* p) { return _mm_load_ps(p); }
+  static V Add(V a, V b) { return _mm_add_ps(a, b); }
+  static V Sub(V a, V b) { return _mm_sub_ps(a, b); }
+  static V Mul(V a, V b) { return _mm_mul_ps(a, b); }
+  static V Div(V a, V b) { return _mm_div_ps(a, b); }
+  static V Sqrt(V a) { return _mm_sqrt_ps(a); }
+  static V Neg(V a) { return _mm_xor_ps(a, _mm_set1_ps(-0.0f)); }
+  static M Gt(V a, V b) { return _mm_cmpgt_ps(a, b); }
+  static M Ngt(V a, V b) { return _mm_cmpngt_ps(a, b); }
+  static M None() { return _mm_setzero_ps(); }
+  static M And(M a, M b) { return _mm_and_ps(a, b); }
+  static M AndNot(M a, M b) { return _mm_andnot_ps(a, b); }
+  static M Or(M a, M b) { return _mm_or_ps(a, b); }
+  static M Occupied(const int32_t* pixel) {
+    const __m128i p = _mm_load_si128(reinterpret_cast<const __m128i*>(pixel));
+    return _mm_castsi128_ps(_mm_cmpgt_epi32(p, _mm_set1_epi32(-1)));
+  }
+  static M Enabled(const int32_t* enable) {
+    return _mm_load_ps(reinterpret_cast<const float*>(enable));
+  }
+  static V Keep(M m, V v) { return _mm_and_ps(m, v); }
+  static void Store(float* p, V v) { _mm_store_ps(p, v); }
+  static void StoreInt(uint32_t* p, int x) {
+    _mm_store_si128(reinterpret_cast<__m128i*>(p), _mm_set1_epi32(x));
+  }
+  static void StoreMask(int32_t* p, M m) {
+    _mm_store_si128(reinterpret_cast<__m128i*>(p), _mm_castps_si128(m));
+  }
+  static unsigned Bits(M m) { return static_cast<unsigned>(_mm_movemask_ps(m)); }
+};
+
+using Generator = PacketOutcome (*)(const PointLikeConsts&, const PointPacket16&, const int32_t*,
+                                    ShadowPacket16*, int32_t*);
+
+bool HasAvx512() {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512f");
+}
+
+// Chosen once per process (the CPU does not change under it).
+Generator Selected() {
+  static const Generator g =
+      HasAvx512() ? internal::GeneratePacketAvx512 : internal::GeneratePacketSse2;
+  return g;
+}
+
+}  // namespace
+
+namespace internal {
+PacketOutcome GeneratePacketSse2(const PointLikeConsts& k, const PointPacket16& in,
+                                 const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
+  return GenerateLanes<Sse2>(k, in, enable, out, valid);
+}
+}  // namespace internal
+
+PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
+                             const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
+  return Selected()(k, in, enable, out, valid);
+}
+
+const char* ShadowPacketIsa() { return HasAvx512() ? "avx512" : "sse2"; }
+
+}  // namespace relight

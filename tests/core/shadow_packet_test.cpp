@@ -1,0 +1,106 @@
+// The SSE2 and AVX-512 builds of the shadow-packet generator give the same bits, lane for lane,
+// for every kind of point-like light and every decision (traced, lit without a ray, out of range,
+// outside the cone, facing away, at the light, empty and disabled lanes).
+#include "core/shadow_packet.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <string>
+
+namespace relight {
+namespace {
+
+PointPacket16 RandomPacket(std::mt19937& rng, const PointLikeConsts& k) {
+  std::uniform_real_distribution<float> pos(-2.0f, 2.0f), unit(-1.0f, 1.0f), fp(1e-4f, 1e-2f);
+  PointPacket16 p;
+  for (int i = 0; i < 16; ++i) {
+    p.px[i] = pos(rng), p.py[i] = pos(rng), p.pz[i] = pos(rng);
+    float nx = unit(rng), ny = unit(rng), nz = unit(rng);
+    const float len = std::sqrt(nx * nx + ny * ny + nz * nz);
+    if (len > 0) nx /= len, ny /= len, nz /= len;
+    p.nx[i] = nx, p.ny[i] = ny, p.nz[i] = nz;
+    p.footprint[i] = fp(rng);
+    p.float_error[i] = 1e-6f * (std::abs(p.px[i]) + std::abs(p.py[i]) + std::abs(p.pz[i]));
+    p.pixel[i] = i;
+  }
+  p.pixel[5] = -1;  // an empty lane
+  // A point exactly at the light, and one within the offset bound of it (lit without a ray).
+  p.px[7] = k.lx, p.py[7] = k.ly, p.pz[7] = k.lz;
+  p.px[9] = k.lx + 1e-4f, p.py[9] = k.ly, p.pz[9] = k.lz;
+  return p;
+}
+
+struct Generated {
+  PacketOutcome o;
+  ShadowPacket16 rays;
+  int32_t valid[16];
+};
+
+template <typename F>
+Generated Generate(F f, const PointLikeConsts& k, const PointPacket16& in, const int32_t* enable) {
+  Generated r;
+  std::memset(&r.rays, 0xAB, sizeof(r.rays));  // every byte must be written
+  std::memset(r.valid, 0xAB, sizeof(r.valid));
+  r.o = f(k, in, enable, &r.rays, r.valid);
+  return r;
+}
+
+PointLikeConsts Light(const std::string& kind) {
+  PointLikeConsts k;
+  k.lx = 0.3f, k.ly = -0.2f, k.lz = 1.5f;
+  k.range = kind == "range" ? 2.0f : 3.4e38f;
+  k.light_error = 1e-6f;
+  k.factor = 0.5f;
+  k.max_error = 1e-5f;
+  if (kind == "directional") {
+    k.directional = true;
+    k.tx = 0.0f, k.ty = 0.6f, k.tz = 0.8f;
+  }
+  if (kind == "spot") {
+    k.spot = true;
+    k.ax = 0.0f, k.ay = 0.0f, k.az = -1.0f;
+    k.cos_outer = 0.7f;
+  }
+  return k;
+}
+
+TEST(ShadowPacket, Avx512BuildEqualsSse2BuildBitForBit) {
+  if (std::string(ShadowPacketIsa()) != "avx512") GTEST_SKIP() << "no AVX-512F on this CPU";
+  std::mt19937 rng(20261214);
+  PacketOutcome seen;  // every decision must occur at least once over the packets
+  for (const char* kind : {"point", "range", "spot", "directional"}) {
+    const PointLikeConsts k = Light(kind);
+    for (int trial = 0; trial < 200; ++trial) {
+      const PointPacket16 in = RandomPacket(rng, k);
+      alignas(64) int32_t enable[16];
+      for (int i = 0; i < 16; ++i) enable[i] = (trial % 3 == 0 && i % 4 == 1) ? 0 : -1;
+      const int32_t* en = trial % 2 == 0 ? enable : nullptr;
+      const Generated a = Generate(internal::GeneratePacketSse2, k, in, en);
+      const Generated b = Generate(internal::GeneratePacketAvx512, k, in, en);
+      ASSERT_EQ(a.o.trace, b.o.trace) << kind << " trial " << trial;
+      ASSERT_EQ(a.o.lit, b.o.lit);
+      ASSERT_EQ(a.o.range, b.o.range);
+      ASSERT_EQ(a.o.cone, b.o.cone);
+      ASSERT_EQ(a.o.facing, b.o.facing);
+      ASSERT_EQ(std::memcmp(&a.rays, &b.rays, sizeof(a.rays)), 0) << kind << " trial " << trial;
+      ASSERT_EQ(std::memcmp(a.valid, b.valid, sizeof(a.valid)), 0);
+      for (int i = 0; i < 16; ++i) {
+        EXPECT_TRUE(std::isfinite(a.rays.org_x[i]) && std::isfinite(a.rays.dir_z[i]));
+        EXPECT_EQ(a.valid[i] != 0, ((a.o.trace >> i) & 1u) != 0);
+      }
+      seen.trace |= a.o.trace, seen.lit |= a.o.lit, seen.range |= a.o.range;
+      seen.cone |= a.o.cone, seen.facing |= a.o.facing;
+    }
+  }
+  EXPECT_NE(seen.trace, 0u);
+  EXPECT_NE(seen.lit, 0u);
+  EXPECT_NE(seen.range, 0u);
+  EXPECT_NE(seen.cone, 0u);
+  EXPECT_NE(seen.facing, 0u);
+}
+
+}  // namespace
+}  // namespace relight
