@@ -375,11 +375,11 @@ Row Evaluate(RefCase& c) {
             len += std::snprintf(prof + len, sizeof(prof) - len, "o%d", h.object_id);
         }
         std::fprintf(stderr,
-                     "%s %s %d %d %s (%d,%d)%c d=[%.6g %.6g %.6g %.6g] cos=%.3f/%.3f "
+                     "%s %s %d %d %s (%d,%d)%c d=[%.6g | %.6g %.6g %.6g %.6g | %.6g] cos=%.3f/%.3f "
                      "nang=%.1f dist/fp=%.3g old=%s gap/fp=%.3g prof=[%s]\n",
                      continuous ? "FP" : "FN", c.scene.c_str(), c.res, c.index,
-                     continuous ? "cont" : "jump", u0, v0, du ? 'r' : 'd', dd(-1), dd(0), dd(1),
-                     dd(2), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist / fp_near,
+                     continuous ? "cont" : "jump", u0, v0, du ? 'r' : 'd', dd(-2), dd(-1), dd(0),
+                     dd(1), dd(2), dd(3), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist / fp_near,
                      old_continuous ? "cont" : "jump", gap_fp, prof);
       }
     }

@@ -118,6 +118,35 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
   return excess <= AllowedExcess(tolerance, d0, d1, big);
 }
 
+// Two-sided extrapolation (docs/preprocessing.md, "Where the boundary lies"). d[0..5] are six
+// consecutive foreground disparities along a row or column, the edge between d[2] and d[3], which
+// the excess test connected. The excess is the gap for the most favourable boundary position in
+// [0, 1] (the one nearest to a crease); where no position gives a crease (excess above the noise)
+// the step is a real discontinuity of unknown size, and its size at the expected boundary
+// position, the middle, is |D - (sL + sR) / 2|: the two sides' lines extrapolated to the middle
+// disagree by that much. Used only where the slopes are slopes of the two surfaces: each side
+// planar over its three pixels (its two secants agree within a third of the allowance, one
+// footprint at the default k = 3) and the near side receding towards the boundary (the geometry
+// of an occluding contour: a surface turning away or seen past its edge at a grazing angle).
+// Returns true where that midpoint gap exceeds the allowance: split.
+bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
+  const double sLL = d[1] - d[0], sL = d[2] - d[1], D = d[3] - d[2];
+  const double sR = d[4] - d[3], sRR = d[5] - d[4];
+  const double big = std::max({d[0], d[1], d[2], d[3], d[4], d[5]});
+  const double noise = NoiseBound(t, big);
+  const double allowed = AllowedExcess(t, d[2], d[3], big);
+  // A crease explains the step (excess within noise): connected.
+  const double lo = std::min({0.0, sL, sR}), hi = std::max({0.0, sL, sR});
+  const double excess = D < lo ? lo - D : (D > hi ? D - hi : 0.0);
+  if (!(excess > noise)) return false;
+  const double planar = noise + (allowed - noise) / 3.0;
+  if (!(std::fabs(sL - sLL) <= planar) || !(std::fabs(sR - sRR) <= planar)) return false;
+  // Slope of the near side (larger disparity) towards the boundary: <= 0 recedes.
+  const double toward = d[2] > d[3] ? sL : -sR;
+  if (!(toward <= noise)) return false;
+  return std::fabs(D - 0.5 * (sL + sR)) > allowed;
+}
+
 }  // namespace
 
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
@@ -234,8 +263,17 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     uint8_t* cr = seg.connect_right[v];
     for (int u = 0; u + 1 < W; ++u) {
       const bool has_m1 = u >= 1, has_2 = u + 2 < W;
-      cr[u] = DisparityEdgeConnected(has_m1 ? d[u - 1] : 0.0, d[u], d[u + 1],
-                                     has_2 ? d[u + 2] : 0.0, has_m1, has_2, tol_row);
+      const bool excess_ok = DisparityEdgeConnected(has_m1 ? d[u - 1] : 0.0, d[u], d[u + 1],
+                                                    has_2 ? d[u + 2] : 0.0, has_m1, has_2, tol_row);
+      cr[u] = excess_ok;
+      if (excess_ok && u >= 2 && u + 3 < W) {
+        const double q[6] = {d[u - 2], d[u - 1], d[u], d[u + 1], d[u + 2], d[u + 3]};
+        if (q[0] > 0.0 && q[1] > 0.0 && q[4] > 0.0 && q[5] > 0.0 && TwoSidedGapSplits(q, tol_row))
+          cr[u] = 0;
+      }
+      // The second chances below are for edges the excess test failed, not for those the
+      // two-sided test split (their own slopes, verified planar, show the gap).
+      if (excess_ok) continue;
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(at(u - 1, v) > 0.0) &&
           !(at(u + 2, v) > 0.0))
         cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1, tol_row);
@@ -249,10 +287,21 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     const float* d0 = ref.disparity[v];
     const float* d1 = ref.disparity[v + 1];
     const float* d2 = v + 2 < H ? ref.disparity[v + 2] : nullptr;
+    // Two further rows each way for the two-sided extrapolation.
+    const float* dm2 = v >= 2 ? ref.disparity[v - 2] : nullptr;
+    const float* d3 = v + 3 < H ? ref.disparity[v + 3] : nullptr;
     uint8_t* cd = seg.connect_down[v];
     for (int u = 0; u < W; ++u) {
-      cd[u] = DisparityEdgeConnected(dm1 ? dm1[u] : 0.0, d0[u], d1[u], d2 ? d2[u] : 0.0,
-                                     dm1 != nullptr, d2 != nullptr, tol_col);
+      const bool excess_ok =
+          DisparityEdgeConnected(dm1 ? dm1[u] : 0.0, d0[u], d1[u], d2 ? d2[u] : 0.0, dm1 != nullptr,
+                                 d2 != nullptr, tol_col);
+      cd[u] = excess_ok;
+      if (excess_ok && dm2 != nullptr && d3 != nullptr) {
+        const double q[6] = {dm2[u], dm1[u], d0[u], d1[u], d2[u], d3[u]};
+        if (q[0] > 0.0 && q[1] > 0.0 && q[4] > 0.0 && q[5] > 0.0 && TwoSidedGapSplits(q, tol_col))
+          cd[u] = 0;
+      }
+      if (excess_ok) continue;
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
         cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f) cd[u] = narrow_face_connects(u, v, 0, 1, tol_col);

@@ -25,6 +25,12 @@
 // disparity covers storage rounding. An edge whose outer neighbours are both missing (background
 // or outside the image) has no slope of its own; it connects when a parallel edge beside it has
 // the same step (disparity is affine on a plane).
+//
+// Segment() then re-tests each edge the excess test connected by two-sided extrapolation: the
+// excess is the gap at the most favourable sub-pixel boundary position; where no position gives a
+// crease (excess above noise), both sides are planar over three pixels and the near side recedes
+// towards the boundary (an occluding contour), the gap at the expected position, the middle,
+// |D - (sL + sR) / 2|, must also be within the allowance (docs/preprocessing.md).
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -145,6 +145,49 @@ TEST(SegmentTest, JumpOnSteepPlaneSplitsAtFootprintScale) {
   }
 }
 
+TEST(SegmentTest, SmallGapPastAGrazingPlaneSplitsAtTheMiddle) {
+  // A plane 75° from the view direction (depth grows about 3.7 footprints per pixel towards the
+  // boundary) ends between columns w/2 - 1 and w/2; beyond it a wall facing the camera stands g
+  // footprints behind the plane's depth on the ray through the boundary (u = w/2 - 1/2): z_wall =
+  // z_A (1 + g / f). The excess test alone measures the gap at the most favourable boundary
+  // position, the far pixel's centre, g - 3.7 / 2 = 2.6 footprints for g = 4.5, and connects; the
+  // two-sided extrapolation to the middle measures g. g = 1.5 stays connected. Mirrored too (the
+  // plane on the right, receding to the left).
+  const int w = 64, h = 12;
+  const Camera cam = MakeCamera(w, h);
+  const double f = cam.K()(0, 0);
+  const double theta = 75.0 * M_PI / 180.0;
+  for (const int mirror : {0, 1}) {
+    const double sx = mirror ? -1.0 : 1.0;
+    const Eigen::Vector3d n(sx * std::sin(theta), 0.0, -std::cos(theta));
+    const double c = n.dot(Eigen::Vector3d(0, 0, 3));
+    const double z_b = PlaneDepth(n, c, cam.center(), cam.Ray(w / 2 - 0.5, 0.0));
+    ASSERT_TRUE(std::isfinite(z_b));
+    for (const double g : {1.5, 4.5}) {
+      const double z_wall = z_b * (1.0 + g / f);
+      const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int u, int) {
+        const bool near = mirror ? u >= w / 2 : u < w / 2;
+        return near ? PlaneDepth(n, c, C, r) : PlaneDepth({0, 0, 1}, z_wall, C, r);
+      });
+      // The plane recedes towards the boundary and is in front of the wall there.
+      const int un = mirror ? w / 2 : w / 2 - 1, uw = mirror ? w / 2 - 1 : w / 2;
+      ASSERT_GT(ref.disparity(0, un), ref.disparity(0, uw));
+      ASSERT_LT(ref.disparity(0, un), ref.disparity(0, mirror ? un + 1 : un - 1));
+      const Segmentation seg = Segment(ref);
+      const bool split = g > 3.0;
+      for (int v = 0; v < h; ++v)
+        EXPECT_EQ(seg.connect_right(v, w / 2 - 1), split ? 0 : 1) << g << " mirror " << mirror;
+      EXPECT_EQ(seg.num_components(), split ? 2 : 1) << g << " mirror " << mirror;
+      // The excess test alone connects this configuration (the excess is below k).
+      const double d0 = ref.disparity(0, w / 2 - 2), d1 = ref.disparity(0, w / 2 - 1);
+      const double d2 = ref.disparity(0, w / 2), d3 = ref.disparity(0, w / 2 + 1);
+      EXPECT_TRUE(DisparityEdgeConnected(d0, d1, d2, d3, true, true,
+                                         MakeEdgeTolerance(SegmentationOptions{}, f)))
+          << g << " mirror " << mirror;
+    }
+  }
+}
+
 TEST(SegmentTest, GrazingFoldOfACylinderStaysConnected) {
   // A vertical cylinder (radius 1, axis at z = 4) seen to its silhouettes: towards them the
   // surface turns to grazing and the depth slope grows without bound, but the profile is convex
