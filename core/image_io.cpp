@@ -29,6 +29,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <set>
 
+#include "core/log.h"
 #include "core/shade.h"
 
 namespace relight {
@@ -556,12 +557,15 @@ StatusOr<cv::Mat3f> DecodeSrgbColour(std::string_view bytes, const std::string& 
 // LinearToSrgb8 by table: the 8-bit code of x is the number of thresholds T[k] <= x, where T[k]
 // (k = 1..255) is the smallest float with LinearToSrgb8(T[k]) >= k, found by bisection over the
 // float bit patterns of [0, 1] with LinearToSrgb8 itself. The table therefore reproduces
-// LinearToSrgb8 exactly (it is monotone), at eight compares instead of a pow per channel.
-// NaN compares false everywhere and gives 0, as LinearToSrgb8 does.
+// LinearToSrgb8 exactly (it is monotone). To find the count without a search, x in (0, 1) is
+// first bucketed by its top 16 bits (sign, exponent, 7 mantissa bits: a bucket spans 1/128 of
+// an octave); `start_` holds the code of each bucket's smallest float, and the few thresholds
+// inside a bucket (at most kMaxStepsInBucket, checked when the table is built) are stepped over.
+// x <= 0 and NaN give 0, x >= 1 gives 255, as LinearToSrgb8 does.
 class SrgbEncodeTable {
  public:
   SrgbEncodeTable() {
-    t_[0] = 0.0f;  // never compared (the search starts above it)
+    t_[0] = 0.0f;  // never compared
     for (int k = 1; k < 256; ++k) {
       uint32_t lo = 0, hi = std::bit_cast<uint32_t>(1.0f);  // f(lo) < k <= f(hi)
       while (hi - lo > 1) {
@@ -570,16 +574,34 @@ class SrgbEncodeTable {
       }
       t_[k] = std::bit_cast<float>(hi);
     }
+    t_[256] = std::numeric_limits<float>::infinity();  // sentinel: the step loop stops at 255
+    for (uint32_t b = 0; b < kBuckets; ++b) {
+      const float lowest = std::bit_cast<float>(b << kShift);
+      int k = 0;
+      while (lowest >= t_[k + 1]) ++k;
+      start_[b] = static_cast<uint8_t>(k);
+      // The bucket's largest float must be reached within kMaxStepsInBucket steps.
+      const float highest = std::bit_cast<float>(((b + 1) << kShift) - 1);
+      int steps = 0;
+      while (highest >= t_[k + 1]) ++k, ++steps;
+      RELIGHT_CHECK(steps <= kMaxStepsInBucket);
+    }
   }
   // `x` is the exposed linear value (linear * 2^exposure).
   uint8_t Encode(float x) const {
-    int k = 0;
-    for (int step = 128; step > 0; step >>= 1) k += x >= t_[k + step] ? step : 0;
+    if (!(x > 0.0f)) return 0;  // also NaN
+    if (x >= 1.0f) return 255;
+    int k = start_[std::bit_cast<uint32_t>(x) >> kShift];
+    for (int i = 0; i < kMaxStepsInBucket; ++i) k += x >= t_[k + 1] ? 1 : 0;
     return static_cast<uint8_t>(k);
   }
 
  private:
-  std::array<float, 256> t_;
+  static constexpr int kShift = 16;
+  static constexpr uint32_t kBuckets = std::bit_cast<uint32_t>(1.0f) >> kShift;  // (0, 1)
+  static constexpr int kMaxStepsInBucket = 2;
+  std::array<float, 257> t_;
+  std::array<uint8_t, kBuckets> start_;
 };
 
 const SrgbEncodeTable& SrgbTable() {
