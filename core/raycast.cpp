@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <climits>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -750,6 +751,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     cv::dilate(valid0, near_hit, kernel);
     tbb::parallel_for(tbb::blocked_range<int>(0, dh, 16), [&](const tbb::blocked_range<int>& rows) {
       Sample s;
+      // Per source: the near seed's 3 x 3 block centre (INT_MIN: none).
+      std::vector<std::pair<int, int>> seed_block(n_src);
       int64_t spec_count = 0;
       for (int v = rows.begin(); v < rows.end(); ++v) {
         for (int u = 0; u < dw; ++u) {
@@ -765,10 +768,12 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             }
           }
           if (!(z_lo <= z_hi)) continue;
+          std::fill(seed_block.begin(), seed_block.end(), std::pair<int, int>(INT_MIN, INT_MIN));
           const Eigen::Vector3d ray = desired.Ray(u, v);
           int best_j = -1, best_pixel = -1;
           double best_t = std::numeric_limits<double>::infinity();
-          for (const float z0 : {z_lo, z_hi}) {
+          for (int seed = 0; seed < 2; ++seed) {
+            const float z0 = seed == 0 ? z_lo : z_hi;
             const Eigen::Vector3d Y0 = eye + static_cast<double>(z0) * ray;
             for (size_t j = 0; j < n_src; ++j) {
               const SourceView& sj = views[j];
@@ -778,6 +783,13 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
               if (!(x > -2 && y > -2 && x < sj.w + 1 && y < sj.h + 1)) continue;  // also NaN
               const int cu = static_cast<int>(std::lround(x)),
                         cv = static_cast<int>(std::lround(y));
+              // The far seed's 3 x 3 block in this source is the near seed's (the usual case:
+              // z_lo ~ z_hi): its candidates were already weighed.
+              if (seed == 0) {
+                seed_block[j] = {cu, cv};
+              } else if (seed_block[j] == std::pair<int, int>(cu, cv)) {
+                continue;
+              }
               for (int dv = -1; dv <= 1; ++dv) {
                 for (int du = -1; du <= 1; ++du) {
                   const int bu = cu + du, bv = cv + dv;
