@@ -31,6 +31,13 @@ constexpr double kInsideEps = 1e-9;
 constexpr uint64_t kNoSplat = ~uint64_t{0};
 constexpr double kMaxSplatRadius = 8.0;  // desired pixels: bounds a splat's cost
 constexpr int kPrefetchAhead = 8;        // compositing: desired pixels between prefetch and use
+// Compositing: desired pixels between the prefetch of a layer's cache line and its use. The
+// layers are streamed (8 bytes per pixel per source, written by the warp tasks and mostly out of
+// this core's caches); the cache-colour prefetch kPrefetchAhead pixels ahead reads them, so they
+// must already be near. 64-byte lines hold 8 samples: one prefetch per source every 8 pixels.
+constexpr int kLayerPrefetchAhead = 256;
+// Compositing: desired pixels tested together for "no source reached any of them" (background).
+constexpr int kEmptyRun = 8;
 
 std::mutex& PoolMutex() {
   static std::mutex m;
@@ -116,6 +123,26 @@ void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint
       Write(layer, static_cast<size_t>(py) * width + px, static_cast<float>(1.0 / delta), source);
     }
   }
+}
+
+// False when no desired pixel centre lies in the bounding box of the quad's corners (clipped to
+// the image), so neither of its triangles covers one. q11 may be dropped (delta = 0: its
+// coordinates are unspecified); then the box is the first triangle's, the only one rasterised.
+inline bool QuadMayCoverACentre(const WarpedPoint& q00, const WarpedPoint& q10,
+                                const WarpedPoint& q01, const WarpedPoint& q11, int width,
+                                int height) {
+  float x_lo = std::min(q00.x, std::min(q10.x, q01.x));
+  float x_hi = std::max(q00.x, std::max(q10.x, q01.x));
+  float y_lo = std::min(q00.y, std::min(q10.y, q01.y));
+  float y_hi = std::max(q00.y, std::max(q10.y, q01.y));
+  if (q11.delta > 0.0f) {
+    x_lo = std::min(x_lo, q11.x);
+    x_hi = std::max(x_hi, q11.x);
+    y_lo = std::min(y_lo, q11.y);
+    y_hi = std::max(y_hi, q11.y);
+  }
+  return std::max(0, CeilToInt(y_lo)) <= std::min(height - 1, FloorToInt(y_hi)) &&
+         std::max(0, CeilToInt(x_lo)) <= std::min(width - 1, FloorToInt(x_hi));
 }
 
 // Are reference pixels p and q (neighbours, q to the right of or below p) on one surface?
@@ -230,16 +257,29 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         const WarpedPoint& q10 = p0[u + 1];
         const WarpedPoint& q01 = p1[u];
         if (!(q10.delta > 0.0f && q01.delta > 0.0f)) continue;  // both triangles need them
+        // Most quads are about one desired pixel in size; the ones whose corners' bounding box
+        // holds no pixel centre cover nothing (each triangle's box lies inside the quad's).
+        const WarpedPoint& q11 = p1[u + 1];
+        if (!QuadMayCoverACentre(q00, q10, q01, q11, dw, dh)) continue;
         const bool d0 = seg ? down0[u] != 0 : Connected(source, u, v, false);
         const bool d1 = seg ? down0[u + 1] != 0 : Connected(source, u + 1, v, false);
         if (r0 && d0) RasteriseTriangle(q00, i00, q10, i00 + 1, q01, i00 + w, dw, dh, layer);
-        const WarpedPoint& q11 = p1[u + 1];
         if (r1 && d1 && q11.delta > 0.0f) {
           RasteriseTriangle(q10, i00 + 1, q11, i00 + w + 1, q01, i00 + w, dw, dh, layer);
         }
       }
     }
   }
+}
+
+// True when no layer has a sample at desired pixels index .. index + kEmptyRun - 1. Sources are
+// -1 (nothing landed) or >= 0, so the AND of them all is negative exactly when every one is -1.
+inline bool RunIsEmpty(std::span<const LayerSample* const> layers, size_t index) {
+  int32_t all = -1;
+  for (const LayerSample* layer : layers) {
+    for (int k = 0; k < kEmptyRun; ++k) all &= layer[index + k].source;
+  }
+  return all < 0;
 }
 
 // A plane of the frame is reusable when only the workspace still refers to it.
@@ -646,6 +686,9 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const Camera& ref = sources[i].ref->camera;
     const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
     const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
+    // Cleared by the task that warps into it: the clear also brings the layer into this core's
+    // cache for the splats' scattered writes (resetting it in pass 2 instead, spread over both
+    // cores, made pass 1 slower).
     ws.layers[i].assign(n_pixels, LayerSample{kInf, -1});
     SplatSource(sources[i], a, M, OcclusionCompatibleOrder(ref, desired), dw, dh,
                 options.quad_splats, ws.warped_rows[i], LayerView{ws.layers[i].data(), 1});
@@ -703,7 +746,29 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
       const Eigen::Vector3d ray_row = desired.P().col(1) * v + desired.P().col(2);
       for (int u = 0; u < dw; ++u) {
         const size_t di = static_cast<size_t>(v) * dw + u;
-        // The cache colours a few pixels ahead: their reads are scattered over the references.
+        // Most of a frame is often background: a run that no source reached is written at once
+        // (its samples are all {+inf, -1}).
+        if (u + kEmptyRun <= dw && RunIsEmpty(layer, di)) {
+          if (di + kLayerPrefetchAhead < n_pixels) {
+            for (size_t i = 0; i < n_src; ++i)
+              __builtin_prefetch(layer[i] + di + kLayerPrefetchAhead);
+          }
+          for (int k = u; k < u + kEmptyRun; ++k) {
+            out_rgb[k] = background;
+            out_valid[k] = 0;
+            out_depth[k] = kInf;
+            out_ref[k] = -1;
+            out_pixel[k] = -1;
+          }
+          u += kEmptyRun - 1;
+          continue;
+        }
+        // The layers' lines far ahead (sequential, row-major across rows), then the cache
+        // colours a few pixels ahead: their reads are scattered over the references.
+        if ((di & 7) == 0 && di + kLayerPrefetchAhead < n_pixels) {
+          for (size_t i = 0; i < n_src; ++i)
+            __builtin_prefetch(layer[i] + di + kLayerPrefetchAhead);
+        }
         if (u + kPrefetchAhead < dw) {
           for (size_t i = 0; i < n_src; ++i) {
             const int32_t p = layer[i][di + kPrefetchAhead].source;

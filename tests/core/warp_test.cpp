@@ -371,6 +371,53 @@ TEST(WarpTest, WorkspaceReuseGivesIdenticalFrames) {
   }
 }
 
+// Consecutive frames of one size from one workspace give a fresh workspace's frames, with 2, then
+// 1, then 2 sources, and an image width (61) that is not a multiple of the compositing's
+// background runs (8 pixels written at once). Every pixel that is not valid carries the
+// background colour, +inf depth and no source.
+TEST(WarpTest, WorkspaceReuseAtOneSizeGivesIdenticalFrames) {
+  const auto scene = TwoPlanes();
+  const Camera a = MakeCamera(64, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(48, 40, 50, {0.9, -0.3, 3.1}, {0, 0, 0});
+  const Camera d1 = MakeCamera(61, 47, 80, {0.1, 0.5, 3.4}, {0, 0, 0});
+  const Camera d2 = MakeCamera(61, 47, 80, {-0.6, -0.2, 3.2}, {0, 0, 0});
+  const ReferenceImage ra = RenderRects(scene, a), rb = RenderRects(scene, b);
+  const std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f)};
+  const std::vector<ViewSource> two = {SourceOf(ra), SourceOf(rb)}, one = {SourceOf(rb)};
+  RenderOptions opt;
+  opt.background = {0.25f, 0.5f, 0.75f};
+  struct Step {
+    const Camera* cam;
+    const std::vector<ViewSource>* sources;
+  };
+  const Step steps[] = {{&d1, &two}, {&d2, &one}, {&d1, &two}, {&d2, &two}, {&d2, &one}};
+  ViewWorkspace ws;
+  for (const Step& step : steps) {
+    ViewWorkspace fresh_ws;  // new buffers (the pool's could be reused ones)
+    auto fresh =
+        RenderForwardWarp(*step.cam, *step.sources, lights, MaterialTable{}, opt, &fresh_ws);
+    auto f = RenderForwardWarp(*step.cam, *step.sources, lights, MaterialTable{}, opt, &ws);
+    ASSERT_TRUE(fresh.ok() && f.ok());
+    const int valid = cv::countNonZero(f->valid);
+    ASSERT_GT(valid, 200);
+    ASSERT_LT(valid, 61 * 47 - 200);  // the frame has background too
+    EXPECT_EQ(cv::norm(f->rgb, fresh->rgb, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(f->valid, fresh->valid, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::countNonZero(f->depth != fresh->depth), 0);  // +inf == +inf
+    EXPECT_EQ(cv::norm(f->source_reference, fresh->source_reference, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(f->source_pixel, fresh->source_pixel, cv::NORM_INF), 0.0);
+    for (int v = 0; v < f->rgb.rows; ++v) {
+      for (int u = 0; u < f->rgb.cols; ++u) {
+        if (f->valid(v, u)) continue;
+        ASSERT_EQ(f->rgb(v, u), cv::Vec3f(0.25f, 0.5f, 0.75f)) << u << "," << v;
+        ASSERT_TRUE(std::isinf(f->depth(v, u)));
+        ASSERT_EQ(f->source_reference(v, u), -1);
+        ASSERT_EQ(f->source_pixel(v, u), -1);
+      }
+    }
+  }
+}
+
 // Output planes are recycled only when the caller has released the previous frame: a frame the
 // caller still holds (even one plane of it) keeps its pixels through later renders, and a released
 // one is reused with every pixel rewritten (same pixels as a fresh render).
