@@ -556,10 +556,14 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     blended.cached *= inv;
     for (size_t l = 0; l < n_lights; ++l) blended.vis[l] *= inv;
     // The back side of an open sheet that no reference saw from the eye's side (every
-    // candidate's normal faces away, header "Back sides"): the references' shading (cache,
-    // visibility) describes the other side. Shaded afresh with the normal flipped to face the
-    // eye, visibility 1 (unknown), albedo and material of the best source's anchor pixel.
-    const bool back_side = n_front == 0 && blended.normal.cast<double>().dot(to_eye) < 0;
+    // candidate's normal faces away, the blend's by more than kRayCastBackSideCos; header "back
+    // sides"): the references' shading (cache, visibility) describes the other side. Shaded
+    // afresh with the normal flipped to face the eye, visibility 1 (unknown), albedo and material
+    // of the best source's anchor pixel.
+    const double back_den = blended.normal.cast<double>().norm() * to_eye.norm();
+    const bool back_side =
+        n_front == 0 && back_den > 0 &&
+        blended.normal.cast<double>().dot(to_eye) < -kRayCastBackSideCos * back_den;
     if (back_side) {
       blended.normal = -blended.normal;
       std::fill(blended.vis.begin(), blended.vis.end(), 1.0f);

@@ -21,13 +21,15 @@
 //     and each side's data (normal, visibility, cache) describe that side only. When any
 //     candidate's interpolated normal faces the desired eye (n . (eye - X) > 0), candidates whose
 //     normal faces away are left out, the hit source's included; otherwise all are kept.
-//   - back sides: when no candidate faces the eye and the blended normal faces away, the eye
-//     sees the back of an open sheet that no reference saw from this side (the inside of the
-//     teapot's body through its opening): the references' normal, visibility and cache describe
-//     the other side. It is shaded afresh (cache or not) with the blended normal flipped to face
-//     the eye (as the truth's normals face each viewer; lights behind it then add nothing, by
-//     Lambert's cosine), visibility 1 for every light (unknown for this side), and the albedo and
-//     material of the highest-weight source's anchor corner.
+//   - back sides: when no candidate faces the eye and the blended normal faces away by more
+//     than kRayCastBackSideCos (cos against the ray to the eye), the eye sees the back of an open
+//     sheet that no reference saw from this side (the inside of the teapot's body through its
+//     opening): the references' normal, visibility and cache describe the other side. (Near the
+//     outline of a closed surface the interpolated normal may face slightly away: not flipped.) It
+//     is shaded afresh (cache or not) with the blended normal flipped to face the eye (as the
+//     truth's normals face each viewer; lights behind it then add nothing, by Lambert's cosine),
+//     visibility 1 for every light (unknown for this side), and the albedo and material of the
+//     highest-weight source's anchor corner.
 //   - quality q_j = f_j cos(theta_j) / r_j, reference pixels per unit length along the surface in
 //     j's most stretched direction (theta_j between the surface normal n, the normalised plain
 //     sum of the candidates' normals or else the hit triangle's geometric normal, facing the eye,
@@ -94,6 +96,7 @@ inline constexpr double kRayCastQualityExponent = 2.0;  // sharpness of the weig
 inline constexpr double kRayCastMinWeight = 1e-3;       // at or below: the source is left out
 inline constexpr double kRayCastGrazingCos = 0.2;       // own |cos| below: possible skirt
 inline constexpr double kRayCastBehindCos = 0.05;       // behind the hit plane: not sampled
+inline constexpr double kRayCastBackSideCos = 0.2;      // back side: blend faces away by more
 inline constexpr double kRayCastSplatHalfSize = 0.5;    // silhouette splat square, ref. pixels
 inline constexpr double kRayCastOutlineBias = 0.4;      // d_fg <= bias d_bg (measured)
 inline constexpr int kRayCastSilhouetteReach = 2;       // pixels: misses this near a hit
