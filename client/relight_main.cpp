@@ -44,9 +44,10 @@ const char* kUsage =
                       [--inner=DEG --outer=DEG] [--range=R] [--error-target=E] [--time-budget-ms=T]
   light move SCENE ID --to=X,Y,Z      light remove SCENE ID      light list SCENE
   render SCENE CAMERA --out=FILE.{png,jpg,exr} [--exposure=STOPS]
-         [--hole-fill=background|nearest|inpaint] [--mode=forward|raycast]
+         [--hole-fill=background|nearest|inpaint] [--mode=forward|raycast] [--splat=quads|points]
   stream SCENE CAMERA [--frames=N] [--encoding=jpeg|png|raw|exr]
-         [--quality=Q] [--move-light=ID] [--mode=forward|raycast]   streams N frames (default 100) while orbiting the
+         [--quality=Q] [--move-light=ID] [--mode=forward|raycast] [--splat=quads|points]
+         streams N frames (default 100) while orbiting the
          camera (or moving light ID), prints frames/s and latency percentiles
   mask SCENE REF LIGHT --out=FILE.png   saves the reference's visibility mask of the light
   stats                      server gauges
@@ -504,12 +505,17 @@ int CmdLight(Client& c, const Args& a) {
 }
 
 // ---- cameras, render, stream, mask --------------------------------------------------------
-// --mode=forward|raycast (default forward) into the request's settings.
+// --mode=forward|raycast (default forward) and --splat=quads|points (default quads) into the
+// request's settings.
 int ParseViewMode(const Args& a, v1::RenderSettings* settings) {
   const std::string mode = a.Get("mode", "forward");
   if (mode != "forward" && mode != "raycast")
     return Usage("--mode=forward|raycast, got \"" + mode + "\"");
   settings->set_mode(mode == "raycast" ? v1::VIEW_MODE_RAY_CAST : v1::VIEW_MODE_FORWARD_WARP);
+  const std::string splat = a.Get("splat", "quads");
+  if (splat != "quads" && splat != "points")
+    return Usage("--splat=quads|points, got \"" + splat + "\"");
+  settings->set_splat(splat == "points" ? v1::SPLAT_POINTS : v1::SPLAT_QUADS);
   return kExitOk;
 }
 

@@ -230,6 +230,18 @@ StatusOr<RenderPlan> ValidateRenderSettings(const v1::RenderSettings& s, const s
       return absl::InvalidArgumentError(
           absl::StrCat(field, ".mode: unknown value ", static_cast<int>(s.mode())));
   }
+  switch (s.splat()) {
+    case v1::SPLAT_UNSPECIFIED:
+    case v1::SPLAT_QUADS:
+      plan.options.quad_splats = true;
+      break;
+    case v1::SPLAT_POINTS:
+      plan.options.quad_splats = false;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, ".splat: unknown value ", static_cast<int>(s.splat())));
+  }
   if (s.has_background()) {
     Eigen::Vector3f bg(s.background().r(), s.background().g(), s.background().b());
     if (!bg.allFinite() || (bg.array() < 0).any())

@@ -138,6 +138,10 @@ TEST_F(Errors, LightsAndViews) {
   ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
                "settings.mode");
   rv.clear_settings();
+  rv.mutable_settings()->set_splat(static_cast<v1::Splat>(5));
+  ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
+               "settings.splat");
+  rv.clear_settings();
   rv.mutable_camera()->set_height(0);
   ExpectStatus(stub->RenderView(Ctx().get(), rv, &frame), grpc::StatusCode::INVALID_ARGUMENT,
                "camera.height");

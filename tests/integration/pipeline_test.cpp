@@ -79,26 +79,39 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   EXPECT_GT(lit, kSize * kSize / 20);  // the teapot and the ground are there
   EXPECT_GT(frame.coverage(), 0.05);
 
-  // The ray-cast mode over the wire is the in-process ray-cast frame.
-  rv.mutable_settings()->set_mode(v1::VIEW_MODE_RAY_CAST);
-  v1::Frame cast;
-  s = stub->RenderView(Ctx().get(), rv, &cast);
-  ASSERT_TRUE(s.ok()) << s.error_message();
+  // The ray-cast mode and point splats over the wire are the in-process frames of the same
+  // options, and differ from the default (forward, quads) frame.
+  auto remote_matches_local = [&](const v1::RenderSettings& settings, const RenderOptions& options,
+                                  const char* what) {
+    v1::RenderViewRequest req = rv;
+    *req.mutable_settings() = settings;
+    v1::Frame remote;
+    const grpc::Status st = stub->RenderView(Ctx().get(), req, &remote);
+    ASSERT_TRUE(st.ok()) << what << ": " << st.error_message();
+    StatusOr<Frame> local_frame = local.Render(view, options);
+    ASSERT_TRUE(local_frame.ok()) << what;
+    StatusOr<std::string> local_raw = EncodeImage(local_frame->rgb, ImageEncoding::kRaw);
+    ASSERT_TRUE(local_raw.ok()) << what;
+    ASSERT_EQ(remote.data().size(), local_raw->size()) << what;
+    int diff = 0, differs_from_default = 0;
+    for (size_t i = 0; i < local_raw->size(); ++i) {
+      const int a = static_cast<uint8_t>(remote.data()[i]);
+      diff = std::max(diff, std::abs(a - static_cast<uint8_t>((*local_raw)[i])));
+      differs_from_default += a != static_cast<uint8_t>(frame.data()[i]);
+    }
+    EXPECT_LE(diff, 1) << what;
+    EXPECT_GT(differs_from_default, 0) << what << " did not reach the renderer";
+  };
+  v1::RenderSettings cast_settings = rv.settings();
+  cast_settings.set_mode(v1::VIEW_MODE_RAY_CAST);
   RenderOptions ray_cast;
   ray_cast.mode = ViewMode::kRayCast;
-  StatusOr<Frame> local_cast = local.Render(view, ray_cast);
-  ASSERT_TRUE(local_cast.ok());
-  StatusOr<std::string> local_cast_raw = EncodeImage(local_cast->rgb, ImageEncoding::kRaw);
-  ASSERT_TRUE(local_cast_raw.ok());
-  ASSERT_EQ(cast.data().size(), local_cast_raw->size());
-  int cast_diff = 0, differs_from_forward = 0;
-  for (size_t i = 0; i < local_cast_raw->size(); ++i) {
-    const int a = static_cast<uint8_t>(cast.data()[i]);
-    cast_diff = std::max(cast_diff, std::abs(a - static_cast<uint8_t>((*local_cast_raw)[i])));
-    differs_from_forward += a != static_cast<uint8_t>(frame.data()[i]);
-  }
-  EXPECT_LE(cast_diff, 1);
-  EXPECT_GT(differs_from_forward, 0) << "the mode did not reach the renderer";
+  remote_matches_local(cast_settings, ray_cast, "ray cast");
+  v1::RenderSettings points_settings = rv.settings();
+  points_settings.set_splat(v1::SPLAT_POINTS);
+  RenderOptions points;
+  points.quad_splats = false;
+  remote_matches_local(points_settings, points, "point splats");
 
   // The CLI renders the same view to PNG and lists what the server holds.
   const std::string dir = TempDir("pipeline");

@@ -38,6 +38,7 @@ _DEPTH_KINDS = {"z": pb.DEPTH_KIND_Z, "range": pb.DEPTH_KIND_RANGE,
 _HOLE_FILLS = {"background": pb.HOLE_FILL_BACKGROUND, "nearest": pb.HOLE_FILL_NEAREST,
                "inpaint": pb.HOLE_FILL_INPAINT}
 _VIEW_MODES = {"forward": pb.VIEW_MODE_FORWARD_WARP, "raycast": pb.VIEW_MODE_RAY_CAST}
+_SPLATS = {"quads": pb.SPLAT_QUADS, "points": pb.SPLAT_POINTS}
 
 
 class RelightError(Exception):
@@ -125,17 +126,20 @@ def _rgb(v):
 
 
 def _settings(encoding="jpeg", jpeg_quality=0, exposure=0.0, hole_fill="background",
-              refine_delay_ms=0, max_message_bytes=0, mode="forward"):
+              refine_delay_ms=0, max_message_bytes=0, mode="forward", splat="quads"):
     if encoding not in _ENCODINGS:
         raise ValueError(f"encoding: one of {sorted(_ENCODINGS)}, got {encoding!r}")
     if hole_fill not in _HOLE_FILLS:
         raise ValueError(f"hole_fill: one of {sorted(_HOLE_FILLS)}, got {hole_fill!r}")
     if mode not in _VIEW_MODES:
         raise ValueError(f"mode: one of {sorted(_VIEW_MODES)}, got {mode!r}")
+    if splat not in _SPLATS:
+        raise ValueError(f"splat: one of {sorted(_SPLATS)}, got {splat!r}")
     return pb.RenderSettings(encoding=_ENCODINGS[encoding], jpeg_quality=jpeg_quality,
                              exposure=exposure, hole_fill=_HOLE_FILLS[hole_fill],
                              refine_delay_ms=refine_delay_ms,
-                             max_message_bytes=max_message_bytes, mode=_VIEW_MODES[mode])
+                             max_message_bytes=max_message_bytes, mode=_VIEW_MODES[mode],
+                             splat=_SPLATS[splat])
 
 
 def frame_image(frame, data=None):
@@ -405,11 +409,12 @@ class Client:
             scene=scene_name(scene), camera=cam, settings=_settings(encoding, **settings)))
 
     def render(self, scene, camera=None, ref=None, exposure=0.0, hole_fill="background",
-               mode="forward"):
+               mode="forward", splat="quads"):
         """One RAW frame as an H x W x 3 uint8 numpy array (8-bit sRGB). `mode`: "forward"
-        (McMillan warp) or "raycast" (primary rays into the meshes)."""
+        (McMillan warp) or "raycast" (primary rays into the meshes); `splat` (forward only):
+        "quads" or "points" (faster, coarser)."""
         f = self.render_frame(scene, camera, ref, "raw", exposure=exposure, hole_fill=hole_fill,
-                              mode=mode)
+                              mode=mode, splat=splat)
         return frame_image(f).copy()
 
     def open_stream(self, scene, camera=None, ref=None, encoding="jpeg", **settings):
