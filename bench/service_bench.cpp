@@ -162,6 +162,61 @@ struct Row {
   std::string note;
 };
 
+// (b): one StreamViews call, `flags.depth` camera moves kept in flight, for flags.seconds.
+struct OneViewer {
+  double fps = 0, latency_p50 = 0, server_render_p50 = 0;
+  int64_t frames = 0;
+  int failed = 0;
+};
+
+OneViewer StreamOneViewer(v1::Relight::Stub& stub, const v1::Camera& view_camera, v1::Splat splat,
+                          const Flags& flags) {
+  OneViewer out;
+  auto ctx = Ctx(600);
+  auto stream = stub.StreamViews(ctx.get());
+  v1::Frame frame;
+  v1::ViewRequest first = FirstRequest(view_camera);
+  first.mutable_settings()->set_splat(splat);
+  if (!stream->Write(first) || !ReadFrame(*stream, &frame)) ++out.failed;
+  std::atomic<int64_t> answered{1};
+  std::atomic<bool> stop{false};
+  // Writer: keeps `depth` camera moves ahead of the newest answered one.
+  std::thread writer([&] {
+    int64_t seq = 1;
+    while (!stop.load()) {
+      if (seq - answered.load() >= flags.depth) {
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+        continue;
+      }
+      ++seq;
+      v1::ViewRequest move;
+      move.set_sequence(seq);
+      *move.mutable_camera() = Shifted(view_camera, 0.002 * static_cast<double>(seq % 50));
+      if (!stream->Write(move)) break;
+    }
+  });
+  std::vector<double> latencies, server_render;
+  const Clock::time_point t0 = Clock::now();
+  while (MsSince(t0) < flags.seconds * 1000 && ReadFrame(*stream, &frame)) {
+    answered.store(frame.camera_sequence());
+    ++out.frames;
+    latencies.push_back(frame.timings().latency_ms());
+    server_render.push_back(frame.timings().render_ms() + frame.timings().encode_ms());
+  }
+  const double elapsed = MsSince(t0);
+  stop.store(true);
+  writer.join();
+  stream->WritesDone();
+  v1::ViewResponse r;
+  while (stream->Read(&r)) {
+  }
+  if (!stream->Finish().ok()) ++out.failed;
+  out.fps = elapsed > 0 ? 1000.0 * static_cast<double>(out.frames) / elapsed : 0;
+  out.latency_p50 = Percentile(latencies, 50);
+  out.server_render_p50 = Percentile(server_render, 50);
+  return out;
+}
+
 int Run(const Flags& flags) {
   std::vector<Row> rows;
   const double load_before = LoadAverage();
@@ -312,61 +367,26 @@ int Run(const Flags& flags) {
   const double render_p50 = Percentile(render_ms, 50);
   const double bound_fps = render_p50 > 0 ? 1000.0 / render_p50 : 0;
 
-  // ---- (b) one viewer, pipelined camera moves ---------------------------------------------
-  double fps = 0, latency_p50 = 0, server_render_p50 = 0;
-  int64_t frames_b = 0;
-  int failed_b = 0;
-  {
-    auto ctx = Ctx(600);
-    auto stream = stub->StreamViews(ctx.get());
-    v1::Frame frame;
-    if (!stream->Write(FirstRequest(view_camera)) || !ReadFrame(*stream, &frame)) ++failed_b;
-    std::atomic<int64_t> answered{1};
-    std::atomic<bool> stop{false};
-    // Writer: keeps `depth` camera moves ahead of the newest answered one.
-    std::thread writer([&] {
-      int64_t seq = 1;
-      while (!stop.load()) {
-        if (seq - answered.load() >= flags.depth) {
-          std::this_thread::sleep_for(std::chrono::microseconds(200));
-          continue;
-        }
-        ++seq;
-        v1::ViewRequest move;
-        move.set_sequence(seq);
-        *move.mutable_camera() = Shifted(view_camera, 0.002 * static_cast<double>(seq % 50));
-        if (!stream->Write(move)) break;
-      }
-    });
-    std::vector<double> latencies, server_render;
-    const Clock::time_point t0 = Clock::now();
-    while (MsSince(t0) < flags.seconds * 1000 && ReadFrame(*stream, &frame)) {
-      answered.store(frame.camera_sequence());
-      ++frames_b;
-      latencies.push_back(frame.timings().latency_ms());
-      server_render.push_back(frame.timings().render_ms() + frame.timings().encode_ms());
-    }
-    const double elapsed = MsSince(t0);
-    stop.store(true);
-    writer.join();
-    stream->WritesDone();
-    v1::ViewResponse r;
-    while (stream->Read(&r)) {
-    }
-    if (!stream->Finish().ok()) ++failed_b;
-    fps = elapsed > 0 ? 1000.0 * static_cast<double>(frames_b) / elapsed : 0;
-    latency_p50 = Percentile(latencies, 50);
-    server_render_p50 = Percentile(server_render, 50);
-  }
-  std::cout << "(b) one viewer, " << flags.size << "^2 JPEG, " << flags.depth
-            << " camera moves in flight: " << fps << " frames/s (" << frames_b
-            << " frames; target >= 60); server render+encode p50 " << server_render_p50
-            << " ms, latency p50 " << latency_p50 << " ms; in-process Render+Encode p50 "
-            << render_p50 << " ms = " << bound_fps << " frames/s bound\n";
-  rows.push_back({"one_viewer_fps", fps, "frames/s", ">=60", "pipelined camera moves"});
-  rows.push_back({"one_viewer_server_render_encode_p50", server_render_p50, "ms", "",
+  // ---- (b) one viewer, pipelined camera moves: the default quads, then point splats ----------
+  const OneViewer quads = StreamOneViewer(*stub, view_camera, v1::SPLAT_QUADS, flags);
+  const OneViewer points = StreamOneViewer(*stub, view_camera, v1::SPLAT_POINTS, flags);
+  const int failed_b = quads.failed + points.failed;
+  for (const auto& [name, r] : {std::pair{"quads", quads}, std::pair{"points", points}})
+    std::cout << "(b) one viewer, " << flags.size << "^2 JPEG, splat " << name << ", "
+              << flags.depth << " camera moves in flight: " << r.fps << " frames/s (" << r.frames
+              << " frames; target >= 60); server render+encode p50 " << r.server_render_p50
+              << " ms, latency p50 " << r.latency_p50 << " ms\n";
+  std::cout << "    in-process Render+Encode p50 (quads) " << render_p50 << " ms = " << bound_fps
+            << " frames/s bound\n";
+  rows.push_back({"one_viewer_fps", quads.fps, "frames/s", ">=60", "pipelined camera moves"});
+  rows.push_back({"one_viewer_server_render_encode_p50", quads.server_render_p50, "ms", "",
                   "FrameTimings render_ms+encode_ms"});
-  rows.push_back({"one_viewer_latency_p50", latency_p50, "ms", "", "FrameTimings.latency_ms"});
+  rows.push_back(
+      {"one_viewer_latency_p50", quads.latency_p50, "ms", "", "FrameTimings.latency_ms"});
+  rows.push_back({"one_viewer_fps_points", points.fps, "frames/s", ">=60",
+                  "pipelined camera moves, RenderSettings.splat = POINTS"});
+  rows.push_back({"one_viewer_server_render_encode_p50_points", points.server_render_p50, "ms", "",
+                  "FrameTimings render_ms+encode_ms, POINTS"});
   rows.push_back({"inprocess_render_encode_p50", render_p50, "ms", "", "Render+EncodeImage"});
   rows.push_back(
       {"inprocess_fps_bound", bound_fps, "frames/s", "",
