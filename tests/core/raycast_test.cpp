@@ -88,6 +88,48 @@ TEST(RaycastTest, PlaneDepthExactAndNoCracks) {
   EXPECT_TRUE(AllFinite(f->rgb));
 }
 
+// A small plane off-centre in a wide view: most tiles lie outside the projection of the BVH's
+// bounds and are not traced. Every pixel whose ray meets the plane between four foreground pixel
+// centres of the reference (inside its mesh) must still be covered, at the plane's depth, and
+// nothing off the plane.
+TEST(RaycastTest, TilesOutsideTheBoundsLoseNoHit) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.4, 0.3, {1, 1, 1}}};
+  const Camera ref_cam = MakeCamera(64, 64, 30, {0.0, 0.0, 3.0}, {0, 0, 0});
+  auto fx = Build(plane, {ref_cam});
+  for (const Camera& des : {MakeCamera(128, 128, 60, {1.5, 1.0, 3.5}, {-0.9, -0.7, 0}),
+                            MakeCamera(128, 96, 80, {-1.2, 0.4, 2.5}, {0.9, 0.5, 0})}) {
+    auto f = RenderRayCast(des, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+    ASSERT_TRUE(f.ok()) << f.status();
+    int interior = 0;
+    for (int v = 0; v < des.height(); ++v) {
+      for (int u = 0; u < des.width(); ++u) {
+        const auto hit = HitScene(plane, des.center(), des.Ray(u, v));
+        bool inside = false;
+        if (hit) {
+          const Eigen::Vector3d p = ref_cam.Project(des.center() + hit->second * des.Ray(u, v));
+          const int u0 = static_cast<int>(std::floor(p.x())),
+                    v0 = static_cast<int>(std::floor(p.y()));
+          inside = u0 >= 0 && v0 >= 0 && u0 + 1 < 64 && v0 + 1 < 64;
+          for (int c = 0; c < 4 && inside; ++c) {
+            inside = fx->refs[0].disparity(v0 + c / 2, u0 + c % 2) > 0;
+          }
+        }
+        if (inside) {
+          ++interior;
+          ASSERT_EQ(f->valid(v, u), 255) << u << "," << v;
+        }
+        if (f->valid(v, u)) {
+          ASSERT_TRUE(hit) << u << "," << v;
+          EXPECT_NEAR(f->depth(v, u), hit->second, 1e-4 * hit->second) << u << "," << v;
+        }
+      }
+    }
+    // The plane covers a small part of the frame (most tiles culled), but enough to count.
+    EXPECT_GT(interior, 200);
+    EXPECT_LT(interior, des.width() * des.height() / 4);
+  }
+}
+
 TEST(RaycastTest, ReferenceCameraReproducesReference) {
   const Camera cam = MakeCamera(64, 48, 55, {0.3, 0.2, 3.0}, {0, 0, 0});
   auto fx = Build(TwoPlanes(), {cam});
