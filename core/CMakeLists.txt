@@ -16,6 +16,7 @@ set(RELIGHT_CORE_SOURCES
   shadow_map.cpp
   warp.cpp
   shade.cpp
+  shading_cache.cpp
   raycast.cpp
   scene.cpp
   synth/shapes.cpp

@@ -8,6 +8,7 @@
 #include "core/log.h"
 #include "core/mesh.h"
 #include "core/raycast.h"
+#include "core/shading_cache.h"
 #include "core/simplify.h"
 #include "core/visibility.h"
 #include "core/warp.h"
@@ -26,6 +27,14 @@ double MillisecondsSince(Clock::time_point start) {
 struct ShadingCacheSlot {
   std::once_flag once;
   cv::Mat3f view_independent;
+};
+
+// One area light's unshadowed irradiance over one reference (core/shading_cache.h): computed on
+// first use by a render, kept while the light and the reference stay (other lights' changes and
+// visibility refinements do not touch it).
+struct IrradianceSlot {
+  std::once_flag once;
+  cv::Mat3f map;
 };
 
 }  // namespace
@@ -47,6 +56,11 @@ struct LightEntry {
   double error_estimate = 0;
   // Visibility per reference id: one value per reference pixel in [0, 1].
   std::map<std::string, cv::Mat1f> visibility;
+  // Per reference id, for lights with CachesIrradiance only: the unshadowed irradiance map.
+  std::map<std::string, std::shared_ptr<IrradianceSlot>> irradiance;
+  void AddIrradianceSlot(const std::string& reference_id) {
+    if (CachesIrradiance(light)) irradiance[reference_id] = std::make_shared<IrradianceSlot>();
+  }
 };
 
 // An immutable snapshot of the scene. Mutations copy it (cheap: shared pointers and reference-
@@ -250,6 +264,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
+      light_entry.AddIrradianceSlot(next->references[added].id);
     }
   }
   next->references[added].info.preprocess_ms = MillisecondsSince(start);
@@ -270,6 +285,7 @@ Status Scene::RemoveReference(const std::string& id) {
   RELIGHT_RETURN_IF_ERROR(RebuildBvhs(*next));
   for (auto& [light_id, light_entry] : next->lights) {
     light_entry.visibility.erase(id);
+    light_entry.irradiance.erase(id);
     // Removed occluders can only brighten: retrace the shadowed pixels only.
     for (size_t i = 0; i < next->references.size(); ++i) {
       const std::string& ref_id = next->references[i].id;
@@ -319,6 +335,7 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
                             options, &stats);
     if (!mask.ok()) return mask.status();
     entry.visibility[ref_id] = *std::move(mask);
+    entry.AddIrradianceSlot(ref_id);  // this light's maps only: the others' stay
     total.Add(stats);
   }
   // A change that traced nothing keeps the old masks, and with them their error.
@@ -405,8 +422,19 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
     for (size_t i = 0; i < sources.size(); ++i) {
       ShadingCacheSlot& slot = *state->shading_cache[i];
       std::call_once(slot.once, [&] {
+        std::vector<const cv::Mat3f*> maps(lights.size(), nullptr);
+        for (size_t l = 0; l < entries.size(); ++l) {
+          auto it = entries[l]->irradiance.find(state->references[i].id);
+          if (it == entries[l]->irradiance.end()) continue;  // point-like: on the fly
+          IrradianceSlot& e = *it->second;
+          std::call_once(e.once, [&] {
+            e.map = UnshadowedIrradianceMap(sources[i], lights[l]);
+            irradiance_maps_computed_.fetch_add(1, std::memory_order_relaxed);
+          });
+          maps[l] = &e.map;
+        }
         slot.view_independent =
-            ComputeViewIndependentShading(sources[i], lights, options_.materials);
+            ViewIndependentShadingFromMaps(sources[i], lights, maps, options_.materials);
       });
       sources[i].view_independent = &slot.view_independent;
     }

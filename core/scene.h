@@ -168,6 +168,13 @@ class Scene {
 
   const SceneOptions& options() const { return options_; }
 
+  // Area-light irradiance maps of the §4.5 cache computed so far (core/shading_cache.h): a light
+  // edit adds one per reference for the edited light, if it is an area light, and none for the
+  // others.
+  int64_t irradiance_maps_computed() const {
+    return irradiance_maps_computed_.load(std::memory_order_relaxed);
+  }
+
  private:
   std::shared_ptr<const SceneState> Snapshot() const;
   void Publish(std::shared_ptr<const SceneState> state);
@@ -178,6 +185,7 @@ class Scene {
   std::mutex write_mutex_;
   mutable std::mutex snapshot_mutex_;
   std::shared_ptr<const SceneState> state_;
+  mutable std::atomic<int64_t> irradiance_maps_computed_{0};
 };
 
 std::string PreprocessStageName(PreprocessStage stage);

@@ -26,19 +26,39 @@ Eigen::Vector3f UnshadowedIrradiance(const Light& light, const SurfacePoint& poi
   return sum;
 }
 
-Eigen::Vector3f ShadeViewIndependent(const SurfacePoint& point, const Material& material,
-                                     std::span<const Light> lights,
-                                     std::span<const float> visibility) {
+namespace {
+// ShadeViewIndependent's arithmetic, with light i's unshadowed irradiance from irradiance_of(i):
+// one definition for both entry points, so a cached irradiance gives the same bits.
+template <typename IrradianceOf>
+Eigen::Vector3f ViewIndependent(const SurfacePoint& point, const Material& material,
+                                size_t num_lights, std::span<const float> visibility,
+                                IrradianceOf irradiance_of) {
   Eigen::Vector3f out = material.ambient * point.albedo;
   if (point.normal.isZero(0.0f)) return out;  // no normal: ambient only
   Eigen::Vector3f irradiance = Eigen::Vector3f::Zero();
-  for (size_t i = 0; i < lights.size(); ++i) {
+  for (size_t i = 0; i < num_lights; ++i) {
     const float v = i < visibility.size() ? visibility[i] : 1.0f;
     if (v <= 0.0f) continue;  // fully shadowed: leave the light out
-    irradiance += v * UnshadowedIrradiance(lights[i], point);
+    irradiance += v * irradiance_of(i);
   }
   out += (material.diffuse * kInvPi) * point.albedo.cwiseProduct(irradiance);
   return out;
+}
+}  // namespace
+
+Eigen::Vector3f ShadeViewIndependent(const SurfacePoint& point, const Material& material,
+                                     std::span<const Light> lights,
+                                     std::span<const float> visibility) {
+  return ViewIndependent(point, material, lights.size(), visibility,
+                         [&](size_t i) { return UnshadowedIrradiance(lights[i], point); });
+}
+
+Eigen::Vector3f ShadeViewIndependentFromIrradiance(const SurfacePoint& point,
+                                                   const Material& material,
+                                                   std::span<const Eigen::Vector3f> unshadowed,
+                                                   std::span<const float> visibility) {
+  return ViewIndependent(point, material, unshadowed.size(), visibility,
+                         [&](size_t i) { return unshadowed[i]; });
 }
 
 Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& material,

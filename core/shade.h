@@ -51,6 +51,12 @@ Eigen::Vector3f UnshadowedIrradiance(const Light& light, const SurfacePoint& poi
 Eigen::Vector3f ShadeViewIndependent(const SurfacePoint& point, const Material& material,
                                      std::span<const Light> lights,
                                      std::span<const float> visibility);
+// ShadeViewIndependent with each light's UnshadowedIrradiance at the point given (unshadowed[i]
+// for lights[i], e.g. cached per reference pixel): the same arithmetic and the same bits.
+Eigen::Vector3f ShadeViewIndependentFromIrradiance(const SurfacePoint& point,
+                                                   const Material& material,
+                                                   std::span<const Eigen::Vector3f> unshadowed,
+                                                   std::span<const float> visibility);
 // Specular only, for a viewer at `eye`. Zero when the material has no specular.
 Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& material,
                               const Eigen::Vector3d& eye, std::span<const Light> lights,

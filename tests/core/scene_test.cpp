@@ -148,6 +148,51 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
   EXPECT_EQ(scene.RefineLight("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
+// The §4.5 cache keeps each area light's unshadowed irradiance per reference: moving the point
+// light recomputes no map, moving the area light recomputes its maps only, and every cached frame
+// equals full reshading and a fresh scene's cached frame, bit for bit.
+TEST(SceneTest, LightEditRecomputesOnlyThatLightsIrradianceMaps) {
+  const Fixture& f = Teapot();
+  Light area = PointAbove(f.scene, -0.5);
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kSphere;
+  area.radius = 0.05 * f.scene.bounds.diagonal().norm();
+  area.samples = 16;
+  Scene scene;
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene)).ok());
+  ASSERT_TRUE(scene.SetLight("soft", area).ok());
+  const Camera view = f.refs[2].camera;  // a view no reference has
+  RenderOptions cached, full;
+  cached.use_shading_cache = true;
+  full.use_shading_cache = false;
+  auto same_as_fresh_and_full = [&](const char* what) {
+    Scene fresh;
+    for (size_t i = 0; i < 2; ++i)
+      ASSERT_TRUE(fresh.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+    for (const auto& [id, light] : scene.Lights()) ASSERT_TRUE(fresh.SetLight(id, light).ok());
+    auto a = scene.Render(view, cached), b = scene.Render(view, full),
+         c = fresh.Render(view, cached);
+    ASSERT_TRUE(a.ok() && b.ok() && c.ok()) << what;
+    EXPECT_EQ(cv::norm(a->rgb, b->rgb, cv::NORM_INF), 0.0) << what << ": cache vs full reshading";
+    EXPECT_EQ(cv::norm(a->rgb, c->rgb, cv::NORM_INF), 0.0) << what << ": edited vs fresh scene";
+  };
+  ASSERT_TRUE(scene.Render(view, cached).ok());
+  EXPECT_EQ(scene.irradiance_maps_computed(), 2);  // the area light, two references
+  ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene, 0.4)).ok());
+  same_as_fresh_and_full("point light moved");
+  EXPECT_EQ(scene.irradiance_maps_computed(), 2);  // none recomputed
+  Light moved = area;
+  moved.position.x() += 0.3;
+  ASSERT_TRUE(scene.SetLight("soft", moved).ok());
+  same_as_fresh_and_full("area light moved");
+  EXPECT_EQ(scene.irradiance_maps_computed(), 4);  // the area light's two maps only
+  ASSERT_TRUE(scene.RemoveLight("key").ok());
+  same_as_fresh_and_full("point light removed");
+  EXPECT_EQ(scene.irradiance_maps_computed(), 4);
+}
+
 TEST(SceneTest, IncrementalReferenceChangesEqualFromScratch) {
   const Fixture& f = Teapot();
   const Light light = PointAbove(f.scene);

@@ -1,0 +1,34 @@
+// The §4.5 cache, light by light. The view-independent shading of a reference pixel (ambient +
+// diffuse with shadows, ARCHITECTURE.md) needs each light's unshadowed irradiance there, which
+// depends on the light and the pixel only — not on the view, the visibility or other lights.
+// For an area light it is a sum over every sample, the dominant cost of rebuilding the cache, so
+// it is kept per (reference, area light) and a change of one light recomputes only that light's
+// map; the cache itself is re-summed from the maps with ShadeViewIndependent's arithmetic (the
+// same bits as ComputeViewIndependentShading). Point-like lights (one sample) are evaluated on
+// the fly: a map would cost 12 bytes per pixel to save a few multiplications.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <span>
+
+#include "core/lights.h"
+#include "core/shade.h"
+#include "core/warp.h"
+
+namespace relight {
+
+// Whether a light's unshadowed irradiance is worth a map (more than one sample).
+bool CachesIrradiance(const Light& light);
+
+// UnshadowedIrradiance(light, pixel) for every foreground pixel of the source (rows in
+// parallel); zero on background pixels and pixels without a normal (ambient only there).
+cv::Mat3f UnshadowedIrradianceMap(const ViewSource& source, const Light& light);
+
+// ComputeViewIndependentShading(source, lights, materials), with the irradiance of lights[i]
+// read from irradiance[i] where that is not null (a map of UnshadowedIrradianceMap for the same
+// source and light) and computed otherwise. Same values, bit for bit.
+cv::Mat3f ViewIndependentShadingFromMaps(const ViewSource& source, std::span<const Light> lights,
+                                         std::span<const cv::Mat3f* const> irradiance,
+                                         const MaterialTable& materials);
+
+}  // namespace relight
