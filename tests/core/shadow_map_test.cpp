@@ -11,23 +11,11 @@ namespace relight {
 namespace {
 
 using testing::AnalyticScene;
+using testing::PlaneAndSphere;
 using testing::RenderedReference;
 using testing::Shape;
 
 constexpr int kSize = 96;
-
-AnalyticScene PlaneAndSphere() {
-  AnalyticScene s;
-  Shape plane;
-  plane.half_extent = 3.0;
-  Shape sphere;
-  sphere.kind = Shape::kSphere;
-  sphere.point = {0, 0, 1};
-  sphere.radius = 0.5;
-  sphere.id = 1;
-  s.shapes = {plane, sphere};
-  return s;
-}
 
 // Fraction of light-facing pixels (outside a 2-px band around true shadow edges) where `vis`
 // disagrees with the exact analytic visibility.

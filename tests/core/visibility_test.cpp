@@ -13,6 +13,7 @@ namespace relight {
 namespace {
 
 using testing::AnalyticScene;
+using testing::PlaneAndSphere;
 using testing::RenderedReference;
 using testing::Shape;
 
@@ -42,21 +43,6 @@ Camera Look(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int size 
   auto c = Camera::LookAt(size, size, fov, eye, target, Eigen::Vector3d(0, 0, 1));
   EXPECT_TRUE(c.ok()) << c.status();
   return *c;
-}
-
-AnalyticScene PlaneAndSphere(double scale = 1.0) {
-  AnalyticScene s;
-  Shape plane;
-  plane.kind = Shape::kPlane;
-  plane.half_extent = 3.0 * scale;
-  plane.id = 0;
-  Shape sphere;
-  sphere.kind = Shape::kSphere;
-  sphere.point = Eigen::Vector3d(0, 0, 1) * scale;
-  sphere.radius = 0.5 * scale;
-  sphere.id = 1;
-  s.shapes = {plane, sphere};
-  return s;
 }
 
 AnalyticScene PlaneOnly() {

@@ -84,6 +84,23 @@ struct AnalyticScene {
   }
 };
 
+// A square ground plane (half extent 3, id 0) under a sphere (centre (0, 0, 1), radius 0.5,
+// id 1), all lengths times `scale`: the scene most visibility and shadow-map tests use.
+inline AnalyticScene PlaneAndSphere(double scale = 1.0) {
+  AnalyticScene s;
+  Shape plane;
+  plane.kind = Shape::kPlane;
+  plane.half_extent = 3.0 * scale;
+  plane.id = 0;
+  Shape sphere;
+  sphere.kind = Shape::kSphere;
+  sphere.point = Eigen::Vector3d(0, 0, 1) * scale;
+  sphere.radius = 0.5 * scale;
+  sphere.id = 1;
+  s.shapes = {plane, sphere};
+  return s;
+}
+
 struct RenderedReference {
   ReferenceImage ref;
   cv::Mat3f normals;      // exact, toward the camera
