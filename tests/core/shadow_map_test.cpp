@@ -17,34 +17,13 @@ using testing::Shape;
 
 constexpr int kSize = 96;
 
-// Fraction of light-facing pixels (outside a 2-px band around true shadow edges) where `vis`
-// disagrees with the exact analytic visibility.
+// Fraction of light-facing pixels where `vis` is wrong away from (> 2 px) true shadow edges.
 double WrongElsewhere(const AnalyticScene& scene, const RenderedReference& r, const cv::Mat1f& vis,
                       const Eigen::Vector3d& light_point, bool directional) {
-  cv::Mat1f truth(kSize, kSize, 0.0f);
-  cv::Mat1b facing(kSize, kSize, uchar(0));
-  for (int v = 0; v < kSize; ++v)
-    for (int u = 0; u < kSize; ++u) {
-      const int idx = r.shape_index(v, u);
-      if (idx < 0) continue;
-      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
-      const cv::Vec3f nf = r.normals(v, u);
-      const Eigen::Vector3d target =
-          directional ? Eigen::Vector3d(x + 1e7 * light_point) : light_point;
-      if (Eigen::Vector3d(nf[0], nf[1], nf[2]).dot(target - x) <= 0) continue;
-      facing(v, u) = 255;
-      truth(v, u) = scene.Visible(x, idx, target) ? 1.0f : 0.0f;
-    }
-  const cv::Mat1b band = testing::EdgeBand(truth, facing, 2);
-  int64_t n = 0, wrong = 0;
-  for (int v = 0; v < kSize; ++v)
-    for (int u = 0; u < kSize; ++u) {
-      if (!facing(v, u) || band(v, u)) continue;
-      ++n;
-      wrong += std::abs(vis(v, u) - truth(v, u)) > 0.5f;
-    }
-  EXPECT_GT(n, 1000);
-  return n > 0 ? static_cast<double>(wrong) / n : 1.0;
+  const testing::Wrong w =
+      testing::CompareWithTruth(vis, testing::PointTruth(scene, r, light_point, directional));
+  EXPECT_GT(w.facing, 1000);
+  return w.facing > 0 ? w.elsewhere : 1.0;
 }
 
 int Dark(const cv::Mat1f& vis, const RenderedReference& r) {

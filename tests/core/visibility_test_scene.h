@@ -248,4 +248,51 @@ inline cv::Mat1b EdgeBand(const cv::Mat1f& truth, const cv::Mat1b& valid, int ra
   return band;
 }
 
+// Exact visibility of every pixel's true surface point to a point-like light position (or a
+// direction when `directional`), with light-facing mask.
+struct Truth {
+  cv::Mat1f v;
+  cv::Mat1b facing;
+};
+inline Truth PointTruth(const AnalyticScene& scene, const RenderedReference& r,
+                        const Eigen::Vector3d& l, bool directional = false) {
+  const int W = r.ref.width(), H = r.ref.height();
+  Truth t{cv::Mat1f(H, W, 0.0f), cv::Mat1b(H, W, uchar(0))};
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const int idx = r.shape_index(v, u);
+      if (idx < 0) continue;
+      const Eigen::Vector3d x = r.ref.camera.Backproject(u, v, r.ref.disparity(v, u));
+      const cv::Vec3f nf = r.normals(v, u);
+      const Eigen::Vector3d n(nf[0], nf[1], nf[2]);
+      const Eigen::Vector3d target = directional ? Eigen::Vector3d(x + 1e7 * l) : l;
+      if (n.dot(target - x) <= 0) continue;
+      t.facing(v, u) = 255;
+      t.v(v, u) = scene.Visible(x, idx, target) ? 1.0f : 0.0f;
+    }
+  return t;
+}
+
+// Wrong visibility (|vis - truth| > 0.5) within 2 px of a true shadow edge and elsewhere.
+struct Wrong {
+  double edge = 0, elsewhere = 0;  // fractions of facing pixels
+  int64_t facing = 0;
+};
+inline Wrong CompareWithTruth(const cv::Mat1f& vis, const Truth& truth) {
+  const cv::Mat1b band = EdgeBand(truth.v, truth.facing, 2);
+  Wrong w;
+  int64_t we = 0, wo = 0;
+  for (int v = 0; v < vis.rows; ++v)
+    for (int u = 0; u < vis.cols; ++u) {
+      if (!truth.facing(v, u)) continue;
+      ++w.facing;
+      if (std::abs(vis(v, u) - truth.v(v, u)) > 0.5f) (band(v, u) ? we : wo)++;
+    }
+  if (w.facing > 0) {
+    w.edge = static_cast<double>(we) / w.facing;
+    w.elsewhere = static_cast<double>(wo) / w.facing;
+  }
+  return w;
+}
+
 }  // namespace relight::testing
