@@ -115,12 +115,16 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
   return s;
 }
 
+// --cull=on|off: RenderOptions::cull_back_faces for every frame (-1: the default).
+int g_cull_back_faces = -1;
+
 StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam,
                             bool quad_splats = true) {
   RenderOptions opt;
   opt.mode = mode;
   opt.use_shading_cache = cache;
   opt.quad_splats = quad_splats;
+  if (g_cull_back_faces >= 0) opt.cull_back_faces = g_cull_back_faces != 0;
   const std::vector<ViewSource> src = s.Sources(k);
   if (mode == ViewMode::kRayCast) {
     return RenderRayCast(cam, *s.bvh.at(k), src, s.lights, s.scene.materials, opt);
@@ -494,6 +498,8 @@ int main(int argc, char** argv) {
     if (a.rfind("--diagnose=", 0) == 0) diagnose = a.substr(11);
     if (a.rfind("--dump-frames=", 0) == 0) dump = a.substr(14);
     if (a.rfind("--scenes=", 0) == 0) scenes = split(a.substr(9));
+    if (a == "--cull=on") relight::g_cull_back_faces = 1;
+    if (a == "--cull=off") relight::g_cull_back_faces = 0;
     if (a.rfind("--resolutions=", 0) == 0) {
       resolutions.clear();
       for (const std::string& r : split(a.substr(14))) resolutions.push_back(std::stoi(r));

@@ -51,6 +51,11 @@ struct RenderOptions {
   // closes the cracks a magnifying view opens (core/warp.h). false: point splats only, the plain
   // warp of the paper: cheaper, with cracks where the desired view samples more finely.
   bool quad_splats = true;
+  // Forward warp: leave out reference pixels whose normal faces away from the desired centre by
+  // more than kBackFaceCullSin (core/warp.h). Off by default: back faces mostly lose the depth
+  // test, but also fill silhouette pixels and cracks the front-facing samples miss (coverage;
+  // docs/views.md, forward warp round 4).
+  bool cull_back_faces = false;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
   // hole_fill; the rest stays background (core/warp.h). 0 disables hole filling.

@@ -158,17 +158,52 @@ bool Connected(const ViewSource& s, int u, int v, bool right) {
   return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
 }
 
+// Back-face culling of one source (RenderOptions::cull_back_faces, header comment): the
+// reference's normals, P1, b = C2 - C1 (world) and tau^2. Inactive (normals null): nothing culled.
+struct BackFaceCull {
+  const cv::Mat3f* normals = nullptr;
+  Eigen::Matrix3d P1;
+  Eigen::Vector3d b;
+  double tau2 = 0;
+};
+
+// Is the warped reference pixel (u, v) with disparity d1 > 0 a back face for the desired centre?
+// With X = C1 + P1 x1 / d1 and the unit normal n: d1 (C2 - X) = d1 b - P1 x1 =: w and
+// d1 (C1 - X) = -P1 x1 (d1 > 0 keeps signs). Culled when n.w < 0 and (n.w)^2 >= tau^2 |n|^2 |w|^2
+// (n.(C2 - X) <= -tau |n| |C2 - X|), but only when the reference itself sees the front side
+// (n.(C1 - X) > 0): a normal facing away from its own camera (an open sheet seen from behind,
+// silhouette interpolation) is not trusted. Unknown (zero) or non-finite normals compare false:
+// kept.
+inline bool IsBackFace(const BackFaceCull& cull, const cv::Vec3f& nf, const Eigen::Vector3d& p1x,
+                       double d1) {
+  const Eigen::Vector3d n(nf[0], nf[1], nf[2]);
+  const Eigen::Vector3d w = d1 * cull.b - p1x;
+  const double nw = n.dot(w);
+  if (!(nw < 0.0) || !(-n.dot(p1x) > 0.0)) return false;
+  return nw * nw >= cull.tau2 * n.squaredNorm() * w.squaredNorm();
+}
+
+// The span of a warped row's points: [first, last] of the points kept (first > last: none) and
+// [live_first, live_last] of those not culled as back faces.
+struct RowSpan {
+  int first, last, live_first, live_last;
+};
+
 // The warping equation (ARCHITECTURE.md §3) for reference pixels (u, v), u in [u0, u1], in
 // double: y = delta1 a + M [u, v, 1]^T with a = P2^-1 (C1 - C2), M = P2^-1 P1; the row's part
-// M [0, v, 1]^T is evaluated once. Dropped pixels get delta = 0 (header comment). Returns the
-// span [first, last] of the points kept (first > last: none).
-std::pair<int, int> WarpRow(const ViewSource& source, const Eigen::Vector3d& a,
-                            const Eigen::Matrix3d& M, int v, int u0, int u1, WarpedPoint* pts) {
+// M [0, v, 1]^T is evaluated once. Dropped pixels get delta = 0 (header comment); culled[u] = 1
+// marks kept points that are back faces (IsBackFace; cull inactive: all 0).
+RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
+                const BackFaceCull& cull, int v, int u0, int u1, WarpedPoint* pts,
+                uint8_t* culled) {
   const float* disp = source.ref->disparity.ptr<float>(v);
   const Eigen::Vector3d row = M.col(1) * v + M.col(2);
-  int first = u1 + 1, last = u0 - 1;
+  const cv::Vec3f* nrow = cull.normals != nullptr ? cull.normals->ptr<cv::Vec3f>(v) : nullptr;
+  const Eigen::Vector3d p1_row = cull.P1.col(1) * v + cull.P1.col(2);
+  int first = u1 + 1, last = u0 - 1, live_first = u1 + 1, live_last = u0 - 1;
   for (int u = u0; u <= u1; ++u) {
     pts[u].delta = 0.0f;
+    culled[u] = 0;
     const double d1 = disp[u];
     if (!(d1 > 0)) continue;  // background / points at infinity: skipped (header)
     const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
@@ -185,30 +220,42 @@ std::pair<int, int> WarpRow(const ViewSource& source, const Eigen::Vector3d& a,
               static_cast<float>(1.0 / static_cast<double>(delta_f))};
     first = std::min(first, u);
     last = u;
+    if (nrow != nullptr && IsBackFace(cull, nrow[u], cull.P1.col(0) * u + p1_row, d1)) {
+      culled[u] = 1;
+      continue;
+    }
+    live_first = std::min(live_first, u);
+    live_last = u;
   }
-  return {first, last};
+  return {first, last, live_first, live_last};
 }
 
 // Warps one reference and splats it into its layer in occlusion-compatible order. The warp is
 // evaluated row by row as the sheets reach the rows (two rows of warped points at a time, the
 // anchor row and the one below it), so the points never make a round trip through memory.
 // quads = false leaves out the quads: point splats only (RenderOptions::quad_splats).
+// Back faces (cull active): a culled point is not splatted, and a quad whose corners are all
+// culled (or dropped) is not rasterised; anchors outside the union of rows v and v + 1's live
+// spans (one column to the left) have no live corner and are skipped.
 void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
-                 std::span<const WarpSheet> sheets, int dw, int dh, bool quads,
-                 std::vector<WarpedPoint>& rows_buffer, const LayerView& layer) {
+                 const BackFaceCull& cull, std::span<const WarpSheet> sheets, int dw, int dh,
+                 bool quads, std::vector<WarpedPoint>& rows_buffer,
+                 std::vector<uint8_t>& culled_buffer, const LayerView& layer) {
   const int w = source.ref->width(), h = source.ref->height();
   const bool seg = source.segmentation != nullptr;
   rows_buffer.resize(2 * static_cast<size_t>(w));
+  culled_buffer.resize(2 * static_cast<size_t>(w));
   for (const WarpSheet& sheet : sheets) {
     // Columns this sheet reads: its anchors and their right neighbours.
     const int u_lo = std::min(sheet.col_begin, sheet.col_end - sheet.col_step);
     const int u_hi = std::min(w - 1, std::max(sheet.col_begin, sheet.col_end - sheet.col_step) + 1);
-    int cached[2] = {-1, -1};     // reference row held by each half of rows_buffer (v & 1)
-    std::pair<int, int> span[2];  // its kept points' columns
+    int cached[2] = {-1, -1};  // reference row held by each half of rows_buffer (v & 1)
+    RowSpan span[2];           // its kept and live points' columns
     auto warped_row = [&](int v) {
       WarpedPoint* r = rows_buffer.data() + static_cast<size_t>(v & 1) * w;
       if (cached[v & 1] != v) {
-        span[v & 1] = WarpRow(source, a, M, v, u_lo, u_hi, r);
+        span[v & 1] = WarpRow(source, a, M, cull, v, u_lo, u_hi, r,
+                              culled_buffer.data() + static_cast<size_t>(v & 1) * w);
         cached[v & 1] = v;
       }
       return r;
@@ -217,6 +264,8 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
       const bool last_row = v + 1 >= h;
       const WarpedPoint* p0 = warped_row(v);
       const WarpedPoint* p1 = last_row ? nullptr : warped_row(v + 1);
+      const uint8_t* c0 = culled_buffer.data() + static_cast<size_t>(v & 1) * w;
+      const uint8_t* c1 = culled_buffer.data() + static_cast<size_t>((v + 1) & 1) * w;
       const uint8_t* right0 = seg ? source.segmentation->connect_right.ptr<uint8_t>(v) : nullptr;
       const uint8_t* right1 =
           seg && !last_row ? source.segmentation->connect_right.ptr<uint8_t>(v + 1) : nullptr;
@@ -224,7 +273,17 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
       const int32_t row_index = v * w;
       // Anchors outside the span of the row's kept points do nothing: the sheet's columns,
       // clipped to that span (in the direction of travel).
-      const auto [first, last] = span[v & 1];
+      int first = span[v & 1].first, last = span[v & 1].last;
+      if (cull.normals != nullptr) {
+        // An anchor needs a live corner in row v or v + 1, in its column or the next.
+        int live_first = span[v & 1].live_first, live_last = span[v & 1].live_last;
+        if (!last_row && quads) {
+          live_first = std::min(live_first, span[(v + 1) & 1].live_first);
+          live_last = std::max(live_last, span[(v + 1) & 1].live_last);
+        }
+        first = std::max(first, live_first - 1);
+        last = std::min(last, live_last);
+      }
       int u_begin = sheet.col_begin, u_end = sheet.col_end;
       if (sheet.col_step > 0) {
         u_begin = std::max(u_begin, first);
@@ -243,7 +302,7 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         // the desired pixel centre: it fills an empty pixel or covers a clearly farther surface,
         // but yields to quads of its surface (which interpolate the exact depth).
         const int px = RoundHalfAway(q00.x), py = RoundHalfAway(q00.y);
-        if (px >= 0 && px < dw && py >= 0 && py < dh) {
+        if (!c0[u] && px >= 0 && px < dw && py >= 0 && py < dh) {
           LayerSample& stored = layer.at(static_cast<size_t>(py) * dw + px);
           if (q00.z * static_cast<float>(1.0 + kBlendDepthTolerance) < stored.depth) {
             stored = {q00.z, i00};
@@ -260,6 +319,7 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         // Most quads are about one desired pixel in size; the ones whose corners' bounding box
         // holds no pixel centre cover nothing (each triangle's box lies inside the quad's).
         const WarpedPoint& q11 = p1[u + 1];
+        if (c0[u] && c0[u + 1] && c1[u] && (c1[u + 1] || !(q11.delta > 0.0f))) continue;
         if (!QuadMayCoverACentre(q00, q10, q01, q11, dw, dh)) continue;
         const bool d0 = seg ? down0[u] != 0 : Connected(source, u, v, false);
         const bool d1 = seg ? down0[u + 1] != 0 : Connected(source, u + 1, v, false);
@@ -680,6 +740,7 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   ViewWorkspace& ws = lease.get();
   if (ws.layers.size() < n_src) ws.layers.resize(n_src);
   if (ws.warped_rows.size() < n_src) ws.warped_rows.resize(n_src);
+  if (ws.culled_rows.size() < n_src) ws.culled_rows.resize(n_src);
 
   // Pass 1, one task per source: warp and splat into the source's layer.
   tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
@@ -690,8 +751,22 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     // cache for the splats' scattered writes (resetting it in pass 2 instead, spread over both
     // cores, made pass 1 slower).
     ws.layers[i].assign(n_pixels, LayerSample{kInf, -1});
-    SplatSource(sources[i], a, M, OcclusionCompatibleOrder(ref, desired), dw, dh,
-                options.quad_splats, ws.warped_rows[i], LayerView{ws.layers[i].data(), 1});
+    // Back-face culling needs normals and a desired centre apart from the reference's (a
+    // coincident reference sees only its front sides: the identity warp stays exact).
+    BackFaceCull cull;
+    const cv::Mat3f* normals =
+        sources[i].normals != nullptr ? sources[i].normals : &sources[i].ref->normals;
+    const Eigen::Vector3d b = desired.center() - ref.center();
+    if (options.cull_back_faces && !normals->empty() && normals->isContinuous() &&
+        b.norm() > 1e-9 * (1.0 + desired.center().norm())) {
+      cull.normals = normals;
+      cull.P1 = ref.P();
+      cull.b = b;
+      cull.tau2 = kBackFaceCullSin * kBackFaceCullSin;
+    }
+    SplatSource(sources[i], a, M, cull, OcclusionCompatibleOrder(ref, desired), dw, dh,
+                options.quad_splats, ws.warped_rows[i], ws.culled_rows[i],
+                LayerView{ws.layers[i].data(), 1});
   });
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();

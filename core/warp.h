@@ -30,6 +30,16 @@
 //     source pixel (no interpolation of reference data: the shading is the source pixel's, as the
 //     paper), and its depth from the triangle's linearly interpolated disparity (exact for a
 //     plane).
+// Back-face culling (RenderOptions::cull_back_faces, off by default): a warped reference pixel
+// whose unit normal n satisfies n . (C2 - X) <= -tau |C2 - X| (tau = kBackFaceCullSin, so
+// grazing surfaces are kept) is not point-splatted, and a quad is not rasterised when all its
+// corners are culled (or dropped). Not culled: pixels of unknown (zero) or non-finite normal,
+// pixels whose normal faces away from their own reference centre (n . (C1 - X) <= 0: an open
+// sheet seen from behind, or an unreliable normal), and every pixel of a reference whose centre
+// coincides with the desired one (the identity warp stays exact). The warping equation still runs
+// for culled pixels (a live quad needs its culled corners). A back face can win the depth test
+// where no front-facing sample landed (silhouettes, cracks): culling then trades that coverage
+// for a hole (docs/views.md).
 // Compositing of layers: per desired pixel, the nearest depth z_min over the layers; candidates
 // within z <= z_min * (1 + kBlendDepthTolerance) are blended with weights
 //   w = 1 / ((theta + kBlendAngle0) * d),
@@ -93,6 +103,9 @@ inline constexpr double kBlendDepthTolerance = 0.01;  // relative depth window f
 inline constexpr double kBlendAngle0 = 0.5 * 3.14159265358979323846 / 180.0;  // 0.5 degree, rad
 inline constexpr double kMinY3 = 1e-9;                // y3 / |y| below this: dropped
 inline constexpr float kFallbackConnectStep = 0.05f;  // |d_a - d_b| <= step * max(d_a, d_b)
+// Back-face culling margin tau = sin(5 degrees): a surface is culled only when the desired centre
+// lies more than 5 degrees behind its tangent plane, so grazing surfaces are kept.
+inline constexpr double kBackFaceCullSin = 0.08715574274765817;
 
 // Checks that the planes of a source have the reference's size and that the reference is usable.
 // INVALID_ARGUMENT naming the source index and plane.
@@ -130,6 +143,7 @@ struct ViewWorkspace {
   // splat reads at a time (row v in rows[(v & 1) * W ...]).
   std::vector<std::vector<LayerSample>> layers;
   std::vector<std::vector<WarpedPoint>> warped_rows;
+  std::vector<std::vector<uint8_t>> culled_rows;  // per source: back-face flags of those rows
   // The last output planes handed out; reused by the next render when the caller has released
   // every plane (cv::Mat reference count 1), else replaced by fresh ones.
   Frame recycled;

@@ -587,6 +587,84 @@ TEST(WarpTest, OrderIsOcclusionCompatible) {
   }
 }
 
+// Back-face culling (RenderOptions::cull_back_faces) on a plane z = 0 seen by a reference in
+// front of it (normals +z): a desired camera behind it (n.(C2 - X) = C2.z < 0 for every X, far
+// past the 5 degree margin) gets nothing; one in front, or one behind the plane within the margin
+// (grazing: sin of the angle behind the plane <= 0.1 / 3 < sin 5 degrees), gets exactly the frame
+// without culling; so does a reference without normals, and one whose normals face away from
+// its own camera (not trusted).
+TEST(WarpTest, BackFaceCullingLeavesOutOnlySurfacesFacingAway) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
+  const Camera ref_cam = MakeCamera(64, 64, 60, {0.2, 0.1, 3.0}, {0, 0, 0});
+  const ReferenceImage ref = RenderRects(plane, ref_cam);
+  const ViewSource src = SourceOf(ref);
+  RenderOptions cull;
+  cull.cull_back_faces = true;
+  auto same = [](const Frame& a, const Frame& b) {
+    return cv::norm(a.rgb, b.rgb, cv::NORM_INF) == 0 && cv::countNonZero(a.valid != b.valid) == 0 &&
+           cv::countNonZero(a.source_pixel != b.source_pixel) == 0;
+  };
+  const Camera behind = MakeCamera(64, 64, 60, {0.3, -0.2, -3.0}, {0, 0, 0});
+  const Frame behind_off = Warp(behind, std::span(&src, 1), {}, MaterialTable{});
+  const Frame behind_on = Warp(behind, std::span(&src, 1), {}, MaterialTable{}, cull);
+  EXPECT_GT(cv::countNonZero(behind_off.valid), 500);  // the warp shows the sheet's back
+  EXPECT_EQ(cv::countNonZero(behind_on.valid), 0);
+  EXPECT_TRUE(AllFinite(behind_on.rgb));
+
+  const Camera front = MakeCamera(64, 64, 50, {0.6, 0.3, 2.2}, {0.1, 0.0, 0});
+  const Frame front_off = Warp(front, std::span(&src, 1), {}, MaterialTable{});
+  EXPECT_GT(cv::countNonZero(front_off.valid), 500);
+  EXPECT_TRUE(same(front_off, Warp(front, std::span(&src, 1), {}, MaterialTable{}, cull)));
+
+  const Camera grazing = MakeCamera(64, 64, 60, {4.0, 0.0, -0.1}, {0, 0, 0});
+  const Frame grazing_off = Warp(grazing, std::span(&src, 1), {}, MaterialTable{});
+  EXPECT_GT(cv::countNonZero(grazing_off.valid), 20);
+  EXPECT_TRUE(same(grazing_off, Warp(grazing, std::span(&src, 1), {}, MaterialTable{}, cull)));
+
+  ReferenceImage no_normals = ref;
+  no_normals.normals = cv::Mat3f();
+  const ViewSource src_nn = SourceOf(no_normals);
+  EXPECT_TRUE(same(Warp(behind, std::span(&src_nn, 1), {}, MaterialTable{}),
+                   Warp(behind, std::span(&src_nn, 1), {}, MaterialTable{}, cull)));
+
+  ReferenceImage flipped = ref;
+  flipped.normals = -ref.normals;  // facing away from the reference: the desired front is behind
+  const ViewSource src_f = SourceOf(flipped);
+  EXPECT_TRUE(same(Warp(front, std::span(&src_f, 1), {}, MaterialTable{}),
+                   Warp(front, std::span(&src_f, 1), {}, MaterialTable{}, cull)));
+}
+
+// A closed box seen by a reference on the desired camera's side (faces +x, +y, +z) and one on
+// the opposite side (faces -x, -y, -z: all facing away from the desired centre): culling leaves
+// out the second reference entirely.
+TEST(WarpTest, BackFaceCullingOfAClosedBoxLeavesOutTheFarReference) {
+  const std::vector<Rect> box = testing_views::BoxRects({0, 0, 0}, 0.5, {0.6f, 0.5f, 0.4f});
+  const Camera near_cam = MakeCamera(96, 96, 50, {1.2, 1.0, 3.0}, {0, 0, 0});
+  const Camera far_cam = MakeCamera(96, 96, 50, {-1.2, -1.0, -3.0}, {0, 0, 0});
+  const ReferenceImage ref_near = RenderRects(box, near_cam), ref_far = RenderRects(box, far_cam);
+  const std::vector<ViewSource> src = {SourceOf(ref_near), SourceOf(ref_far)};
+  const Camera des = MakeCamera(96, 96, 50, {0.9, 0.8, 2.9}, {0, 0, 0});
+  RenderOptions cull;
+  cull.cull_back_faces = true;
+  const Frame off = Warp(des, src, {}, MaterialTable{});
+  const Frame on = Warp(des, src, {}, MaterialTable{}, cull);
+  EXPECT_GT(cv::countNonZero(on.valid), 1500);
+  // Every sample of the far reference faces away, so the culled frame is the near reference's
+  // own, bit for bit. Without culling the far reference's back faces also filled pixels (17 here)
+  // along the silhouette and in the near reference's cracks on the grazing top face: some on the
+  // true box, some on background. That is the coverage culling gives up.
+  const Frame near_alone = Warp(des, std::span(&src[0], 1), {}, MaterialTable{});
+  EXPECT_EQ(cv::norm(on.rgb, near_alone.rgb, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::countNonZero(on.valid != near_alone.valid), 0);
+  EXPECT_EQ(cv::countNonZero(on.source_pixel != near_alone.source_pixel), 0);
+  EXPECT_EQ(cv::countNonZero(on.valid & ~off.valid), 0);  // culling only removes samples
+  EXPECT_EQ(cv::countNonZero(on.source_reference == 1), 0);
+  EXPECT_TRUE(AllFinite(on.rgb));
+  // The far reference alone: everything it holds faces away.
+  EXPECT_GT(cv::countNonZero(Warp(des, std::span(&src[1], 1), {}, MaterialTable{}).valid), 0);
+  EXPECT_EQ(cv::countNonZero(Warp(des, std::span(&src[1], 1), {}, MaterialTable{}, cull).valid), 0);
+}
+
 TEST(WarpTest, InvalidSourcesAreErrors) {
   const Camera cam = MakeCamera(16, 16, 50, {0, 0, 3}, {0, 0, 0});
   ReferenceImage ref = RenderRects(TwoPlanes(), cam);
