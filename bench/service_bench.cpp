@@ -177,6 +177,9 @@ OneViewer StreamOneViewer(v1::Relight::Stub& stub, const v1::Camera& view_camera
   v1::Frame frame;
   v1::ViewRequest first = FirstRequest(view_camera);
   first.mutable_settings()->set_splat(splat);
+  // The product's default: refinement on (it never fires here: the camera never rests), so an
+  // unspecified splat gives point splats in motion.
+  first.mutable_settings()->clear_refine_delay_ms();
   if (!stream->Write(first) || !ReadFrame(*stream, &frame)) ++out.failed;
   std::atomic<int64_t> answered{1};
   std::atomic<bool> stop{false};
@@ -367,24 +370,26 @@ int Run(const Flags& flags) {
   const double render_p50 = Percentile(render_ms, 50);
   const double bound_fps = render_p50 > 0 ? 1000.0 / render_p50 : 0;
 
-  // ---- (b) one viewer, pipelined camera moves: the default quads, then point splats ----------
+  // ---- (b) one viewer, pipelined camera moves: quads asked for, then the default (points) -----
   const OneViewer quads = StreamOneViewer(*stub, view_camera, v1::SPLAT_QUADS, flags);
-  const OneViewer points = StreamOneViewer(*stub, view_camera, v1::SPLAT_POINTS, flags);
+  const OneViewer points = StreamOneViewer(*stub, view_camera, v1::SPLAT_UNSPECIFIED, flags);
   const int failed_b = quads.failed + points.failed;
-  for (const auto& [name, r] : {std::pair{"quads", quads}, std::pair{"points", points}})
+  for (const auto& [name, r] :
+       {std::pair{"QUADS", quads}, std::pair{"unspecified (points in motion)", points}})
     std::cout << "(b) one viewer, " << flags.size << "^2 JPEG, splat " << name << ", "
               << flags.depth << " camera moves in flight: " << r.fps << " frames/s (" << r.frames
               << " frames; target >= 60); server render+encode p50 " << r.server_render_p50
               << " ms, latency p50 " << r.latency_p50 << " ms\n";
   std::cout << "    in-process Render+Encode p50 (quads) " << render_p50 << " ms = " << bound_fps
             << " frames/s bound\n";
-  rows.push_back({"one_viewer_fps", quads.fps, "frames/s", ">=60", "pipelined camera moves"});
+  rows.push_back({"one_viewer_fps_quads", quads.fps, "frames/s", ">=60",
+                  "pipelined camera moves, RenderSettings.splat = QUADS"});
   rows.push_back({"one_viewer_server_render_encode_p50", quads.server_render_p50, "ms", "",
                   "FrameTimings render_ms+encode_ms"});
   rows.push_back(
       {"one_viewer_latency_p50", quads.latency_p50, "ms", "", "FrameTimings.latency_ms"});
-  rows.push_back({"one_viewer_fps_points", points.fps, "frames/s", ">=60",
-                  "pipelined camera moves, RenderSettings.splat = POINTS"});
+  rows.push_back({"one_viewer_fps", points.fps, "frames/s", ">=60",
+                  "pipelined camera moves, default settings (point splats in motion)"});
   rows.push_back({"one_viewer_server_render_encode_p50_points", points.server_render_p50, "ms", "",
                   "FrameTimings render_ms+encode_ms, POINTS"});
   rows.push_back({"inprocess_render_encode_p50", render_p50, "ms", "", "Render+EncodeImage"});

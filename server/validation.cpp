@@ -230,6 +230,7 @@ StatusOr<RenderPlan> ValidateRenderSettings(const v1::RenderSettings& s, const s
       return absl::InvalidArgumentError(
           absl::StrCat(field, ".mode: unknown value ", static_cast<int>(s.mode())));
   }
+  plan.splat_unspecified = s.splat() == v1::SPLAT_UNSPECIFIED;
   switch (s.splat()) {
     case v1::SPLAT_UNSPECIFIED:
     case v1::SPLAT_QUADS:

@@ -75,6 +75,12 @@ struct RenderPlan {
   RenderOptions options;
   int max_message_bytes = 4 * 1024 * 1024 - 64 * 1024;
   int refine_delay_ms = 150;  // < 0: no refinement
+  // RenderSettings.splat left unspecified: StreamViews may draw its fast frames with points
+  // (StreamRefines() streams only; RenderView and explicit settings use options.quad_splats).
+  bool splat_unspecified = true;
+  // Whether a StreamViews call with this plan sends a refined frame at rest (JPEG only: the
+  // lossless encodings are final already).
+  bool StreamRefines() const { return refine_delay_ms >= 0 && encoding == ImageEncoding::kJpeg; }
 };
 StatusOr<RenderPlan> ValidateRenderSettings(const v1::RenderSettings& settings,
                                             const std::string& field);

@@ -140,8 +140,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       LaunchRender(false);
       return;
     }
-    const bool lossy = plan_.encoding == ImageEncoding::kJpeg;
-    if (plan_.refine_delay_ms >= 0 && lossy && refined_generation_ != generation_ &&
+    if (plan_.StreamRefines() && refined_generation_ != generation_ &&
         refine_timer_generation_ != generation_) {
       refine_timer_generation_ = generation_;
       const int64_t gen = generation_;
@@ -184,6 +183,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     // mode the fast frames use.
     RenderOptions options = job.plan.options;
     if (job.refined) options.mode = ViewMode::kRayCast;
+    // Fast frames first (issue 6): while the camera or the lights move, a stream that will refine
+    // at rest and did not ask for a splat draws point splats (about half the warp time, about
+    // 1 dB lower; docs/api.md); the refined frame replaces it within refine_delay_ms of stillness.
+    if (!job.refined && job.plan.splat_unspecified && job.plan.StreamRefines())
+      options.quad_splats = false;
     StatusOr<Frame> frame = store_->Render(*entry_, job.camera, options);
     {
       std::lock_guard<std::mutex> lock(mu_);

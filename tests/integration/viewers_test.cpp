@@ -212,6 +212,49 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   EXPECT_TRUE(CloseViewer(v).ok());
 }
 
+// Fast frames first: a refining JPEG stream that names no splat draws its frames in motion with
+// point splats (the RenderView frame with SPLAT_POINTS, byte for byte); SPLAT_QUADS keeps quads.
+TEST(Viewers, FastFramesInMotionArePointSplatsUnlessQuadsAreAsked) {
+  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_EQ(refs.size(), 4u);
+  v1::Camera camera = refs.at(1).camera();  // moved off the reference: no identity warp
+  ASSERT_EQ(camera.world_to_camera_size(), 16);
+  camera.set_world_to_camera(3, camera.world_to_camera(3) + 0.05);
+  auto render_view = [&](v1::Splat splat) {
+    v1::RenderViewRequest rv;
+    rv.set_scene("scenes/teapot");
+    *rv.mutable_camera() = camera;
+    rv.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
+    rv.mutable_settings()->set_splat(splat);
+    v1::Frame f;
+    EXPECT_TRUE(stub->RenderView(Ctx().get(), rv, &f).ok());
+    return f.data();
+  };
+  const std::string points = render_view(v1::SPLAT_POINTS), quads = render_view(v1::SPLAT_QUADS);
+  ASSERT_FALSE(points == quads) << "the view does not tell the splats apart";
+  EXPECT_TRUE(render_view(v1::SPLAT_UNSPECIFIED) == quads);  // RenderView: quads
+  for (const v1::Splat splat : {v1::SPLAT_UNSPECIFIED, v1::SPLAT_QUADS}) {
+    Viewer v;
+    v.ctx = Ctx(120);
+    v.stream = stub->StreamViews(v.ctx.get());
+    v1::ViewRequest req;
+    req.set_scene("scenes/teapot");
+    *req.mutable_camera() = camera;
+    req.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
+    req.mutable_settings()->set_refine_delay_ms(5000);  // refines, but not during this test
+    req.mutable_settings()->set_splat(splat);
+    ASSERT_TRUE(v.stream->Write(req));
+    v1::Frame fast;
+    ASSERT_TRUE(v.NextFrame(&fast));
+    EXPECT_FALSE(fast.refined());
+    EXPECT_TRUE(fast.data() == (splat == v1::SPLAT_QUADS ? quads : points)) << splat;
+    EXPECT_TRUE(CloseViewer(v).ok());
+  }
+}
+
 // Progressive refinement of shadows: an area light created under a coarse error target answers
 // with approximate visibility; once it is still, the server retraces it exactly, tells watchers
 // (KIND_LIGHT_UPDATED, no client edit) and the mask changes.
