@@ -505,14 +505,15 @@ int CmdLight(Client& c, const Args& a) {
 }
 
 // ---- cameras, render, stream, mask --------------------------------------------------------
-// --mode=forward|raycast (default forward) and --splat=quads|points (default quads) into the
-// request's settings.
+// --mode=forward|raycast (default forward) and --splat=quads|points (default: the server's, i.e.
+// quads for render, point splats in motion for a refining stream) into the request's settings.
 int ParseViewMode(const Args& a, v1::RenderSettings* settings) {
   const std::string mode = a.Get("mode", "forward");
   if (mode != "forward" && mode != "raycast")
     return Usage("--mode=forward|raycast, got \"" + mode + "\"");
   settings->set_mode(mode == "raycast" ? v1::VIEW_MODE_RAY_CAST : v1::VIEW_MODE_FORWARD_WARP);
-  const std::string splat = a.Get("splat", "quads");
+  if (!a.Has("splat")) return kExitOk;
+  const std::string splat = a.Get("splat");
   if (splat != "quads" && splat != "points")
     return Usage("--splat=quads|points, got \"" + splat + "\"");
   settings->set_splat(splat == "points" ? v1::SPLAT_POINTS : v1::SPLAT_QUADS);

@@ -126,20 +126,22 @@ def _rgb(v):
 
 
 def _settings(encoding="jpeg", jpeg_quality=0, exposure=0.0, hole_fill="background",
-              refine_delay_ms=0, max_message_bytes=0, mode="forward", splat="quads"):
+              refine_delay_ms=0, max_message_bytes=0, mode="forward", splat=None):
     if encoding not in _ENCODINGS:
         raise ValueError(f"encoding: one of {sorted(_ENCODINGS)}, got {encoding!r}")
     if hole_fill not in _HOLE_FILLS:
         raise ValueError(f"hole_fill: one of {sorted(_HOLE_FILLS)}, got {hole_fill!r}")
     if mode not in _VIEW_MODES:
         raise ValueError(f"mode: one of {sorted(_VIEW_MODES)}, got {mode!r}")
-    if splat not in _SPLATS:
-        raise ValueError(f"splat: one of {sorted(_SPLATS)}, got {splat!r}")
+    if splat is not None and splat not in _SPLATS:
+        raise ValueError(f"splat: one of {sorted(_SPLATS)} or None (the server's default), "
+                         f"got {splat!r}")
     return pb.RenderSettings(encoding=_ENCODINGS[encoding], jpeg_quality=jpeg_quality,
                              exposure=exposure, hole_fill=_HOLE_FILLS[hole_fill],
                              refine_delay_ms=refine_delay_ms,
                              max_message_bytes=max_message_bytes, mode=_VIEW_MODES[mode],
-                             splat=_SPLATS[splat])
+                             splat=_SPLATS[splat] if splat is not None else
+                             pb.SPLAT_UNSPECIFIED)
 
 
 def frame_image(frame, data=None):
@@ -409,10 +411,10 @@ class Client:
             scene=scene_name(scene), camera=cam, settings=_settings(encoding, **settings)))
 
     def render(self, scene, camera=None, ref=None, exposure=0.0, hole_fill="background",
-               mode="forward", splat="quads"):
+               mode="forward", splat=None):
         """One RAW frame as an H x W x 3 uint8 numpy array (8-bit sRGB). `mode`: "forward"
         (McMillan warp) or "raycast" (primary rays into the meshes); `splat` (forward only):
-        "quads" or "points" (faster, coarser)."""
+        "quads", "points" (faster, coarser) or None (the server's default: quads here)."""
         f = self.render_frame(scene, camera, ref, "raw", exposure=exposure, hole_fill=hole_fill,
                               mode=mode, splat=splat)
         return frame_image(f).copy()
