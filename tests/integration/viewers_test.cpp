@@ -48,17 +48,36 @@ grpc::Status CloseViewer(Viewer& v) {
   return v.stream->Finish();
 }
 
-Viewer OpenViewer(v1::Relight::Stub& stub, const v1::Camera& camera) {
+// StreamViews on the demo teapot from `camera` with `settings`.
+Viewer OpenViewer(v1::Relight::Stub& stub, const v1::Camera& camera,
+                  const v1::RenderSettings& settings) {
   Viewer v;
   v.ctx = Ctx(120);
   v.stream = stub.StreamViews(v.ctx.get());
   v1::ViewRequest req;
   req.set_scene("scenes/teapot");
   *req.mutable_camera() = camera;
-  req.mutable_settings()->set_encoding(v1::ENCODING_RAW);
-  req.mutable_settings()->set_refine_delay_ms(-1);
+  *req.mutable_settings() = settings;
   EXPECT_TRUE(v.stream->Write(req));
   return v;
+}
+
+// A JPEG stream that refines `refine_delay_ms` after it comes to rest.
+Viewer OpenRefiningViewer(v1::Relight::Stub& stub, const v1::Camera& camera, int refine_delay_ms,
+                          v1::Splat splat = v1::SPLAT_UNSPECIFIED) {
+  v1::RenderSettings settings;
+  settings.set_encoding(v1::ENCODING_JPEG);
+  settings.set_refine_delay_ms(refine_delay_ms);
+  settings.set_splat(splat);
+  return OpenViewer(stub, camera, settings);
+}
+
+// RAW frames, no refinement.
+Viewer OpenViewer(v1::Relight::Stub& stub, const v1::Camera& camera) {
+  v1::RenderSettings settings;
+  settings.set_encoding(v1::ENCODING_RAW);
+  settings.set_refine_delay_ms(-1);
+  return OpenViewer(stub, camera, settings);
 }
 
 int64_t NowUs() {
@@ -183,15 +202,7 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   auto stub = server->Stub();
   const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
-  Viewer v;
-  v.ctx = Ctx(120);
-  v.stream = stub->StreamViews(v.ctx.get());
-  v1::ViewRequest req;
-  req.set_scene("scenes/teapot");
-  *req.mutable_camera() = refs.at(1).camera();
-  req.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
-  req.mutable_settings()->set_refine_delay_ms(50);
-  ASSERT_TRUE(v.stream->Write(req));
+  Viewer v = OpenRefiningViewer(*stub, refs.at(1).camera(), 50);
   v1::Frame fast, refined;
   ASSERT_TRUE(v.NextFrame(&fast));
   EXPECT_FALSE(fast.refined());
@@ -237,16 +248,7 @@ TEST(Viewers, FastFramesInMotionArePointSplatsUnlessQuadsAreAsked) {
   ASSERT_FALSE(points == quads) << "the view does not tell the splats apart";
   EXPECT_TRUE(render_view(v1::SPLAT_UNSPECIFIED) == quads);  // RenderView: quads
   for (const v1::Splat splat : {v1::SPLAT_UNSPECIFIED, v1::SPLAT_QUADS}) {
-    Viewer v;
-    v.ctx = Ctx(120);
-    v.stream = stub->StreamViews(v.ctx.get());
-    v1::ViewRequest req;
-    req.set_scene("scenes/teapot");
-    *req.mutable_camera() = camera;
-    req.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
-    req.mutable_settings()->set_refine_delay_ms(5000);  // refines, but not during this test
-    req.mutable_settings()->set_splat(splat);
-    ASSERT_TRUE(v.stream->Write(req));
+    Viewer v = OpenRefiningViewer(*stub, camera, 5000, splat);  // refines, not during the test
     v1::Frame fast;
     ASSERT_TRUE(v.NextFrame(&fast));
     EXPECT_FALSE(fast.refined());
