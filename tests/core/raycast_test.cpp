@@ -249,6 +249,23 @@ TEST(RaycastTest, CoincidentReferencesBlendByQuality) {
   EXPECT_GT(checked, 500);
 }
 
+// Calls fn(u, v, X) for each valid frame pixel whose ray meets the sheet at X away from its
+// border (the silhouette fallback) and from the albedo checker's lines.
+template <typename Fn>
+void ForEachInteriorSheetHit(const std::vector<Rect>& sheet, const Camera& des, const Frame& f,
+                             Fn fn) {
+  for (int v = 0; v < des.height(); ++v)
+    for (int u = 0; u < des.width(); ++u) {
+      const auto hit = HitScene(sheet, des.center(), des.Ray(u, v));
+      if (!hit || !f.valid(v, u)) continue;
+      const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
+      if (std::abs(X.x()) < 0.05 || std::abs(X.y()) < 0.05 || std::abs(X.x()) > 1.1 ||
+          std::abs(X.y()) > 1.1)
+        continue;
+      fn(u, v, X);
+    }
+}
+
 // A zero-thickness sheet seen from both sides: each reference's normals face its own camera, so
 // the two references' data describe opposite sides (here: front lit, back in shadow). Their
 // meshes coincide, so the closest hit picks either. Every pixel seen from the front side must
@@ -273,30 +290,19 @@ TEST(RaycastTest, SheetSeenFromBothSidesUsesTheSideFacingTheEye) {
     auto f = RenderRayCast(des, *fx->bvh, fx->sources, lights, MaterialTable{}, opt);
     ASSERT_TRUE(f.ok()) << f.status();
     int checked = 0, from_front = 0;
-    for (int v = 0; v < 64; ++v) {
-      for (int u = 0; u < 64; ++u) {
-        const auto hit = HitScene(sheet, des.center(), des.Ray(u, v));
-        if (!hit || !f->valid(v, u)) continue;
-        const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
-        // Away from the border (the silhouette fallback) and the albedo checker's lines.
-        if (std::abs(X.x()) < 0.05 || std::abs(X.y()) < 0.05 || std::abs(X.x()) > 1.1 ||
-            std::abs(X.y()) > 1.1) {
-          continue;
-        }
-        SurfacePoint p;
-        p.position = X;
-        p.normal = Eigen::Vector3f(0, 0, 1);
-        p.albedo = testing_views::AlbedoAt(sheet[0], X);
-        const Eigen::Vector3f expect = ShadeViewIndependent(p, MaterialTable{}.default_material,
-                                                            lights, std::vector<float>{1.0f});
-        // Tolerance: float vertices and bilinear weights, 1e-3 relative.
-        for (int c = 0; c < 3; ++c) {
-          EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
-        }
-        from_front += f->source_reference(v, u) == 0 ? 1 : 0;
-        ++checked;
-      }
-    }
+    ForEachInteriorSheetHit(sheet, des, *f, [&](int u, int v, const Eigen::Vector3d& X) {
+      SurfacePoint p;
+      p.position = X;
+      p.normal = Eigen::Vector3f(0, 0, 1);
+      p.albedo = testing_views::AlbedoAt(sheet[0], X);
+      const Eigen::Vector3f expect = ShadeViewIndependent(p, MaterialTable{}.default_material,
+                                                          lights, std::vector<float>{1.0f});
+      // Tolerance: float vertices and bilinear weights, 1e-3 relative.
+      for (int c = 0; c < 3; ++c)
+        EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
+      from_front += f->source_reference(v, u) == 0 ? 1 : 0;
+      ++checked;
+    });
     EXPECT_GT(checked, 1500);
     EXPECT_EQ(from_front, checked);
   }
@@ -326,31 +332,20 @@ TEST(RaycastTest, BackSideNoReferenceSawIsShadedFacingTheEye) {
     auto f = RenderRayCast(des, *fx->bvh, fx->sources, lights, materials, opt);
     ASSERT_TRUE(f.ok()) << f.status();
     int checked = 0;
-    for (int v = 0; v < 64; ++v) {
-      for (int u = 0; u < 64; ++u) {
-        const auto hit = HitScene(sheet, des.center(), des.Ray(u, v));
-        if (!hit || !f->valid(v, u)) continue;
-        const Eigen::Vector3d X = des.center() + hit->second * des.Ray(u, v);
-        // Away from the border (the silhouette fallback) and the albedo checker's lines.
-        if (std::abs(X.x()) < 0.05 || std::abs(X.y()) < 0.05 || std::abs(X.x()) > 1.1 ||
-            std::abs(X.y()) > 1.1) {
-          continue;
-        }
-        SurfacePoint p;
-        p.position = X;
-        p.normal = Eigen::Vector3f(0, 0, -1);  // the back side, facing the eye
-        p.albedo = testing_views::AlbedoAt(sheet[0], X);
-        const Eigen::Vector3f expect =
-            ShadeViewIndependent(p, materials.default_material, lights, std::vector<float>{1.0f});
-        // The front's shading here is ambient only (0.2 albedo): the back side's is far brighter.
-        ASSERT_GT(expect.minCoeff(), 0.3f * p.albedo.minCoeff());
-        // Tolerance: float vertices and bilinear weights, 1e-3 relative.
-        for (int c = 0; c < 3; ++c) {
-          EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
-        }
-        ++checked;
-      }
-    }
+    ForEachInteriorSheetHit(sheet, des, *f, [&](int u, int v, const Eigen::Vector3d& X) {
+      SurfacePoint p;
+      p.position = X;
+      p.normal = Eigen::Vector3f(0, 0, -1);  // the back side, facing the eye
+      p.albedo = testing_views::AlbedoAt(sheet[0], X);
+      const Eigen::Vector3f expect =
+          ShadeViewIndependent(p, materials.default_material, lights, std::vector<float>{1.0f});
+      // The front's shading here is ambient only (0.2 albedo): the back side's is far brighter.
+      EXPECT_GT(expect.minCoeff(), 0.3f * p.albedo.minCoeff());
+      // Tolerance: float vertices and bilinear weights, 1e-3 relative.
+      for (int c = 0; c < 3; ++c)
+        EXPECT_NEAR(f->rgb(v, u)[c], expect[c], 1e-3f * expect[c] + 1e-5f) << u << "," << v;
+      ++checked;
+    });
     EXPECT_GT(checked, 1500) << use_cache;
   }
 }
