@@ -24,9 +24,10 @@ bool CachesIrradiance(const Light& light);
 // parallel); zero on background pixels and pixels without a normal (ambient only there).
 cv::Mat3f UnshadowedIrradianceMap(const ViewSource& source, const Light& light);
 
-// ComputeViewIndependentShading(source, lights, materials), with the irradiance of lights[i]
-// read from irradiance[i] where that is not null (a map of UnshadowedIrradianceMap for the same
-// source and light) and computed otherwise. Same values, bit for bit.
+// The §4.5 cache of a source (ambient + diffuse with shadows per pixel, zero on background),
+// with the irradiance of lights[i] read from irradiance[i] where that is not null (a map of
+// UnshadowedIrradianceMap for the same source and light) and computed otherwise: the same bits
+// either way. ComputeViewIndependentShading (core/warp.h) is this with no maps.
 cv::Mat3f ViewIndependentShadingFromMaps(const ViewSource& source, std::span<const Light> lights,
                                          std::span<const cv::Mat3f* const> irradiance,
                                          const MaterialTable& materials);

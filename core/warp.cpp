@@ -14,6 +14,7 @@
 #include <opencv2/photo.hpp>
 
 #include "core/log.h"
+#include "core/shading_cache.h"
 
 namespace relight {
 namespace {
@@ -598,22 +599,9 @@ void SourceVisibility(const ViewSource& s, int pixel, size_t num_lights, std::ve
 
 cv::Mat3f ComputeViewIndependentShading(const ViewSource& s, std::span<const Light> lights,
                                         const MaterialTable& materials) {
-  const int w = s.ref->width(), h = s.ref->height();
-  cv::Mat3f out(h, w, cv::Vec3f(0, 0, 0));
-  tbb::parallel_for(tbb::blocked_range<int>(0, h, 8), [&](const tbb::blocked_range<int>& rows) {
-    std::vector<float> vis;
-    for (int v = rows.begin(); v < rows.end(); ++v) {
-      for (int u = 0; u < w; ++u) {
-        if (!s.ref->IsForeground(u, v)) continue;
-        const int pixel = v * w + u;
-        SourceVisibility(s, pixel, lights.size(), vis);
-        const Eigen::Vector3f c = ShadeViewIndependent(
-            SourceSurfacePoint(s, pixel), SourceMaterial(s, materials, pixel), lights, vis);
-        out(v, u) = cv::Vec3f(c.x(), c.y(), c.z());
-      }
-    }
-  });
-  return out;
+  // No irradiance map: every light's irradiance on the fly (core/shading_cache.h).
+  const std::vector<const cv::Mat3f*> no_maps(lights.size(), nullptr);
+  return ViewIndependentShadingFromMaps(s, lights, no_maps, materials);
 }
 
 std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const Camera& desired) {
