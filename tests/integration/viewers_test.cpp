@@ -86,11 +86,38 @@ int64_t NowUs() {
       .count();
 }
 
+// relightd --demo (the teapot, 4 references of size^2) with a stub and its reference list (empty
+// when the server did not come up).
+struct Demo {
+  std::unique_ptr<Relightd> server;
+  std::unique_ptr<v1::Relight::Stub> stub;
+  std::vector<v1::Reference> refs;
+};
+Demo StartDemo() {
+  Demo d;
+  d.server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  if (!d.server) return d;
+  d.stub = d.server->Stub();
+  d.refs = ListReferences(*d.stub, "teapot");
+  return d;
+}
+
+// RenderView of the demo teapot from `camera`, JPEG, with `settings` on top.
+std::string RenderJpeg(v1::Relight::Stub& stub, const v1::Camera& camera,
+                       v1::RenderSettings settings) {
+  v1::RenderViewRequest rv;
+  rv.set_scene("scenes/teapot");
+  *rv.mutable_camera() = camera;
+  settings.set_encoding(v1::ENCODING_JPEG);
+  *rv.mutable_settings() = settings;
+  v1::Frame f;
+  EXPECT_TRUE(stub.RenderView(Ctx().get(), rv, &f).ok());
+  return f.data();
+}
+
 TEST(Viewers, OneLightEditReachesEveryViewerAndClosingFreesThem) {
-  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  auto [server, stub, refs] = StartDemo();
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
-  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
 
   Viewer a = OpenViewer(*stub, refs.at(0).camera());
@@ -166,10 +193,8 @@ TEST(Viewers, OneLightEditReachesEveryViewerAndClosingFreesThem) {
 // is overtaken, yet a viewer sees frame numbers and camera sequences only move forward, and the
 // stream settles on the last camera it sent.
 TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
-  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  auto [server, stub, refs] = StartDemo();
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
-  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
   Viewer v = OpenViewer(*stub, refs.at(0).camera());
   constexpr int kMoves = 40;
@@ -197,10 +222,8 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
 // Progressive: a still viewer gets a fast frame, then one refined frame, which is the ray-cast
 // view at JPEG quality 98 (byte-equal to RenderView asking for exactly that).
 TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
-  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  auto [server, stub, refs] = StartDemo();
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
-  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
   Viewer v = OpenRefiningViewer(*stub, refs.at(1).camera(), 50);
   v1::Frame fast, refined;
@@ -210,39 +233,28 @@ TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
   EXPECT_TRUE(refined.refined());
   EXPECT_GT(refined.frame_number(), fast.frame_number());
 
-  v1::RenderViewRequest rv;
-  rv.set_scene("scenes/teapot");
-  *rv.mutable_camera() = refs.at(1).camera();
-  rv.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
-  rv.mutable_settings()->set_jpeg_quality(98);
-  rv.mutable_settings()->set_mode(v1::VIEW_MODE_RAY_CAST);
-  v1::Frame expected;
-  ASSERT_TRUE(stub->RenderView(Ctx().get(), rv, &expected).ok());
-  EXPECT_TRUE(refined.data() == expected.data()) << "the refined frame is not the ray-cast view";
-  EXPECT_FALSE(fast.data() == expected.data());
+  v1::RenderSettings ray_cast;
+  ray_cast.set_jpeg_quality(98);
+  ray_cast.set_mode(v1::VIEW_MODE_RAY_CAST);
+  const std::string expected = RenderJpeg(*stub, refs.at(1).camera(), ray_cast);
+  EXPECT_TRUE(refined.data() == expected) << "the refined frame is not the ray-cast view";
+  EXPECT_FALSE(fast.data() == expected);
   EXPECT_TRUE(CloseViewer(v).ok());
 }
 
 // Fast frames first: a refining JPEG stream that names no splat draws its frames in motion with
 // point splats (the RenderView frame with SPLAT_POINTS, byte for byte); SPLAT_QUADS keeps quads.
 TEST(Viewers, FastFramesInMotionArePointSplatsUnlessQuadsAreAsked) {
-  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  auto [server, stub, refs] = StartDemo();
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
-  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
   ASSERT_EQ(refs.size(), 4u);
   v1::Camera camera = refs.at(1).camera();  // moved off the reference: no identity warp
   ASSERT_EQ(camera.world_to_camera_size(), 16);
   camera.set_world_to_camera(3, camera.world_to_camera(3) + 0.05);
   auto render_view = [&](v1::Splat splat) {
-    v1::RenderViewRequest rv;
-    rv.set_scene("scenes/teapot");
-    *rv.mutable_camera() = camera;
-    rv.mutable_settings()->set_encoding(v1::ENCODING_JPEG);
-    rv.mutable_settings()->set_splat(splat);
-    v1::Frame f;
-    EXPECT_TRUE(stub->RenderView(Ctx().get(), rv, &f).ok());
-    return f.data();
+    v1::RenderSettings settings;
+    settings.set_splat(splat);
+    return RenderJpeg(*stub, camera, settings);
   };
   const std::string points = render_view(v1::SPLAT_POINTS), quads = render_view(v1::SPLAT_QUADS);
   ASSERT_FALSE(points == quads) << "the view does not tell the splats apart";
