@@ -53,6 +53,7 @@ namespace {
 
 constexpr double kJumpFactor = 3.0;
 constexpr double kCreaseDeg = 20.0;
+const TrueEdgeCriteria kCriteria{kJumpFactor, kCreaseDeg};
 constexpr double kBandFootprints = 1.0;  // f1_outside_band: |gap - kJumpFactor| <= this
 constexpr double kProbeTau = 0.25;       // probe resolution, in near pixel footprints
 bool g_old_truth = false;                // --old-truth: the centre-distance truth (no probes)
@@ -63,7 +64,14 @@ bool g_opencv = true;  // --no-opencv skips the RgbdNormals columns (NaN)
 int g_dump = 0;        // --dump N: print up to N misclassified edges per reference (stderr)
 std::vector<int> g_sizes = {256, 1024};  // --sizes 256
 bool g_sizes_given = false;
-bool g_append = false;                        // --append: --simplify adds rows, no header
+bool g_append = false;  // --append: --simplify adds rows, no header
+// --crop SCENE RES REF U V R: print the disparity (x1e4), object ids and the segmenter's
+// connections of the (2R+1)^2 pixels around (U, V) of one reference (a reading aid for --dump).
+struct Crop {
+  std::string scene;
+  int res = 0, ref = 0, u = 0, v = 0, r = 0;
+};
+std::vector<Crop> g_crops;
 constexpr double kCgalKeep = 0.10;            // SimplifyCgal keep ratio of the fixed-ratio rows
 constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
 
@@ -96,59 +104,8 @@ double AngleDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / M_PI;
 }
 
-// The true surface along the image segment between two pixel centres, refined below the pixel.
-// Sub-intervals whose end hits are more than `tau` (scene units) apart are bisected, down to
-// 2^-kProbeDepth px; one still open there is a discontinuity (a real gap of the surface, however
-// small its image). The segment then reads: the sheet of pixel a (continuous from a up to the
-// first discontinuity), possibly sub-pixel pieces (a crack or window onto a surface behind, a
-// sliver in front, background), and the sheet of pixel b (from the last discontinuity on).
-// `sheet_gap` is the distance between the end of a's sheet and the start of b's: the gap a
-// triangle between the two samples would bridge. 0 when the segment has no discontinuity (the
-// surface is continuous there, however steep or folded). `window`: sub-pixel pieces in between.
-constexpr int kProbeDepth = 20;
-struct EdgeProbe {
-  double sheet_gap = 0;
-  int discontinuities = 0;
-  bool background = false;  // a sub-ray found no surface
-  int rays = 0;
-};
-EdgeProbe ProbeEdge(const GroundTruth& gt, const Camera& cam, const Eigen::Vector2d& pa,
-                    const TrueHit& ha, const Eigen::Vector2d& pb, const TrueHit& hb, double tau) {
-  EdgeProbe out;
-  struct Node {
-    bool hit;
-    Eigen::Vector3d x;
-  };
-  struct Interval {
-    double t0, t1;
-    Node n0, n1;
-    int depth;
-  };
-  Eigen::Vector3d a_end = ha.position, b_start = hb.position;
-  // Depth first, left half first: discontinuities are found in increasing t.
-  std::vector<Interval> stack{{0.0, 1.0, {true, ha.position}, {true, hb.position}, 0}};
-  while (!stack.empty()) {
-    const Interval iv = stack.back();
-    stack.pop_back();
-    if (!iv.n0.hit && !iv.n1.hit) continue;  // inside a window onto background
-    if (iv.n0.hit && iv.n1.hit && (iv.n1.x - iv.n0.x).norm() <= tau) continue;
-    if (iv.depth >= kProbeDepth) {
-      if (out.discontinuities++ == 0) a_end = iv.n0.x;  // the first: a's sheet ends here
-      b_start = iv.n1.x;                                // the last: b's sheet starts here
-      continue;
-    }
-    const double tm = 0.5 * (iv.t0 + iv.t1);
-    const Eigen::Vector2d p = pa + tm * (pb - pa);
-    const TrueHit h = gt.Trace(cam.center(), cam.Ray(p.x(), p.y()));
-    ++out.rays;
-    out.background |= !h.hit;
-    const Node m{h.hit, h.position};
-    stack.push_back({tm, iv.t1, m, iv.n1, iv.depth + 1});
-    stack.push_back({iv.t0, tm, iv.n0, m, iv.depth + 1});
-  }
-  if (out.discontinuities > 0) out.sheet_gap = (b_start - a_end).norm();
-  return out;
-}
+// The sub-pixel probe of an edge and its classes: ProbeEdge / ClassifyTrueEdge
+// (core/synth/ground_truth.h).
 
 struct RefCase {
   std::string scene;
@@ -405,7 +362,13 @@ Row Evaluate(RefCase& c) {
       connected ? ++row.fn : ++row.tp;
     } else {
       connected ? ++row.tn : ++row.fp;
-      if (AngleDeg(N[a], N[b]) > kCreaseDeg) {
+      // A crease is continuous with no gap at all (ClassifyTrueEdge); the old truth had no
+      // probe and labelled every continuous edge with differing normals.
+      const double nang = AngleDeg(N[a], N[b]);
+      const bool crease = g_old_truth ? nang > kCreaseDeg
+                                      : ClassifyTrueEdge(gap_fp, same_object, nang, kCriteria) ==
+                                            TrueEdgeClass::kCrease;
+      if (crease) {
         ++row.crease;
         row.crease_split += !connected;
       }
@@ -531,6 +494,47 @@ int RunTable(const std::string& path) {
           c.scene.c_str(), c.res, c.index, r.small_gap, r.small_gap_split, r.relabel_jump,
           r.relabel_cont);
     std::fflush(stdout);
+  }
+  return 0;
+}
+
+// --crop: one pixel per cell, "dddd.d" = disparity x 1e4 ("   bg  " background), then the
+// connection to the right ('-' connected, '|' split) and below (row of 'v' connected / '.' split).
+int RunCrops() {
+  for (const Crop& k : g_crops) {
+    std::vector<RefCase> cases = LoadCases({k.scene}, {k.res}, 4);  // the table's cameras
+    if (int(cases.size()) <= k.ref) return 1;
+    const ReferenceImage& ref = cases[k.ref].ref;
+    SegmentationOptions so;
+    so.epsilon = g_epsilon;
+    so.jump_spacings = g_spacings;
+    const Segmentation seg = Segment(ref, so);
+    const int W = ref.width(), H = ref.height();
+    std::printf("%s %d ref %d around (%d,%d), f = %.2f px\n      ", k.scene.c_str(), k.res, k.ref,
+                k.u, k.v, ref.camera.focal_pixels());
+    for (int u = k.u - k.r; u <= k.u + k.r; ++u) std::printf("%7d   ", u);
+    std::printf("\n");
+    for (int v = std::max(0, k.v - k.r); v <= std::min(H - 1, k.v + k.r); ++v) {
+      std::printf("%5d ", v);
+      for (int u = k.u - k.r; u <= k.u + k.r; ++u) {
+        if (u < 0 || u >= W) {
+          std::printf("          ");
+          continue;
+        }
+        const float d = ref.disparity(v, u);
+        if (d > 0)
+          std::printf("%7.1f", d * 1e4);
+        else
+          std::printf("   bg  ");
+        std::printf("o%d%c", ref.object_id(v, u),
+                    u + 1 < W ? (seg.connect_right(v, u) ? '-' : '|') : ' ');
+      }
+      std::printf("\n      ");
+      for (int u = k.u - k.r; u <= k.u + k.r; ++u)
+        std::printf("    %c     ",
+                    u >= 0 && u < W && v + 1 < H ? (seg.connect_down(v, u) ? 'v' : '.') : ' ');
+      std::printf("\n");
+    }
   }
   return 0;
 }
@@ -668,7 +672,12 @@ int main(int argc, char** argv) {
       relight::g_sizes_given = true;
     }
     if (std::strcmp(argv[i], "--scenes") == 0) relight::g_scenes = {argv[i + 1]};
+    if (std::strcmp(argv[i], "--crop") == 0 && i + 6 < argc)
+      relight::g_crops.push_back({argv[i + 1], std::atoi(argv[i + 2]), std::atoi(argv[i + 3]),
+                                  std::atoi(argv[i + 4]), std::atoi(argv[i + 5]),
+                                  std::atoi(argv[i + 6])});
   }
+  if (!relight::g_crops.empty()) return relight::RunCrops();
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--no-opencv") == 0) relight::g_opencv = false;
     if (std::strcmp(argv[i], "--old-truth") == 0) relight::g_old_truth = true;

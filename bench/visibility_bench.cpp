@@ -6,6 +6,7 @@
 //                                    the ratio summary alone: service (both tracings), bare loops
 //                                    (service packets, compacted 16/8/4, 1M streams), one ray per
 //                                    call; medians of interleaved repetitions in one run.
+//   visibility_bench --only NAME REPS  one method of the summary (name contains NAME), REPS calls
 //   visibility_bench --move          light-move update time with 4 x 1024^2 references (tabletop)
 //   visibility_bench --table [size]  accuracy/time table -> docs/results/visibility.csv
 //   visibility_bench --area [size] [csv]  the table's area-light rows only (and sampling error)
@@ -30,6 +31,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <numbers>
@@ -312,6 +314,45 @@ int64_t RunBarePackets(Throughput& t) {
   return rays.load();
 }
 
+// Exactly the service's packets as one structure-of-arrays stream per tile row (rtcOccludedNM,
+// N = 16, incoherent flag): copied into a per-thread array of RTCRay16 whose invalid lanes get
+// tfar = -inf (Embree's stream filter skips rays with tnear > tfar or tfar < 0), traced in place.
+int64_t RunBarePacketStream(Throughput& t) {
+  const size_t rows = t.packet_row_begin.size() - 1;
+  std::vector<uint8_t> occ(16 * t.packets.size());
+  std::atomic<int64_t> rays{0};
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, rows, 1),
+                    [&](const tbb::blocked_range<size_t>& rr) {
+                      Ftz();
+                      thread_local std::vector<RTCRay16> buf;
+                      int64_t local = 0;
+                      for (size_t row = rr.begin(); row < rr.end(); ++row) {
+                        const int64_t b = t.packet_row_begin[row], e = t.packet_row_begin[row + 1];
+                        if (e == b) continue;
+                        buf.resize(static_cast<size_t>(e - b));
+                        for (int64_t p = b; p < e; ++p) {
+                          const ShadowRayPacket& sp = t.packets[p];
+                          RTCRay16& r = buf[p - b];
+                          std::memcpy(&r, &sp.rays, sizeof(r));
+                          for (int i = 0; i < 16; ++i)
+                            if (!sp.valid[i]) r.tfar[i] = -std::numeric_limits<float>::infinity();
+                        }
+                        RTCIntersectContext ctx = Context(false);
+                        rtcOccludedNM(t.scene, &ctx, reinterpret_cast<RTCRayN*>(buf.data()), 16,
+                                      static_cast<unsigned>(e - b), sizeof(RTCRay16));
+                        for (int64_t p = b; p < e; ++p)
+                          for (int i = 0; i < 16; ++i) {
+                            const bool v = t.packets[p].valid[i] != 0;
+                            occ[16 * p + i] = v && buf[p - b].tfar[i] < 0;
+                            local += v;
+                          }
+                      }
+                      rays += local;
+                    });
+  benchmark::DoNotOptimize(occ.data());
+  return rays.load();
+}
+
 // Streams: rtcOccluded1M over the compacted rays (RTCRay array per chunk), coherent or not.
 template <bool kCoherent>
 int64_t RunStream(Throughput& t) {
@@ -382,20 +423,40 @@ struct Method {
   int64_t faults = 0;             // minor page faults, all timed calls
 };
 
+std::vector<Method> Methods() {
+  return {{"service pass (default tracing)", RunService, {}, {}},
+          {"service pass, packets of 16", RunServiceWith<ShadowTracing::kPackets16>, {}, {}},
+          {"service pass, rtcOccluded1M streams", RunServiceWith<ShadowTracing::kStream>, {}, {}},
+          {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
+          {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
+          {"bare rtcOccluded16 incoherent, compacted", RunBare16Incoherent, {}, {}},
+          {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
+          {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
+          {"bare rtcOccludedNM(16) incoherent, service packets", RunBarePacketStream, {}, {}},
+          {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},
+          {"bare rtcOccluded1M incoherent", RunStream<false>, {}, {}},
+          {"one rtcOccluded1 per ray", RunSingle, {}, {}}};
+}
+
+// --only NAME REPS: the first method whose name contains NAME, REPS times (for perf record).
+void RunOnly(const char* name, int reps) {
+  Throughput& t = *Tp();
+  for (const Method& x : Methods()) {
+    if (std::strstr(x.name, name) == nullptr) continue;
+    const double t0 = NowMs(), c0 = CpuMs();
+    int64_t rays = 0;
+    for (int rep = 0; rep < reps; ++rep) rays += x.run(t);
+    const double t1 = NowMs(), c1 = CpuMs();
+    std::printf("%s: %d calls, %.2f Mrays/s wall, %.2f per CPU second\n", x.name, reps,
+                rays / (t1 - t0) * 1e-3, rays / (c1 - c0) * 1e-3);
+    return;
+  }
+  std::printf("no method matches \"%s\"\n", name);
+}
+
 void PrintRatios(int reps) {
   Throughput& t = *Tp();
-  std::vector<Method> m = {
-      {"service pass (default tracing)", RunService, {}, {}},
-      {"service pass, packets of 16", RunServiceWith<ShadowTracing::kPackets16>, {}, {}},
-      {"service pass, rtcOccluded1M streams", RunServiceWith<ShadowTracing::kStream>, {}, {}},
-      {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
-      {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
-      {"bare rtcOccluded16 incoherent, compacted", RunBare16Incoherent, {}, {}},
-      {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
-      {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
-      {"bare rtcOccluded1M coherent", RunStream<true>, {}, {}},
-      {"bare rtcOccluded1M incoherent", RunStream<false>, {}, {}},
-      {"one rtcOccluded1 per ray", RunSingle, {}, {}}};
+  std::vector<Method> m = Methods();
   const double load0 = LoadAverage();
   for (auto& x : m) x.run(t);  // warm-up (page in buffers, TBB workers)
   for (int rep = 0; rep < reps; ++rep) {
@@ -1133,6 +1194,10 @@ int main(int argc, char** argv) {
                            : q == "low" ? relight::BvhQuality::kLow
                                         : relight::BvhQuality::kMedium;
       continue;
+    }
+    if (std::strcmp(argv[i], "--only") == 0 && i + 2 < argc) {
+      relight::RunOnly(argv[i + 1], std::max(1, std::atoi(argv[i + 2])));
+      return 0;
     }
     if (std::strcmp(argv[i], "--ratios") == 0) {
       relight::PrintRatios(i + 1 < argc ? std::max(1, std::atoi(argv[i + 1])) : 9);

@@ -312,4 +312,51 @@ cv::Mat1f GroundTruth::TrueVisibility(const ReferenceImage& ref, const Light& li
   return out;
 }
 
+EdgeProbe ProbeEdge(const GroundTruth& gt, const Camera& camera, const Eigen::Vector2d& pa,
+                    const TrueHit& ha, const Eigen::Vector2d& pb, const TrueHit& hb, double tau) {
+  EdgeProbe out;
+  struct Node {
+    bool hit;
+    Eigen::Vector3d x;
+  };
+  struct Interval {
+    double t0, t1;
+    Node n0, n1;
+    int depth;
+  };
+  Eigen::Vector3d a_end = ha.position, b_start = hb.position;
+  // Depth first, left half first: discontinuities are found in increasing t.
+  std::vector<Interval> stack{{0.0, 1.0, {ha.hit, ha.position}, {hb.hit, hb.position}, 0}};
+  while (!stack.empty()) {
+    const Interval iv = stack.back();
+    stack.pop_back();
+    if (!iv.n0.hit && !iv.n1.hit) continue;  // inside a window onto background
+    if (iv.n0.hit && iv.n1.hit && (iv.n1.x - iv.n0.x).norm() <= tau) continue;
+    if (iv.depth >= kEdgeProbeDepth) {
+      if (out.discontinuities++ == 0) a_end = iv.n0.x;  // the first: a's sheet ends here
+      b_start = iv.n1.x;                                // the last: b's sheet starts here
+      continue;
+    }
+    const double tm = 0.5 * (iv.t0 + iv.t1);
+    const Eigen::Vector2d p = pa + tm * (pb - pa);
+    const TrueHit h = gt.Trace(camera.center(), camera.Ray(p.x(), p.y()));
+    ++out.rays;
+    out.background |= !h.hit;
+    const Node m{h.hit, h.position};
+    stack.push_back({tm, iv.t1, m, iv.n1, iv.depth + 1});
+    stack.push_back({iv.t0, tm, iv.n0, m, iv.depth + 1});
+  }
+  if (out.discontinuities > 0) out.sheet_gap = (b_start - a_end).norm();
+  return out;
+}
+
+TrueEdgeClass ClassifyTrueEdge(double gap_footprints, bool same_object, double normal_angle_deg,
+                               const TrueEdgeCriteria& criteria) {
+  if (gap_footprints > criteria.jump_footprints) return TrueEdgeClass::kJump;
+  if (!same_object) return TrueEdgeClass::kContact;
+  if (!(gap_footprints > 0.0) && normal_angle_deg > criteria.crease_deg)
+    return TrueEdgeClass::kCrease;
+  return TrueEdgeClass::kContinuous;
+}
+
 }  // namespace relight

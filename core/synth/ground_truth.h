@@ -95,4 +95,45 @@ class GroundTruth {
   double shadow_offset_ = 0;
 };
 
+// ---- Ground truth for segmentation edges ---------------------------------------------------
+// (docs/preprocessing.md, "Ground truth for split edges"; bench/preprocess_bench.cpp scores the
+// segmenter against it.)
+//
+// ProbeEdge: the true surface along the image segment from pa to pb (pixel coordinates; ha, hb
+// the hits of their rays), refined below the pixel. Sub-intervals whose end hits are more than
+// `tau` (scene units) apart are bisected, down to 2^-kEdgeProbeDepth px; one still open there is
+// a discontinuity of the true surface. The segment then reads: pa's sheet (continuous from pa to
+// the first discontinuity), possibly sub-pixel pieces (a crack or window onto a surface behind, a
+// sliver in front, background), and pb's sheet (from the last discontinuity on). sheet_gap is the
+// distance between the end of pa's sheet and the start of pb's: the gap a triangle between the
+// two samples would bridge; exactly 0 when the segment has no discontinuity (the surface is
+// continuous there, however steep or folded).
+constexpr int kEdgeProbeDepth = 20;
+struct EdgeProbe {
+  double sheet_gap = 0;
+  int discontinuities = 0;
+  bool background = false;  // a sub-ray found no surface
+  int rays = 0;             // sub-rays traced
+};
+EdgeProbe ProbeEdge(const GroundTruth& gt, const Camera& camera, const Eigen::Vector2d& pa,
+                    const TrueHit& ha, const Eigen::Vector2d& pb, const TrueHit& hb, double tau);
+
+// The class of an edge between two foreground pixels, from its probe's sheet gap in footprints
+// of the nearer pixel (z / f), whether the pixels see the same object, and the angle between
+// their true normals:
+//   kJump        gap > jump_footprints: must split;
+//   kContact     otherwise, different objects (not scored);
+//   kCrease      no discontinuity at all (gap exactly 0), same object, normals more than
+//                crease_deg apart: the surface is continuous and its slope is not — must stay
+//                connected. An edge across a real gap, however small, is an occlusion, not a
+//                crease, whatever its normals (e.g. the teapot's lid seen past the body's rim);
+//   kContinuous  the rest (gap in [0, jump_footprints], same object): scored as continuous.
+enum class TrueEdgeClass { kJump, kContact, kCrease, kContinuous };
+struct TrueEdgeCriteria {
+  double jump_footprints = 3.0;
+  double crease_deg = 20.0;
+};
+TrueEdgeClass ClassifyTrueEdge(double gap_footprints, bool same_object, double normal_angle_deg,
+                               const TrueEdgeCriteria& criteria = {});
+
 }  // namespace relight

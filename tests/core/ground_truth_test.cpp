@@ -429,5 +429,64 @@ TEST(GroundTruthTest, RelitIsDeterministicAndConsistentWithTrueVisibility) {
   EXPECT_GT(partial, 0);  // the area light really produces penumbrae here
 }
 
+// ProbeEdge / ClassifyTrueEdge on a box standing on a floor, seen from above and in front: the
+// edge across the box's front-top crease is continuous (no discontinuity, gap 0, normals 90°
+// apart: a crease); the edge from the box top past its back edge onto the floor is a jump whose
+// gap is the analytic distance from the back edge to where the grazing ray meets the floor.
+TEST(GroundTruthTest, EdgeProbeFindsCreasesAndJumps) {
+  const SynthScene scene =
+      CustomScene({MakeBox({-0.5, -0.5, 0}, {0.5, 0.5, 1}), MakeBox({-5, -5, -0.1}, {5, 5, 0})});
+  auto gt = GroundTruth::Create(scene);
+  ASSERT_TRUE(gt.ok()) << gt.status();
+  const Camera cam = Look(256, 256, 40, {3, 0.2, 2.5}, {0, 0, 0.5});
+  auto pixel = [&](const Eigen::Vector3d& X) { return cam.Project(X).head<2>().eval(); };
+  auto hit = [&](const Eigen::Vector2d& p) {
+    return gt->Trace(cam.center(), cam.Ray(p.x(), p.y()));
+  };
+  auto angle_deg = [](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+    return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / kPi;
+  };
+
+  // Crease: a point on the front face (x = 0.5) just below the top edge, one on the top just
+  // behind it.
+  const Eigen::Vector2d pa = pixel({0.5, 0.0, 0.97}), pb = pixel({0.46, 0.0, 1.0});
+  const TrueHit ha = hit(pa), hb = hit(pb);
+  ASSERT_TRUE(ha.hit && hb.hit);
+  const double footprint = ha.t / cam.focal_pixels();
+  const EdgeProbe crease = ProbeEdge(*gt, cam, pa, ha, pb, hb, 0.25 * footprint);
+  EXPECT_EQ(crease.discontinuities, 0);
+  EXPECT_EQ(crease.sheet_gap, 0.0);
+  EXPECT_FALSE(crease.background);
+  EXPECT_GT(crease.rays, 0);
+  EXPECT_EQ(ClassifyTrueEdge(crease.sheet_gap / footprint, true, angle_deg(ha.normal, hb.normal)),
+            TrueEdgeClass::kCrease);
+
+  // Jump: from the top near the back edge (x = -0.5) to 3 px beyond it in the image.
+  const Eigen::Vector3d edge(-0.5, 0.0, 1.0);
+  const Eigen::Vector2d pe = pixel(edge);
+  const Eigen::Vector2d pc = pixel({-0.45, 0.0, 1.0});
+  const Eigen::Vector2d pf = pe + 3.0 * (pe - pc).normalized();
+  const TrueHit hc = hit(pc), hf = hit(pf);
+  ASSERT_TRUE(hc.hit && hf.hit);
+  EXPECT_EQ(hc.object_id, 0);
+  EXPECT_EQ(hf.object_id, 1);  // the floor
+  const double fp_top = hc.t / cam.focal_pixels();
+  const EdgeProbe jump = ProbeEdge(*gt, cam, pc, hc, pf, hf, 0.25 * fp_top);
+  EXPECT_GE(jump.discontinuities, 1);
+  // The ray through the edge continues to the floor z = 0: F = E + s (E - C), s = E.z / (C.z -
+  // E.z).
+  const Eigen::Vector3d C = cam.center();
+  const Eigen::Vector3d F = edge + (edge.z() / (C.z() - edge.z())) * (edge - C);
+  // The sheets end and start within 2^-20 px of the edge's image: far below a footprint.
+  EXPECT_NEAR(jump.sheet_gap, (F - edge).norm(), 1e-3 * fp_top);
+  EXPECT_EQ(ClassifyTrueEdge(jump.sheet_gap / fp_top, false, angle_deg(hc.normal, hf.normal)),
+            TrueEdgeClass::kJump);
+  // Below the jump criterion, different objects are a contact and a continuous same-object edge
+  // with similar normals is continuous.
+  EXPECT_EQ(ClassifyTrueEdge(1.0, false, 90.0), TrueEdgeClass::kContact);
+  EXPECT_EQ(ClassifyTrueEdge(1.0, true, 90.0), TrueEdgeClass::kContinuous);  // a gap: no crease
+  EXPECT_EQ(ClassifyTrueEdge(0.0, true, 5.0), TrueEdgeClass::kContinuous);
+}
+
 }  // namespace
 }  // namespace relight
