@@ -147,6 +147,43 @@ bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
   return std::fabs(D - 0.5 * (sL + sR)) > allowed;
 }
 
+// Occluding contour of a curved surface (docs/preprocessing.md, "Contours of curved surfaces").
+// d[0..7]: eight consecutive disparities along a row or column, the edge between d[3] and d[4],
+// which the excess test connected and the two-sided test did not split. The excess test takes any
+// step between the two sides' slopes for a crease; but when the near side (larger disparity at
+// the edge) recedes towards the edge over its last three steps, the last one steeper by more than
+// a footprint, it is a curved surface turning away towards the contour where its rays
+// become tangent, and its last slope is no slope of the far side's surface. Then the far side
+// decides: where it is straight (its two secants agree to a quarter footprint: a plane, the one
+// extended), the gap is what separates the near pixel from that plane extended under it,
+// |D - s_far|; split where that exceeds the allowance — unless the step continues the near side's
+// own line as exactly (the far pixel then lies on the near surface: a crease is further on).
+// Each condition failing leaves the excess test's connection:
+//   - near side planar, or bending towards the far side's slope (a crease or a smooth bend);
+//   - a near side that does not recede over all three steps (a tread before a riser: a crease
+//     a pixel or two behind the near pixel gives a steeper last secant without any curvature);
+//   - a far side that is not straight (no plane to extend).
+bool ContourGapSplits(const double* d_in, const EdgeTolerance& t) {
+  for (int i = 0; i < 8; ++i)
+    if (!(d_in[i] > 0.0)) return false;
+  double d[8];
+  // Near side first (left): a right near side is mirrored. The edge is then d[3] -> d[4].
+  const bool mirror = d_in[4] > d_in[3];
+  for (int i = 0; i < 8; ++i) d[i] = mirror ? d_in[7 - i] : d_in[i];
+  const double s3 = d[1] - d[0], s2 = d[2] - d[1], s1 = d[3] - d[2];  // near side, towards the edge
+  const double D = d[4] - d[3];
+  const double f1 = d[5] - d[4], f2 = d[6] - d[5];  // far side, away from the edge
+  const double big = *std::max_element(d, d + 8);
+  const double noise = NoiseBound(t, big);
+  const double allowed = AllowedExcess(t, d[3], d[4], big);
+  const double planar = noise + (allowed - noise) / 3.0;     // one footprint at k = 3
+  const double straight = noise + (allowed - noise) / 12.0;  // a quarter footprint
+  if (!(s3 < -noise) || !(s2 < -noise) || !(s1 < s2 - planar)) return false;  // ever faster
+  if (!(std::fabs(f1 - f2) <= straight)) return false;                        // the far plane
+  if (std::fabs(D - s1) <= straight) return false;  // the near line continues
+  return std::fabs(D - f1) > allowed;
+}
+
 }  // namespace
 
 bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, bool has_2,
@@ -271,6 +308,11 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
         if (q[0] > 0.0 && q[1] > 0.0 && q[4] > 0.0 && q[5] > 0.0 && TwoSidedGapSplits(q, tol_row))
           cr[u] = 0;
       }
+      if (cr[u] && u >= 3 && u + 4 < W) {
+        const double q[8] = {d[u - 3], d[u - 2], d[u - 1], d[u],
+                             d[u + 1], d[u + 2], d[u + 3], d[u + 4]};
+        if (ContourGapSplits(q, tol_row)) cr[u] = 0;
+      }
       // The second chances below are for edges the excess test failed, not for those the
       // two-sided test split (their own slopes, verified planar, show the gap).
       if (excess_ok) continue;
@@ -287,9 +329,11 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     const float* d0 = ref.disparity[v];
     const float* d1 = ref.disparity[v + 1];
     const float* d2 = v + 2 < H ? ref.disparity[v + 2] : nullptr;
-    // Two further rows each way for the two-sided extrapolation.
+    // Two further rows each way for the two-sided extrapolation, three for contours.
     const float* dm2 = v >= 2 ? ref.disparity[v - 2] : nullptr;
     const float* d3 = v + 3 < H ? ref.disparity[v + 3] : nullptr;
+    const float* dm3 = v >= 3 ? ref.disparity[v - 3] : nullptr;
+    const float* d4 = v + 4 < H ? ref.disparity[v + 4] : nullptr;
     uint8_t* cd = seg.connect_down[v];
     for (int u = 0; u < W; ++u) {
       const bool excess_ok =
@@ -300,6 +344,10 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
         const double q[6] = {dm2[u], dm1[u], d0[u], d1[u], d2[u], d3[u]};
         if (q[0] > 0.0 && q[1] > 0.0 && q[4] > 0.0 && q[5] > 0.0 && TwoSidedGapSplits(q, tol_col))
           cd[u] = 0;
+      }
+      if (cd[u] && dm3 != nullptr && d4 != nullptr) {
+        const double q[8] = {dm3[u], dm2[u], dm1[u], d0[u], d1[u], d2[u], d3[u], d4[u]};
+        if (ContourGapSplits(q, tol_col)) cd[u] = 0;
       }
       if (excess_ok) continue;
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))

@@ -236,6 +236,73 @@ TEST(SegmentTest, GrazingFoldOfACylinderStaysConnected) {
   }
 }
 
+TEST(SegmentTest, ContourOfACurvedSurfaceSplitsFromAPlaneJustBehind) {
+  // The cylinder of GrazingFoldOfACylinderStaysConnected (radius 1, axis at z = 4) in front of a
+  // plane tilted 45° about the vertical that passes 6 footprints behind the cylinder's right
+  // contour, measured along the contour's tangent ray: a real gap (the ground truth's jump is
+  // 3 footprints). Towards a contour the cylinder's disparity slope grows; when the contour lies
+  // just past a pixel centre, the last step onto the plane is smaller than the cylinder's last
+  // slope, so the excess test alone takes it for a crease (the premise, checked below with
+  // DisparityEdgeConnected). The contour rule (segment.cpp, ContourGapSplits) sees the near side
+  // recede ever faster onto a straight far side and splits — at every sub-pixel phase of the
+  // contour, scanned over one pixel by moving the cylinder sideways.
+  constexpr int kW = 256, kH = 8;
+  const Camera cam = MakeCamera(kW, kH);
+  const double R = 1.0, zc = 4.0, gap_footprints = 6.0;
+  int premise = 0;
+  for (int k = 0; k < 10; ++k) {
+    const double x0 = 0.0017 * k;  // 10 steps: about one pixel of the contour's image position
+    auto cylinder = [&](const Eigen::Vector3d& C, const Eigen::Vector3d& r) {
+      const double ox = C.x() - x0, oz = C.z() - zc;
+      const double a = r.x() * r.x() + r.z() * r.z(), b = 2 * (ox * r.x() + oz * r.z());
+      const double c = ox * ox + oz * oz - R * R, disc = b * b - 4 * a * c;
+      if (!(disc >= 0) || !(a > 0)) return kInf;
+      const double t = (-b - std::sqrt(disc)) / (2 * a);
+      return t > 0 ? t * r.z() : kInf;
+    };
+    // The right contour point P (the tangent from the camera centre, the origin) and the plane
+    // through Q, gap_footprints footprints behind P on the same ray.
+    const double L = std::hypot(x0, zc), phi = std::atan2(x0, zc), alpha = std::asin(R / L);
+    const double tangent = L * std::cos(alpha);
+    const Eigen::Vector3d P(tangent * std::sin(phi + alpha), 0.0, tangent * std::cos(phi + alpha));
+    const Eigen::Vector3d Q = P * (1.0 + gap_footprints * (P.z() / cam.focal_pixels()) / P.norm());
+    const Eigen::Vector3d n = Eigen::Vector3d(1, 0, 1).normalized();
+    auto plane = [&](const Eigen::Vector3d& C, const Eigen::Vector3d& r) {
+      return PlaneDepth(n, n.dot(Q), C, r);
+    };
+    auto on_cylinder = [&](int u, int v) {
+      return cylinder(cam.center(), cam.Ray(u, v)) < plane(cam.center(), cam.Ray(u, v));
+    };
+    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int, int) {
+      return std::min(cylinder(C, r), plane(C, r));
+    });
+    ASSERT_EQ(CountForeground(ref), kW * kH);
+    const Segmentation seg = Segment(ref);
+    const EdgeTolerance tol = MakeEdgeTolerance(SegmentationOptions{}, ref.camera.K()(0, 0));
+    int cylinder_label = -2, mixed = 0, cylinder_pixels = 0, contour_edges = 0;
+    for (int v = 0; v < kH; ++v)
+      for (int u = 0; u < kW; ++u) {
+        if (!on_cylinder(u, v)) continue;
+        ++cylinder_pixels;
+        if (cylinder_label == -2) cylinder_label = seg.labels(v, u);
+        mixed += seg.labels(v, u) != cylinder_label;
+        if (u + 2 < kW && u >= 1 && u > kW / 2 && !on_cylinder(u + 1, v)) {  // the right contour
+          ++contour_edges;
+          EXPECT_EQ(seg.connect_right(v, u), 0) << "phase " << k << " row " << v;
+          const float* d = ref.disparity[v];
+          premise += DisparityEdgeConnected(d[u - 1], d[u], d[u + 1], d[u + 2], true, true, tol);
+        }
+      }
+    EXPECT_EQ(contour_edges, kH) << k;
+    EXPECT_EQ(mixed, 0) << k;  // the cylinder is one component ...
+    ASSERT_GE(cylinder_label, 0);
+    EXPECT_EQ(seg.component_sizes[cylinder_label], cylinder_pixels) << k;  // ... with no plane
+    EXPECT_EQ(seg.num_components(), 3) << k;  // the plane left of it, cylinder, plane right of it
+  }
+  // Some phases are the case the contour rule exists for (the excess test connects them).
+  EXPECT_GE(premise, kH);
+}
+
 TEST(SegmentTest, CreasesStayConnected) {
   // Concave (floor meets wall, seen from inside: nearest of the two planes) and convex (box edge:
   // farthest of the two half-space boundaries), at several slants, including a grazing face.
