@@ -16,6 +16,11 @@ option(RELIGHT_WITH_BENCH "Build the Google Benchmark programs (bench/)" ON)
 option(RELIGHT_WERROR "Treat warnings as errors in project code" ON)
 
 if(RELIGHT_SANITIZE)
+  # The sanitizer tree finds errors; its speed does not matter. -O1 keeps ASan's reports exact and
+  # -g1 (line tables) is all its stack traces need. Against RelWithDebInfo's -O2 -g this nearly
+  # halves the compile time (core/warp.cpp under ASan: 70 s -> 38 s on the 2-vCPU CI machine),
+  # which keeps scripts/test on a fresh machine within CI's 30 minutes.
+  set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-O1 -g1 -DNDEBUG")
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()

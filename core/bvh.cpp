@@ -217,7 +217,10 @@ void SceneBvh::Occluded16(const int32_t* valid, ShadowPacket16* packet) const {
   EnableFlushToZero();
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
-  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  // No COHERENT flag: on a tile's shadow rays to a point light the incoherent traversal was the
+  // faster in every measurement (visibility_bench --ratios, bare rtcOccluded16 over the same
+  // rays: +3-4 % and +10 % on two Xeons; docs/visibility.md, "Throughput").
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT;
   // The layouts agree (static_asserts above); Embree reads and writes the packet in its own
   // library code.
   rtcOccluded16(reinterpret_cast<const int*>(valid), scene_, &context,

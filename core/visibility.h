@@ -123,7 +123,10 @@ enum class ShadowTracing {
 struct VisibilityOptions {
   VisibilityBudget budget;  // area lights: error target / time budget (0 = all samples)
   // Point-like lights only (area lights trace packets of 16 per tile and sample).
-  ShadowTracing tracing = ShadowTracing::kStream;
+  // Default: packets in place. Which is faster depends on the CPU (docs/visibility.md,
+  // "Throughput"): the stream led by 4 % on one Xeon and on a Zen 5, packets by 19 % on another
+  // Xeon; packets lose least where they lose.
+  ShadowTracing tracing = ShadowTracing::kPackets16;
   // Origin offset in units of the pixel footprint z / f. 0.5 keeps two references' meshes of the
   // same surface apart (acne test at scales 1e-3..1e4) while leaking light only within half a pixel
   // of a contact.
