@@ -171,6 +171,9 @@ bool ContourGapSplits(const double* d_in, const EdgeTolerance& t) {
   const bool mirror = d_in[4] > d_in[3];
   for (int i = 0; i < 8; ++i) d[i] = mirror ? d_in[7 - i] : d_in[i];
   const double s3 = d[1] - d[0], s2 = d[2] - d[1], s1 = d[3] - d[2];  // near side, towards the edge
+  // Most edges lie on planes (equal secants): reject them before the tolerances are computed.
+  // Necessary for the test below, since noise and planar are >= 0.
+  if (!(s3 < 0.0) || !(s2 < 0.0) || !(s1 < s2)) return false;
   const double D = d[4] - d[3];
   const double f1 = d[5] - d[4], f2 = d[6] - d[5];  // far side, away from the edge
   const double big = *std::max_element(d, d + 8);
