@@ -287,7 +287,10 @@ int64_t RunBare16Incoherent(Throughput& t) {
 int64_t RunBare8(Throughput& t) { return RunBareN<8, RTCRay8, rtcOccluded8>(t); }
 int64_t RunBare4(Throughput& t) { return RunBareN<4, RTCRay4, rtcOccluded4>(t); }
 
-// Exactly the service's packets (same lanes, same tile-row tasks): copy, trace.
+// Exactly the service's packets (same lanes, same tile-row tasks): copy, trace. kCoherent = false
+// is the service's own call (SceneBvh::Occluded16: incoherent flag); true is Embree's coherent
+// packet traversal on the same packets.
+template <bool kCoherent = false>
 int64_t RunBarePackets(Throughput& t) {
   const size_t rows = t.packet_row_begin.size() - 1;
   std::vector<uint8_t> occ(16 * t.packets.size());
@@ -301,7 +304,7 @@ int64_t RunBarePackets(Throughput& t) {
           for (int64_t p = t.packet_row_begin[row]; p < t.packet_row_begin[row + 1]; ++p) {
             const ShadowRayPacket& sp = t.packets[p];
             std::memcpy(&r, &sp.rays, sizeof(r));
-            RTCIntersectContext ctx = Context(true);
+            RTCIntersectContext ctx = Context(kCoherent);
             rtcOccluded16(sp.valid, t.scene, &ctx, &r);
             for (int i = 0; i < 16; ++i) {
               occ[16 * p + i] = sp.valid[i] && r.tfar[i] < 0;
@@ -403,7 +406,7 @@ BENCHMARK(BM_Rays<RunService>)
     ->Name("VisibilityPass/service")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
-BENCHMARK(BM_Rays<RunBarePackets>)
+BENCHMARK(BM_Rays<RunBarePackets<false>>)
     ->Name("VisibilityPass/bare_rtcOccluded16_service_packets")
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
@@ -427,8 +430,9 @@ std::vector<Method> Methods() {
   return {{"service pass (default tracing)", RunService, {}, {}},
           {"service pass, packets of 16", RunServiceWith<ShadowTracing::kPackets16>, {}, {}},
           {"service pass, rtcOccluded1M streams", RunServiceWith<ShadowTracing::kStream>, {}, {}},
-          {"bare rtcOccluded16, service packets", RunBarePackets, {}, {}},
+          {"bare rtcOccluded16, service packets", RunBarePackets<false>, {}, {}},
           {"bare rtcOccluded16, compacted", RunBare16, {}, {}},
+          {"bare rtcOccluded16 coherent, service packets", RunBarePackets<true>, {}, {}},
           {"bare rtcOccluded16 incoherent, compacted", RunBare16Incoherent, {}, {}},
           {"bare rtcOccluded8, compacted", RunBare8, {}, {}},
           {"bare rtcOccluded4, compacted", RunBare4, {}, {}},
@@ -488,7 +492,7 @@ void PrintRatios(int reps) {
         const double a = NowMs();
         RunService(t);
         const double b = NowMs();
-        RunBarePackets(t);
+        RunBarePackets<false>(t);
         const double c = NowMs();
         svc1.push_back((b - a) * 1e6 / t.rays.size());
         bare1.push_back((c - b) * 1e6 / t.rays.size());

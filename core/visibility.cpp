@@ -309,6 +309,16 @@ void InitRows(const Pass& pass, int tile_row) {
     std::fill_n(pass.out + begin, count, 0.0f);
 }
 
+// Set lanes of a 16-lane mask. Inline bit arithmetic: the build targets baseline x86-64 (no
+// POPCNT), where std::popcount is a call into libgcc, 1.7 % of a point-light pass in perf.
+inline int CountLanes(unsigned mask) {
+  unsigned x = mask & 0xFFFFu;
+  x = x - ((x >> 1) & 0x5555u);
+  x = (x & 0x3333u) + ((x >> 2) & 0x3333u);
+  x = (x + (x >> 4)) & 0x0F0Fu;
+  return static_cast<int>((x + (x >> 8)) & 0x1Fu);
+}
+
 // One packet of an update pass: `mode` (null: a full pass) enables the lanes to retrace and marks
 // those that go to the secondary BVH (secondary_bits); kept lanes count as skipped_unchanged.
 // Generates the packet and counts what it traces and what it leaves out, by reason.
@@ -324,11 +334,11 @@ PacketOutcome GenerateCountedPacket(const PointLikeConsts& k, const PointPacket1
     }
   }
   const PacketOutcome o = GeneratePacket(k, in, mode != nullptr ? enable : nullptr, rays, valid);
-  c->pixels_lit_tested += std::popcount(o.trace | o.lit | o.range | o.cone | o.facing);
-  c->skipped_out_of_range += std::popcount(o.range);
-  c->skipped_outside_cone += std::popcount(o.cone);
-  c->skipped_facing_away += std::popcount(o.facing);
-  c->rays_traced += std::popcount(o.trace);
+  c->pixels_lit_tested += CountLanes(o.trace | o.lit | o.range | o.cone | o.facing);
+  c->skipped_out_of_range += CountLanes(o.range);
+  c->skipped_outside_cone += CountLanes(o.cone);
+  c->skipped_facing_away += CountLanes(o.facing);
+  c->rays_traced += CountLanes(o.trace);
   return o;
 }
 
