@@ -298,6 +298,61 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     return EdgeConnected(at(u0 - eu, v0 - ev), at(u0, v0), at(u1, v1), at(u1 + eu, v1 + ev), has_m1,
                          has_2, {s[0], s[1], s[2], s[3]}, t);
   };
+  // Faces one pixel across (docs/preprocessing.md, "Faces seen edge-on, one pixel across"): a box
+  // side seen at 88-90° covers a single pixel column S between the surface it rises from (e.g.
+  // the floor) and the face it meets in a crease (e.g. the box's front). Its one sample lies far
+  // off the plane of at least one of them, so the excess test splits that edge, and no slope of
+  // S across can be measured (narrow_slope needs two pixels). Along its length S is measurable.
+  // face_between(su, sv, du, dv): is pixel S = (su, sv) such a face, hinged to A = S + e (e =
+  // (du, dv), A nearer) and rising from B = S - e? With n perpendicular to e:
+  //   - A and B are planes over three pixels each along e (secants within a footprint); S lies
+  //     behind A's plane by more than the allowance (the reason the edge split), not behind B,
+  //     and off B's line (S is not part of B);
+  //   - along n, S and the next two pixels of its column are collinear (one plane) with a
+  //     gradient that is neither A's nor B's (a face of its own), and the parallel edge of the
+  //     next row is split by the excess test too (the strip continues).
+  // A sliver of a surface rising from B and occluded by A gives the same samples (no sample
+  // sees whether S reaches A); measured in docs/preprocessing.md.
+  auto face_between = [&](int su, int sv, int du, int dv, const EdgeTolerance& t) {
+    // d(i, j): i steps along e from S (1: A, -1: B), j steps along n = (dv, du).
+    auto d = [&](int i, int j) { return at(su + i * du + j * dv, sv + i * dv + j * du); };
+    const double S = d(0, 0), A0 = d(1, 0), A1 = d(2, 0), A2 = d(3, 0);
+    const double B0 = d(-1, 0), B1 = d(-2, 0), B2 = d(-3, 0);
+    if (!(S > 0.0) || !(A0 > 0.0) || !(A1 > 0.0) || !(A2 > 0.0) || !(B0 > 0.0) || !(B1 > 0.0) ||
+        !(B2 > 0.0))
+      return false;
+    const double big = std::max({S, A0, A1, A2, B0, B1, B2});
+    const double noise = NoiseBound(t, big);
+    const double allowed = AllowedExcess(t, S, A0, big);
+    const double planar = noise + (allowed - noise) / 3.0;  // one footprint at k = 3
+    const double sA = A1 - A0;
+    if (!(std::fabs((A2 - A1) - sA) <= planar)) return false;         // A's plane
+    if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
+    if (!(S < A0 - sA - allowed)) return false;                       // behind A's plane
+    if (!(S >= B0 - noise)) return false;                             // not behind B
+    if (!(std::fabs(S - (2.0 * B0 - B1)) > planar)) return false;     // not on B's line
+    for (const int side : {1, -1}) {
+      const double S1 = d(0, side), S2 = d(0, 2 * side);
+      const double An = d(1, side), An1 = d(2, side), Bn = d(-1, side);
+      if (!(S1 > 0.0) || !(S2 > 0.0) || !(An > 0.0) || !(Bn > 0.0)) continue;
+      const double g = S1 - S;
+      if (!(std::fabs((S2 - S1) - g) <= noise)) continue;  // S's column: one plane
+      if (!(std::fabs((An - A0) - g) > planar)) continue;  // not A's gradient along n
+      if (!(std::fabs((Bn - B0) - g) > planar)) continue;  // nor B's
+      if (EdgeConnected(Bn, S1, An, An1, true, An1 > 0.0, {}, t)) continue;  // strip continues
+      return true;
+    }
+    return false;
+  };
+  // The edge (u0, v0) -> (u0 + eu, v0 + ev): a crease where its farther pixel is such a face and
+  // the nearer one lies on A. Only this way round: S as the nearer pixel, hinged to a plane behind
+  // it and rising from one in front, is also every occluding contour's last pixel before the
+  // surface it hides (tried: 29-81 more jumps connected per 1024² teapot and tabletop reference).
+  auto edge_on_face_connects = [&](int u0, int v0, int eu, int ev, const EdgeTolerance& t) {
+    const double a0 = at(u0, v0), a1 = at(u0 + eu, v0 + ev);
+    return a0 < a1 ? face_between(u0, v0, eu, ev, t)
+                   : (a1 < a0 && face_between(u0 + eu, v0 + ev, -eu, -ev, t));
+  };
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     uint8_t* cr = seg.connect_right[v];
@@ -324,6 +379,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
         cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1, tol_row);
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
         cr[u] = narrow_face_connects(u, v, 1, 0, tol_row);
+      if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
+        cr[u] = edge_on_face_connects(u, v, 1, 0, tol_row);
     }
   }
   // And along columns (row pointers so the inner loop runs along memory).
@@ -356,6 +413,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
         cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f) cd[u] = narrow_face_connects(u, v, 0, 1, tol_col);
+      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f)
+        cd[u] = edge_on_face_connects(u, v, 0, 1, tol_col);
     }
   }
 

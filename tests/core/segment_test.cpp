@@ -376,6 +376,79 @@ TEST(SegmentTest, FaceSeenEdgeOnStaysConnected) {
   EXPECT_EQ(split, 0);
 }
 
+TEST(SegmentTest, BoxSideOnePixelAcrossStaysConnected) {
+  // A box corner seen almost edge-on: the front face N (a plane tilted back so that disparity
+  // varies down the columns), a side face S receding from N's edge to a back wall F parallel to
+  // N, 1 unit behind it. S makes 2.4° with the rays along the edge and covers about 0.75 px
+  // across, so most rows hold one pixel of it; the edge is rotated 2° in the image (a vertical
+  // edge would give S exactly N's gradient down its column: every plane through the edge line
+  // has the same disparity along that line's image). Everything is one continuous surface: N | S
+  // is a convex crease, S | F a concave one. The counterpart without the side face (N in front
+  // of F, a plain occlusion 1 unit deep) must split along the whole edge. Without the edge-on
+  // face rule (segment.cpp) N | S splits in the rows where S's sample lies nearer F.
+  const int w = 64, h = 48;
+  const Camera cam = MakeCamera(w, h);
+  const double f = cam.K()(0, 0);
+  const Eigen::Matrix3d roll =
+      Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Vector3d n = roll * Eigen::Vector3d(0, -0.5, -1).normalized();  // towards the eye
+  const Eigen::Vector3d ex = roll * Eigen::Vector3d::UnitX();
+  const Eigen::Vector3d X0(0, 0, 3);
+  const double cN = n.dot(X0), depth_behind = 1.0;
+  // S: ex . X = -eps * s(X) with s(X) = cN - n . X the distance behind N (0 on N, 1 on F).
+  const double eps = 0.75 * 3.5 / (f * depth_behind);
+  const Eigen::Vector3d m = ex - eps * n;
+  const double cS = -eps * cN;
+  enum Surface { kN, kS, kF };
+  auto trace = [&](const Eigen::Vector3d& C, const Eigen::Vector3d& r, bool side_face,
+                   Surface* hit) {
+    const double zN = PlaneDepth(n, cN, C, r);
+    if (ex.dot(C + zN * r) >= 0.0) return *hit = kN, zN;
+    if (side_face) {
+      const double zS = PlaneDepth(m, cS, C, r);
+      const double sS = cN - n.dot(C + zS * r);
+      if (sS >= 0.0 && sS <= depth_behind) return *hit = kS, zS;
+    }
+    return *hit = kF, PlaneDepth(n, cN - depth_behind, C, r);
+  };
+  for (const bool side_face : {true, false}) {
+    cv::Mat1b truth(h, w);
+    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int u, int v) {
+      Surface s;
+      const double z = trace(C, r, side_face, &s);
+      truth(v, u) = static_cast<uint8_t>(s);
+      return z;
+    });
+    ASSERT_EQ(CountForeground(ref), w * h);
+    const Segmentation seg = Segment(ref);
+    int one_pixel_rows = 0, s_f_connected = 0;
+    for (int v = 3; v + 3 < h; ++v) {
+      int first_s = -1, count_s = 0, first_f_to_n = -1;
+      for (int u = 0; u < w; ++u) {
+        if (truth(v, u) == kS) first_s = first_s < 0 ? u : first_s, ++count_s;
+        if (u + 1 < w && truth(v, u) == kF && truth(v, u + 1) == kN) first_f_to_n = u;
+      }
+      if (side_face) {
+        if (count_s != 1) continue;  // rows where S holds no pixel centre or two: other rules
+        ++one_pixel_rows;
+        // N | S, the crease to the face S meets: connected in every such row (by the excess test
+        // where S's sample lies nearer N in disparity, else by the edge-on face rule).
+        EXPECT_EQ(seg.connect_right(v, first_s), 1) << "N | S, row " << v;
+        // S | F splits where the sample lies nearer N (a documented limit: the mirrored rule
+        // connects occluding contours); counted, so that S stays joined to F somewhere.
+        s_f_connected += seg.connect_right(v, first_s - 1);
+      } else {
+        ASSERT_GE(first_f_to_n, 0) << v;
+        EXPECT_EQ(seg.connect_right(v, first_f_to_n), 0) << "occlusion, row " << v;
+      }
+    }
+    if (side_face) {
+      EXPECT_GE(one_pixel_rows, (h - 6) / 2);
+      EXPECT_GT(s_f_connected, 0);
+    }
+  }
+}
+
 TEST(SegmentTest, JumpBetweenPlanesOfEqualGradientStillSplits) {
   // Rows of a synthetic depth map: v < 12 on plane P, v = 12 on plane A, v = 13 on plane B 20
   // footprints behind A, v > 13 on plane Q. A and B have normals orthogonal to the camera's x
