@@ -71,6 +71,15 @@ double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double big) {
 
 namespace {
 
+// Tolerances between the noise bound and the allowance: noise + (allowed - noise) / parts, the
+// noise plus a part of the geometric allowance (k footprints + quanta). At the default k = 3,
+// kPlanar (parts = 3) is one footprint: two secants of one plane agree to it; kStraight (12) a
+// quarter footprint: a side straight enough to extend.
+constexpr double kPlanar = 3.0, kStraight = 12.0;
+inline double PartOfAllowance(double noise, double allowed, double parts) {
+  return noise + (allowed - noise) / parts;
+}
+
 // Storage and quantisation noise of a difference of disparities up to `big` (AllowedExcess with
 // no geometric allowance).
 double NoiseBound(const EdgeTolerance& t, double big) {
@@ -139,7 +148,7 @@ bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
   const double lo = std::min({0.0, sL, sR}), hi = std::max({0.0, sL, sR});
   const double excess = D < lo ? lo - D : (D > hi ? D - hi : 0.0);
   if (!(excess > noise)) return false;
-  const double planar = noise + (allowed - noise) / 3.0;
+  const double planar = PartOfAllowance(noise, allowed, kPlanar);
   if (!(std::fabs(sL - sLL) <= planar) || !(std::fabs(sR - sRR) <= planar)) return false;
   // Slope of the near side (larger disparity) towards the boundary: <= 0 recedes.
   const double toward = d[2] > d[3] ? sL : -sR;
@@ -179,8 +188,8 @@ bool ContourGapSplits(const double* d_in, const EdgeTolerance& t) {
   const double big = *std::max_element(d, d + 8);
   const double noise = NoiseBound(t, big);
   const double allowed = AllowedExcess(t, d[3], d[4], big);
-  const double planar = noise + (allowed - noise) / 3.0;     // one footprint at k = 3
-  const double straight = noise + (allowed - noise) / 12.0;  // a quarter footprint
+  const double planar = PartOfAllowance(noise, allowed, kPlanar);
+  const double straight = PartOfAllowance(noise, allowed, kStraight);
   if (!(s3 < -noise) || !(s2 < -noise) || !(s1 < s2 - planar)) return false;  // ever faster
   if (!(std::fabs(f1 - f2) <= straight)) return false;                        // the far plane
   if (std::fabs(D - s1) <= straight) return false;  // the near line continues
@@ -324,7 +333,7 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     const double big = std::max({S, A0, A1, A2, B0, B1, B2});
     const double noise = NoiseBound(t, big);
     const double allowed = AllowedExcess(t, S, A0, big);
-    const double planar = noise + (allowed - noise) / 3.0;  // one footprint at k = 3
+    const double planar = PartOfAllowance(noise, allowed, kPlanar);
     const double sA = A1 - A0;
     if (!(std::fabs((A2 - A1) - sA) <= planar)) return false;         // A's plane
     if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
