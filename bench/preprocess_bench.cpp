@@ -294,8 +294,11 @@ Row Evaluate(RefCase& c) {
     const double fp_near = std::min(1.0 / ref.disparity(v0, u0), 1.0 / ref.disparity(v1, u1)) / f;
     const double gap = (u1 > u0 ? probe_right : probe_down)(v0, u0);
     const double gap_fp = std::isnan(gap) ? 0.0 : gap / fp_near;
-    const bool continuous = g_old_truth ? old_continuous : !(gap_fp > kJumpFactor);
     const bool same_object = ref.object_id(v0, u0) == ref.object_id(v1, u1);
+    const double nang = AngleDeg(N[a], N[b]);
+    // The probe truth's classes (ClassifyTrueEdge): jump, contact, crease, continuous.
+    const TrueEdgeClass cls = ClassifyTrueEdge(gap_fp, same_object, nang, kCriteria);
+    const bool continuous = g_old_truth ? old_continuous : cls != TrueEdgeClass::kJump;
     if (!continuous || !same_object) near_boundary(v0, u0) = near_boundary(v1, u1) = 0;
     if (continuous && !same_object) {
       ++row.contact;
@@ -336,7 +339,7 @@ Row Evaluate(RefCase& c) {
                      "nang=%.1f dist/fp=%.3g old=%s gap/fp=%.3g prof=[%s]\n",
                      continuous ? "FP" : "FN", c.scene.c_str(), c.res, c.index,
                      continuous ? "cont" : "jump", u0, v0, du ? 'r' : 'd', dd(-2), dd(-1), dd(0),
-                     dd(1), dd(2), dd(3), cosr(a), cosr(b), AngleDeg(N[a], N[b]), dist / fp_near,
+                     dd(1), dd(2), dd(3), cosr(a), cosr(b), nang, dist / fp_near,
                      old_continuous ? "cont" : "jump", gap_fp, prof);
       }
     }
@@ -364,10 +367,7 @@ Row Evaluate(RefCase& c) {
       connected ? ++row.tn : ++row.fp;
       // A crease is continuous with no gap at all (ClassifyTrueEdge); the old truth had no
       // probe and labelled every continuous edge with differing normals.
-      const double nang = AngleDeg(N[a], N[b]);
-      const bool crease = g_old_truth ? nang > kCreaseDeg
-                                      : ClassifyTrueEdge(gap_fp, same_object, nang, kCriteria) ==
-                                            TrueEdgeClass::kCrease;
+      const bool crease = g_old_truth ? nang > kCreaseDeg : cls == TrueEdgeClass::kCrease;
       if (crease) {
         ++row.crease;
         row.crease_split += !connected;
