@@ -72,9 +72,10 @@ double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double big) {
 namespace {
 
 // Tolerances between the noise bound and the allowance: noise + (allowed - noise) / parts, the
-// noise plus a part of the geometric allowance (k footprints + quanta). At the default k = 3,
-// kPlanar (parts = 3) is one footprint: two secants of one plane agree to it; kStraight (12) a
-// quarter footprint: a side straight enough to extend.
+// noise (quanta and float rounding, the same terms in both) plus a part of the geometric
+// allowance min(epsilon d, k d / f). Where the footprint term binds (f >= k / epsilon, 60 px at
+// the defaults) and k = 3, kPlanar (parts = 3) is one footprint: two secants of one plane agree
+// to it; kStraight (12) a quarter footprint: a side straight enough to extend.
 constexpr double kPlanar = 3.0, kStraight = 12.0;
 inline double PartOfAllowance(double noise, double allowed, double parts) {
   return noise + (allowed - noise) / parts;
@@ -308,7 +309,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
                          has_2, {s[0], s[1], s[2], s[3]}, t);
   };
   // Faces one pixel across (docs/preprocessing.md, "Faces seen edge-on, one pixel across"): a box
-  // side seen at 88-90° covers a single pixel column S between the surface it rises from (e.g.
+  // side seen within a degree or two of edge-on covers a single pixel column S between the
+  // surface it rises from (e.g.
   // the floor) and the face it meets in a crease (e.g. the box's front). Its one sample lies far
   // off the plane of at least one of them, so the excess test splits that edge, and no slope of
   // S across can be measured (narrow_slope needs two pixels). Along its length S is measurable.
@@ -318,8 +320,10 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   //     behind A's plane by more than the allowance (the reason the edge split), not behind B,
   //     and off B's line (S is not part of B);
   //   - along n, S and the next two pixels of its column are collinear (one plane) with a
-  //     gradient that is neither A's nor B's (a face of its own), and the parallel edge of the
-  //     next row is split by the excess test too (the strip continues).
+  //     gradient that is neither A's nor B's by more than a footprint (a face of its own: S's
+  //     column must run across the edge line's image, which needs the edge slanted in the image),
+  //     and the parallel edge of the next row fails the excess test too (its interior form, no
+  //     silhouette relaxation: the strip continues).
   // A sliver of a surface rising from B and occluded by A gives the same samples (no sample
   // sees whether S reaches A); measured in docs/preprocessing.md.
   auto face_between = [&](int su, int sv, int du, int dv, const EdgeTolerance& t) {

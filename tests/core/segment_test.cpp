@@ -9,6 +9,7 @@
 #include <functional>
 #include <limits>
 #include <random>
+#include <utility>
 
 namespace relight {
 namespace {
@@ -379,72 +380,107 @@ TEST(SegmentTest, FaceSeenEdgeOnStaysConnected) {
 TEST(SegmentTest, BoxSideOnePixelAcrossStaysConnected) {
   // A box corner seen almost edge-on: the front face N (a plane tilted back so that disparity
   // varies down the columns), a side face S receding from N's edge to a back wall F parallel to
-  // N, 1 unit behind it. S makes 2.4° with the rays along the edge and covers about 0.75 px
-  // across, so most rows hold one pixel of it; the edge is rotated 2° in the image (a vertical
-  // edge would give S exactly N's gradient down its column: every plane through the edge line
-  // has the same disparity along that line's image). Everything is one continuous surface: N | S
-  // is a convex crease, S | F a concave one. The counterpart without the side face (N in front
-  // of F, a plain occlusion 1 unit deep) must split along the whole edge. Without the edge-on
-  // face rule (segment.cpp) N | S splits in the rows where S's sample lies nearer F.
-  const int w = 64, h = 48;
-  const Camera cam = MakeCamera(w, h);
+  // N, 2 units behind it. S makes 1.4° with the rays along the edge and covers about 0.75 px
+  // across, so most rows hold one pixel of it. The edge is rolled by ±5° in the image: a vertical
+  // edge would give S exactly N's gradient down its column (every plane through the edge line
+  // has the same disparity along that line's image), and the rule needs S's own gradient to
+  // differ from N's and F's by more than a footprint. Everything is one continuous surface:
+  // N | S is a convex crease, S | F a concave one. Each rendering is also checked mirrored,
+  // transposed and both (the rule along columns and from either side). Without the edge-on
+  // face rule (segment.cpp) N | S splits where S's sample lies nearer F in disparity. The
+  // counterpart without the side face (N in front of F, a plain occlusion 2 units deep) must
+  // split along the whole edge, also where the boundary runs between pixels along it.
+  const int size = 64;
+  const Camera cam = MakeCamera(size, size);  // square: flips and transposes keep K
   const double f = cam.K()(0, 0);
-  const Eigen::Matrix3d roll =
-      Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  const Eigen::Vector3d n = roll * Eigen::Vector3d(0, -0.5, -1).normalized();  // towards the eye
-  const Eigen::Vector3d ex = roll * Eigen::Vector3d::UnitX();
-  const Eigen::Vector3d X0(0, 0, 3);
-  const double cN = n.dot(X0), depth_behind = 1.0;
-  // S: ex . X = -eps * s(X) with s(X) = cN - n . X the distance behind N (0 on N, 1 on F).
-  const double eps = 0.75 * 3.5 / (f * depth_behind);
-  const Eigen::Vector3d m = ex - eps * n;
-  const double cS = -eps * cN;
-  enum Surface { kN, kS, kF };
-  auto trace = [&](const Eigen::Vector3d& C, const Eigen::Vector3d& r, bool side_face,
-                   Surface* hit) {
-    const double zN = PlaneDepth(n, cN, C, r);
-    if (ex.dot(C + zN * r) >= 0.0) return *hit = kN, zN;
-    if (side_face) {
-      const double zS = PlaneDepth(m, cS, C, r);
-      const double sS = cN - n.dot(C + zS * r);
-      if (sS >= 0.0 && sS <= depth_behind) return *hit = kS, zS;
-    }
-    return *hit = kF, PlaneDepth(n, cN - depth_behind, C, r);
-  };
-  for (const bool side_face : {true, false}) {
-    cv::Mat1b truth(h, w);
-    const ReferenceImage ref = Render(cam, [&](const auto& C, const auto& r, int u, int v) {
-      Surface s;
-      const double z = trace(C, r, side_face, &s);
-      truth(v, u) = static_cast<uint8_t>(s);
-      return z;
-    });
-    ASSERT_EQ(CountForeground(ref), w * h);
-    const Segmentation seg = Segment(ref);
-    int one_pixel_rows = 0, s_f_connected = 0;
-    for (int v = 3; v + 3 < h; ++v) {
-      int first_s = -1, count_s = 0, first_f_to_n = -1;
-      for (int u = 0; u < w; ++u) {
-        if (truth(v, u) == kS) first_s = first_s < 0 ? u : first_s, ++count_s;
-        if (u + 1 < w && truth(v, u) == kF && truth(v, u + 1) == kN) first_f_to_n = u;
+  enum Surface : uint8_t { kN, kS, kF };
+  for (const double roll_deg : {5.0, -5.0}) {
+    const Eigen::Matrix3d roll =
+        Eigen::AngleAxisd(roll_deg * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    const Eigen::Vector3d n = roll * Eigen::Vector3d(0, -0.5, -1).normalized();  // to the eye
+    const Eigen::Vector3d ex = roll * Eigen::Vector3d::UnitX();
+    const double cN = n.dot(Eigen::Vector3d(0, 0, 3)), depth_behind = 2.0;
+    // S: ex . X = -eps * s(X), s(X) = cN - n . X the distance behind N (0 on N, 2 on F).
+    const double eps = 0.75 * 4.0 / (f * depth_behind);
+    const Eigen::Vector3d m = ex - eps * n;
+    const double cS = -eps * cN;
+    for (const bool side_face : {true, false}) {
+      cv::Mat1b truth0(size, size);
+      const ReferenceImage ref0 = Render(cam, [&](const auto& C, const auto& r, int u, int v) {
+        const double zN = PlaneDepth(n, cN, C, r);
+        truth0(v, u) = kN;
+        if (ex.dot(C + zN * r) >= 0.0) return zN;
+        if (side_face) {
+          const double zS = PlaneDepth(m, cS, C, r);
+          const double sS = cN - n.dot(C + zS * r);
+          truth0(v, u) = kS;
+          if (sS >= 0.0 && sS <= depth_behind) return zS;
+        }
+        truth0(v, u) = kF;
+        return PlaneDepth(n, cN - depth_behind, C, r);
+      });
+      ASSERT_EQ(CountForeground(ref0), size * size);
+      for (int orientation = 0; orientation < 4; ++orientation) {
+        SCOPED_TRACE(::testing::Message() << "roll " << roll_deg << "°, orientation " << orientation
+                                          << (side_face ? ", side face" : ""));
+        // Fresh planes: ReferenceImage copies share cv::Mat data, and flip / transpose into a
+        // shared plane of the same size would write through to ref0.
+        ReferenceImage ref = ref0;
+        ref.disparity = ref0.disparity.clone();
+        cv::Mat1b truth = truth0.clone();
+        if (orientation & 1) {  // mirrored left-right
+          cv::Mat1f d;
+          cv::Mat1b t;
+          cv::flip(ref.disparity, d, 1);
+          cv::flip(truth, t, 1);
+          ref.disparity = d, truth = t;
+        }
+        if (orientation & 2) {  // transposed: the edge runs along rows, tested along columns
+          cv::Mat1f d;
+          cv::Mat1b t;
+          cv::transpose(ref.disparity, d);
+          cv::transpose(truth, t);
+          ref.disparity = d, truth = t;
+        }
+        const Segmentation seg = Segment(ref);
+        // Is the edge from (u, v) one step along (du, dv) connected?
+        auto connected = [&](int u, int v, int du, int dv) {
+          if (du < 0 || dv < 0) u += du, v += dv;
+          return du != 0 ? seg.connect_right(v, u) != 0 : seg.connect_down(v, u) != 0;
+        };
+        auto on = [&](int u, int v, Surface s) {
+          return u >= 0 && u < size && v >= 0 && v < size && truth(v, u) == s;
+        };
+        int one_pixel = 0, n_s_connected = 0, s_f_connected = 0, occlusion_edges = 0;
+        for (int v = 3; v + 3 < size; ++v)
+          for (int u = 3; u + 3 < size; ++u)
+            for (const auto& [du, dv] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
+              if (side_face && on(u, v, kS) && on(u + du, v + dv, kN) && on(u - du, v - dv, kF)) {
+                // S one pixel across between F and N: the crease to the face it meets holds.
+                ++one_pixel;
+                n_s_connected += connected(u, v, du, dv);
+                s_f_connected += connected(u, v, -du, -dv);
+              }
+              if (!side_face && on(u, v, kF) && on(u + du, v + dv, kN)) {
+                ++occlusion_edges;
+                EXPECT_FALSE(connected(u, v, du, dv)) << "F | N at (" << u << ", " << v << ")";
+              }
+            }
+        if (side_face) {
+          // N | S, the crease to the face S meets, holds in at least 90 % of the rows where S is
+          // one pixel across (measured: 31 of 33 at +5°, 33 of 34 at -5°, in every orientation;
+          // without the rule 19 of 33 and 18 of 34). The rows it misses are the limits of
+          // docs/preprocessing.md: S's sample within a footprint of F's plane (indistinguishable
+          // from a pixel of F), or the next row of the strip joined to N by the excess test.
+          EXPECT_GE(one_pixel, size / 3);
+          EXPECT_GE(10 * n_s_connected, 9 * one_pixel) << n_s_connected << " of " << one_pixel;
+          // S | F splits where S's sample lies nearer N in disparity (the mirrored rule would
+          // connect occluding contours); S stays joined to F in some rows (17 of 33, 4 of 34).
+          EXPECT_GT(s_f_connected, 0);
+        } else {
+          EXPECT_GE(occlusion_edges, size - 6);
+        }
       }
-      if (side_face) {
-        if (count_s != 1) continue;  // rows where S holds no pixel centre or two: other rules
-        ++one_pixel_rows;
-        // N | S, the crease to the face S meets: connected in every such row (by the excess test
-        // where S's sample lies nearer N in disparity, else by the edge-on face rule).
-        EXPECT_EQ(seg.connect_right(v, first_s), 1) << "N | S, row " << v;
-        // S | F splits where the sample lies nearer N (a documented limit: the mirrored rule
-        // connects occluding contours); counted, so that S stays joined to F somewhere.
-        s_f_connected += seg.connect_right(v, first_s - 1);
-      } else {
-        ASSERT_GE(first_f_to_n, 0) << v;
-        EXPECT_EQ(seg.connect_right(v, first_f_to_n), 0) << "occlusion, row " << v;
-      }
-    }
-    if (side_face) {
-      EXPECT_GE(one_pixel_rows, (h - 6) / 2);
-      EXPECT_GT(s_f_connected, 0);
     }
   }
 }
