@@ -211,6 +211,175 @@ bool DisparityEdgeConnected(double dm1, double d0, double d1, double d2, bool ha
   return DisparityEdgeConnected(dm1, d0, d1, d2, has_m1, has_2, t);
 }
 
+namespace {
+
+// Disparity of a reference with the image border: a pixel outside the image counts as
+// background (0).
+class DisparityGrid {
+ public:
+  explicit DisparityGrid(const cv::Mat1f& d) : d_(d) {}
+  int width() const { return d_.cols; }
+  int height() const { return d_.rows; }
+  double at(int u, int v) const {
+    return (u >= 0 && u < d_.cols && v >= 0 && v < d_.rows) ? double(d_(v, u)) : 0.0;
+  }
+
+ private:
+  const cv::Mat1f& d_;
+};
+
+// ---- Second chances for edges the excess test splits (Segment()) ----------------------------
+
+// An edge with no outer neighbour on either side (a surface only two pixels long in that
+// direction, e.g. a grazing plane just before its horizon) carries no slope of its own; on a
+// plane disparity is affine, so the parallel edges beside it have the same step. Used only then.
+bool ParallelPredicts(const DisparityGrid& g, int u0, int v0, int u1, int v1, int du, int dv,
+                      const EdgeTolerance& t) {
+  const double d0 = g.at(u0, v0), d1 = g.at(u1, v1), step = d1 - d0;
+  for (int side : {-1, 1}) {
+    const double p0 = g.at(u0 + side * du, v0 + side * dv),
+                 p1 = g.at(u1 + side * du, v1 + side * dv);
+    if (!(p0 > 0.0) || !(p1 > 0.0)) continue;
+    const double tol = AllowedExcess(t, d0, d1, std::max({d0, d1, p0, p1}));
+    if (std::fabs((p1 - p0) - step) <= tol) return true;
+  }
+  return false;
+}
+
+// Narrow faces (docs/preprocessing.md): a face seen nearly edge-on covers one or two pixels
+// across but many along its length (a box side at 89°). Across it both one-sided slopes are
+// secants onto the neighbouring faces, so the steep step inside it, or the crease where it
+// meets the next face, looks like a jump. Along its length the face is measurable. For pixel q
+// of an edge along e and n perpendicular (either side): q, q + n, q + 2n collinear in disparity,
+// the parallel edges (q + n, q + n + e) and (q + 2n, q + 2n + e) with equal steps (one plane
+// over that 2 x 3 block, to the noise bound), and that plane's gradient along n different from
+// the gradients of the columns just outside it on both sides (q + n - e and q + n + 2e): it is
+// a separate face two pixels across, not the boundary between two surfaces of equal gradient
+// (every horizontal plane has the same zero gradient along rows for a camera without roll).
+// Its step along e is then a slope of q's own surface and joins the interval of the excess
+// test. NarrowSlope: that slope along e at q, or false.
+bool NarrowSlope(const DisparityGrid& g, int qu, int qv, int eu, int ev, int nu, int nv,
+                 const EdgeTolerance& t, double* slope) {
+  auto d = [&](int i, int j) { return g.at(qu + i * eu + j * nu, qv + i * ev + j * nv); };
+  const double a0 = d(0, 0);
+  if (!(a0 > 0.0)) return false;
+  // Along n from q: q + j n, q + (j + 1) n with j = 1 .. kNarrowReach must continue q's line
+  // (collinear with q and the pixels between); the first such pair whose 2 x 2 block with the
+  // column on either side (o = +1: towards e, -1: away) is a verified narrow face gives the
+  // slope (the face may be two pixels across on either side of q's column there).
+  double prev = a0, step_n = 0.0;
+  for (int j = 1; j <= kNarrowReach; ++j) {
+    const double a1 = d(0, j), a2 = d(0, j + 1);
+    if (!(a1 > 0.0) || !(a2 > 0.0)) return false;
+    const double noise0 = NoiseBound(t, std::max({a0, a1, a2}));
+    if (j == 1) step_n = a1 - a0;
+    if (!(std::fabs((a1 - prev) - step_n) <= noise0)) return false;  // left q's line
+    if (!(std::fabs((a2 - a1) - step_n) <= noise0)) return false;
+    prev = a1;
+    for (const int o : {1, -1}) {
+      const double b1 = d(o, j), b2 = d(o, j + 1), o1 = d(-o, j), o2 = d(-o, j + 1);
+      const double p1 = d(2 * o, j), p2 = d(2 * o, j + 1);
+      if (!(b1 > 0.0) || !(b2 > 0.0) || !(o1 > 0.0) || !(o2 > 0.0) || !(p1 > 0.0) || !(p2 > 0.0))
+        continue;
+      const double noise = NoiseBound(t, std::max({a0, a1, a2, b1, b2, o1, o2, p1, p2}));
+      if (!(std::fabs((b1 - a1) - (b2 - a2)) <= noise)) continue;  // one plane across e
+      // Its gradient along n: not 0 (the gradient of every plane parallel to the image's n
+      // axis, e.g. all horizontal planes along rows for a camera without roll: two of them at
+      // different heights pass the check above) and not that of the columns just outside it.
+      const double grad = a2 - a1;
+      if (!(std::fabs(grad) > noise)) continue;
+      if (!(std::fabs((o2 - o1) - grad) > noise) || !(std::fabs((p2 - p1) - grad) > noise))
+        continue;
+      *slope = o * (b1 - a1);  // along +e
+      return true;
+    }
+  }
+  return false;
+}
+
+// The edge (u0, v0) -> (u0 + eu, v0 + ev) with the narrow-face slopes of both its pixels.
+bool NarrowFaceConnects(const DisparityGrid& g, int u0, int v0, int eu, int ev,
+                        const EdgeTolerance& t) {
+  const int nu = ev, nv = eu;  // perpendicular
+  const int u1 = u0 + eu, v1 = v0 + ev;
+  double s[4];
+  int n = 0;
+  for (int side : {-1, 1}) {
+    double slope;
+    if (NarrowSlope(g, u0, v0, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
+    if (NarrowSlope(g, u1, v1, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
+  }
+  if (n == 0) return false;
+  for (int k = n; k < 4; ++k) s[k] = s[0];  // pad: repeats do not widen the interval
+  const bool has_m1 = u0 - eu >= 0 && v0 - ev >= 0;
+  const bool has_2 = u1 + eu < g.width() && v1 + ev < g.height();
+  return EdgeConnected(g.at(u0 - eu, v0 - ev), g.at(u0, v0), g.at(u1, v1), g.at(u1 + eu, v1 + ev),
+                       has_m1, has_2, {s[0], s[1], s[2], s[3]}, t);
+}
+
+// Faces one pixel across (docs/preprocessing.md, "Faces seen edge-on, one pixel across"): a box
+// side seen within a degree or two of edge-on covers a single pixel column S between the
+// surface it rises from (e.g. the floor) and the face it meets in a crease (e.g. the box's
+// front). Its one sample lies far off the plane of at least one of them, so the excess test
+// splits that edge, and no slope of S across can be measured (NarrowSlope needs two pixels).
+// Along its length S is measurable.
+// FaceBetween(g, su, sv, du, dv): is pixel S = (su, sv) such a face, hinged to A = S + e (e =
+// (du, dv), A nearer) and rising from B = S - e? With n perpendicular to e:
+//   - A and B are planes over three pixels each along e (secants within a footprint); S lies
+//     behind A's plane by more than the allowance (the reason the edge split), not behind B,
+//     and off B's line (S is not part of B);
+//   - along n, S and the next two pixels of its column are collinear (one plane) with a
+//     gradient that is neither A's nor B's by more than a footprint (a face of its own: S's
+//     column must run across the edge line's image, which needs the edge slanted in the image),
+//     and the parallel edge of the next row fails the excess test too (its interior form, no
+//     silhouette relaxation: the strip continues).
+// A sliver of a surface rising from B and occluded by A gives the same samples (no sample
+// sees whether S reaches A); measured in docs/preprocessing.md.
+bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const EdgeTolerance& t) {
+  // d(i, j): i steps along e from S (1: A, -1: B), j steps along n = (dv, du).
+  auto d = [&](int i, int j) { return g.at(su + i * du + j * dv, sv + i * dv + j * du); };
+  const double S = d(0, 0), A0 = d(1, 0), A1 = d(2, 0), A2 = d(3, 0);
+  const double B0 = d(-1, 0), B1 = d(-2, 0), B2 = d(-3, 0);
+  if (!(S > 0.0) || !(A0 > 0.0) || !(A1 > 0.0) || !(A2 > 0.0) || !(B0 > 0.0) || !(B1 > 0.0) ||
+      !(B2 > 0.0))
+    return false;
+  const double big = std::max({S, A0, A1, A2, B0, B1, B2});
+  const double noise = NoiseBound(t, big);
+  const double allowed = AllowedExcess(t, S, A0, big);
+  const double planar = PartOfAllowance(noise, allowed, kPlanar);
+  const double sA = A1 - A0;
+  if (!(std::fabs((A2 - A1) - sA) <= planar)) return false;         // A's plane
+  if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
+  if (!(S < A0 - sA - allowed)) return false;                       // behind A's plane
+  if (!(S >= B0 - noise)) return false;                             // not behind B
+  if (!(std::fabs(S - (2.0 * B0 - B1)) > planar)) return false;     // not on B's line
+  for (const int side : {1, -1}) {
+    const double S1 = d(0, side), S2 = d(0, 2 * side);
+    const double An = d(1, side), An1 = d(2, side), Bn = d(-1, side);
+    if (!(S1 > 0.0) || !(S2 > 0.0) || !(An > 0.0) || !(Bn > 0.0)) continue;
+    const double grad = S1 - S;
+    if (!(std::fabs((S2 - S1) - grad) <= noise)) continue;  // S's column: one plane
+    if (!(std::fabs((An - A0) - grad) > planar)) continue;  // not A's gradient along n
+    if (!(std::fabs((Bn - B0) - grad) > planar)) continue;  // nor B's
+    if (EdgeConnected(Bn, S1, An, An1, true, An1 > 0.0, {}, t)) continue;  // strip continues
+    return true;
+  }
+  return false;
+}
+
+// The edge (u0, v0) -> (u0 + eu, v0 + ev): a crease where its farther pixel is such a face and
+// the nearer one lies on A. Only this way round: S as the nearer pixel, hinged to a plane behind
+// it and rising from one in front, is also every occluding contour's last pixel before the
+// surface it hides (tried: 29-81 more jumps connected per 1024² teapot and tabletop reference).
+bool EdgeOnFaceConnects(const DisparityGrid& g, int u0, int v0, int eu, int ev,
+                        const EdgeTolerance& t) {
+  const double a0 = g.at(u0, v0), a1 = g.at(u0 + eu, v0 + ev);
+  return a0 < a1 ? FaceBetween(g, u0, v0, eu, ev, t)
+                 : (a1 < a0 && FaceBetween(g, u0 + eu, v0 + ev, -eu, -ev, t));
+}
+
+}  // namespace
+
 Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& options) {
   Segmentation seg;
   const int W = ref.disparity.cols, H = ref.disparity.rows;
@@ -223,149 +392,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   const EdgeTolerance tol_row = MakeEdgeTolerance(options, ref.camera.K()(0, 0));
   const EdgeTolerance tol_col = MakeEdgeTolerance(options, ref.camera.K()(1, 1));
 
-  // Eq. 1-2 along rows. A pixel outside the image counts as background.
-  auto at = [&](int u, int v) -> double {
-    return (u >= 0 && u < W && v >= 0 && v < H) ? double(ref.disparity(v, u)) : 0.0;
-  };
-  // An edge with no outer neighbour on either side (a surface only two pixels long in that
-  // direction, e.g. a grazing plane just before its horizon) carries no slope of its own; on a
-  // plane disparity is affine, so the parallel edges beside it have the same step. Used only then.
-  auto parallel_predicts = [&](int u0, int v0, int u1, int v1, int du, int dv,
-                               const EdgeTolerance& t) {
-    const double d0 = at(u0, v0), d1 = at(u1, v1), step = d1 - d0;
-    for (int side : {-1, 1}) {
-      const double p0 = at(u0 + side * du, v0 + side * dv), p1 = at(u1 + side * du, v1 + side * dv);
-      if (!(p0 > 0.0) || !(p1 > 0.0)) continue;
-      const double tol = AllowedExcess(t, d0, d1, std::max({d0, d1, p0, p1}));
-      if (std::fabs((p1 - p0) - step) <= tol) return true;
-    }
-    return false;
-  };
-  // Narrow faces (docs/preprocessing.md): a face seen nearly edge-on covers one or two pixels
-  // across but many along its length (a box side at 89°). Across it both one-sided slopes are
-  // secants onto the neighbouring faces, so the steep step inside it, or the crease where it
-  // meets the next face, looks like a jump. Along its length the face is measurable. For pixel q
-  // of an edge along e and n perpendicular (either side): q, q + n, q + 2n collinear in disparity,
-  // the parallel edges (q + n, q + n + e) and (q + 2n, q + 2n + e) with equal steps (one plane
-  // over that 2 x 3 block, to the noise bound), and that plane's gradient along n different from
-  // the gradients of the columns just outside it on both sides (q + n - e and q + n + 2e): it is
-  // a separate face two pixels across, not the boundary between two surfaces of equal gradient
-  // (every horizontal plane has the same zero gradient along rows for a camera without roll).
-  // Its step along e is then a slope of q's own surface and joins the interval of the excess
-  // test. narrow_slope: that slope along e at q, or false.
-  auto narrow_slope = [&](int qu, int qv, int eu, int ev, int nu, int nv, const EdgeTolerance& t,
-                          double* slope) {
-    auto d = [&](int i, int j) { return at(qu + i * eu + j * nu, qv + i * ev + j * nv); };
-    const double a0 = d(0, 0);
-    if (!(a0 > 0.0)) return false;
-    // Along n from q: q + j n, q + (j + 1) n with j = 1 .. kNarrowReach must continue q's line
-    // (collinear with q and the pixels between); the first such pair whose 2 x 2 block with the
-    // column on either side (o = +1: towards e, -1: away) is a verified narrow face gives the
-    // slope (the face may be two pixels across on either side of q's column there).
-    double prev = a0, step_n = 0.0;
-    for (int j = 1; j <= kNarrowReach; ++j) {
-      const double a1 = d(0, j), a2 = d(0, j + 1);
-      if (!(a1 > 0.0) || !(a2 > 0.0)) return false;
-      const double noise0 = NoiseBound(t, std::max({a0, a1, a2}));
-      if (j == 1) step_n = a1 - a0;
-      if (!(std::fabs((a1 - prev) - step_n) <= noise0)) return false;  // left q's line
-      if (!(std::fabs((a2 - a1) - step_n) <= noise0)) return false;
-      prev = a1;
-      for (const int o : {1, -1}) {
-        const double b1 = d(o, j), b2 = d(o, j + 1), o1 = d(-o, j), o2 = d(-o, j + 1);
-        const double p1 = d(2 * o, j), p2 = d(2 * o, j + 1);
-        if (!(b1 > 0.0) || !(b2 > 0.0) || !(o1 > 0.0) || !(o2 > 0.0) || !(p1 > 0.0) || !(p2 > 0.0))
-          continue;
-        const double noise = NoiseBound(t, std::max({a0, a1, a2, b1, b2, o1, o2, p1, p2}));
-        if (!(std::fabs((b1 - a1) - (b2 - a2)) <= noise)) continue;  // one plane across e
-        // Its gradient along n: not 0 (the gradient of every plane parallel to the image's n
-        // axis, e.g. all horizontal planes along rows for a camera without roll: two of them at
-        // different heights pass the check above) and not that of the columns just outside it.
-        const double g = a2 - a1;
-        if (!(std::fabs(g) > noise)) continue;
-        if (!(std::fabs((o2 - o1) - g) > noise) || !(std::fabs((p2 - p1) - g) > noise)) continue;
-        *slope = o * (b1 - a1);  // along +e
-        return true;
-      }
-    }
-    return false;
-  };
-  // The edge (u0, v0) -> (u0 + eu, v0 + ev) with the narrow-face slopes of both its pixels.
-  auto narrow_face_connects = [&](int u0, int v0, int eu, int ev, const EdgeTolerance& t) {
-    const int nu = ev, nv = eu;  // perpendicular
-    const int u1 = u0 + eu, v1 = v0 + ev;
-    double s[4];
-    int n = 0;
-    for (int side : {-1, 1}) {
-      double slope;
-      if (narrow_slope(u0, v0, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
-      if (narrow_slope(u1, v1, eu, ev, side * nu, side * nv, t, &slope)) s[n++] = slope;
-    }
-    if (n == 0) return false;
-    for (int k = n; k < 4; ++k) s[k] = s[0];  // pad: repeats do not widen the interval
-    const bool has_m1 = u0 - eu >= 0 && v0 - ev >= 0;
-    const bool has_2 = u1 + eu < W && v1 + ev < H;
-    return EdgeConnected(at(u0 - eu, v0 - ev), at(u0, v0), at(u1, v1), at(u1 + eu, v1 + ev), has_m1,
-                         has_2, {s[0], s[1], s[2], s[3]}, t);
-  };
-  // Faces one pixel across (docs/preprocessing.md, "Faces seen edge-on, one pixel across"): a box
-  // side seen within a degree or two of edge-on covers a single pixel column S between the
-  // surface it rises from (e.g.
-  // the floor) and the face it meets in a crease (e.g. the box's front). Its one sample lies far
-  // off the plane of at least one of them, so the excess test splits that edge, and no slope of
-  // S across can be measured (narrow_slope needs two pixels). Along its length S is measurable.
-  // face_between(su, sv, du, dv): is pixel S = (su, sv) such a face, hinged to A = S + e (e =
-  // (du, dv), A nearer) and rising from B = S - e? With n perpendicular to e:
-  //   - A and B are planes over three pixels each along e (secants within a footprint); S lies
-  //     behind A's plane by more than the allowance (the reason the edge split), not behind B,
-  //     and off B's line (S is not part of B);
-  //   - along n, S and the next two pixels of its column are collinear (one plane) with a
-  //     gradient that is neither A's nor B's by more than a footprint (a face of its own: S's
-  //     column must run across the edge line's image, which needs the edge slanted in the image),
-  //     and the parallel edge of the next row fails the excess test too (its interior form, no
-  //     silhouette relaxation: the strip continues).
-  // A sliver of a surface rising from B and occluded by A gives the same samples (no sample
-  // sees whether S reaches A); measured in docs/preprocessing.md.
-  auto face_between = [&](int su, int sv, int du, int dv, const EdgeTolerance& t) {
-    // d(i, j): i steps along e from S (1: A, -1: B), j steps along n = (dv, du).
-    auto d = [&](int i, int j) { return at(su + i * du + j * dv, sv + i * dv + j * du); };
-    const double S = d(0, 0), A0 = d(1, 0), A1 = d(2, 0), A2 = d(3, 0);
-    const double B0 = d(-1, 0), B1 = d(-2, 0), B2 = d(-3, 0);
-    if (!(S > 0.0) || !(A0 > 0.0) || !(A1 > 0.0) || !(A2 > 0.0) || !(B0 > 0.0) || !(B1 > 0.0) ||
-        !(B2 > 0.0))
-      return false;
-    const double big = std::max({S, A0, A1, A2, B0, B1, B2});
-    const double noise = NoiseBound(t, big);
-    const double allowed = AllowedExcess(t, S, A0, big);
-    const double planar = PartOfAllowance(noise, allowed, kPlanar);
-    const double sA = A1 - A0;
-    if (!(std::fabs((A2 - A1) - sA) <= planar)) return false;         // A's plane
-    if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
-    if (!(S < A0 - sA - allowed)) return false;                       // behind A's plane
-    if (!(S >= B0 - noise)) return false;                             // not behind B
-    if (!(std::fabs(S - (2.0 * B0 - B1)) > planar)) return false;     // not on B's line
-    for (const int side : {1, -1}) {
-      const double S1 = d(0, side), S2 = d(0, 2 * side);
-      const double An = d(1, side), An1 = d(2, side), Bn = d(-1, side);
-      if (!(S1 > 0.0) || !(S2 > 0.0) || !(An > 0.0) || !(Bn > 0.0)) continue;
-      const double g = S1 - S;
-      if (!(std::fabs((S2 - S1) - g) <= noise)) continue;  // S's column: one plane
-      if (!(std::fabs((An - A0) - g) > planar)) continue;  // not A's gradient along n
-      if (!(std::fabs((Bn - B0) - g) > planar)) continue;  // nor B's
-      if (EdgeConnected(Bn, S1, An, An1, true, An1 > 0.0, {}, t)) continue;  // strip continues
-      return true;
-    }
-    return false;
-  };
-  // The edge (u0, v0) -> (u0 + eu, v0 + ev): a crease where its farther pixel is such a face and
-  // the nearer one lies on A. Only this way round: S as the nearer pixel, hinged to a plane behind
-  // it and rising from one in front, is also every occluding contour's last pixel before the
-  // surface it hides (tried: 29-81 more jumps connected per 1024² teapot and tabletop reference).
-  auto edge_on_face_connects = [&](int u0, int v0, int eu, int ev, const EdgeTolerance& t) {
-    const double a0 = at(u0, v0), a1 = at(u0 + eu, v0 + ev);
-    return a0 < a1 ? face_between(u0, v0, eu, ev, t)
-                   : (a1 < a0 && face_between(u0 + eu, v0 + ev, -eu, -ev, t));
-  };
+  const DisparityGrid grid(ref.disparity);
+  auto at = [&](int u, int v) { return grid.at(u, v); };
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     uint8_t* cr = seg.connect_right[v];
@@ -389,11 +417,11 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       if (excess_ok) continue;
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(at(u - 1, v) > 0.0) &&
           !(at(u + 2, v) > 0.0))
-        cr[u] = parallel_predicts(u, v, u + 1, v, 0, 1, tol_row);
+        cr[u] = ParallelPredicts(grid, u, v, u + 1, v, 0, 1, tol_row);
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
-        cr[u] = narrow_face_connects(u, v, 1, 0, tol_row);
+        cr[u] = NarrowFaceConnects(grid, u, v, 1, 0, tol_row);
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
-        cr[u] = edge_on_face_connects(u, v, 1, 0, tol_row);
+        cr[u] = EdgeOnFaceConnects(grid, u, v, 1, 0, tol_row);
     }
   }
   // And along columns (row pointers so the inner loop runs along memory).
@@ -424,10 +452,11 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       }
       if (excess_ok) continue;
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
-        cd[u] = parallel_predicts(u, v, u, v + 1, 1, 0, tol_col);
-      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f) cd[u] = narrow_face_connects(u, v, 0, 1, tol_col);
+        cd[u] = ParallelPredicts(grid, u, v, u, v + 1, 1, 0, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f)
-        cd[u] = edge_on_face_connects(u, v, 0, 1, tol_col);
+        cd[u] = NarrowFaceConnects(grid, u, v, 0, 1, tol_col);
+      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f)
+        cd[u] = EdgeOnFaceConnects(grid, u, v, 0, 1, tol_col);
     }
   }
 
