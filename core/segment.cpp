@@ -327,7 +327,8 @@ bool NarrowFaceConnects(const DisparityGrid& g, int u0, int v0, int eu, int ev,
 // (du, dv), A nearer) and rising from B = S - e? With n perpendicular to e:
 //   - A and B are planes over three pixels each along e (secants within a footprint); S lies
 //     behind A's plane by more than the allowance (the reason the edge split), not behind B,
-//     and off B's line (S is not part of B);
+//     and off B's line (S is not part of B) — or, with `foot`, on B's line but continuing the
+//     column of a next pixel that is such a face (the row where the face meets B);
 //   - along n, S and the next two pixels of its column are collinear (one plane) with a
 //     gradient that is neither A's nor B's by more than a footprint (a face of its own: S's
 //     column must run across the edge line's image, which needs the edge slanted in the image),
@@ -335,7 +336,8 @@ bool NarrowFaceConnects(const DisparityGrid& g, int u0, int v0, int eu, int ev,
 //     silhouette relaxation: the strip continues).
 // A sliver of a surface rising from B and occluded by A gives the same samples (no sample
 // sees whether S reaches A); measured in docs/preprocessing.md.
-bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const EdgeTolerance& t) {
+bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const EdgeTolerance& t,
+                 bool foot) {
   // d(i, j): i steps along e from S (1: A, -1: B), j steps along n = (dv, du).
   auto d = [&](int i, int j) { return g.at(su + i * du + j * dv, sv + i * dv + j * du); };
   const double S = d(0, 0), A0 = d(1, 0), A1 = d(2, 0), A2 = d(3, 0);
@@ -352,7 +354,19 @@ bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const E
   if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
   if (!(S < A0 - sA - allowed)) return false;                       // behind A's plane
   if (!(S >= B0 - noise)) return false;                             // not behind B
-  if (!(std::fabs(S - (2.0 * B0 - B1)) > planar)) return false;     // not on B's line
+  if (!(std::fabs(S - (2.0 * B0 - B1)) > planar)) {
+    // S on B's line: a pixel of B, or the face's foot, the row where it meets B. The foot when
+    // the next pixel of S's column is such a face (checked without this exception) and S
+    // continues that column's line.
+    if (!foot) return false;
+    for (const int side : {1, -1}) {
+      const double S1 = d(0, side), S2 = d(0, 2 * side);
+      if (!(S1 > 0.0) || !(S2 > 0.0)) continue;
+      if (!(std::fabs((S2 - S1) - (S1 - S)) <= noise)) continue;
+      if (FaceBetween(g, su + side * dv, sv + side * du, du, dv, t, false)) return true;
+    }
+    return false;
+  }
   for (const int side : {1, -1}) {
     const double S1 = d(0, side), S2 = d(0, 2 * side);
     const double An = d(1, side), An1 = d(2, side), Bn = d(-1, side);
@@ -374,8 +388,8 @@ bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const E
 bool EdgeOnFaceConnects(const DisparityGrid& g, int u0, int v0, int eu, int ev,
                         const EdgeTolerance& t) {
   const double a0 = g.at(u0, v0), a1 = g.at(u0 + eu, v0 + ev);
-  return a0 < a1 ? FaceBetween(g, u0, v0, eu, ev, t)
-                 : (a1 < a0 && FaceBetween(g, u0 + eu, v0 + ev, -eu, -ev, t));
+  return a0 < a1 ? FaceBetween(g, u0, v0, eu, ev, t, true)
+                 : (a1 < a0 && FaceBetween(g, u0 + eu, v0 + ev, -eu, -ev, t, true));
 }
 
 }  // namespace

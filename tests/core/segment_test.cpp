@@ -467,13 +467,14 @@ TEST(SegmentTest, BoxSideOnePixelAcrossStaysConnected) {
               }
             }
         if (side_face) {
-          // N | S, the crease to the face S meets, holds in at least 90 % of the rows where S is
-          // one pixel across (measured: 31 of 33 at +5°, 33 of 34 at -5°, in every orientation;
-          // without the rule 19 of 33 and 18 of 34). The rows it misses are the limits of
-          // docs/preprocessing.md: S's sample within a footprint of F's plane (indistinguishable
-          // from a pixel of F), or the next row of the strip joined to N by the excess test.
+          // N | S, the crease to the face S meets, holds in at least 95 % of the rows where S is
+          // one pixel across (measured: 32 of 33 at +5°, 34 of 34 at -5°, in every orientation;
+          // without the foot exception 31 of 33 and 33 of 34, without the rule 19 of 33 and 18
+          // of 34). The row it misses is a limit of docs/preprocessing.md: S's sample within a
+          // footprint of F's plane where the next row of the strip is joined to N by the excess
+          // test, so no neighbour of S in its column is a verified face.
           EXPECT_GE(one_pixel, size / 3);
-          EXPECT_GE(10 * n_s_connected, 9 * one_pixel) << n_s_connected << " of " << one_pixel;
+          EXPECT_GE(20 * n_s_connected, 19 * one_pixel) << n_s_connected << " of " << one_pixel;
           // S | F splits where S's sample lies nearer N in disparity (the mirrored rule would
           // connect occluding contours); S stays joined to F in some rows (17 of 33, 4 of 34).
           EXPECT_GT(s_f_connected, 0);
