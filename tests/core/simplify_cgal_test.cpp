@@ -16,6 +16,8 @@
 #include <string>
 #include <tuple>
 
+#include "tests/support/mesh_distance.h"
+
 namespace relight {
 namespace {
 
@@ -57,48 +59,6 @@ double SphereDepth(const Eigen::Vector3d& S, double radius, const Eigen::Vector3
 
 Eigen::Vector3d Vert(const ComponentMesh& m, uint32_t i) {
   return m.origin + m.vertices[i].cast<double>();
-}
-
-// Distance from p to segment ab (a point when a == b).
-double SegmentDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                       const Eigen::Vector3d& b) {
-  const Eigen::Vector3d ab = b - a;
-  const double l2 = ab.squaredNorm();
-  const double s = l2 > 0 ? std::clamp((p - a).dot(ab) / l2, 0.0, 1.0) : 0.0;
-  return (p - (a + s * ab)).norm();
-}
-
-// Point-triangle distance: the plane distance when p projects inside, else the nearest edge.
-double TriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                        const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
-  const Eigen::Vector3d n = (b - a).cross(c - a);
-  const double n2 = n.squaredNorm();
-  if (n2 > 0) {
-    const bool inside = (b - a).cross(p - a).dot(n) >= 0 && (c - b).cross(p - b).dot(n) >= 0 &&
-                        (a - c).cross(p - c).dot(n) >= 0;
-    if (inside) return std::fabs((p - a).dot(n)) / std::sqrt(n2);
-  }
-  return std::min({SegmentDistance(p, a, b), SegmentDistance(p, b, c), SegmentDistance(p, c, a)});
-}
-
-// Brute force: largest distance of a used full vertex to the simplified triangles of its label.
-double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
-  std::map<uint32_t, int32_t> label;
-  for (size_t t = 0; t < full.triangles.size(); ++t)
-    for (uint32_t v : full.triangles[t].v) label[v] = full.triangle_component[t];
-  double worst = 0;
-  for (const auto& [i, l] : label) {
-    const Eigen::Vector3d p = Vert(full, i);
-    double best = kInf;
-    for (size_t t = 0; t < simp.triangles.size(); ++t) {
-      if (simp.triangle_component[t] != l) continue;
-      const Triangle& tr = simp.triangles[t];
-      best = std::min(
-          best, TriangleDistance(p, Vert(simp, tr.v[0]), Vert(simp, tr.v[1]), Vert(simp, tr.v[2])));
-    }
-    worst = std::max(worst, best);
-  }
-  return worst;
 }
 
 using Edge = std::pair<uint32_t, uint32_t>;
@@ -185,7 +145,7 @@ TEST(SimplifyCgalTest, PlaneCollapsesWithNearZeroError) {
     EXPECT_GE(simp->num_triangles(), T / 10 - 2) << angle;
     // Float coordinates near 3 m: rounding is ~2e-7; the plane itself has no error.
     EXPECT_LT(simp->max_error, 1e-5) << angle;
-    EXPECT_LE(MaxVertexDistance(pre.mesh, *simp), 1e-5) << angle;
+    EXPECT_LE(test_support::MaxVertexDistance(pre.mesh, *simp), 1e-5) << angle;
     ExpectBorderKept(pre.mesh, *simp);
     ExpectFacesCamera(*simp, cam);
     ExpectNoUnusedVertices(*simp);
@@ -224,7 +184,7 @@ TEST(SimplifyCgalTest, CurvedSurfaceErrorIsBoundedByMaxError) {
     // Budget: each collapse removes one or two triangles and the stop is checked before each.
     EXPECT_LE(simp->num_triangles(), target) << keep;
     EXPECT_GE(simp->num_triangles(), target - 2) << keep;
-    const double measured = MaxVertexDistance(pre.mesh, *simp);
+    const double measured = test_support::MaxVertexDistance(pre.mesh, *simp);
     EXPECT_GT(simp->max_error, 0.0) << keep;
     // max_error is the measured maximum (an upper bound only through zero-area triangles).
     EXPECT_LE(measured, simp->max_error * (1 + 1e-6) + 1e-9) << keep;
@@ -263,7 +223,8 @@ TEST(SimplifyCgalTest, EmptyAndIdentity) {
   ASSERT_TRUE(same.ok()) << same.status();
   EXPECT_EQ(same->num_triangles(), pre.mesh.num_triangles());
   EXPECT_EQ(same->max_error, 0.0);
-  EXPECT_LT(MaxVertexDistance(pre.mesh, *same), 1e-12);  // rounding of the plane distance only
+  EXPECT_LT(test_support::MaxVertexDistance(pre.mesh, *same),
+            1e-12);  // rounding of the point-triangle distance only
   ExpectNoUnusedVertices(*same);
 }
 

@@ -12,6 +12,8 @@
 #include <map>
 #include <random>
 
+#include "tests/support/mesh_distance.h"
+
 namespace relight {
 namespace {
 
@@ -51,56 +53,8 @@ double SphereDepth(const Eigen::Vector3d& S, double radius, const Eigen::Vector3
   return (-b - std::sqrt(disc)) / (2 * a);
 }
 
-// Closest-point distance from p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5).
-double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                             const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
-  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
-  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-  if (d1 <= 0 && d2 <= 0) return (p - a).norm();
-  const Eigen::Vector3d bp = p - b;
-  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-  if (d3 >= 0 && d4 <= d3) return (p - b).norm();
-  const double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0 && d1 >= 0 && d3 <= 0) return (p - (a + d1 / (d1 - d3) * ab)).norm();
-  const Eigen::Vector3d cp = p - c;
-  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-  if (d6 >= 0 && d5 <= d6) return (p - c).norm();
-  const double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0 && d2 >= 0 && d6 <= 0) return (p - (a + d2 / (d2 - d6) * ac)).norm();
-  const double va = d3 * d6 - d5 * d4;
-  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
-    return (p - (b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b))).norm();
-  const double denom = 1.0 / (va + vb + vc);
-  return (p - (a + ab * vb * denom + ac * vc * denom)).norm();
-}
-
 Eigen::Vector3d Vert(const ComponentMesh& m, uint32_t i) {
   return m.origin + m.vertices[i].cast<double>();
-}
-
-// Largest distance of a used full-resolution vertex to the simplified mesh (its own component).
-double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
-  std::vector<char> used(full.vertices.size(), 0);
-  std::vector<int> label(full.vertices.size(), -1);
-  for (size_t t = 0; t < full.triangles.size(); ++t)
-    for (uint32_t v : full.triangles[t].v) {
-      used[v] = 1;
-      label[v] = full.triangle_component[t];
-    }
-  double worst = 0;
-  for (size_t i = 0; i < full.vertices.size(); ++i) {
-    if (!used[i]) continue;
-    const Eigen::Vector3d p = Vert(full, uint32_t(i));
-    double best = kInf;
-    for (size_t t = 0; t < simp.triangles.size(); ++t) {
-      if (simp.triangle_component[t] != label[i]) continue;
-      const Triangle& tr = simp.triangles[t];
-      best = std::min(best, PointTriangleDistance(p, Vert(simp, tr.v[0]), Vert(simp, tr.v[1]),
-                                                  Vert(simp, tr.v[2])));
-    }
-    worst = std::max(worst, best);
-  }
-  return worst;
 }
 
 // Boundary edges (used by one triangle) of `m`, as pairs of pixel indices, found by projecting the
@@ -174,7 +128,7 @@ TEST(SimplifyTest, PlanesCollapseToFewTriangles) {
     // stay fine (docs/preprocessing.md); the interior collapses.
     EXPECT_LT(simp.num_triangles(), pre.mesh.num_triangles() / 10) << angle;
     EXPECT_LE(simp.max_error, 0.5 * footprint);
-    EXPECT_LE(MaxVertexDistance(pre.mesh, simp), 0.5 * footprint + 1e-6);
+    EXPECT_LE(test_support::MaxVertexDistance(pre.mesh, simp), 0.5 * footprint + 1e-6);
     ExpectFacesCamera(simp, cam);
     ExpectCrackFree(pre.mesh, simp, cam);
   }
@@ -191,7 +145,7 @@ TEST(SimplifyTest, QuantisedPlaneStillCollapses) {
   ASSERT_EQ(pre.segmentation.num_components(), 1);
   const ComponentMesh simp = SimplifyGrid(pre.mesh, pre.segmentation, ref, 0.003);
   EXPECT_LT(simp.num_triangles(), pre.mesh.num_triangles() / 10);
-  EXPECT_LE(MaxVertexDistance(pre.mesh, simp), 0.003 + 1e-6);
+  EXPECT_LE(test_support::MaxVertexDistance(pre.mesh, simp), 0.003 + 1e-6);
   ExpectCrackFree(pre.mesh, simp, cam);
 }
 
@@ -215,7 +169,7 @@ TEST(SimplifyTest, CurvedSurfacesWithStepsRespectTheBoundAndStayCrackFree) {
     EXPECT_LT(simp.num_triangles(), pre.mesh.num_triangles()) << k;
     EXPECT_LE(simp.max_error, bound);
     EXPECT_GT(simp.max_error, 0.0);
-    const double measured = MaxVertexDistance(pre.mesh, simp);
+    const double measured = test_support::MaxVertexDistance(pre.mesh, simp);
     EXPECT_LE(measured, bound * (1 + 1e-5) + 1e-7) << k;
     EXPECT_LE(measured, simp.max_error * (1 + 1e-5) + 1e-7) << k;
     ExpectFacesCamera(simp, cam);
@@ -237,7 +191,7 @@ TEST(SimplifyTest, ZeroBoundKeepsTheFullMesh) {
   const ComponentMesh simp = SimplifyGrid(pre.mesh, pre.segmentation, ref, 0.0);
   EXPECT_EQ(simp.num_triangles(), pre.mesh.num_triangles());
   EXPECT_EQ(simp.max_error, 0.0);
-  EXPECT_EQ(MaxVertexDistance(pre.mesh, simp), 0.0);
+  EXPECT_EQ(test_support::MaxVertexDistance(pre.mesh, simp), 0.0);
   // Degenerate inputs.
   ReferenceImage one;
   one.camera = MakeCamera(1, 1);
