@@ -349,6 +349,11 @@ bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const E
   const double noise = NoiseBound(t, big);
   const double allowed = AllowedExcess(t, S, A0, big);
   const double planar = PartOfAllowance(noise, allowed, kPlanar);
+  // S and the next two pixels of its column on `side` are foreground and collinear (one plane).
+  auto column_is_plane = [&](int side) {
+    const double S1 = d(0, side), S2 = d(0, 2 * side);
+    return S1 > 0.0 && S2 > 0.0 && std::fabs((S2 - S1) - (S1 - S)) <= noise;
+  };
   const double sA = A1 - A0;
   if (!(std::fabs((A2 - A1) - sA) <= planar)) return false;         // A's plane
   if (!(std::fabs((B0 - B1) - (B1 - B2)) <= planar)) return false;  // B's plane
@@ -360,19 +365,15 @@ bool FaceBetween(const DisparityGrid& g, int su, int sv, int du, int dv, const E
     // continues that column's line.
     if (!foot) return false;
     for (const int side : {1, -1}) {
-      const double S1 = d(0, side), S2 = d(0, 2 * side);
-      if (!(S1 > 0.0) || !(S2 > 0.0)) continue;
-      if (!(std::fabs((S2 - S1) - (S1 - S)) <= noise)) continue;
-      if (FaceBetween(g, su + side * dv, sv + side * du, du, dv, t, false)) return true;
+      if (column_is_plane(side) && FaceBetween(g, su + side * dv, sv + side * du, du, dv, t, false))
+        return true;
     }
     return false;
   }
   for (const int side : {1, -1}) {
-    const double S1 = d(0, side), S2 = d(0, 2 * side);
     const double An = d(1, side), An1 = d(2, side), Bn = d(-1, side);
-    if (!(S1 > 0.0) || !(S2 > 0.0) || !(An > 0.0) || !(Bn > 0.0)) continue;
-    const double grad = S1 - S;
-    if (!(std::fabs((S2 - S1) - grad) <= noise)) continue;  // S's column: one plane
+    if (!column_is_plane(side) || !(An > 0.0) || !(Bn > 0.0)) continue;
+    const double S1 = d(0, side), grad = S1 - S;
     if (!(std::fabs((An - A0) - grad) > planar)) continue;  // not A's gradient along n
     if (!(std::fabs((Bn - B0) - grad) > planar)) continue;  // nor B's
     if (EdgeConnected(Bn, S1, An, An1, true, An1 > 0.0, {}, t)) continue;  // strip continues
@@ -407,7 +408,6 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   const EdgeTolerance tol_col = MakeEdgeTolerance(options, ref.camera.K()(1, 1));
 
   const DisparityGrid grid(ref.disparity);
-  auto at = [&](int u, int v) { return grid.at(u, v); };
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     uint8_t* cr = seg.connect_right[v];
@@ -429,8 +429,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       // The second chances below are for edges the excess test failed, not for those the
       // two-sided test split (their own slopes, verified planar, show the gap).
       if (excess_ok) continue;
-      if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(at(u - 1, v) > 0.0) &&
-          !(at(u + 2, v) > 0.0))
+      if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f && !(grid.at(u - 1, v) > 0.0) &&
+          !(grid.at(u + 2, v) > 0.0))
         cr[u] = ParallelPredicts(grid, u, v, u + 1, v, 0, 1, tol_row);
       if (!cr[u] && d[u] > 0.0f && d[u + 1] > 0.0f)
         cr[u] = NarrowFaceConnects(grid, u, v, 1, 0, tol_row);
@@ -465,7 +465,8 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
         if (ContourGapSplits(q, tol_col)) cd[u] = 0;
       }
       if (excess_ok) continue;
-      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(at(u, v - 1) > 0.0) && !(at(u, v + 2) > 0.0))
+      if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f && !(grid.at(u, v - 1) > 0.0) &&
+          !(grid.at(u, v + 2) > 0.0))
         cd[u] = ParallelPredicts(grid, u, v, u, v + 1, 1, 0, tol_col);
       if (!cd[u] && d0[u] > 0.0f && d1[u] > 0.0f)
         cd[u] = NarrowFaceConnects(grid, u, v, 0, 1, tol_col);

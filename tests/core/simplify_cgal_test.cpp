@@ -223,8 +223,8 @@ TEST(SimplifyCgalTest, EmptyAndIdentity) {
   ASSERT_TRUE(same.ok()) << same.status();
   EXPECT_EQ(same->num_triangles(), pre.mesh.num_triangles());
   EXPECT_EQ(same->max_error, 0.0);
-  EXPECT_LT(test_support::MaxVertexDistance(pre.mesh, *same),
-            1e-12);  // rounding of the point-triangle distance only
+  // Rounding of the point-triangle distance only.
+  EXPECT_LT(test_support::MaxVertexDistance(pre.mesh, *same), 1e-12);
   ExpectNoUnusedVertices(*same);
 }
 
