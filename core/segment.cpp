@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
-#include <numeric>
 
 namespace relight {
 namespace {
@@ -27,7 +26,8 @@ void Union(std::vector<int32_t>& parent, int32_t a, int32_t b) {
   a = Find(parent, a);
   b = Find(parent, b);
   if (a == b) return;
-  // Smaller index becomes the root: roots are then each component's first raster pixel.
+  // The smaller label becomes the root: a component's root is then the label of its first
+  // raster pixel (Segment()).
   if (a < b)
     parent[b] = a;
   else
@@ -116,6 +116,9 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
     hi = std::max(hi, s);
   }
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
+  // Every allowance below is at least the float noise kFloatNoise * big (its other terms are
+  // >= 0 for epsilon >= 0): most edges lie on a surface and stop here.
+  if (excess <= kFloatNoise * big && tolerance.epsilon >= 0.0) return true;
   // Next to background (an outer neighbour inside the image with no surface) that side's slope
   // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
   // silhouette. There only the relative cap applies (the paper's criterion).
@@ -142,12 +145,15 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
 bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
   const double sLL = d[1] - d[0], sL = d[2] - d[1], D = d[3] - d[2];
   const double sR = d[4] - d[3], sRR = d[5] - d[4];
+  // A crease explains the step (excess within noise): connected. The noise is at least
+  // kFloatNoise * max(d[2], d[3]) (NoiseBound's other terms are >= 0): most edges, on a surface,
+  // stop at that bound before the tolerances are computed.
+  const double lo = std::min({0.0, sL, sR}), hi = std::max({0.0, sL, sR});
+  const double excess = D < lo ? lo - D : (D > hi ? D - hi : 0.0);
+  if (!(excess > kFloatNoise * std::max(d[2], d[3]))) return false;
   const double big = std::max({d[0], d[1], d[2], d[3], d[4], d[5]});
   const double noise = NoiseBound(t, big);
   const double allowed = AllowedExcess(t, d[2], d[3], big);
-  // A crease explains the step (excess within noise): connected.
-  const double lo = std::min({0.0, sL, sR}), hi = std::max({0.0, sL, sR});
-  const double excess = D < lo ? lo - D : (D > hi ? D - hi : 0.0);
   if (!(excess > noise)) return false;
   const double planar = PartOfAllowance(noise, allowed, kPlanar);
   if (!(std::fabs(sL - sLL) <= planar) || !(std::fabs(sR - sRR) <= planar)) return false;
@@ -174,16 +180,17 @@ bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
 //     a pixel or two behind the near pixel gives a steeper last secant without any curvature);
 //   - a far side that is not straight (no plane to extend).
 bool ContourGapSplits(const double* d_in, const EdgeTolerance& t) {
+  // Near side first (left): a right near side is mirrored. The edge is then d[3] -> d[4].
+  const bool mirror = d_in[4] > d_in[3];
+  const auto near = [&](int i) { return mirror ? d_in[7 - i] : d_in[i]; };
+  const double s3 = near(1) - near(0), s2 = near(2) - near(1), s1 = near(3) - near(2);
+  // Most edges lie on planes (equal secants): reject them before anything else is read.
+  // Necessary for the test below, since noise and planar are >= 0.
+  if (!(s3 < 0.0) || !(s2 < 0.0) || !(s1 < s2)) return false;
   for (int i = 0; i < 8; ++i)
     if (!(d_in[i] > 0.0)) return false;
   double d[8];
-  // Near side first (left): a right near side is mirrored. The edge is then d[3] -> d[4].
-  const bool mirror = d_in[4] > d_in[3];
-  for (int i = 0; i < 8; ++i) d[i] = mirror ? d_in[7 - i] : d_in[i];
-  const double s3 = d[1] - d[0], s2 = d[2] - d[1], s1 = d[3] - d[2];  // near side, towards the edge
-  // Most edges lie on planes (equal secants): reject them before the tolerances are computed.
-  // Necessary for the test below, since noise and planar are >= 0.
-  if (!(s3 < 0.0) || !(s2 < 0.0) || !(s1 < s2)) return false;
+  for (int i = 0; i < 8; ++i) d[i] = near(i);
   const double D = d[4] - d[3];
   const double f1 = d[5] - d[4], f2 = d[6] - d[5];  // far side, away from the edge
   const double big = *std::max_element(d, d + 8);
@@ -475,34 +482,55 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     }
   }
 
-  // Union-find over connected edges.
-  const int64_t N = int64_t{W} * H;
-  std::vector<int32_t> parent(N);
-  std::iota(parent.begin(), parent.end(), 0);
+  // Components, two raster passes (Rosenfeld-Pfaltz): each foreground pixel takes the
+  // provisional label of its connected left or upper neighbour, or a new one; where both
+  // connect, their labels are merged (union-find over provisional labels, the smaller the root).
+  // A component's first raster pixel has no connected earlier neighbour, so it opens the
+  // component's smallest provisional label, its root: numbering the roots in ascending order
+  // gives dense labels in raster order of the first pixel.
+  int* labels = seg.labels.ptr<int>(0);
+  std::vector<int32_t> parent;
   for (int v = 0; v < H; ++v) {
+    const float* d = ref.disparity[v];
+    const uint8_t* right = seg.connect_right[v];
+    const uint8_t* down_above = v > 0 ? seg.connect_down[v - 1] : nullptr;
+    int* row = labels + static_cast<size_t>(v) * W;
+    const int* above = v > 0 ? row - W : nullptr;
     for (int u = 0; u < W; ++u) {
-      const int32_t i = v * W + u;
-      if (u + 1 < W && seg.connect_right(v, u)) Union(parent, i, i + 1);
-      if (v + 1 < H && seg.connect_down(v, u)) Union(parent, i, i + W);
+      if (!(d[u] > 0.0f)) {
+        row[u] = -1;
+        continue;
+      }
+      const int32_t left = u > 0 && right[u - 1] ? row[u - 1] : -1;
+      const int32_t up = above != nullptr && down_above[u] ? above[u] : -1;
+      if (left < 0 && up < 0) {
+        row[u] = static_cast<int32_t>(parent.size());
+        parent.push_back(row[u]);
+      } else if (up < 0) {
+        row[u] = left;
+      } else {
+        row[u] = up;
+        if (left >= 0 && left != up) Union(parent, left, up);
+      }
     }
   }
-  // Dense labels in raster order of the first pixel (the root, by the union rule).
-  std::vector<int32_t> root_label(N, -1);
+  // Dense labels of the roots, in ascending order; then every pixel's.
   std::vector<int> sizes;
-  int* labels = seg.labels.ptr<int>(0);
-  for (int64_t i = 0; i < N; ++i) {
-    const int v = static_cast<int>(i / W), u = static_cast<int>(i % W);
-    if (!(ref.disparity(v, u) > 0.0f)) {
-      labels[i] = -1;
-      continue;
-    }
-    const int32_t r = Find(parent, static_cast<int32_t>(i));
-    if (root_label[r] < 0) {
-      root_label[r] = static_cast<int32_t>(sizes.size());
+  std::vector<int32_t> dense(parent.size(), -1);
+  for (size_t p = 0; p < parent.size(); ++p) {
+    const int32_t r = Find(parent, static_cast<int32_t>(p));
+    if (r == static_cast<int32_t>(p)) {
+      dense[p] = static_cast<int32_t>(sizes.size());
       sizes.push_back(0);
+    } else {
+      dense[p] = dense[r];  // r < p: numbered already
     }
-    labels[i] = root_label[r];
-    ++sizes[root_label[r]];
+  }
+  const int64_t N = int64_t{W} * H;
+  for (int64_t i = 0; i < N; ++i) {
+    if (labels[i] < 0) continue;
+    labels[i] = dense[labels[i]];
+    ++sizes[labels[i]];
   }
 
   // Minimum-size policy: small components become label -1 and lose their edges.
