@@ -39,7 +39,8 @@ ComponentMesh BuildComponentMesh(const ReferenceImage& ref, const Segmentation& 
   const int W = seg.width, H = seg.height;
   if (W <= 0 || H <= 0) return mesh;
   RELIGHT_CHECK(ref.disparity.cols == W && ref.disparity.rows == H);
-  mesh.vertices.assign(size_t(W) * H, Eigen::Vector3f::Zero());
+  // Every vertex is written below (Eigen's default constructor leaves it uninitialised).
+  mesh.vertices.resize(size_t(W) * H);
   const Camera& cam = ref.camera;
   // Back-projection in double, X = C + P x / delta, stored relative to the origin (rounded once).
   const Eigen::Vector3d c_rel = cam.center() - options.origin;
@@ -47,10 +48,14 @@ ComponentMesh BuildComponentMesh(const ReferenceImage& ref, const Segmentation& 
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     const int* lab = seg.labels[v];
+    Eigen::Vector3f* out = mesh.vertices.data() + size_t(v) * W;
     for (int u = 0; u < W; ++u) {
-      if (lab[u] < 0 || !(d[u] > 0.0f)) continue;
+      if (lab[u] < 0 || !(d[u] > 0.0f)) {
+        out[u].setZero();  // no triangle uses it
+        continue;
+      }
       const Eigen::Vector3d X = c_rel + P * Eigen::Vector3d(u, v, 1.0) / double(d[u]);
-      mesh.vertices[size_t(v) * W + u] = X.cast<float>();
+      out[u] = X.cast<float>();
     }
   }
   mesh.triangles.reserve(size_t(W) * H * 2);
@@ -163,10 +168,11 @@ cv::Mat3f EstimateNormals(const ReferenceImage& ref, const Segmentation& seg,
   for (const Triangle& t : mesh.triangles) {
     const uint32_t i0 = t.v[0], i1 = t.v[1], i2 = t.v[2];
     if (i0 >= N || i1 >= N || i2 >= N) continue;  // not a mesh of this image: ignored
+    // The triangle's quad row: that of its lowest index (the rows loaded, most of the time).
     const uint32_t lo = std::min({i0, i1, i2});
-    const int v = int(lo / uint32_t(W));
-    if (v != row_v) load_rows(v);
-    const uint32_t base = uint32_t(v) * uint32_t(W), end = base + 2 * uint32_t(W);
+    if (row_v < 0 || lo < uint32_t(row_v) * uint32_t(W) || lo >= uint32_t(row_v + 1) * uint32_t(W))
+      load_rows(int(lo / uint32_t(W)));
+    const uint32_t base = uint32_t(row_v) * uint32_t(W), end = base + 2 * uint32_t(W);
     auto p = [&](uint32_t i) -> Eigen::Vector3d {
       if (i < end) return rows[i - base];
       return point(int(i % uint32_t(W)), int(i / uint32_t(W)));
