@@ -67,6 +67,14 @@ double AllowedExcess(const EdgeTolerance& t, double d0, double d1, double big) {
   return allowed + kFloatNoise * big;
 }
 
+// True when every AllowedExcess and NoiseBound of `t` is at least the float-noise floor
+// kFloatNoise * big (their other terms are >= 0; MakeEdgeTolerance clamps the quanta), so an
+// excess at or below that floor passes any of them: the tests below stop there, before
+// computing their tolerances (most edges lie on a surface).
+inline bool NoiseFloorBounds(const EdgeTolerance& t) {
+  return t.epsilon >= 0.0 && t.depth_quantum >= 0.0 && t.disparity_quantum >= 0.0;
+}
+
 }  // namespace
 
 namespace {
@@ -116,9 +124,7 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
     hi = std::max(hi, s);
   }
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
-  // Every allowance below is at least the float noise kFloatNoise * big (its other terms are
-  // >= 0 for epsilon >= 0): most edges lie on a surface and stop here.
-  if (excess <= kFloatNoise * big && tolerance.epsilon >= 0.0) return true;
+  if (excess <= kFloatNoise * big && NoiseFloorBounds(tolerance)) return true;
   // Next to background (an outer neighbour inside the image with no surface) that side's slope
   // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
   // silhouette. There only the relative cap applies (the paper's criterion).
@@ -145,12 +151,11 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
 bool TwoSidedGapSplits(const double* d, const EdgeTolerance& t) {
   const double sLL = d[1] - d[0], sL = d[2] - d[1], D = d[3] - d[2];
   const double sR = d[4] - d[3], sRR = d[5] - d[4];
-  // A crease explains the step (excess within noise): connected. The noise is at least
-  // kFloatNoise * max(d[2], d[3]) (NoiseBound's other terms are >= 0): most edges, on a surface,
-  // stop at that bound before the tolerances are computed.
+  // A crease explains the step (excess within noise): connected. Most edges stop at the
+  // noise floor (NoiseFloorBounds), before the tolerances are computed.
   const double lo = std::min({0.0, sL, sR}), hi = std::max({0.0, sL, sR});
   const double excess = D < lo ? lo - D : (D > hi ? D - hi : 0.0);
-  if (!(excess > kFloatNoise * std::max(d[2], d[3]))) return false;
+  if (!(excess > kFloatNoise * std::max(d[2], d[3])) && NoiseFloorBounds(t)) return false;
   const double big = std::max({d[0], d[1], d[2], d[3], d[4], d[5]});
   const double noise = NoiseBound(t, big);
   const double allowed = AllowedExcess(t, d[2], d[3], big);
