@@ -702,5 +702,68 @@ TEST(SegmentTest, ConnectedEdgesJoinOneComponent) {
   EXPECT_EQ(total, 1600);
 }
 
+TEST(SegmentTest, LabelsAreTheConnectedPartitionInRasterOrder) {
+  // Shapes whose arms meet only below their first row (a comb, a U, a spiral) at z = 1 before a
+  // wall at z = 4: the labelling's provisional labels must merge. The labels must be the
+  // partition of foreground pixels by connected edges, numbered in raster order of each
+  // component's first pixel — checked against a flood fill over the same connection planes.
+  const int W = 48, H = 40;
+  cv::Mat1b mask = cv::Mat1b::zeros(H, W);
+  for (int t = 0; t < 5; ++t) mask(cv::Rect(2 + 4 * t, 2, 2, 12)).setTo(1);  // comb's teeth
+  mask(cv::Rect(2, 14, 18, 2)).setTo(1);                                     // its back
+  mask(cv::Rect(24, 2, 2, 14)).setTo(1);                                     // U
+  mask(cv::Rect(32, 2, 2, 14)).setTo(1);
+  mask(cv::Rect(24, 16, 10, 2)).setTo(1);
+  // A square spiral of one-pixel lines in rows 20-38, drawn inwards: each ring's left side stops
+  // three rows short of its bottom, where the next ring's bottom row starts.
+  for (int l = 4, r = 43, t = 20, b = 38, start = 4; r - l >= 4 && b - t >= 4;
+       start = l, l += 3, r -= 3, t += 3, b -= 3) {
+    for (int x = start; x <= r; ++x) mask(b, x) = 1;
+    for (int y = t; y <= b; ++y) mask(y, r) = 1;
+    for (int x = l; x <= r; ++x) mask(t, x) = 1;
+    for (int y = t; y <= b - 3; ++y) mask(y, l) = 1;
+  }
+  const ReferenceImage ref =
+      Render(MakeCamera(W, H), [&](const auto& C, const auto& r, int u, int v) {
+        return PlaneDepth({0, 0, 1}, mask(v, u) ? 1.0 : 4.0, C, r);
+      });
+  const Segmentation seg = Segment(ref);
+  cv::Mat1i flood(H, W, -1);
+  std::vector<int> sizes;
+  for (int v0 = 0; v0 < H; ++v0)
+    for (int u0 = 0; u0 < W; ++u0) {
+      if (flood(v0, u0) >= 0 || !(ref.disparity(v0, u0) > 0.0f)) continue;
+      const int label = static_cast<int>(sizes.size());
+      sizes.push_back(0);
+      std::vector<std::pair<int, int>> stack = {{u0, v0}};
+      flood(v0, u0) = label;
+      while (!stack.empty()) {
+        const auto [u, v] = stack.back();
+        stack.pop_back();
+        ++sizes[label];
+        auto visit = [&](int un, int vn, bool connected) {
+          if (connected && flood(vn, un) < 0) {
+            flood(vn, un) = label;
+            stack.push_back({un, vn});
+          }
+        };
+        if (u + 1 < W) visit(u + 1, v, seg.connect_right(v, u) != 0);
+        if (u > 0) visit(u - 1, v, seg.connect_right(v, u - 1) != 0);
+        if (v + 1 < H) visit(u, v + 1, seg.connect_down(v, u) != 0);
+        if (v > 0) visit(u, v - 1, seg.connect_down(v - 1, u) != 0);
+      }
+    }
+  // Comb, U, spiral and the wall (one piece: the shapes do not enclose it), as rendered.
+  EXPECT_EQ(sizes.size(), 4u);
+  ASSERT_EQ(seg.component_sizes, sizes);
+  int mismatches = 0;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) mismatches += seg.labels(v, u) != flood(v, u);
+  EXPECT_EQ(mismatches, 0);
+  // The comb's teeth are one component (merged below their first row), as are the U's arms.
+  EXPECT_EQ(seg.labels(2, 2), seg.labels(2, 18));
+  EXPECT_EQ(seg.labels(2, 24), seg.labels(2, 32));
+}
+
 }  // namespace
 }  // namespace relight
