@@ -124,7 +124,8 @@ bool EdgeConnected(double dm1, double d0, double d1, double d2, bool has_m1, boo
     hi = std::max(hi, s);
   }
   const double excess = step < lo ? lo - step : (step > hi ? step - hi : 0.0);
-  if (excess <= kFloatNoise * big && NoiseFloorBounds(tolerance)) return true;
+  // Not for big = +inf: every allowance is then NaN (0 * inf) and splits, the floor is +inf.
+  if (excess <= kFloatNoise * big && std::isfinite(big) && NoiseFloorBounds(tolerance)) return true;
   // Next to background (an outer neighbour inside the image with no surface) that side's slope
   // is unknown: the pixel may be a face seen so obliquely that it covers one pixel before the
   // silhouette. There only the relative cap applies (the paper's criterion).

@@ -76,6 +76,9 @@ TEST(DisparityEdgeTest, PlaneCreaseAndJump) {
   // Background or NaN never connects.
   EXPECT_FALSE(DisparityEdgeConnected(1, 0.0, 1.0, 1, true, true, 0.05));
   EXPECT_FALSE(DisparityEdgeConnected(1, std::nan(""), 1.0, 1, true, true, 0.05));
+  // Nor does an edge at or beside an infinite disparity (a point at the camera centre).
+  EXPECT_FALSE(DisparityEdgeConnected(0, 1.0, kInf, 0, false, false, 0.05));
+  EXPECT_FALSE(DisparityEdgeConnected(0, 1.0, 1.0, kInf, false, true, 0.05));
   // Scale invariance: the same relative geometry at 1e-9.
   EXPECT_TRUE(DisparityEdgeConnected(1e-9, 1.5e-9, 2e-9, 2.5e-9, true, true, 0.05));
   EXPECT_FALSE(DisparityEdgeConnected(1e-9, 1e-9, 1.2e-9, 1.2e-9, true, true, 0.05));
