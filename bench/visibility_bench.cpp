@@ -290,7 +290,7 @@ int64_t RunBare4(Throughput& t) { return RunBareN<4, RTCRay4, rtcOccluded4>(t); 
 // Exactly the service's packets (same lanes, same tile-row tasks): copy, trace. kCoherent = false
 // is the service's own call (SceneBvh::Occluded16: incoherent flag); true is Embree's coherent
 // packet traversal on the same packets.
-template <bool kCoherent = false>
+template <bool kCoherent>
 int64_t RunBarePackets(Throughput& t) {
   const size_t rows = t.packet_row_begin.size() - 1;
   std::vector<uint8_t> occ(16 * t.packets.size());

@@ -57,10 +57,6 @@ double SphereDepth(const Eigen::Vector3d& S, double radius, const Eigen::Vector3
   return (-b - std::sqrt(disc)) / (2 * a);
 }
 
-Eigen::Vector3d Vert(const ComponentMesh& m, uint32_t i) {
-  return m.origin + m.vertices[i].cast<double>();
-}
-
 using Edge = std::pair<uint32_t, uint32_t>;
 
 // Edges used by one triangle, in `ids` numbering (ids[i] = a stable name of vertex i); fails on
@@ -109,7 +105,9 @@ void ExpectBorderKept(const ComponentMesh& full, const ComponentMesh& simp) {
 void ExpectFacesCamera(const ComponentMesh& m, const Camera& cam) {
   int away = 0;
   for (const Triangle& t : m.triangles) {
-    const Eigen::Vector3d p0 = Vert(m, t.v[0]), p1 = Vert(m, t.v[1]), p2 = Vert(m, t.v[2]);
+    const Eigen::Vector3d p0 = test_support::WorldVertex(m, t.v[0]),
+                          p1 = test_support::WorldVertex(m, t.v[1]),
+                          p2 = test_support::WorldVertex(m, t.v[2]);
     away += (p1 - p0).cross(p2 - p0).dot(cam.center() - p0) <= 0.0;
   }
   EXPECT_EQ(away, 0) << "triangles wound away from the camera";

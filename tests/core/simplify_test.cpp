@@ -53,16 +53,12 @@ double SphereDepth(const Eigen::Vector3d& S, double radius, const Eigen::Vector3
   return (-b - std::sqrt(disc)) / (2 * a);
 }
 
-Eigen::Vector3d Vert(const ComponentMesh& m, uint32_t i) {
-  return m.origin + m.vertices[i].cast<double>();
-}
-
 // Boundary edges (used by one triangle) of `m`, as pairs of pixel indices, found by projecting the
 // vertices into the reference camera; also fails on any edge used more than twice.
 std::map<std::pair<int, int>, int> EdgeUse(const ComponentMesh& m, const Camera& cam) {
   std::map<std::pair<int, int>, int> use;
   auto pix = [&](uint32_t i) {
-    const Eigen::Vector3d x = cam.Project(Vert(m, i));
+    const Eigen::Vector3d x = cam.Project(test_support::WorldVertex(m, i));
     return int(std::lround(x.y())) * cam.width() + int(std::lround(x.x()));
   };
   for (const Triangle& t : m.triangles)
@@ -106,7 +102,9 @@ void ExpectCrackFree(const ComponentMesh& full, const ComponentMesh& simp, const
 
 void ExpectFacesCamera(const ComponentMesh& m, const Camera& cam) {
   for (const Triangle& t : m.triangles) {
-    const Eigen::Vector3d p0 = Vert(m, t.v[0]), p1 = Vert(m, t.v[1]), p2 = Vert(m, t.v[2]);
+    const Eigen::Vector3d p0 = test_support::WorldVertex(m, t.v[0]),
+                          p1 = test_support::WorldVertex(m, t.v[1]),
+                          p2 = test_support::WorldVertex(m, t.v[2]);
     ASSERT_GT((p1 - p0).cross(p2 - p0).dot(cam.center() - p0), 0.0);
   }
 }

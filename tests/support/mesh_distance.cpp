@@ -11,10 +11,6 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-Eigen::Vector3d Vert(const ComponentMesh& m, uint32_t i) {
-  return m.origin + m.vertices[i].cast<double>();
-}
-
 // The triangles of one component in a uniform grid of cubic cells (each triangle in every cell
 // its bounding box overlaps).
 class TriangleGrid {
@@ -24,8 +20,8 @@ class TriangleGrid {
     Eigen::Vector3d hi = Eigen::Vector3d::Constant(-kInf);
     for (uint32_t t : triangles)
       for (uint32_t v : m.triangles[t].v) {
-        lo_ = lo_.cwiseMin(Vert(m, v));
-        hi = hi.cwiseMax(Vert(m, v));
+        lo_ = lo_.cwiseMin(WorldVertex(m, v));
+        hi = hi.cwiseMax(WorldVertex(m, v));
       }
     // About two triangles per cell along each axis of a surface-like set.
     const double extent = std::max((hi - lo_).maxCoeff(), 1e-12);
@@ -37,8 +33,8 @@ class TriangleGrid {
     for (uint32_t t : triangles) {
       Eigen::Vector3d a = Eigen::Vector3d::Constant(kInf), b = -a;
       for (uint32_t v : m.triangles[t].v) {
-        a = a.cwiseMin(Vert(m, v));
-        b = b.cwiseMax(Vert(m, v));
+        a = a.cwiseMin(WorldVertex(m, v));
+        b = b.cwiseMax(WorldVertex(m, v));
       }
       const Eigen::Vector3i c0 = Cell(a), c1 = Cell(b);
       for (int z = c0.z(); z <= c1.z(); ++z)
@@ -67,9 +63,9 @@ class TriangleGrid {
               if (stamp_[t] == epoch_) continue;
               stamp_[t] = epoch_;
               const Triangle& tr = mesh_.triangles[t];
-              best =
-                  std::min(best, PointTriangleDistance(p, Vert(mesh_, tr.v[0]),
-                                                       Vert(mesh_, tr.v[1]), Vert(mesh_, tr.v[2])));
+              best = std::min(best, PointTriangleDistance(p, WorldVertex(mesh_, tr.v[0]),
+                                                          WorldVertex(mesh_, tr.v[1]),
+                                                          WorldVertex(mesh_, tr.v[2])));
             }
           }
       if (best <= r * cell_) break;
@@ -123,6 +119,10 @@ double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
   return (p - (a + ab * vb * denom + ac * vc * denom)).norm();
 }
 
+Eigen::Vector3d WorldVertex(const ComponentMesh& m, uint32_t i) {
+  return m.origin + m.vertices[i].cast<double>();
+}
+
 double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
   std::vector<int32_t> label(full.vertices.size(), -1);
   for (size_t t = 0; t < full.triangles.size(); ++t)
@@ -137,7 +137,7 @@ double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
     if (label[i] < 0) continue;
     const auto it = grids.find(label[i]);
     if (it == grids.end()) return kInf;
-    worst = std::max(worst, it->second.Nearest(Vert(full, static_cast<uint32_t>(i))));
+    worst = std::max(worst, it->second.Nearest(WorldVertex(full, static_cast<uint32_t>(i))));
   }
   return worst;
 }

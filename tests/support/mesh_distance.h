@@ -8,6 +8,9 @@
 
 namespace relight::test_support {
 
+// World position of vertex i of `m` (origin + stored offset, in double).
+Eigen::Vector3d WorldVertex(const ComponentMesh& m, uint32_t i);
+
 // Distance from p to the closest point of triangle abc (Ericson, Real-Time Collision Detection
 // 5.1.5); degenerate triangles give the distance to their closest edge or corner.
 double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
