@@ -496,6 +496,7 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
   // gives dense labels in raster order of the first pixel.
   int* labels = seg.labels.ptr<int>(0);
   std::vector<int32_t> parent;
+  std::vector<int> count;  // pixels per provisional label
   for (int v = 0; v < H; ++v) {
     const float* d = ref.disparity[v];
     const uint8_t* right = seg.connect_right[v];
@@ -512,15 +513,17 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       if (left < 0 && up < 0) {
         row[u] = static_cast<int32_t>(parent.size());
         parent.push_back(row[u]);
+        count.push_back(0);
       } else if (up < 0) {
         row[u] = left;
       } else {
         row[u] = up;
         if (left >= 0 && left != up) Union(parent, left, up);
       }
+      ++count[row[u]];
     }
   }
-  // Dense labels of the roots, in ascending order; then every pixel's.
+  // Dense labels of the roots, in ascending order, and each component's size.
   std::vector<int> sizes;
   std::vector<int32_t> dense(parent.size(), -1);
   for (size_t p = 0; p < parent.size(); ++p) {
@@ -531,12 +534,7 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
     } else {
       dense[p] = dense[r];  // r < p: numbered already
     }
-  }
-  const int64_t N = int64_t{W} * H;
-  for (int64_t i = 0; i < N; ++i) {
-    if (labels[i] < 0) continue;
-    labels[i] = dense[labels[i]];
-    ++sizes[labels[i]];
+    sizes[dense[p]] += count[p];
   }
 
   // Minimum-size policy: small components become label -1 and lose their edges.
@@ -548,8 +546,11 @@ Segmentation Segment(const ReferenceImage& ref, const SegmentationOptions& optio
       seg.component_sizes.push_back(sizes[c]);
     }
   }
+  // Every pixel's final label in one pass: provisional -> dense -> kept.
+  for (size_t p = 0; p < parent.size(); ++p) dense[p] = remap[dense[p]];
+  const int64_t N = int64_t{W} * H;
   for (int64_t i = 0; i < N; ++i)
-    if (labels[i] >= 0) labels[i] = remap[labels[i]];
+    if (labels[i] >= 0) labels[i] = dense[labels[i]];
   if (seg.component_sizes.size() != sizes.size()) {
     for (int v = 0; v < H; ++v)
       for (int u = 0; u < W; ++u) {
