@@ -53,11 +53,18 @@ bool HasAvx512() {
   return __builtin_cpu_supports("avx512f");
 }
 
+using Storer = void (*)(const PointPacket16&, const float*, const PacketOutcome&, float*);
+
 // Chosen once per process (the CPU does not change under it).
 Generator Selected() {
   static const Generator g =
       HasAvx512() ? internal::GeneratePacketAvx512 : internal::GeneratePacketSse2;
   return g;
+}
+Storer SelectedStorer() {
+  static const Storer s =
+      HasAvx512() ? internal::StorePacketVisibilityAvx512 : internal::StorePacketVisibilityScalar;
+  return s;
 }
 
 }  // namespace
@@ -67,11 +74,26 @@ PacketOutcome GeneratePacketSse2(const PointLikeConsts& k, const PointPacket16& 
                                  const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
   return GenerateLanes<Sse2>(k, in, enable, out, valid);
 }
+
+void StorePacketVisibilityScalar(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                                 float* out) {
+  const unsigned written = o.trace | o.lit | o.range | o.cone | o.facing;
+  for (int i = 0; i < 16; ++i) {
+    if (!((written >> i) & 1u)) continue;
+    const bool lit = ((o.lit >> i) & 1u) || (((o.trace >> i) & 1u) && !(tfar[i] < 0.0f));
+    out[in.pixel[i]] = lit ? 1.0f : 0.0f;
+  }
+}
 }  // namespace internal
 
 PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
                              const int32_t* enable, ShadowPacket16* out, int32_t* valid) {
   return Selected()(k, in, enable, out, valid);
+}
+
+void StorePacketVisibility(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                           float* out) {
+  SelectedStorer()(in, tfar, o, out);
 }
 
 const char* ShadowPacketIsa() { return HasAvx512() ? "avx512" : "sse2"; }

@@ -1,8 +1,8 @@
 // Shadow-ray packets of point-like lights (point, spot, directional, zero-size area): the
-// classification and ray generation of 16 surface points at once, the inner loop of a
-// visibility pass (core/visibility.cpp). One definition of the arithmetic (the template in
-// core/shadow_packet_lanes.h), compiled for SSE2 (baseline x86-64) and for AVX-512; the CPU picks
-// at run time. Both give the same bits (IEEE add, mul, div and sqrt; no FMA contraction).
+// classification and ray generation of 16 surface points at once, and the store of their answers,
+// the inner loop of a visibility pass (core/visibility.cpp). One definition of the arithmetic (the
+// template in core/shadow_packet_lanes.h), compiled for SSE2 (baseline x86-64) and for AVX-512; the
+// CPU picks at run time. Both give the same bits (IEEE add, mul, div and sqrt; no FMA contraction).
 #pragma once
 
 #include <cstdint>
@@ -44,6 +44,12 @@ struct PacketOutcome {
 PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
                              const int32_t* enable, ShadowPacket16* out, int32_t* valid);
 
+// Writes the visibility of every lane `o` decided (traced, lit, out of range, outside the cone,
+// facing away) to out[in.pixel[i]]: 1 where the light is reached (lit, or traced and not blocked:
+// tfar[i] not negative after SceneBvh::Occluded16), 0 otherwise. Other lanes write nothing.
+void StorePacketVisibility(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                           float* out);
+
 // The instruction set GeneratePacket runs on this CPU: "avx512" or "sse2".
 const char* ShadowPacketIsa();
 
@@ -54,6 +60,10 @@ PacketOutcome GeneratePacketSse2(const PointLikeConsts& k, const PointPacket16& 
                                  const int32_t* enable, ShadowPacket16* out, int32_t* valid);
 PacketOutcome GeneratePacketAvx512(const PointLikeConsts& k, const PointPacket16& in,
                                    const int32_t* enable, ShadowPacket16* out, int32_t* valid);
+void StorePacketVisibilityScalar(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                                 float* out);
+void StorePacketVisibilityAvx512(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                                 float* out);
 }  // namespace internal
 
 }  // namespace relight

@@ -59,5 +59,17 @@ PacketOutcome GeneratePacketAvx512(const PointLikeConsts& k, const PointPacket16
   return GenerateLanes<Avx512>(k, in, enable, out, valid);
 }
 
+// One masked scatter instead of sixteen branches: the decided lanes' pixels are distinct (each
+// surface point is in one lane of one packet), so the scatter's order does not matter.
+void StorePacketVisibilityAvx512(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
+                                 float* out) {
+  const __mmask16 written = static_cast<__mmask16>(o.trace | o.lit | o.range | o.cone | o.facing);
+  const __mmask16 blocked =
+      _mm512_cmp_ps_mask(_mm512_loadu_ps(tfar), _mm512_setzero_ps(), _CMP_LT_OQ);
+  const __mmask16 lit = static_cast<__mmask16>(o.lit | (o.trace & ~blocked));
+  const __m512 value = _mm512_maskz_mov_ps(lit, _mm512_set1_ps(1.0f));
+  _mm512_mask_i32scatter_ps(out, written, _mm512_load_si512(in.pixel), value, 4);
+}
+
 }  // namespace internal
 }  // namespace relight

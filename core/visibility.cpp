@@ -368,12 +368,7 @@ void TracePackets(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t
       pass.bvh[kTraceSecondary]->Occluded16(secondary, &rays);
     }
     if (o.trace & ~secondary_bits) pass.bvh[kTracePrimary]->Occluded16(valid, &rays);
-    const unsigned written = o.trace | o.lit | o.range | o.cone | o.facing;
-    for (int i = 0; i < 16; ++i) {
-      if (!((written >> i) & 1u)) continue;
-      const bool lit = ((o.lit >> i) & 1u) || (((o.trace >> i) & 1u) && !(rays.tfar[i] < 0.0f));
-      pass.out[in.pixel[i]] = lit ? 1.0f : 0.0f;
-    }
+    StorePacketVisibility(in, rays.tfar, o, pass.out);
   }
 }
 

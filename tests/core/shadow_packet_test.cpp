@@ -1,14 +1,19 @@
 // The SSE2 and AVX-512 builds of the shadow-packet generator give the same bits, lane for lane,
 // for every kind of point-like light and every decision (traced, lit without a ray, out of range,
-// outside the cone, facing away, at the light, empty and disabled lanes).
+// outside the cone, facing away, at the light, empty and disabled lanes), and both stores of a
+// packet's answers write what the rule says.
 #include "core/shadow_packet.h"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <iterator>
+#include <numeric>
 #include <random>
 #include <string>
+#include <vector>
 
 namespace relight {
 namespace {
@@ -100,6 +105,66 @@ TEST(ShadowPacket, Avx512BuildEqualsSse2BuildBitForBit) {
   EXPECT_NE(seen.range, 0u);
   EXPECT_NE(seen.cone, 0u);
   EXPECT_NE(seen.facing, 0u);
+}
+
+// The result store: every decided lane writes 1 (lit without a ray, or traced and not blocked) or
+// 0 (blocked, out of range, outside the cone, facing away) at its own pixel; no other pixel is
+// touched. Each build against the rule written out here, on scattered pixels of a 64 x 64 plane.
+TEST(ShadowPacket, StoreWritesEachDecidedLaneAtItsPixel) {
+  std::mt19937 rng(20261220);
+  std::uniform_int_distribution<int> kind(0, 5), sign(0, 3);
+  const float kUntouched = 7.0f;
+  int ones = 0, zeros = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    alignas(64) PointPacket16 in{};
+    alignas(64) float tfar[16];
+    PacketOutcome o;
+    std::vector<int> pixels(64 * 64);
+    std::iota(pixels.begin(), pixels.end(), 0);
+    std::shuffle(pixels.begin(), pixels.end(), rng);
+    float expected[64 * 64];
+    std::fill(std::begin(expected), std::end(expected), kUntouched);
+    for (int i = 0; i < 16; ++i) {
+      in.pixel[i] = pixels[i];
+      const int s = sign(rng);  // blocked (-inf or a negative value), free, or 0
+      tfar[i] = s == 0 ? -INFINITY : s == 1 ? -0.5f : s == 2 ? 3.0f : 0.0f;
+      const unsigned bit = 1u << i;
+      switch (kind(rng)) {  // one decision per lane, or none (an empty or disabled lane)
+        case 0:
+          o.trace |= bit;
+          break;
+        case 1:
+          o.lit |= bit;
+          break;
+        case 2:
+          o.range |= bit;
+          break;
+        case 3:
+          o.cone |= bit;
+          break;
+        case 4:
+          o.facing |= bit;
+          break;
+        default:
+          in.pixel[i] = i % 2 == 0 ? -1 : pixels[i];
+          continue;
+      }
+      const bool lit = (o.lit & bit) || ((o.trace & bit) && !(tfar[i] < 0.0f));
+      expected[in.pixel[i]] = lit ? 1.0f : 0.0f;
+      (lit ? ones : zeros) += 1;
+    }
+    std::vector<void (*)(const PointPacket16&, const float*, const PacketOutcome&, float*)> builds{
+        internal::StorePacketVisibilityScalar, StorePacketVisibility};
+    if (std::string(ShadowPacketIsa()) == "avx512")
+      builds.push_back(internal::StorePacketVisibilityAvx512);
+    for (auto* store : builds) {
+      std::vector<float> out(64 * 64, kUntouched);
+      store(in, tfar, o, out.data());
+      for (int p = 0; p < 64 * 64; ++p) ASSERT_EQ(out[p], expected[p]) << "trial " << trial;
+    }
+  }
+  EXPECT_GT(ones, 100);
+  EXPECT_GT(zeros, 100);
 }
 
 }  // namespace
