@@ -32,6 +32,7 @@
 
 #include "core/bvh.h"
 #include "core/mesh.h"
+#include "core/primary_sheets.h"
 #include "core/raycast.h"
 #include "core/segment.h"
 #include "core/synth/ground_truth.h"
@@ -44,6 +45,11 @@ namespace {
 constexpr int kAreaSamples = 16;
 constexpr double kNearView = 0.03, kFarView = 0.125;
 
+// --all-sheets: the ray cast traces every reference's full mesh (no primary-sheet selection);
+// --verbose-sheets: the selection's counts and time per set-up (stderr).
+bool g_all_sheets = false;
+bool g_verbose_sheets = false;
+
 struct Setup {
   SynthScene scene;
   std::unique_ptr<GroundTruth> gt;
@@ -54,7 +60,8 @@ struct Setup {
   std::vector<ComponentMesh> meshes;
   std::vector<std::vector<cv::Mat1f>> vis;  // [ref][light]
   std::vector<cv::Mat3f> cache;
-  std::map<int, std::shared_ptr<const SceneBvh>> bvh;  // by reference count (first k meshes)
+  // Ray-cast BVHs by reference count (the first k meshes): primary sheets, and every sheet.
+  std::map<int, std::shared_ptr<const SceneBvh>> bvh, bvh_all;
 
   std::vector<ViewSource> Sources(int k) const {
     std::vector<ViewSource> out;
@@ -107,10 +114,26 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
   }
   for (int k : {1, 2, 4}) {
     std::vector<const ComponentMesh*> ptrs;
-    for (int i = 0; i < k; ++i) ptrs.push_back(&s->meshes[i]);
-    auto bvh = SceneBvh::Build(EmbreeDevice::Default(), ptrs);
-    if (!bvh.ok()) return nullptr;
-    s->bvh[k] = *bvh;
+    std::vector<SheetSource> sheet_sources;
+    for (int i = 0; i < k; ++i) {
+      ptrs.push_back(&s->meshes[i]);
+      sheet_sources.push_back({&s->refs[i], &s->meshes[i], &s->refs[i].normals});
+    }
+    // The ray cast's BVH: one sheet per surface (core/primary_sheets.h), as the server builds
+    // it; and every sheet, for --all-sheets and the raycast_cache_allsheets benchmark.
+    const auto t0 = std::chrono::steady_clock::now();
+    const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+    const double select_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    if (g_verbose_sheets)
+      std::fprintf(stderr,
+                   "%s %d, %d refs: primary sheets keep %zu, leave out %zu triangles (%.1f ms)\n",
+                   name.c_str(), res, k, sheets.kept, sheets.left_out, select_ms);
+    auto selected = SceneBvh::Build(EmbreeDevice::Default(), ptrs, sheets.triangles);
+    auto all = SceneBvh::Build(EmbreeDevice::Default(), ptrs);
+    if (!selected.ok() || !all.ok()) return nullptr;
+    s->bvh[k] = *selected;
+    s->bvh_all[k] = *all;
   }
   return s;
 }
@@ -119,7 +142,7 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
 int g_cull_back_faces = -1;
 
 StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam,
-                            bool quad_splats = true) {
+                            bool quad_splats = true, bool all_sheets = g_all_sheets) {
   RenderOptions opt;
   opt.mode = mode;
   opt.use_shading_cache = cache;
@@ -127,7 +150,8 @@ StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, co
   if (g_cull_back_faces >= 0) opt.cull_back_faces = g_cull_back_faces != 0;
   const std::vector<ViewSource> src = s.Sources(k);
   if (mode == ViewMode::kRayCast) {
-    return RenderRayCast(cam, *s.bvh.at(k), src, s.lights, s.scene.materials, opt);
+    return RenderRayCast(cam, all_sheets ? *s.bvh_all.at(k) : *s.bvh.at(k), src, s.lights,
+                         s.scene.materials, opt);
   }
   return RenderForwardWarp(cam, src, s.lights, s.scene.materials, opt);
 }
@@ -150,13 +174,13 @@ double ProcessCpuSeconds() {
 // two cores reach when they parallelise perfectly (not inflated by other processes' load, unlike
 // the wall time); frames_per_s = wall-clock rate of this run; warp_ms / shade_ms = the frame's own
 // split of its wall time (Frame::warp_ms, shade_ms), mean per frame.
-void BM_Frame(benchmark::State& state, ViewMode mode, bool cache) {
+void BM_Frame(benchmark::State& state, ViewMode mode, bool cache, bool all_sheets = false) {
   Setup& s = Shared512();
   const Camera cam = ViewBetween(s.scene, kFarView, 512, 512);
   const double cpu0 = ProcessCpuSeconds();
   double warp_ms = 0, shade_ms = 0;
   for (auto _ : state) {
-    auto f = RenderFrame(s, mode, static_cast<int>(state.range(0)), cache, cam);
+    auto f = RenderFrame(s, mode, static_cast<int>(state.range(0)), cache, cam, true, all_sheets);
     if (!f.ok()) {
       state.SkipWithError("render failed");
       break;
@@ -188,6 +212,11 @@ BENCHMARK_CAPTURE(BM_Frame, forward_nocache, ViewMode::kForwardWarp, false)
 BENCHMARK_CAPTURE(BM_Frame, raycast_cache, ViewMode::kRayCast, true)
     ->Arg(4)
     ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+// The ray cast through every reference's full mesh (no primary-sheet selection), for the ratio.
+BENCHMARK_CAPTURE(BM_Frame, raycast_cache_allsheets, ViewMode::kRayCast, true, true)
+    ->Arg(4)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 BENCHMARK_CAPTURE(BM_Frame, raycast_nocache, ViewMode::kRayCast, false)
@@ -500,6 +529,8 @@ int main(int argc, char** argv) {
     if (a.rfind("--scenes=", 0) == 0) scenes = split(a.substr(9));
     if (a == "--cull=on") relight::g_cull_back_faces = 1;
     if (a == "--cull=off") relight::g_cull_back_faces = 0;
+    if (a == "--all-sheets") relight::g_all_sheets = true;
+    if (a == "--verbose-sheets") relight::g_verbose_sheets = true;
     if (a.rfind("--resolutions=", 0) == 0) {
       resolutions.clear();
       for (const std::string& r : split(a.substr(14))) resolutions.push_back(std::stoi(r));

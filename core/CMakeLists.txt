@@ -18,6 +18,7 @@ set(RELIGHT_CORE_SOURCES
   shade.cpp
   shading_cache.cpp
   raycast.cpp
+  primary_sheets.cpp
   scene.cpp
   synth/shapes.cpp
   synth/scenes.cpp

@@ -103,7 +103,16 @@ EmbreeDevice::~EmbreeDevice() { rtcReleaseDevice(device_); }
 StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
     const std::shared_ptr<EmbreeDevice>& device, std::span<const ComponentMesh* const> meshes,
     const BvhOptions& options) {
+  return Build(device, meshes, {}, options);
+}
+
+StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
+    const std::shared_ptr<EmbreeDevice>& device, std::span<const ComponentMesh* const> meshes,
+    std::span<const std::vector<uint32_t>> triangles, const BvhOptions& options) {
   RELIGHT_CHECK(device != nullptr);
+  if (!triangles.empty() && triangles.size() != meshes.size())
+    return absl::InvalidArgumentError(absl::StrCat(
+        "BVH: ", triangles.size(), " triangle subsets for ", meshes.size(), " meshes"));
   std::shared_ptr<SceneBvh> bvh(new SceneBvh());
   bvh->device_ = device;
   bvh->origin_ = options.origin;
@@ -114,7 +123,16 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
   rtcSetSceneBuildQuality(scene, ToEmbree(options.quality));
   for (size_t m = 0; m < meshes.size(); ++m) {
     const ComponentMesh& mesh = *meshes[m];
-    if (mesh.triangles.empty()) continue;
+    const std::vector<uint32_t>* subset = triangles.empty() ? nullptr : &triangles[m];
+    if (subset != nullptr) {
+      for (size_t k = 0; k < subset->size(); ++k) {
+        if ((*subset)[k] >= mesh.triangles.size() || (k > 0 && (*subset)[k] <= (*subset)[k - 1]))
+          return absl::InvalidArgumentError(absl::StrCat("BVH: triangle subset of mesh ", m,
+                                                         " is not ascending within the mesh"));
+      }
+    }
+    const size_t count = subset != nullptr ? subset->size() : mesh.triangles.size();
+    if (count == 0) continue;
     RTCGeometry geom = rtcNewGeometry(device->handle(), RTC_GEOMETRY_TYPE_TRIANGLE);
     rtcSetGeometryBuildQuality(geom, ToEmbree(options.quality));
     // Embree reads vertex buffers with 16-byte loads: one float of padding at the end.
@@ -134,24 +152,25 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
       vb[3 * i + 1] = p.y();
       vb[3 * i + 2] = p.z();
     }
-    auto* ib = static_cast<uint32_t*>(
-        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                3 * sizeof(uint32_t), mesh.triangles.size()));
+    auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+        geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), count));
     if (ib == nullptr) {
       rtcReleaseGeometry(geom);
       return absl::ResourceExhaustedError("embree: out of memory for an index buffer");
     }
-    for (size_t t = 0; t < mesh.triangles.size(); ++t) {
+    for (size_t t = 0; t < count; ++t) {
+      const Triangle& tri = mesh.triangles[subset != nullptr ? (*subset)[t] : t];
       for (int k = 0; k < 3; ++k) {
-        RELIGHT_CHECK(mesh.triangles[t].v[k] < mesh.vertices.size());
-        ib[3 * t + k] = mesh.triangles[t].v[k];
+        RELIGHT_CHECK(tri.v[k] < mesh.vertices.size());
+        ib[3 * t + k] = tri.v[k];
       }
     }
     rtcCommitGeometry(geom);
     rtcAttachGeometryByID(scene, geom, static_cast<unsigned>(m));
     rtcReleaseGeometry(geom);
-    bvh->num_triangles_ += mesh.triangles.size();
+    bvh->num_triangles_ += count;
   }
+  if (!triangles.empty()) bvh->triangle_ids_.assign(triangles.begin(), triangles.end());
   rtcCommitScene(scene);
   const RTCError err = rtcGetDeviceError(device->handle());
   if (err != RTC_ERROR_NONE)
@@ -299,7 +318,8 @@ void SceneBvh::Intersect(std::span<const ShadowRay> rays, std::span<RayHit> hits
       h.u = packet.hit.u[i];
       h.v = packet.hit.v[i];
       h.mesh_id = packet.hit.geomID[i];
-      h.triangle_id = packet.hit.primID[i];
+      h.triangle_id = triangle_ids_.empty() ? packet.hit.primID[i]
+                                            : triangle_ids_[h.mesh_id][packet.hit.primID[i]];
       h.geometric_normal = {packet.hit.Ng_x[i], packet.hit.Ng_y[i], packet.hit.Ng_z[i]};
     }
   }

@@ -84,6 +84,13 @@ class SceneBvh {
   static StatusOr<std::shared_ptr<const SceneBvh>> Build(
       const std::shared_ptr<EmbreeDevice>& device, std::span<const ComponentMesh* const> meshes,
       const BvhOptions& options = {});
+  // The same over a subset of each mesh's triangles: triangles[m] lists, ascending, the indices
+  // into meshes[m]->triangles to build (core/primary_sheets.h); hits report those indices, so
+  // RayHit::triangle_id always indexes the mesh's own triangles. triangles.size() must equal
+  // meshes.size().
+  static StatusOr<std::shared_ptr<const SceneBvh>> Build(
+      const std::shared_ptr<EmbreeDevice>& device, std::span<const ComponentMesh* const> meshes,
+      std::span<const std::vector<uint32_t>> triangles, const BvhOptions& options = {});
   ~SceneBvh();
   SceneBvh(const SceneBvh&) = delete;
   SceneBvh& operator=(const SceneBvh&) = delete;
@@ -119,6 +126,8 @@ class SceneBvh {
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
   size_t num_meshes_ = 0;
   size_t num_triangles_ = 0;
+  // Per mesh, Embree's primID -> the mesh's triangle index; empty: the identity (all triangles).
+  std::vector<std::vector<uint32_t>> triangle_ids_;
 };
 
 // Enables flush-to-zero / denormals-are-zero on the calling thread (Embree's recommendation).

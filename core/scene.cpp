@@ -7,6 +7,7 @@
 #include "core/bvh.h"
 #include "core/log.h"
 #include "core/mesh.h"
+#include "core/primary_sheets.h"
 #include "core/raycast.h"
 #include "core/shading_cache.h"
 #include "core/simplify.h"
@@ -134,15 +135,23 @@ Status RebuildBvhs(SceneState& state) {
     return absl::OkStatus();
   }
   std::vector<const ComponentMesh*> shadow, primary;
+  std::vector<SheetSource> sheet_sources;
   for (const auto& r : state.references) {
     shadow.push_back(r.shadow_mesh.get());
     primary.push_back(&r.prep->mesh);
+    sheet_sources.push_back({r.image.get(), &r.prep->mesh, &r.prep->normals});
   }
   RELIGHT_ASSIGN_OR_RETURN(state.shadow_bvh, BuildBvh(shadow, state.origin));
-  if (std::equal(shadow.begin(), shadow.end(), primary.begin())) {
-    state.primary_bvh = state.shadow_bvh;  // no simplification: one BVH serves both
+  // The ray cast's BVH: the full-resolution meshes, one sheet per surface (core/primary_sheets.h);
+  // the shadow BVH keeps every reference's sheet.
+  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+  if (sheets.left_out == 0 && std::equal(shadow.begin(), shadow.end(), primary.begin())) {
+    state.primary_bvh = state.shadow_bvh;  // no simplification, one sheet each: one BVH for both
   } else {
-    RELIGHT_ASSIGN_OR_RETURN(state.primary_bvh, BuildBvh(primary, state.origin));
+    BvhOptions options;
+    options.origin = state.origin;
+    RELIGHT_ASSIGN_OR_RETURN(state.primary_bvh, SceneBvh::Build(EmbreeDevice::Default(), primary,
+                                                                sheets.triangles, options));
   }
   return absl::OkStatus();
 }

@@ -277,5 +277,42 @@ TEST(SceneBvh, TrianglesWithNonFiniteVerticesAreDroppedWithoutACrash) {
   EXPECT_EQ(occ1, occ);
 }
 
+// A subset of a mesh's triangles: only those are traced, and hits report the mesh's own triangle
+// indices; malformed subsets are INVALID_ARGUMENT.
+TEST(SceneBvh, TriangleSubsetsReportTheMeshsIndices) {
+  ComponentMesh strip;  // four unit triangles side by side at z = 0, triangle t over x in [t, t+1]
+  for (int t = 0; t < 4; ++t) {
+    const uint32_t b = static_cast<uint32_t>(strip.vertices.size());
+    strip.vertices.push_back(Eigen::Vector3f(static_cast<float>(t), 0, 0));
+    strip.vertices.push_back(Eigen::Vector3f(static_cast<float>(t) + 1, 0, 0));
+    strip.vertices.push_back(Eigen::Vector3f(static_cast<float>(t), 1, 0));
+    strip.triangles.push_back({{b, b + 1, b + 2}});
+    strip.triangle_component.push_back(0);
+  }
+  const ComponentMesh* meshes[] = {&strip};
+  const std::vector<uint32_t> subset[] = {{1, 3}};
+  auto bvh = SceneBvh::Build(EmbreeDevice::Default(), meshes, subset);
+  ASSERT_TRUE(bvh.ok()) << bvh.status();
+  EXPECT_EQ((*bvh)->num_triangles(), 2u);
+  for (int t = 0; t < 4; ++t) {
+    const RayHit h =
+        (*bvh)->Intersect({static_cast<float>(t) + 0.2f, 0.2f, 1}, {0, 0, -1}, 0, kInfF);
+    EXPECT_EQ(h.hit, t == 1 || t == 3) << t;
+    if (h.hit) {
+      EXPECT_EQ(h.triangle_id, static_cast<uint32_t>(t));
+    }
+  }
+  const std::vector<uint32_t> unsorted[] = {{3, 1}};
+  const std::vector<uint32_t> outside[] = {{4}};
+  const std::vector<uint32_t> two[] = {{0}, {1}};
+  for (std::span<const std::vector<uint32_t>> bad :
+       {std::span<const std::vector<uint32_t>>(unsorted),
+        std::span<const std::vector<uint32_t>>(outside),
+        std::span<const std::vector<uint32_t>>(two)}) {
+    auto b = SceneBvh::Build(EmbreeDevice::Default(), meshes, bad);
+    EXPECT_EQ(b.status().code(), absl::StatusCode::kInvalidArgument) << b.status();
+  }
+}
+
 }  // namespace
 }  // namespace relight
