@@ -126,9 +126,13 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
     const std::vector<uint32_t>* subset = triangles.empty() ? nullptr : &triangles[m];
     if (subset != nullptr) {
       for (size_t k = 0; k < subset->size(); ++k) {
-        if ((*subset)[k] >= mesh.triangles.size() || (k > 0 && (*subset)[k] <= (*subset)[k - 1]))
+        if ((*subset)[k] >= mesh.triangles.size())
           return absl::InvalidArgumentError(absl::StrCat("BVH: triangle subset of mesh ", m,
-                                                         " is not ascending within the mesh"));
+                                                         ", entry ", k, ": triangle ", (*subset)[k],
+                                                         " of ", mesh.triangles.size()));
+        if (k > 0 && (*subset)[k] <= (*subset)[k - 1])
+          return absl::InvalidArgumentError(
+              absl::StrCat("BVH: triangle subset of mesh ", m, ", entry ", k, ": not ascending"));
       }
     }
     const size_t count = subset != nullptr ? subset->size() : mesh.triangles.size();

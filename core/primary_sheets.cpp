@@ -37,12 +37,15 @@ uint32_t QuadOf(const Triangle& t, int w) {
 }
 
 // Does `c` hold the surface of the triangle with world vertices X[0..2]? (Header: the rule.)
-bool Covers(const Cover& c, const Eigen::Vector3d X[3], const PrimarySheetOptions& o) {
+// z_j[k]: vertex k's depth in its own reference j, f_j that reference's focal length.
+bool Covers(const Cover& c, const Eigen::Vector3d X[3], const double z_j[3], double f_j,
+            const PrimarySheetOptions& o) {
   double x_lo = 0, x_hi = 0, y_lo = 0, y_hi = 0;
   for (int k = 0; k < 3; ++k) {
     const Eigen::Vector3d p = c.Pinv * (X[k] - c.C);
     const double z = p.z();
     if (!(z > 0)) return false;  // behind (or at) the centre of c
+    if (!(z * f_j <= o.max_footprint_ratio * z_j[k] * c.f)) return false;  // c samples coarser
     const double x = p.x() / z, y = p.y() / z;
     if (!(x >= 0 && y >= 0 && x < c.w - 1 && y < c.h - 1)) return false;  // also NaN
     const int u0 = static_cast<int>(x), v0 = static_cast<int>(y);
@@ -63,10 +66,12 @@ bool Covers(const Cover& c, const Eigen::Vector3d X[3], const PrimarySheetOption
     x_lo = k == 0 ? x : std::min(x_lo, x), x_hi = k == 0 ? x : std::max(x_hi, x);
     y_lo = k == 0 ? y : std::min(y_lo, y), y_hi = k == 0 ? y : std::max(y_hi, y);
   }
-  const int qu0 = static_cast<int>(x_lo) - 1, qu1 = static_cast<int>(x_hi) + 1;
-  const int qv0 = static_cast<int>(y_lo) - 1, qv1 = static_cast<int>(y_hi) + 1;
+  const int pu0 = static_cast<int>(x_lo), pu1 = static_cast<int>(x_hi);
+  const int pv0 = static_cast<int>(y_lo), pv1 = static_cast<int>(y_hi);
+  if (pu1 - pu0 + 1 > o.max_projected_span || pv1 - pv0 + 1 > o.max_projected_span) return false;
+  const int qu0 = pu0 - o.margin, qu1 = pu1 + o.margin;
+  const int qv0 = pv0 - o.margin, qv1 = pv1 + o.margin;
   if (qu0 < 0 || qv0 < 0 || qu1 > c.w - 2 || qv1 > c.h - 2) return false;  // no margin there
-  if (qu1 - qu0 + 1 > o.max_span || qv1 - qv0 + 1 > o.max_span) return false;
   for (int v = qv0; v <= qv1; ++v)
     for (int u = qu0; u <= qu1; ++u)
       if (!c.kept_full_quad[static_cast<size_t>(v) * c.w + u]) return false;
@@ -88,14 +93,20 @@ PrimarySheets SelectPrimarySheets(std::span<const SheetSource> sources,
     const bool usable = Usable(s);
     if (usable && !covers.empty()) {
       const ComponentMesh& mesh = *s.mesh;
+      const Eigen::Matrix3d Pinv_j = s.ref->camera.P_inverse();
+      const Eigen::Vector3d C_j = s.ref->camera.center();
+      const double f_j = s.ref->camera.focal_pixels();
       tbb::parallel_for(tbb::blocked_range<size_t>(0, tris.size(), 4096),
                         [&](const tbb::blocked_range<size_t>& r) {
                           for (size_t t = r.begin(); t < r.end(); ++t) {
                             Eigen::Vector3d X[3];
-                            for (int k = 0; k < 3; ++k)
+                            double z_j[3];
+                            for (int k = 0; k < 3; ++k) {
                               X[k] = mesh.origin + mesh.vertices[tris[t].v[k]].cast<double>();
+                              z_j[k] = (Pinv_j * (X[k] - C_j)).z();
+                            }
                             for (const Cover& c : covers) {
-                              if (Covers(c, X, options)) {
+                              if (Covers(c, X, z_j, f_j, options)) {
                                 keep[t] = 0;
                                 break;
                               }

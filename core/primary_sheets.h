@@ -15,15 +15,27 @@
 //     with X's depth z_i within `depth_tolerance` footprints of i (z_i / f_i): |1 / delta - z_i|
 //     <= tol z_i / f_i. A footprint, not a relative depth: a surface behind an occluding rim a
 //     few footprints in front of it (the teapot's body behind its lid, seen from i) must not
-//     count as held by the rim;
-//   - i sees the surface there at least `min_cos` frontally (the corners' normals against the
-//     ray to C_i): an edge-on sheet of i may be a skirt across a depth step, never a cover;
-//   - every quad of i in the bounding box of the three projections, grown by one quad on each
-//     side, is a full quad (both triangles) whose triangles i kept, and that box is at most
-//     `max_span` quads wide and high (a triangle that i sees stretched is kept). The margin
-//     makes i's kept surface reach at least one pixel of i beyond the left-out triangle, so no
-//     crack opens between the sheets of two references.
+//     count as held by the rim. Small enough that at creases and on curved surfaces, where the
+//     references' chords cut the true surface differently, most sheets stay (there the closest
+//     hit of several picks the chord nearest a convex surface; maze 512², 4 references: 0.5
+//     footprints cost 0.15 dB, 0.2 nothing measurable, docs/views.md);
+//   - i samples the surface at least as finely as j, within `max_footprint_ratio` (z_i / f_i
+//     <= ratio z_j / f_j): a distant overview listed first does not replace a close-up's mesh;
+//   - i sees the surface there at least `min_cos` frontally (the normal of the pixel of i
+//     nearest the projection against the ray to C_i): an edge-on sheet of i may be a skirt
+//     across a depth step, never a cover;
+//   - every quad of i in the bounding box of the three projections, grown by `margin` quads on
+//     each side, is a full quad (both triangles) whose triangles i kept, and the projections'
+//     box is at most `max_projected_span` quads wide and high (a triangle that i sees stretched
+//     is kept). Why the margin: a ray through where the left-out triangle was meets i's sheet
+//     up to depth_tolerance footprints behind it, so it must still be over i's kept surface after
+//     travelling that far: with a margin of m pixels of i, rays down to atan(tol / m) from the
+//     surface (5.7 degrees for 0.2 and 2) cannot pass beside i's sheet where it ends.
 // Conservative: a triangle that fails any test is kept (at worst a coincident sheet stays).
+// Back faces: a sheet that j sees from the other side than i is left out too when it coincides
+// with i's (the teapot's zero-thickness walls); primary rays hit either side alike (Embree is
+// built without back-face culling), and the ray cast gathers each side from the sources' own
+// normals, not from the hit triangle.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -42,9 +54,11 @@ struct SheetSource {
 };
 
 struct PrimarySheetOptions {
-  double depth_tolerance = 0.2;  // footprints of the covering reference
-  double min_cos = 0.3;          // i covers only where it sees the surface this frontally
-  int max_span = 8;              // quads of i, per axis, incl. the margin
+  double depth_tolerance = 0.2;      // footprints of the covering reference
+  double max_footprint_ratio = 2.0;  // i's footprint over j's, at each vertex
+  double min_cos = 0.3;              // i covers only where it sees the surface this frontally
+  int margin = 2;                    // quads of i around the projections' box
+  int max_projected_span = 6;        // quads of i, per axis, of the projections' box
 };
 
 struct PrimarySheets {

@@ -3,7 +3,9 @@
 // with barycentric interpolation of the hit triangle's reference data. No holes inside surfaces
 // and exact occlusion between references, at the price of one primary ray per pixel. The BVH may
 // hold one sheet per surface instead of every reference's (core/primary_sheets.h; the server
-// builds it so): nothing below depends on which coincident sheet a ray hits.
+// builds it so): of the hit triangle only X, the skirt test's cos against its own reference and
+// the sign of its plane (sources behind it) are used below, and the gathering is the same
+// whichever coincident sheet a ray hits.
 //
 // Per desired pixel (u, v): ray origin C (the desired centre, in the BVH's local frame), direction
 // P x (camera-z 1), so the hit distance t is the depth z in the desired camera. Rays are traced

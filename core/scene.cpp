@@ -150,8 +150,11 @@ Status RebuildBvhs(SceneState& state) {
   } else {
     BvhOptions options;
     options.origin = state.origin;
-    RELIGHT_ASSIGN_OR_RETURN(state.primary_bvh, SceneBvh::Build(EmbreeDevice::Default(), primary,
-                                                                sheets.triangles, options));
+    const std::span<const std::vector<uint32_t>> subsets =
+        sheets.left_out > 0 ? std::span<const std::vector<uint32_t>>(sheets.triangles)
+                            : std::span<const std::vector<uint32_t>>();  // all: no id table
+    RELIGHT_ASSIGN_OR_RETURN(state.primary_bvh,
+                             SceneBvh::Build(EmbreeDevice::Default(), primary, subsets, options));
   }
   return absl::OkStatus();
 }

@@ -29,10 +29,16 @@ struct Fixture {
   std::shared_ptr<const SceneBvh> all, selected;
 };
 
-std::unique_ptr<Fixture> Build(const std::vector<Rect>& scene, const std::vector<Camera>& cams) {
+// References of scenes[i] from cams[i] (one scene for all when scenes has one entry); `edit`
+// may change the meshes before the selection.
+std::unique_ptr<Fixture> Build(const std::vector<std::vector<Rect>>& scenes,
+                               const std::vector<Camera>& cams,
+                               void (*edit)(std::vector<ComponentMesh>&) = nullptr) {
   auto f = std::make_unique<Fixture>();
-  for (const Camera& c : cams) f->refs.push_back(RenderRects(scene, c));
+  for (size_t i = 0; i < cams.size(); ++i)
+    f->refs.push_back(RenderRects(scenes[scenes.size() == 1 ? 0 : i], cams[i]));
   for (const ReferenceImage& r : f->refs) f->meshes.push_back(MeshOf(r));
+  if (edit != nullptr) edit(f->meshes);
   std::vector<SheetSource> sources;
   std::vector<const ComponentMesh*> ptrs;
   for (size_t i = 0; i < f->refs.size(); ++i) {
@@ -49,9 +55,11 @@ std::unique_ptr<Fixture> Build(const std::vector<Rect>& scene, const std::vector
 }
 
 // Every pixel of `des`: the selected BVH hits exactly where the full one does, at its depth
-// (within 1e-4 relative: both are the same planes, float vertices), and at the scene's true depth
-// wherever the full BVH does. Returns the number of hits.
-int ExpectSameHits(const Fixture& f, const std::vector<Rect>& scene, const Camera& des) {
+// (within `depth_tol` relative; 1e-4: the references' sheets are the same planes, float vertices),
+// and at the scene's true depth wherever the full BVH does (scene given). Returns the number of
+// hits.
+int ExpectSameHits(const Fixture& f, const std::vector<Rect>* scene, const Camera& des,
+                   double depth_tol = 1e-4) {
   int hits = 0;
   for (int v = 0; v < des.height(); ++v) {
     for (int u = 0; u < des.width(); ++u) {
@@ -63,8 +71,9 @@ int ExpectSameHits(const Fixture& f, const std::vector<Rect>& scene, const Camer
       EXPECT_EQ(a.hit, s.hit) << "pixel " << u << "," << v;
       if (!a.hit || !s.hit) continue;
       ++hits;
-      EXPECT_NEAR(s.t, a.t, 1e-4 * a.t) << "pixel " << u << "," << v;
-      const auto truth = HitScene(scene, des.center(), des.Ray(u, v));
+      EXPECT_NEAR(s.t, a.t, depth_tol * a.t) << "pixel " << u << "," << v;
+      if (scene == nullptr) continue;
+      const auto truth = HitScene(*scene, des.center(), des.Ray(u, v));
       if (truth && std::abs(a.t - truth->second) <= 1e-4 * truth->second) {
         EXPECT_NEAR(s.t, truth->second, 1e-4 * truth->second) << "pixel " << u << "," << v;
       }
@@ -86,7 +95,7 @@ TEST(PrimarySheetsTest, CoincidentSheetsAreLeftOutAndNoHitIsLost) {
   const std::vector<Camera> cams = {MakeCamera(96, 96, 60, {0.0, 0.0, 3.0}, {0, 0, 0}),
                                     MakeCamera(96, 96, 60, {0.7, 0.3, 2.8}, {0, 0, 0}),
                                     MakeCamera(96, 96, 60, {-0.6, -0.5, 2.9}, {0, 0, 0})};
-  auto f = Build(scene, cams);
+  auto f = Build({scene}, cams);
   // Reference 0 keeps everything; the later ones see mostly what it sees.
   EXPECT_EQ(f->sheets.triangles[0].size(), f->meshes[0].triangles.size());
   const size_t later = f->meshes[1].triangles.size() + f->meshes[2].triangles.size();
@@ -95,7 +104,7 @@ TEST(PrimarySheetsTest, CoincidentSheetsAreLeftOutAndNoHitIsLost) {
   for (const Camera& des : {MakeCamera(128, 128, 50, {0.3, 0.1, 2.9}, {0, 0, 0}),
                             MakeCamera(100, 80, 70, {-1.4, 0.9, 2.0}, {0.1, 0, 0}),
                             MakeCamera(64, 64, 20, {0.2, -0.3, 3.5}, {0.2, 0.1, 0.6})}) {
-    EXPECT_GT(ExpectSameHits(*f, scene, des), 1000);
+    EXPECT_GT(ExpectSameHits(*f, &scene, des), 1000);
   }
 }
 
@@ -114,7 +123,7 @@ TEST(PrimarySheetsTest, SurfaceBehindANearbyOccluderIsKept) {
       Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.5, 1.5, {0.8f, 0.6f, 0.4f}},
       Rect{{0.0, 0.0, 2 * footprint}, {1, 0, 0}, {0, 1, 0}, 0.4, 0.4, {0.3f, 0.7f, 0.9f}}};
   const Camera side = MakeCamera(96, 96, 40, {3.0, 0.0, 1.1}, {0.4, 0, 0});
-  auto f = Build(scene, {top, side});
+  auto f = Build({scene}, {top, side});
   ASSERT_GT(f->sheets.left_out, 1000u);
   int checked = 0;
   std::vector<uint8_t> kept(f->meshes[1].triangles.size(), 0);
@@ -131,8 +140,76 @@ TEST(PrimarySheetsTest, SurfaceBehindANearbyOccluderIsKept) {
     }
   }
   EXPECT_GT(checked, 3000);
-  EXPECT_GT(ExpectSameHits(*f, scene, MakeCamera(128, 128, 30, {2.9, 0.3, 1.2}, {0.4, 0, 0})),
+  EXPECT_GT(ExpectSameHits(*f, &scene, MakeCamera(128, 128, 30, {2.9, 0.3, 1.2}, {0.4, 0, 0})),
             4000);
+}
+
+// Sheets that agree within the depth tolerance but not exactly: reference 1 sees the floor 0.19
+// footprints (of reference 0) higher than reference 0 does, and reference 0's floor ends at
+// x = 0.5. Reference 1's triangles over reference 0's floor are left out; a view skimming the
+// floor at 5 degrees across the end of reference 0's floor must still hit wherever every sheet is
+// hit: a ray that passes where a left-out triangle was travels 0.19 / tan(5 deg) = 2.2
+// footprints before it reaches reference 0's lower sheet, inside the margin of two quads (with a
+// margin of one quad such rays fall through beside the end of reference 0's floor).
+TEST(PrimarySheetsTest, OffsetSheetsLeaveNoHoleAtShallowAngles) {
+  const Camera top = MakeCamera(96, 96, 60, {0.0, 0.0, 2.0}, {0, 0, 0});
+  const double footprint = 2.0 / top.focal_pixels();
+  const std::vector<Rect> floor0 = {
+      Rect{{-0.25, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.75, 1.0, {0.8f, 0.6f, 0.4f}}};
+  const std::vector<Rect> floor1 = {
+      Rect{{0, 0, 0.19 * footprint}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {0.8f, 0.6f, 0.4f}}};
+  const Camera side = MakeCamera(96, 96, 60, {0.3, -0.2, 2.0}, {0, 0, 0});
+  auto f = Build({floor0, floor1}, {top, side});
+  ASSERT_GT(f->sheets.left_out, f->meshes[1].triangles.size() / 4);
+  const double a = 5.0 * 3.14159265358979 / 180.0;  // elevation of the view's axis
+  const Camera skim =
+      MakeCamera(160, 120, 16, {0.5 - 1.0 * std::cos(a), 0.0, 1.0 * std::sin(a)}, {0.5, 0.0, 0.0});
+  // Depths may differ by the sheets' offset seen at a grazing angle (2.2 fp here, 5 % of the
+  // depth); what matters is that every ray hits.
+  EXPECT_GT(ExpectSameHits(*f, nullptr, skim, 0.1), 4000);
+}
+
+// Only full quads of an earlier reference cover: reference 0 has kept only the upper-left half of
+// each quad of column 32 (rows 16-47); every triangle of reference 1 with a vertex within the
+// margin of that column is kept. (A quad is found from its triangle by the smallest vertex index,
+// which for a lower-right half is the quad's top-right corner: counted on the wrong quad, column
+// 32 would pass for full and column 33 not, and the triangles just left of the column would be
+// left out.)
+TEST(PrimarySheetsTest, HalfQuadsDoNotCover) {
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
+  const Camera top = MakeCamera(64, 64, 50, {0.0, 0.0, 2.0}, {0, 0, 0});
+  const Camera near_top = MakeCamera(64, 64, 50, {0.05, 0.03, 2.0}, {0, 0, 0});
+  constexpr int kColumn = 32;
+  auto keep_half_quads = [](std::vector<ComponentMesh>& meshes) {
+    ComponentMesh& m = meshes[0];
+    std::vector<Triangle> kept;
+    for (size_t k = 0; k + 1 < m.triangles.size(); k += 2) {  // MeshOf: upper-left, lower-right
+      const uint32_t p00 = m.triangles[k].v[0];
+      const int u = static_cast<int>(p00 % 64), v = static_cast<int>(p00 / 64);
+      kept.push_back(m.triangles[k]);
+      if (!(u == kColumn && v >= 16 && v < 48)) kept.push_back(m.triangles[k + 1]);
+    }
+    m.triangles = kept;
+    m.triangle_component.assign(kept.size(), 0);
+  };
+  auto f = Build({plane}, {top, near_top}, keep_half_quads);
+  ASSERT_GT(f->sheets.left_out, 1000u);  // away from the column the planes coincide
+  std::vector<uint8_t> kept(f->meshes[1].triangles.size(), 0);
+  for (uint32_t t : f->sheets.triangles[1]) kept[t] = 1;
+  const int margin = PrimarySheetOptions{}.margin;
+  int near_column = 0;
+  for (size_t t = 0; t < kept.size(); ++t) {
+    bool near = false;
+    for (uint32_t vi : f->meshes[1].triangles[t].v) {
+      const Eigen::Vector3d p = top.Project(f->meshes[1].vertices[vi].cast<double>());
+      near |=
+          p.x() >= kColumn - margin && p.x() < kColumn + margin + 1 && p.y() >= 20 && p.y() < 44;
+    }
+    if (!near) continue;
+    ++near_column;
+    EXPECT_TRUE(kept[t]) << "triangle " << t;
+  }
+  EXPECT_GT(near_column, 200);
 }
 
 }  // namespace
