@@ -459,10 +459,11 @@ int RunDiagnose(const std::string& name, int res) {
   return 0;
 }
 
-// --dump-frames=DIR: forward-warp frames (teapot 512, tabletop 256; near, far and reference-0
-// views; 1, 2, 4 references; cache off/on) written as raw planes (rgb, valid, depth,
-// source_reference, source_pixel) to DIR/<scene>_<res>_<view>_<k>_<cache>.raw, to compare the
-// pixels of two builds byte for byte (scripts: cmp). A regression tool, not a benchmark.
+// --dump-frames=DIR: forward-warp and ray-cast frames (teapot 512, tabletop 256; near, far and
+// reference-0 views; 1, 2, 4 references; cache off/on) written as raw planes (rgb, valid, depth,
+// source_reference, source_pixel) to DIR/<scene>_<res>_<view>_<k>_<cache>[_raycast].raw, to
+// compare the pixels of two builds byte for byte (scripts: cmp). A regression tool, not a
+// benchmark.
 int RunDumpFrames(const std::string& dir) {
   for (const auto& [name, res] :
        std::vector<std::pair<std::string, int>>{{"teapot", 512}, {"tabletop", 256}}) {
@@ -475,23 +476,26 @@ int RunDumpFrames(const std::string& dir) {
     for (const auto& [view_name, cam] : views) {
       for (int k : {1, 2, 4}) {
         for (bool cache : {false, true}) {
-          auto f = RenderFrame(*s, ViewMode::kForwardWarp, k, cache, cam);
-          if (!f.ok()) return 1;
-          const std::string path = absl::StrCat(dir, "/", name, "_", res, "_", view_name, "_", k,
-                                                "_", cache ? 1 : 0, ".raw");
-          std::ofstream out(path, std::ios::binary);
-          for (const cv::Mat* m :
-               {static_cast<const cv::Mat*>(&f->rgb), static_cast<const cv::Mat*>(&f->valid),
-                static_cast<const cv::Mat*>(&f->depth),
-                static_cast<const cv::Mat*>(&f->source_reference),
-                static_cast<const cv::Mat*>(&f->source_pixel)}) {
-            const cv::Mat c = m->clone();  // continuous
-            out.write(reinterpret_cast<const char*>(c.data),
-                      static_cast<std::streamsize>(c.total() * c.elemSize()));
-          }
-          if (!out) {
-            std::fprintf(stderr, "cannot write %s\n", path.c_str());
-            return 1;
+          for (const ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
+            auto f = RenderFrame(*s, mode, k, cache, cam);
+            if (!f.ok()) return 1;
+            const std::string path =
+                absl::StrCat(dir, "/", name, "_", res, "_", view_name, "_", k, "_", cache ? 1 : 0,
+                             mode == ViewMode::kRayCast ? "_raycast" : "", ".raw");
+            std::ofstream out(path, std::ios::binary);
+            for (const cv::Mat* m :
+                 {static_cast<const cv::Mat*>(&f->rgb), static_cast<const cv::Mat*>(&f->valid),
+                  static_cast<const cv::Mat*>(&f->depth),
+                  static_cast<const cv::Mat*>(&f->source_reference),
+                  static_cast<const cv::Mat*>(&f->source_pixel)}) {
+              const cv::Mat c = m->clone();  // continuous
+              out.write(reinterpret_cast<const char*>(c.data),
+                        static_cast<std::streamsize>(c.total() * c.elemSize()));
+            }
+            if (!out) {
+              std::fprintf(stderr, "cannot write %s\n", path.c_str());
+              return 1;
+            }
           }
         }
       }

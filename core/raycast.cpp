@@ -595,9 +595,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   // Memory hint only (no effect on the pixels): the reference rows that resolve() will read for
   // a hit, requested kPrefetchAhead hits early (the planes of four references do not stay in
   // the cache from one tile row to the next; their loads dominated resolve()).
-  auto prefetch = [&](const RayHit& hit, int pixel) {
-    const Eigen::Vector3d X =
-        eye + static_cast<double>(hit.t) * desired.Ray(pixel % dw, pixel / dw);
+  auto prefetch = [&](const RayHit& hit, int u, int v) {
+    const Eigen::Vector3d X = eye + static_cast<double>(hit.t) * desired.Ray(u, v);
     for (const SourceView& sv : views) {
       const Eigen::Vector3d p = sv.Pinv * (X - sv.C);
       if (!(p.z() > 0)) continue;
@@ -618,10 +617,13 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
       tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& range) {
         thread_local std::vector<ShadowRay> rays;
         thread_local std::vector<RayHit> hits;
-        thread_local std::vector<int> pixel_of;
+        // Desired pixel of each ray: (u, v) kept apart, so that the per-ray loops below divide
+        // nothing (two integer divisions per pixel were a measurable part of the tile loop).
+        thread_local std::vector<int> pixel_u, pixel_v;
         rays.resize(static_cast<size_t>(tiles_x) * kTile * kTile);
         hits.resize(rays.size());
-        pixel_of.resize(rays.size());
+        pixel_u.resize(rays.size());
+        pixel_v.resize(rays.size());
         thread_local std::vector<Pending> pending;
         thread_local std::vector<int> missed_px;
         thread_local std::vector<uint8_t> band_hit;  // per column: a usable hit in the tile row
@@ -646,7 +648,8 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                   0.0f,
                   {static_cast<float>(d.x()), static_cast<float>(d.y()), static_cast<float>(d.z())},
                   kInf};
-              pixel_of[n] = v * dw + u;
+              pixel_u[n] = u;
+              pixel_v[n] = v;
               ++n;
             }
           }
@@ -658,14 +661,15 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
           // Columns of this tile row with any usable hit (for the retrace of misses below).
           band_hit.assign(static_cast<size_t>(dw), 0);
           for (size_t k = 0; k < n; ++k) {
-            if (usable(hits[k])) band_hit[pixel_of[k] % dw] = 1;
+            if (usable(hits[k])) band_hit[pixel_u[k]] = 1;
           }
           for (size_t k = 0; k < n; ++k) {
             if (k + kPrefetchAhead < n && usable(hits[k + kPrefetchAhead])) {
-              prefetch(hits[k + kPrefetchAhead], pixel_of[k + kPrefetchAhead]);
+              prefetch(hits[k + kPrefetchAhead], pixel_u[k + kPrefetchAhead],
+                       pixel_v[k + kPrefetchAhead]);
             }
             const RayHit& hit = hits[k];
-            const int u = pixel_of[k] % dw, v = pixel_of[k] / dw;
+            const int u = pixel_u[k], v = pixel_v[k];
             if (!usable(hit)) {
               // (a bad id cannot happen for a matching BVH)
               bool near_hit = false;
@@ -673,14 +677,14 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
                 near_hit = u + du >= 0 && u + du < dw && band_hit[u + du];
               }
               if (near_hit) {
-                missed_px.push_back(pixel_of[k]);
+                missed_px.push_back(v * dw + u);
               } else {
                 ++miss_count;
               }
               continue;
             }
             if (!resolve(sc, hit, u, v, true, spec_count))
-              pending.push_back({pixel_of[k], hit, hit});
+              pending.push_back({v * dw + u, hit, hit});
           }
           // A ray exactly through a mesh vertex can slip between its triangles (float edge
           // tests): missed rays within kRayCastMissReach columns of a hit of the same tile row
