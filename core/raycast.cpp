@@ -26,7 +26,6 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr double kInfD = std::numeric_limits<double>::infinity();
 // Pixels: margin of the culling rectangle (float rays and bounds, the retrace jitter).
 constexpr double kCullPadPixels = 2.0;
-constexpr size_t kPrefetchAhead = 8;  // hits: distance of the memory hints in resolve()'s loop
 
 // Everything the per-pixel loop reads of one source, resolved once per frame.
 struct SourceView {
@@ -592,27 +591,6 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     return true;
   };
 
-  // Memory hint only (no effect on the pixels): the reference rows that resolve() will read for
-  // a hit, requested kPrefetchAhead hits early (the planes of four references do not stay in
-  // the cache from one tile row to the next; their loads dominated resolve()).
-  auto prefetch = [&](const RayHit& hit, int u, int v) {
-    const Eigen::Vector3d X = eye + static_cast<double>(hit.t) * desired.Ray(u, v);
-    for (const SourceView& sv : views) {
-      const Eigen::Vector3d p = sv.Pinv * (X - sv.C);
-      if (!(p.z() > 0)) continue;
-      const double x = p.x() / p.z(), y = p.y() / p.z();
-      if (!(x > 0 && y > 0 && x < sv.w - 1 && y < sv.h - 1)) continue;  // also NaN
-      const size_t idx =
-          static_cast<size_t>(y) * static_cast<size_t>(sv.w) + static_cast<size_t>(x);
-      for (const size_t i : {idx, idx + static_cast<size_t>(sv.w)}) {
-        __builtin_prefetch(sv.disparity + i);
-        if (sv.labels != nullptr) __builtin_prefetch(sv.labels + i);
-        if (sv.normals != nullptr) __builtin_prefetch(sv.normals + i);
-        if (sv.cache != nullptr) __builtin_prefetch(sv.cache + i);
-      }
-    }
-  };
-
   tbb::parallel_for(
       tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& range) {
         thread_local std::vector<ShadowRay> rays;
@@ -664,10 +642,6 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
             if (usable(hits[k])) band_hit[pixel_u[k]] = 1;
           }
           for (size_t k = 0; k < n; ++k) {
-            if (k + kPrefetchAhead < n && usable(hits[k + kPrefetchAhead])) {
-              prefetch(hits[k + kPrefetchAhead], pixel_u[k + kPrefetchAhead],
-                       pixel_v[k + kPrefetchAhead]);
-            }
             const RayHit& hit = hits[k];
             const int u = pixel_u[k], v = pixel_v[k];
             if (!usable(hit)) {
