@@ -422,6 +422,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     std::vector<Sample> samples;  // per source: its reprojected sample
     std::vector<double> quality, weight;
     std::vector<uint8_t> seen;
+    std::vector<int8_t> sides;  // per source: side() of its sample
   };
   tbb::enumerable_thread_specific<Scratch> scratch([&] {
     Scratch sc;
@@ -429,6 +430,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     sc.weight.resize(n_src);
     sc.samples.resize(n_src);
     sc.seen.resize(n_src);
+    sc.sides.resize(n_src);
     return sc;
   });
   // Shades desired pixel (u, v) from a usable hit; false (nothing written) when may_skip and the
@@ -464,12 +466,13 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
     // other side of a sheet or another surface: not reprojected (a knife edge only where their
     // weight would be ~0 anyway, |cos| <= kRayCastBehindCos).
     const double ng_eye = ng.dot(eye - X);
+    const double ng_len = ng.norm();
     for (size_t j = 0; j < n_src; ++j) {
       double zj = 0;
       bool try_j = j == i || blend;
       if (try_j && j != i) {
         const Eigen::Vector3d to_cj = views[j].C - X;
-        const double den = ng.norm() * to_cj.norm();
+        const double den = ng_len * to_cj.norm();
         const double cos_j = den > 0 ? (ng_eye < 0 ? -1.0 : 1.0) * ng.dot(to_cj) / den : 1.0;
         try_j = !(cos_j < -kRayCastBehindCos);
       }
@@ -491,14 +494,18 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
       const double d = s.normal.cast<double>().dot(to_eye);
       return d > 0 ? 1 : (d < 0 ? -1 : 0);
     };
+    std::vector<int8_t>& sides = sc.sides;
     int n_front = 0;
-    for (size_t j = 0; j < n_src; ++j) n_front += seen[j] && side(samples[j]) > 0 ? 1 : 0;
+    for (size_t j = 0; j < n_src; ++j) {
+      sides[j] = seen[j] ? static_cast<int8_t>(side(samples[j])) : int8_t{0};
+      n_front += sides[j] > 0 ? 1 : 0;
+    }
     // Surface normal for the quality weights: the plain mean of the candidates' normals (not the
     // hit source's, for the reason above), else the hit triangle's geometric normal; facing the
     // desired eye.
     Eigen::Vector3d n_ref = Eigen::Vector3d::Zero();
     for (size_t j = 0; j < n_src; ++j) {
-      if (seen[j] && n_front > 0 && side(samples[j]) < 0) seen[j] = false;
+      if (seen[j] && n_front > 0 && sides[j] < 0) seen[j] = false;
       if (seen[j]) n_ref += samples[j].normal.cast<double>();
     }
     if (!(n_ref.norm() > 1e-6)) n_ref = hit.geometric_normal.cast<double>();
