@@ -694,8 +694,9 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--table") == 0) {
       const std::string path =
-          i + 1 < argc ? argv[i + 1]
-                       : std::string(RELIGHT_SOURCE_DIR) + "/docs/results/preprocess.csv";
+          i + 1 < argc && argv[i + 1][0] != '-'
+              ? argv[i + 1]
+              : std::string(RELIGHT_SOURCE_DIR) + "/docs/results/preprocess.csv";
       return relight::RunTable(path);
     }
   }
