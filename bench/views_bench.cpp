@@ -45,7 +45,9 @@ namespace {
 constexpr int kAreaSamples = 16;
 constexpr double kNearView = 0.03, kFarView = 0.125;
 
-// --all-sheets: the ray cast traces every reference's full mesh (no primary-sheet selection);
+// --all-sheets: every reference's sheet in every frame: the ray cast traces every reference's
+// full mesh (no primary-sheet selection), the forward warp splats every reference's quads
+// (RenderOptions::skip_covered_quads off);
 // --verbose-sheets: the selection's counts and time per set-up (stderr).
 bool g_all_sheets = false;
 bool g_verbose_sheets = false;
@@ -62,6 +64,8 @@ struct Setup {
   std::vector<cv::Mat3f> cache;
   // Ray-cast BVHs by reference count (the first k meshes): primary sheets, and every sheet.
   std::map<int, std::shared_ptr<const SceneBvh>> bvh, bvh_all;
+  // Forward warp: per reference count, per reference, the quads an earlier one holds.
+  std::map<int, std::vector<std::vector<uint8_t>>> covered;
 
   std::vector<ViewSource> Sources(int k) const {
     std::vector<ViewSource> out;
@@ -70,6 +74,8 @@ struct Setup {
       s.ref = &refs[i];
       s.segmentation = &segs[i];
       s.mesh = &meshes[i];
+      auto it = covered.find(k);
+      if (it != covered.end() && !it->second[i].empty()) s.covered_quads = it->second[i].data();
       for (const cv::Mat1f& v : vis[i]) s.visibility.push_back(&v);
       s.view_independent = &cache[i];
       out.push_back(s);
@@ -133,6 +139,7 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
     auto all = SceneBvh::Build(EmbreeDevice::Default(), ptrs);
     if (!selected.ok() || !all.ok()) return nullptr;
     s->bvh[k] = *selected;
+    s->covered[k] = sheets.covered_quads;
     s->bvh_all[k] = *all;
   }
   return s;
@@ -148,6 +155,7 @@ StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, co
   opt.use_shading_cache = cache;
   opt.quad_splats = quad_splats;
   if (g_cull_back_faces >= 0) opt.cull_back_faces = g_cull_back_faces != 0;
+  opt.skip_covered_quads = !all_sheets;
   const std::vector<ViewSource> src = s.Sources(k);
   if (mode == ViewMode::kRayCast) {
     return RenderRayCast(cam, all_sheets ? *s.bvh_all.at(k) : *s.bvh.at(k), src, s.lights,
@@ -203,6 +211,11 @@ void BM_Frame(benchmark::State& state, ViewMode mode, bool cache, bool all_sheet
 BENCHMARK_CAPTURE(BM_Frame, forward_cache, ViewMode::kForwardWarp, true)
     ->Arg(4)
     ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+// The forward warp splatting every reference's quads (no covered quads skipped), for the ratio.
+BENCHMARK_CAPTURE(BM_Frame, forward_cache_allquads, ViewMode::kForwardWarp, true, true)
+    ->Arg(4)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 BENCHMARK_CAPTURE(BM_Frame, forward_nocache, ViewMode::kForwardWarp, false)

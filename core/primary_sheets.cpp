@@ -84,6 +84,7 @@ PrimarySheets SelectPrimarySheets(std::span<const SheetSource> sources,
                                   const PrimarySheetOptions& options) {
   PrimarySheets out;
   out.triangles.resize(sources.size());
+  out.covered_quads.resize(sources.size());
   std::vector<Cover> covers;  // the usable sources done so far, in order
   for (size_t j = 0; j < sources.size(); ++j) {
     const SheetSource& s = sources[j];
@@ -135,6 +136,17 @@ PrimarySheets SelectPrimarySheets(std::span<const SheetSource> sources,
       if (q < c.kept_full_quad.size()) ++c.kept_full_quad[q];
     }
     for (uint8_t& k : c.kept_full_quad) k = k == 2 ? 1 : 0;
+    // Quads that had triangles, none of them kept.
+    std::vector<uint8_t>& covered = out.covered_quads[j];
+    covered.assign(c.kept_full_quad.size(), 0);
+    for (size_t t = 0; t < tris.size(); ++t) {
+      const uint32_t q = QuadOf(tris[t], c.w);
+      if (q < covered.size()) covered[q] = 1;
+    }
+    for (const uint32_t t : kept) {
+      const uint32_t q = QuadOf(tris[t], c.w);
+      if (q < covered.size()) covered[q] = 0;
+    }
     covers.push_back(std::move(c));
   }
   return out;

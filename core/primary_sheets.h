@@ -1,5 +1,5 @@
 // Primary sheets: the triangles of the references' full-resolution meshes that the ray cast's
-// BVH needs (core/raycast.h) to find every first hit.
+// BVH needs (core/raycast.h) to find every first hit, and the quads the forward warp needs.
 //
 // Why: references seen from nearby cameras mesh the same surfaces, so four references put up to
 // four coincident sheets under a pixel, and a primary ray pays for traversing all of them
@@ -7,6 +7,9 @@
 // takes only the hit point X from Embree: its gathering reprojects X into every source anyway,
 // and nothing in it depends on which coincident sheet was hit. One sheet per surface suffices.
 // The shadow BVH keeps every sheet (more references, better shadows: the paper's §5).
+// The forward warp uses the same selection (covered_quads): a reference's quads that an earlier
+// reference holds are not splatted (RenderOptions::skip_covered_quads), so each surface is warped
+// once instead of once per reference that sees it; the blend then has fewer candidates there.
 //
 // Rule, references in order 0, 1, ...: every triangle of reference 0 is kept; a triangle of
 // reference j is left out when some earlier reference i already holds that surface:
@@ -64,6 +67,10 @@ struct PrimarySheetOptions {
 struct PrimarySheets {
   // Per source: the indices of the triangles kept, ascending.
   std::vector<std::vector<uint32_t>> triangles;
+  // Per source, per quad (index v * W + u of its top-left pixel): 1 where the quad had triangles
+  // and all were left out (the forward warp's ViewSource::covered_quads); empty for a source
+  // that is not usable (header of SelectPrimarySheets).
+  std::vector<std::vector<uint8_t>> covered_quads;
   size_t kept = 0, left_out = 0;
 };
 

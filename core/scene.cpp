@@ -74,6 +74,9 @@ class SceneState {
   // mesh_id = index into `references`. Null when there are no references.
   std::shared_ptr<const SceneBvh> shadow_bvh;
   std::shared_ptr<const SceneBvh> primary_bvh;
+  // Per reference (same index): the quads an earlier reference holds (PrimarySheets::
+  // covered_quads, selected over all references in this order); the forward warp skips them.
+  std::shared_ptr<const std::vector<std::vector<uint8_t>>> covered_quads;
   // The local float frame of both BVHs: fixed by the first reference, kept while any remains.
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   bool has_origin = false;
@@ -131,6 +134,7 @@ Status RebuildBvhs(SceneState& state) {
   if (state.references.empty()) {
     state.shadow_bvh.reset();
     state.primary_bvh.reset();
+    state.covered_quads.reset();
     state.has_origin = false;
     return absl::OkStatus();
   }
@@ -144,7 +148,9 @@ Status RebuildBvhs(SceneState& state) {
   RELIGHT_ASSIGN_OR_RETURN(state.shadow_bvh, BuildBvh(shadow, state.origin));
   // The ray cast's BVH: the full-resolution meshes, one sheet per surface (core/primary_sheets.h);
   // the shadow BVH keeps every reference's sheet.
-  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+  PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+  state.covered_quads =
+      std::make_shared<const std::vector<std::vector<uint8_t>>>(std::move(sheets.covered_quads));
   if (sheets.left_out == 0 && std::equal(shadow.begin(), shadow.end(), primary.begin())) {
     state.primary_bvh = state.shadow_bvh;  // no simplification, one sheet each: one BVH for both
   } else {
@@ -425,6 +431,9 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
     s.normals = &r.prep->normals;
     s.segmentation = &r.prep->segmentation;
     s.mesh = &r.prep->mesh;
+    if (state->covered_quads != nullptr && i < state->covered_quads->size() &&
+        !(*state->covered_quads)[i].empty())
+      s.covered_quads = (*state->covered_quads)[i].data();
     for (const LightEntry* e : entries) {
       auto it = e->visibility.find(r.id);
       s.visibility.push_back(it == e->visibility.end() ? nullptr : &it->second);

@@ -238,10 +238,13 @@ RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen:
 // Back faces (cull active): a culled point is not splatted, and a quad whose corners are all
 // culled (or dropped) is not rasterised; anchors outside the union of rows v and v + 1's live
 // spans (one column to the left) have no live corner and are skipped.
+// covered (null: none): per quad, non-zero where an earlier source holds the surface; that
+// anchor's point splat and quad are left out (ViewSource::covered_quads).
 void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
-                 const BackFaceCull& cull, std::span<const WarpSheet> sheets, int dw, int dh,
-                 bool quads, std::vector<WarpedPoint>& rows_buffer,
-                 std::vector<uint8_t>& culled_buffer, const LayerView& layer) {
+                 const BackFaceCull& cull, const uint8_t* covered,
+                 std::span<const WarpSheet> sheets, int dw, int dh, bool quads,
+                 std::vector<WarpedPoint>& rows_buffer, std::vector<uint8_t>& culled_buffer,
+                 const LayerView& layer) {
   const int w = source.ref->width(), h = source.ref->height();
   const bool seg = source.segmentation != nullptr;
   rows_buffer.resize(2 * static_cast<size_t>(w));
@@ -299,6 +302,8 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         const WarpedPoint& q00 = p0[u];
         if (!(q00.delta > 0.0f)) continue;
         const int32_t i00 = row_index + u;
+        // Held by an earlier source: its quads splat this surface (point and quad left out).
+        if (covered != nullptr && covered[i00]) continue;
         // Point splat on the nearest desired pixel. A point's depth is its own, not the depth at
         // the desired pixel centre: it fills an empty pixel or covers a clearly farther surface,
         // but yields to quads of its surface (which interpolate the exact depth).
@@ -730,6 +735,13 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   if (ws.warped_rows.size() < n_src) ws.warped_rows.resize(n_src);
   if (ws.culled_rows.size() < n_src) ws.culled_rows.resize(n_src);
 
+  // Sources whose centre coincides with the desired centre take every pixel they reach alone.
+  std::vector<uint8_t> coincident(n_src, 0);
+  bool any_coincident = false;
+  for (size_t i = 0; i < n_src; ++i) {
+    const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
+    if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
+  }
   // Pass 1, one task per source: warp and splat into the source's layer.
   tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
     const Camera& ref = sources[i].ref->camera;
@@ -752,7 +764,12 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
       cull.b = b;
       cull.tau2 = kBackFaceCullSin * kBackFaceCullSin;
     }
-    SplatSource(sources[i], a, M, cull, OcclusionCompatibleOrder(ref, desired), dw, dh,
+    // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except for
+    // a coincident source: it reproduces its reference exactly and alone.
+    const uint8_t* covered = options.quad_splats && options.skip_covered_quads && !coincident[i]
+                                 ? sources[i].covered_quads
+                                 : nullptr;
+    SplatSource(sources[i], a, M, cull, covered, OcclusionCompatibleOrder(ref, desired), dw, dh,
                 options.quad_splats, ws.warped_rows[i], ws.culled_rows[i],
                 LayerView{ws.layers[i].data(), 1});
   });
@@ -764,13 +781,6 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   std::vector<const LayerSample*> layer(n_src);
   for (size_t i = 0; i < n_src; ++i) layer[i] = ws.layers[i].data();
 
-  // Sources whose centre coincides with the desired centre take every pixel they reach alone.
-  std::vector<uint8_t> coincident(n_src, 0);
-  bool any_coincident = false;
-  for (size_t i = 0; i < n_src; ++i) {
-    const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
-    if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
-  }
   const bool specular = materials.any_specular();
   // The §4.5 cache by reference pixel index (continuous planes), or null: reshade.
   std::vector<const cv::Vec3f*> cache(n_src, nullptr);

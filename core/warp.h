@@ -96,6 +96,10 @@ struct ViewSource {
   const Segmentation* segmentation = nullptr;
   // Full-resolution mesh (vertex index = pixel index); needed by the ray-cast mode only.
   const ComponentMesh* mesh = nullptr;
+  // Per quad (index v * W + u of its top-left pixel): non-zero where an earlier source of the
+  // same sources span holds that surface (PrimarySheets::covered_quads, core/primary_sheets.h,
+  // selected over exactly these sources in this order). Null: nothing is covered.
+  const uint8_t* covered_quads = nullptr;
 };
 
 // Compositing and guard constants (see the header comment).

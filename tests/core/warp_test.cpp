@@ -7,6 +7,7 @@
 #include <cmath>
 #include <set>
 
+#include "core/primary_sheets.h"
 #include "tests/core/views_test_scenes.h"
 
 namespace relight {
@@ -227,6 +228,68 @@ TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
   EXPECT_GT(valid, 0.97 * truth);
   EXPECT_GT(from[0], 100);
   EXPECT_GT(from[1], 100);
+}
+
+// Quads an earlier reference holds (core/primary_sheets.h) are left out of the forward warp: the
+// frame covers what the full warp covers (within 0.2 % of its valid pixels, the silhouettes'
+// sub-pixel differences), at the analytic depth and object as often as the full warp, with
+// fewer candidates; and a desired camera at a later reference's centre still reproduces that
+// reference exactly (a coincident source leaves nothing out).
+TEST(WarpTest, CoveredQuadsLeftOutKeepCoverageAndIdentity) {
+  const auto scene = TwoPlanes();
+  const std::vector<Camera> cams = {MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0}),
+                                    MakeCamera(96, 96, 60, {0.9, -0.3, 3.1}, {0, 0, 0}),
+                                    MakeCamera(96, 96, 60, {0.1, 0.6, 2.9}, {0, 0, 0})};
+  std::vector<ReferenceImage> refs;
+  std::vector<ComponentMesh> meshes;
+  for (const Camera& c : cams) refs.push_back(RenderRects(scene, c));
+  for (const ReferenceImage& r : refs) meshes.push_back(testing_views::MeshOf(r));
+  std::vector<SheetSource> sheet_sources;
+  for (size_t i = 0; i < refs.size(); ++i)
+    sheet_sources.push_back({&refs[i], &meshes[i], &refs[i].normals});
+  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+  ASSERT_GT(sheets.left_out, (meshes[1].triangles.size() + meshes[2].triangles.size()) / 2);
+  std::vector<ViewSource> src;
+  for (size_t i = 0; i < refs.size(); ++i) {
+    ViewSource s = SourceOf(refs[i]);
+    s.covered_quads = sheets.covered_quads[i].data();
+    src.push_back(s);
+  }
+  RenderOptions all;
+  all.skip_covered_quads = false;
+  for (const Camera& des : {MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0}),
+                            MakeCamera(128, 96, 45, {-0.4, -0.5, 2.5}, {0.1, 0, 0})}) {
+    const Frame skip = Warp(des, src, {}, MaterialTable{});
+    const Frame full = Warp(des, src, {}, MaterialTable{}, all);
+    int valid_full = 0, differ = 0, right_skip = 0, right_full = 0;
+    auto right = [&](const Frame& f, int u, int v) {
+      const auto hit = HitScene(scene, des.center(), des.Ray(u, v));
+      if (!hit || !f.valid(v, u)) return false;
+      const int sp = f.source_pixel(v, u), w = refs[0].width();
+      return refs[f.source_reference(v, u)].object_id(sp / w, sp % w) == hit->first &&
+             std::abs(f.depth(v, u) - hit->second) <= 0.01 * hit->second;
+    };
+    for (int v = 0; v < des.height(); ++v) {
+      for (int u = 0; u < des.width(); ++u) {
+        valid_full += full.valid(v, u) != 0;
+        differ += (full.valid(v, u) != 0) != (skip.valid(v, u) != 0);
+        right_full += right(full, u, v);
+        right_skip += right(skip, u, v);
+      }
+    }
+    EXPECT_GT(valid_full, 3000);
+    EXPECT_LE(differ, 0.002 * valid_full) << differ << " of " << valid_full;
+    EXPECT_GE(right_skip, right_full - 0.002 * valid_full) << right_skip << " vs " << right_full;
+  }
+  // Identity at reference 2's centre: every foreground pixel is its own, exactly.
+  const Frame id = Warp(cams[2], src, {}, MaterialTable{});
+  for (int v = 0; v < 96; ++v) {
+    for (int u = 0; u < 96; ++u) {
+      if (!refs[2].IsForeground(u, v)) continue;
+      ASSERT_EQ(id.source_reference(v, u), 2);
+      ASSERT_EQ(id.source_pixel(v, u), v * 96 + u);
+    }
+  }
 }
 
 // Extreme cameras: inside a box, behind every reference, 1 and 170 degree fields of view, looking
