@@ -75,7 +75,7 @@ struct Setup {
       s.segmentation = &segs[i];
       s.mesh = &meshes[i];
       auto it = covered.find(k);
-      if (it != covered.end() && !it->second[i].empty()) s.covered_quads = it->second[i].data();
+      if (it != covered.end()) s.covered_quads = it->second[i];
       for (const cv::Mat1f& v : vis[i]) s.visibility.push_back(&v);
       s.view_independent = &cache[i];
       out.push_back(s);

@@ -7,9 +7,11 @@
 // takes only the hit point X from Embree: its gathering reprojects X into every source anyway,
 // and nothing in it depends on which coincident sheet was hit. One sheet per surface suffices.
 // The shadow BVH keeps every sheet (more references, better shadows: the paper's §5).
-// The forward warp uses the same selection (covered_quads): a reference's quads that an earlier
-// reference holds are not splatted (RenderOptions::skip_covered_quads), so each surface is warped
-// once instead of once per reference that sees it; the blend then has fewer candidates there.
+// The forward warp uses the same selection (covered_quads): a reference's full quads that an
+// earlier reference holds are not splatted (RenderOptions::skip_covered_quads), so most of a
+// surface is splatted by one reference instead of every one that sees it (creases, curved
+// parts, silhouettes and coarser covers keep their duplicates; the warping equation still runs
+// for every pixel); the blend then has fewer candidates there.
 //
 // Rule, references in order 0, 1, ...: every triangle of reference 0 is kept; a triangle of
 // reference j is left out when some earlier reference i already holds that surface:
@@ -35,10 +37,9 @@
 //     travelling that far: with a margin of m pixels of i, rays down to atan(tol / m) from the
 //     surface (5.7 degrees for 0.2 and 2) cannot pass beside i's sheet where it ends.
 // Conservative: a triangle that fails any test is kept (at worst a coincident sheet stays).
-// Back faces: a sheet that j sees from the other side than i is left out too when it coincides
-// with i's (the teapot's zero-thickness walls); primary rays hit either side alike (Embree is
-// built without back-face culling), and the ray cast gathers each side from the sources' own
-// normals, not from the hit triangle.
+//   - i's normal there faces C_j as well (the same side): a zero-thickness sheet that j sees
+//     from the other side (the teapot's walls) is kept, since its samples carry that side's
+//     normal and shading (the forward warp blends the samples it splats, each with its own).
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -67,9 +68,9 @@ struct PrimarySheetOptions {
 struct PrimarySheets {
   // Per source: the indices of the triangles kept, ascending.
   std::vector<std::vector<uint32_t>> triangles;
-  // Per source, per quad (index v * W + u of its top-left pixel): 1 where the quad had triangles
-  // and all were left out (the forward warp's ViewSource::covered_quads); empty for a source
-  // that is not usable (header of SelectPrimarySheets).
+  // Per source, per quad (index v * W + u of its top-left pixel; W * H entries): 1 where the
+  // quad had two triangles and both were left out (the forward warp's ViewSource::covered_quads);
+  // empty for a source that is not usable (header of SelectPrimarySheets).
   std::vector<std::vector<uint8_t>> covered_quads;
   size_t kept = 0, left_out = 0;
 };

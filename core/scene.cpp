@@ -433,7 +433,7 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
     s.mesh = &r.prep->mesh;
     if (state->covered_quads != nullptr && i < state->covered_quads->size() &&
         !(*state->covered_quads)[i].empty())
-      s.covered_quads = (*state->covered_quads)[i].data();
+      s.covered_quads = (*state->covered_quads)[i];
     for (const LightEntry* e : entries) {
       auto it = e->visibility.find(r.id);
       s.visibility.push_back(it == e->visibility.end() ? nullptr : &it->second);

@@ -57,10 +57,11 @@ struct RenderOptions {
   // docs/views.md, forward warp round 4).
   bool cull_back_faces = false;
   // Forward warp with quad splats: leave out the quads of a reference that an earlier reference
-  // already holds (ViewSource::covered_quads, core/primary_sheets.h): every surface is splatted
-  // by one reference instead of all that see it (30-50 % less time per frame), the blend then
-  // has fewer candidates there (measured: docs/views.md, forward warp round 6). Off: every
-  // reference's quads, as before. Point splats (quad_splats false) never leave anything out.
+  // already holds (ViewSource::covered_quads, core/primary_sheets.h): most of a surface is
+  // splatted by one reference instead of every one that sees it (measured 1.7-1.9x faster per
+  // frame), and the blend has fewer candidates there (up to 0.2 dB: docs/views.md, forward warp
+  // round 6). The source nearest the desired centre leaves nothing out. Off: every reference's
+  // quads, as before. Point splats (quad_splats false) never leave anything out.
   bool skip_covered_quads = true;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get

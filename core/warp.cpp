@@ -550,6 +550,12 @@ Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) 
           absl::StrCat(id, ": visibility plane of light ", l, " size differs"));
     }
   }
+  if (!s.covered_quads.empty() &&
+      s.covered_quads.size() != static_cast<size_t>(c.width()) * c.height()) {
+    return absl::InvalidArgumentError(absl::StrCat(id, ": covered_quads has ",
+                                                   s.covered_quads.size(), " entries for ",
+                                                   c.width(), " x ", c.height(), " pixels"));
+  }
   if (s.view_independent != nullptr && !s.view_independent->empty() &&
       !SamePlaneSize(*s.view_independent, c)) {
     return absl::InvalidArgumentError(absl::StrCat(id, ": view-independent cache size differs"));
@@ -742,6 +748,15 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
     if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
   }
+  // The source whose centre is nearest the desired centre; a later one only when nearer by a
+  // relative 1e-6, so that a view midway between two references picks the same one at any scene
+  // scale or offset (float rounding would break the tie either way).
+  size_t nearest = 0;
+  double nearest_d = n_src > 0 ? (sources[0].ref->camera.center() - desired.center()).norm() : 0.0;
+  for (size_t i = 1; i < n_src; ++i) {
+    const double d = (sources[i].ref->camera.center() - desired.center()).norm();
+    if (d < nearest_d * (1.0 - 1e-6)) nearest = i, nearest_d = d;
+  }
   // Pass 1, one task per source: warp and splat into the source's layer.
   tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
     const Camera& ref = sources[i].ref->camera;
@@ -764,10 +779,12 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
       cull.b = b;
       cull.tau2 = kBackFaceCullSin * kBackFaceCullSin;
     }
-    // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except for
-    // a coincident source: it reproduces its reference exactly and alone.
-    const uint8_t* covered = options.quad_splats && options.skip_covered_quads && !coincident[i]
-                                 ? sources[i].covered_quads
+    // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except by
+    // the source nearest the desired centre (a coincident one reproduces its reference exactly
+    // and alone; a near one dominates the blend) and with point splats only.
+    const uint8_t* covered = options.quad_splats && options.skip_covered_quads && i != nearest &&
+                                     !sources[i].covered_quads.empty()
+                                 ? sources[i].covered_quads.data()
                                  : nullptr;
     SplatSource(sources[i], a, M, cull, covered, OcclusionCompatibleOrder(ref, desired), dw, dh,
                 options.quad_splats, ws.warped_rows[i], ws.culled_rows[i],

@@ -25,7 +25,10 @@
 //     every pixel quad whose edges lie inside one connected component (Segmentation connect_right /
 //     connect_down; without a segmentation, a relative disparity step <= kFallbackConnectStep) is
 //     rasterised in the desired view as two triangles (top-left/bottom-right split), as MPEG's RVS
-//     does. So a magnified surface has no cracks while depth discontinuities stay open. Each
+//     does. So a magnified surface has no cracks while depth discontinuities stay open. Except
+//     (RenderOptions::skip_covered_quads): an anchor pixel whose quad an earlier source holds
+//     (ViewSource::covered_quads) splats neither its point nor its quad; the source whose centre
+//     is nearest the desired centre leaves nothing out (its samples dominate the blend there). Each
 //     covered desired pixel takes the quad's corner nearest to it in the desired image as its
 //     source pixel (no interpolation of reference data: the shading is the source pixel's, as the
 //     paper), and its depth from the triangle's linearly interpolated disparity (exact for a
@@ -96,10 +99,12 @@ struct ViewSource {
   const Segmentation* segmentation = nullptr;
   // Full-resolution mesh (vertex index = pixel index); needed by the ray-cast mode only.
   const ComponentMesh* mesh = nullptr;
-  // Per quad (index v * W + u of its top-left pixel): non-zero where an earlier source of the
-  // same sources span holds that surface (PrimarySheets::covered_quads, core/primary_sheets.h,
-  // selected over exactly these sources in this order). Null: nothing is covered.
-  const uint8_t* covered_quads = nullptr;
+  // Forward warp with quad splats: per quad (index v * W + u of its top-left pixel; W * H
+  // entries), non-zero where an earlier source of the same sources span holds that surface
+  // (PrimarySheets::covered_quads, core/primary_sheets.h). Valid only for exactly the sources it
+  // was selected over, in that order: a covering source left out of the span leaves holes.
+  // Empty: nothing is covered.
+  std::span<const uint8_t> covered_quads;
 };
 
 // Compositing and guard constants (see the header comment).

@@ -252,13 +252,14 @@ TEST(WarpTest, CoveredQuadsLeftOutKeepCoverageAndIdentity) {
   std::vector<ViewSource> src;
   for (size_t i = 0; i < refs.size(); ++i) {
     ViewSource s = SourceOf(refs[i]);
-    s.covered_quads = sheets.covered_quads[i].data();
+    s.covered_quads = sheets.covered_quads[i];
     src.push_back(s);
   }
   RenderOptions all;
   all.skip_covered_quads = false;
-  for (const Camera& des : {MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0}),
-                            MakeCamera(128, 96, 45, {-0.4, -0.5, 2.5}, {0.1, 0, 0})}) {
+  const std::vector<Camera> views = {MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0}),
+                                     MakeCamera(128, 96, 45, {-0.4, -0.5, 2.5}, {0.1, 0, 0})};
+  for (const Camera& des : views) {
     const Frame skip = Warp(des, src, {}, MaterialTable{});
     const Frame full = Warp(des, src, {}, MaterialTable{}, all);
     int valid_full = 0, differ = 0, right_skip = 0, right_full = 0;
@@ -279,8 +280,29 @@ TEST(WarpTest, CoveredQuadsLeftOutKeepCoverageAndIdentity) {
     }
     EXPECT_GT(valid_full, 3000);
     EXPECT_LE(differ, 0.002 * valid_full) << differ << " of " << valid_full;
+    // Skipping happened: where the nearest reference (2 for the first view) is not the first,
+    // reference 1's covered quads are gone, so it wins fewer pixels (measured 587 of 912). (For
+    // the second view the nearest is reference 0, which wins wherever it has a sample: the
+    // later ones win only where nothing covers them, with or without skipping.)
+    int ref1_skip = 0, ref1_full = 0;
+    for (int v = 0; v < des.height(); ++v) {
+      for (int u = 0; u < des.width(); ++u) {
+        ref1_full += full.source_reference(v, u) == 1;
+        ref1_skip += skip.source_reference(v, u) == 1;
+      }
+    }
+    if (&des == &views[0]) {
+      EXPECT_GT(ref1_full, 300);
+      EXPECT_LT(ref1_skip, 0.8 * ref1_full) << ref1_skip << " of " << ref1_full;
+    }
     EXPECT_GE(right_skip, right_full - 0.002 * valid_full) << right_skip << " vs " << right_full;
   }
+  // A mask of the wrong size is an error that names the field.
+  std::vector<ViewSource> bad = src;
+  bad[1].covered_quads = bad[1].covered_quads.first(100);
+  auto e = RenderForwardWarp(cams[0], bad, {}, MaterialTable{}, {});
+  EXPECT_EQ(e.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(std::string(e.status().message()).find("covered_quads"), std::string::npos);
   // Identity at reference 2's centre: every foreground pixel is its own, exactly.
   const Frame id = Warp(cams[2], src, {}, MaterialTable{});
   for (int v = 0; v < 96; ++v) {
