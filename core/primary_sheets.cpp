@@ -39,7 +39,7 @@ uint32_t QuadOf(const Triangle& t, int w) {
 // Does `c` hold the surface of the triangle with world vertices X[0..2]? (Header: the rule.)
 // z_j[k]: vertex k's depth in its own reference j, f_j that reference's focal length.
 bool Covers(const Cover& c, const Eigen::Vector3d X[3], const double z_j[3], double f_j,
-            const Eigen::Vector3d& C_j, const PrimarySheetOptions& o) {
+            const PrimarySheetOptions& o) {
   double x_lo = 0, x_hi = 0, y_lo = 0, y_hi = 0;
   for (int k = 0; k < 3; ++k) {
     const Eigen::Vector3d p = c.Pinv * (X[k] - c.C);
@@ -63,10 +63,6 @@ bool Covers(const Cover& c, const Eigen::Vector3d X[3], const double z_j[3], dou
     const Eigen::Vector3d to_c = c.C - X[k];
     const double r = to_c.norm();
     if (!(n[0] * to_c.x() + n[1] * to_c.y() + n[2] * to_c.z() >= o.min_cos * r)) return false;
-    // The same side: c's normal (facing C_i) faces C_j too. A zero-thickness sheet that j sees
-    // from the other side is kept: its samples carry that side's normal and shading.
-    const Eigen::Vector3d to_j = C_j - X[k];
-    if (!(n[0] * to_j.x() + n[1] * to_j.y() + n[2] * to_j.z() > 0)) return false;
     x_lo = k == 0 ? x : std::min(x_lo, x), x_hi = k == 0 ? x : std::max(x_hi, x);
     y_lo = k == 0 ? y : std::min(y_lo, y), y_hi = k == 0 ? y : std::max(y_hi, y);
   }
@@ -111,7 +107,7 @@ PrimarySheets SelectPrimarySheets(std::span<const SheetSource> sources,
                               z_j[k] = (Pinv_j * (X[k] - C_j)).z();
                             }
                             for (const Cover& c : covers) {
-                              if (Covers(c, X, z_j, f_j, C_j, options)) {
+                              if (Covers(c, X, z_j, f_j, options)) {
                                 keep[t] = 0;
                                 break;
                               }

@@ -37,9 +37,14 @@
 //     travelling that far: with a margin of m pixels of i, rays down to atan(tol / m) from the
 //     surface (5.7 degrees for 0.2 and 2) cannot pass beside i's sheet where it ends.
 // Conservative: a triangle that fails any test is kept (at worst a coincident sheet stays).
-//   - i's normal there faces C_j as well (the same side): a zero-thickness sheet that j sees
-//     from the other side (the teapot's walls) is kept, since its samples carry that side's
-//     normal and shading (the forward warp blends the samples it splats, each with its own).
+// Sides: a zero-thickness sheet that j sees from the other side than i (the teapot's walls) is
+// left out too where it coincides with i's. Primary rays hit either side alike (Embree is built
+// without back-face culling) and the ray cast gathers each side from the sources' own normals.
+// The forward warp has no side logic: from j's side it then shows i's samples, shaded for i's
+// side; with every quad it blended both sides, which measured worse (teapot 512², 4 references,
+// far view: keeping the other side's quads cost 0.29 dB against leaving them out; docs/views.md,
+// forward warp round 6). With back-face culling on, the forward warp leaves nothing out (i's
+// samples would be culled there and j's skipped: a hole).
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -61,7 +61,8 @@ struct RenderOptions {
   // splatted by one reference instead of every one that sees it (measured 1.7-1.9x faster per
   // frame), and the blend has fewer candidates there (up to 0.2 dB: docs/views.md, forward warp
   // round 6). The source nearest the desired centre leaves nothing out. Off: every reference's
-  // quads, as before. Point splats (quad_splats false) never leave anything out.
+  // quads, as before. Point splats (quad_splats false) and back-face culling (cull_back_faces)
+  // never leave anything out.
   bool skip_covered_quads = true;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get

@@ -781,8 +781,10 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     }
     // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except by
     // the source nearest the desired centre (a coincident one reproduces its reference exactly
-    // and alone; a near one dominates the blend) and with point splats only.
-    const uint8_t* covered = options.quad_splats && options.skip_covered_quads && i != nearest &&
+    // and alone; a near one dominates the blend), with point splats only, and with back-face
+    // culling (the covering source's samples of a two-sided sheet may be culled).
+    const uint8_t* covered = options.quad_splats && options.skip_covered_quads &&
+                                     !options.cull_back_faces && i != nearest &&
                                      !sources[i].covered_quads.empty()
                                  ? sources[i].covered_quads.data()
                                  : nullptr;

@@ -212,20 +212,5 @@ TEST(PrimarySheetsTest, HalfQuadsDoNotCover) {
   EXPECT_GT(near_column, 200);
 }
 
-// A zero-thickness sheet seen from both sides: reference 1, below the plane, sees its other
-// side; nothing of it is left out (its samples carry that side's normal), though the plane
-// coincides with reference 0's.
-TEST(PrimarySheetsTest, TheOtherSideOfASheetIsKept) {
-  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 1.0, 1.0, {1, 1, 1}}};
-  const Camera above = MakeCamera(64, 64, 50, {0.0, 0.0, 2.0}, {0, 0, 0});
-  const Camera below = MakeCamera(64, 64, 50, {0.1, 0.05, -2.0}, {0, 0, 0});
-  auto f = Build({plane}, {above, below});
-  ASSERT_GT(f->meshes[1].triangles.size(), 3000u);
-  EXPECT_EQ(f->sheets.triangles[1].size(), f->meshes[1].triangles.size());
-  // Seen from the same side, the same plane is left out (the control).
-  auto g = Build({plane}, {above, MakeCamera(64, 64, 50, {0.1, 0.05, 2.0}, {0, 0, 0})});
-  EXPECT_GT(g->sheets.left_out, g->meshes[1].triangles.size() / 2);
-}
-
 }  // namespace
 }  // namespace relight
