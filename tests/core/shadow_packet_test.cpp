@@ -129,26 +129,14 @@ TEST(ShadowPacket, StoreWritesEachDecidedLaneAtItsPixel) {
       const int s = sign(rng);  // blocked (-inf or a negative value), free, or 0
       tfar[i] = s == 0 ? -INFINITY : s == 1 ? -0.5f : s == 2 ? 3.0f : 0.0f;
       const unsigned bit = 1u << i;
-      switch (kind(rng)) {  // one decision per lane, or none (an empty or disabled lane)
-        case 0:
-          o.trace |= bit;
-          break;
-        case 1:
-          o.lit |= bit;
-          break;
-        case 2:
-          o.range |= bit;
-          break;
-        case 3:
-          o.cone |= bit;
-          break;
-        case 4:
-          o.facing |= bit;
-          break;
-        default:
-          in.pixel[i] = i % 2 == 0 ? -1 : pixels[i];
-          continue;
+      // One decision per lane, or none (an empty or disabled lane).
+      unsigned* decisions[] = {&o.trace, &o.lit, &o.range, &o.cone, &o.facing};
+      const int k = kind(rng);
+      if (k >= 5) {
+        in.pixel[i] = i % 2 == 0 ? -1 : pixels[i];
+        continue;
       }
+      *decisions[k] |= bit;
       const bool lit = (o.lit & bit) || ((o.trace & bit) && !(tfar[i] < 0.0f));
       expected[in.pixel[i]] = lit ? 1.0f : 0.0f;
       (lit ? ones : zeros) += 1;
