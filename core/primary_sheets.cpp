@@ -130,25 +130,25 @@ PrimarySheets SelectPrimarySheets(std::span<const SheetSource> sources,
     c.f = std::max(1e-9, s.ref->camera.focal_pixels());
     c.disparity = s.ref->disparity.ptr<float>(0);
     c.normals = s.normals->ptr<cv::Vec3f>(0);
-    c.kept_full_quad.assign(static_cast<size_t>(c.w) * c.h, 0);
-    for (const uint32_t t : kept) {
-      const uint32_t q = QuadOf(tris[t], c.w);
-      if (q < c.kept_full_quad.size()) ++c.kept_full_quad[q];
-    }
-    for (uint8_t& k : c.kept_full_quad) k = k == 2 ? 1 : 0;
-    // Full quads (two triangles) with neither kept. A one-triangle quad stays: the forward
-    // warp's split of it need not be the mesh's, so its other corner was never tested.
-    std::vector<uint8_t>& covered = out.covered_quads[j];
-    covered.assign(c.kept_full_quad.size(), 0);
+    // One pass over the triangles, per quad: triangles in the mesh and triangles kept. A full quad
+    // (two triangles) with both kept covers later sources; one with neither kept is covered (a
+    // one-triangle quad is neither: the forward warp's split of it need not be the mesh's, so its
+    // other corner was never tested).
+    const size_t n_quads = static_cast<size_t>(c.w) * c.h;
+    std::vector<uint8_t> in_mesh(n_quads, 0), kept_in(n_quads, 0);
     for (size_t t = 0; t < tris.size(); ++t) {
       const uint32_t q = QuadOf(tris[t], c.w);
-      if (q < covered.size()) ++covered[q];
+      if (q >= n_quads) continue;
+      ++in_mesh[q];
+      kept_in[q] += keep[t];
     }
-    for (const uint32_t t : kept) {
-      const uint32_t q = QuadOf(tris[t], c.w);
-      if (q < covered.size()) covered[q] = 0;
+    c.kept_full_quad.resize(n_quads);
+    std::vector<uint8_t>& covered = out.covered_quads[j];
+    covered.resize(n_quads);
+    for (size_t q = 0; q < n_quads; ++q) {
+      c.kept_full_quad[q] = kept_in[q] == 2 ? 1 : 0;
+      covered[q] = in_mesh[q] == 2 && kept_in[q] == 0 ? 1 : 0;
     }
-    for (uint8_t& q : covered) q = q == 2 ? 1 : 0;
     covers.push_back(std::move(c));
   }
   return out;
