@@ -35,6 +35,7 @@
 #include "core/primary_sheets.h"
 #include "core/raycast.h"
 #include "core/segment.h"
+#include "core/shading_cache.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 #include "core/warp.h"

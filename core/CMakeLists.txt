@@ -14,6 +14,9 @@ set(RELIGHT_CORE_SOURCES
   shadow_packet.cpp
   shadow_packet_avx512.cpp
   shadow_map.cpp
+  frame.cpp
+  view_source.cpp
+  view_workspace.cpp
   warp.cpp
   shade.cpp
   shading_cache.cpp

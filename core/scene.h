@@ -23,6 +23,8 @@
 #include <vector>
 
 #include "core/camera.h"
+#include "core/frame.h"
+#include "core/light_update.h"
 #include "core/lights.h"
 #include "core/reference.h"
 #include "core/segment.h"
@@ -30,93 +32,6 @@
 #include "core/status.h"
 
 namespace relight {
-
-enum class ViewMode {
-  kForwardWarp,  // McMillan forward warp of every reference, depth-tested, splatted
-  kRayCast,      // primary rays into the full-resolution component meshes
-};
-
-enum class HoleFill {
-  kBackground,  // holes keep the background colour
-  kNearest,     // nearest valid pixel
-  kInpaint,     // cv::inpaint (Telea)
-};
-
-struct RenderOptions {
-  ViewMode mode = ViewMode::kForwardWarp;
-  HoleFill hole_fill = HoleFill::kBackground;
-  // Use the per-reference cache of the view-independent shading (paper §4.5).
-  bool use_shading_cache = true;
-  // Forward warp: rasterise every connected pixel quad of a reference in the desired view, which
-  // closes the cracks a magnifying view opens (core/warp.h). false: point splats only, the plain
-  // warp of the paper: cheaper, with cracks where the desired view samples more finely.
-  bool quad_splats = true;
-  // Forward warp: leave out reference pixels whose normal faces away from the desired centre by
-  // more than kBackFaceCullSin (core/warp.h). Off by default: back faces mostly lose the depth
-  // test, but also fill silhouette pixels and cracks the front-facing samples miss (coverage;
-  // docs/views.md, forward warp round 4).
-  bool cull_back_faces = false;
-  // Forward warp with quad splats: leave out the quads of a reference that an earlier reference
-  // already holds (ViewSource::covered_quads, core/primary_sheets.h): most of a surface is
-  // splatted by one reference instead of every one that sees it (measured 1.7-1.9x faster per
-  // frame), and the blend has fewer candidates there (up to 0.2 dB: docs/views.md, forward warp
-  // round 6). The source nearest the desired centre leaves nothing out. Off: every reference's
-  // quads, as before. Point splats (quad_splats false) and back-face culling (cull_back_faces)
-  // never leave anything out.
-  bool skip_covered_quads = true;
-  Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
-  // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
-  // hole_fill; the rest stays background (core/warp.h). 0 disables hole filling.
-  int hole_radius = 3;
-};
-
-struct Frame {
-  Camera camera;
-  cv::Mat3f rgb;    // linear RGB
-  cv::Mat1b valid;  // 255 where a reference pixel landed (before hole filling)
-  cv::Mat1f depth;  // z in the frame's camera; +inf for holes
-  // Which reference pixel each frame pixel came from: reference index (-1 hole) and pixel index.
-  cv::Mat1i source_reference;
-  cv::Mat1i source_pixel;
-  double warp_ms = 0, shade_ms = 0, total_ms = 0;
-  int64_t specular_pixels = 0;  // pixels that ran the specular pass (0 for a diffuse scene)
-};
-
-// What a light change cost and reached.
-struct LightUpdateStats {
-  int64_t rays_traced = 0;
-  int64_t pixels_lit_tested = 0;  // foreground pixels considered
-  int64_t skipped_background = 0;
-  int64_t skipped_facing_away = 0;   // n . l <= 0
-  int64_t skipped_outside_cone = 0;  // spot
-  int64_t skipped_out_of_range = 0;
-  int64_t skipped_unchanged = 0;  // colour/intensity-only change: nothing traced
-  double milliseconds = 0;
-  // Area lights under an error target / time budget: the mean expected absolute error of the
-  // pixels' visibility (AreaReportedError, core/visibility.h); 0 = exact.
-  double error_estimate = 0;
-  bool retraced = false;  // false when the change needed no shadow rays
-
-  // Folds in the stats of another part of the same change (another reference, another tile row):
-  // counts and milliseconds add up, error_estimate is the worse of the two, retraced if either.
-  void Add(const LightUpdateStats& o) {
-    rays_traced += o.rays_traced;
-    pixels_lit_tested += o.pixels_lit_tested;
-    skipped_background += o.skipped_background;
-    skipped_facing_away += o.skipped_facing_away;
-    skipped_outside_cone += o.skipped_outside_cone;
-    skipped_out_of_range += o.skipped_out_of_range;
-    skipped_unchanged += o.skipped_unchanged;
-    milliseconds += o.milliseconds;
-    error_estimate = error_estimate > o.error_estimate ? error_estimate : o.error_estimate;
-    retraced = retraced || o.retraced;
-  }
-};
-
-struct VisibilityBudget {
-  double error_target = 0.0;    // area lights: stop sampling a pixel below this standard error
-  double time_budget_ms = 0.0;  // area lights: stop refining when spent (0 = unlimited)
-};
 
 struct SceneOptions {
   SegmentationOptions segmentation;

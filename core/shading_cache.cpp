@@ -59,4 +59,11 @@ cv::Mat3f ViewIndependentShadingFromMaps(const ViewSource& s, std::span<const Li
   return out;
 }
 
+cv::Mat3f ComputeViewIndependentShading(const ViewSource& s, std::span<const Light> lights,
+                                        const MaterialTable& materials) {
+  // No irradiance map: every light's irradiance on the fly (core/shading_cache.h).
+  const std::vector<const cv::Mat3f*> no_maps(lights.size(), nullptr);
+  return ViewIndependentShadingFromMaps(s, lights, no_maps, materials);
+}
+
 }  // namespace relight

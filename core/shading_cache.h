@@ -13,7 +13,7 @@
 
 #include "core/lights.h"
 #include "core/shade.h"
-#include "core/warp.h"
+#include "core/view_source.h"
 
 namespace relight {
 
@@ -27,9 +27,14 @@ cv::Mat3f UnshadowedIrradianceMap(const ViewSource& source, const Light& light);
 // The §4.5 cache of a source (ambient + diffuse with shadows per pixel, zero on background),
 // with the irradiance of lights[i] read from irradiance[i] where that is not null (a map of
 // UnshadowedIrradianceMap for the same source and light) and computed otherwise: the same bits
-// either way. ComputeViewIndependentShading (core/warp.h) is this with no maps.
+// either way. ComputeViewIndependentShading (below) is this with no maps.
 cv::Mat3f ViewIndependentShadingFromMaps(const ViewSource& source, std::span<const Light> lights,
                                          std::span<const cv::Mat3f* const> irradiance,
                                          const MaterialTable& materials);
+
+// Ambient + diffuse with shadows for every reference pixel (the §4.5 cache, the paper's idea 2):
+// recompute after a light change; zero for background pixels. Parallel over rows (TBB).
+cv::Mat3f ComputeViewIndependentShading(const ViewSource& source, std::span<const Light> lights,
+                                        const MaterialTable& materials);
 
 }  // namespace relight

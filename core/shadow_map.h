@@ -19,9 +19,9 @@
 #include <span>
 #include <vector>
 
+#include "core/light_update.h"
 #include "core/lights.h"
 #include "core/mesh.h"
-#include "core/scene.h"  // LightUpdateStats
 #include "core/status.h"
 #include "core/visibility.h"
 

@@ -40,10 +40,10 @@
 
 #include "core/bvh.h"
 #include "core/camera.h"
+#include "core/light_update.h"
 #include "core/lights.h"
 #include "core/packet_layout.h"  // PointPacket16
 #include "core/reference.h"
-#include "core/scene.h"  // LightUpdateStats, VisibilityBudget
 #include "core/status.h"
 
 namespace relight {

@@ -7,11 +7,8 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <cstring>
 #include <limits>
-#include <mutex>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/photo.hpp>
 
 #include "core/log.h"
 #include "core/shading_cache.h"
@@ -29,9 +26,7 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr double kMaxWarpCoordinate = 16777216.0;
 // Barycentric tolerance for "inside a triangle": shared edges are covered by both neighbours.
 constexpr double kInsideEps = 1e-9;
-constexpr uint64_t kNoSplat = ~uint64_t{0};
-constexpr double kMaxSplatRadius = 8.0;  // desired pixels: bounds a splat's cost
-constexpr int kPrefetchAhead = 8;        // compositing: desired pixels between prefetch and use
+constexpr int kPrefetchAhead = 8;  // compositing: desired pixels between prefetch and use
 // Compositing: desired pixels between the prefetch of a layer's cache line and its use. The
 // layers are streamed (8 bytes per pixel per source, written by the warp tasks and mostly out of
 // this core's caches); the cache-colour prefetch kPrefetchAhead pixels ahead reads them, so they
@@ -40,21 +35,8 @@ constexpr int kLayerPrefetchAhead = 256;
 // Compositing: desired pixels tested together for "no source reached any of them" (background).
 constexpr int kEmptyRun = 8;
 
-std::mutex& PoolMutex() {
-  static std::mutex m;
-  return m;
-}
-std::vector<std::unique_ptr<ViewWorkspace>>& Pool() {
-  static std::vector<std::unique_ptr<ViewWorkspace>> pool;
-  return pool;
-}
-
 using LayerSample = ViewWorkspace::LayerSample;
 using WarpedPoint = ViewWorkspace::WarpedPoint;
-
-bool SamePlaneSize(const cv::Mat& m, const Camera& c) {
-  return m.rows == c.height() && m.cols == c.width();
-}
 
 // One source's layer, seen through the interleaved buffer: sample(pixel) = base[pixel * stride].
 struct LayerView {
@@ -348,272 +330,7 @@ inline bool RunIsEmpty(std::span<const LayerSample* const> layers, size_t index)
   return all < 0;
 }
 
-// A plane of the frame is reusable when only the workspace still refers to it.
-bool Released(const cv::Mat& m, int rows, int cols, int type) {
-  if (m.u == nullptr || m.rows != rows || m.cols != cols || m.type() != type) return false;
-  return __atomic_load_n(&m.u->refcount, __ATOMIC_ACQUIRE) == 1;
-}
 }  // namespace
-
-WorkspaceLease::WorkspaceLease(ViewWorkspace* given) : given_(given) {
-  if (given_ != nullptr) return;
-  {
-    std::lock_guard<std::mutex> lock(PoolMutex());
-    auto& pool = Pool();
-    if (!pool.empty()) {
-      owned_ = std::move(pool.back());
-      pool.pop_back();
-    }
-  }
-  if (!owned_) owned_ = std::make_unique<ViewWorkspace>();
-}
-
-WorkspaceLease::~WorkspaceLease() {
-  if (!owned_) return;
-  std::lock_guard<std::mutex> lock(PoolMutex());
-  auto& pool = Pool();
-  if (pool.size() < kWorkspacePoolSize) pool.push_back(std::move(owned_));
-}
-
-Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options) {
-  const int dw = desired.width(), dh = desired.height();
-  Frame frame;
-  frame.camera = desired;
-  frame.rgb = cv::Mat3f(
-      dh, dw, cv::Vec3f(options.background.x(), options.background.y(), options.background.z()));
-  frame.valid = cv::Mat1b(dh, dw, uchar{0});
-  frame.depth = cv::Mat1f(dh, dw, kInf);
-  frame.source_reference = cv::Mat1i(dh, dw, -1);
-  frame.source_pixel = cv::Mat1i(dh, dw, -1);
-  return frame;
-}
-
-Frame AcquireFrame(const Camera& desired, ViewWorkspace& ws) {
-  const int dw = desired.width(), dh = desired.height();
-  Frame& r = ws.recycled;
-  const bool reuse = Released(r.rgb, dh, dw, CV_32FC3) && Released(r.valid, dh, dw, CV_8UC1) &&
-                     Released(r.depth, dh, dw, CV_32FC1) &&
-                     Released(r.source_reference, dh, dw, CV_32SC1) &&
-                     Released(r.source_pixel, dh, dw, CV_32SC1);
-  if (!reuse) {
-    r = Frame{};  // drops the workspace's references; the caller keeps its frame
-    r.rgb.create(dh, dw);
-    r.valid.create(dh, dw);
-    r.depth.create(dh, dw);
-    r.source_reference.create(dh, dw);
-    r.source_pixel.create(dh, dw);
-  }
-  Frame frame;
-  frame.camera = desired;
-  frame.rgb = r.rgb;  // shallow: the planes are shared until the caller releases them
-  frame.valid = r.valid;
-  frame.depth = r.depth;
-  frame.source_reference = r.source_reference;
-  frame.source_pixel = r.source_pixel;
-  return frame;
-}
-
-bool BorderSplats::At(size_t index, int& source, int& pixel, float& z) const {
-  const uint64_t key = (*keys)[index];
-  if (key == kNoSplat) return false;
-  uint32_t z_bits = static_cast<uint32_t>(key >> 32);
-  std::memcpy(&z, &z_bits, sizeof(z));
-  const uint64_t global = key & 0xFFFFFFFFu;
-  // offsets ascend; the source is the last one whose offset <= global.
-  const auto it = std::upper_bound(offsets.begin(), offsets.end(), global);
-  source = static_cast<int>(it - offsets.begin()) - 1;
-  pixel = static_cast<int>(global - offsets[static_cast<size_t>(source)]);
-  return true;
-}
-
-BorderSplats SplatBorderPixels(const Camera& desired, std::span<const ViewSource> sources,
-                               const cv::Mat1f& depth_limit, double half, ViewWorkspace& ws) {
-  const int dw = desired.width(), dh = desired.height();
-  BorderSplats out;
-  ws.splat_keys.assign(static_cast<size_t>(dw) * dh, kNoSplat);
-  out.keys = &ws.splat_keys;
-  uint64_t offset = 0;
-  for (const ViewSource& s : sources) {
-    out.offsets.push_back(offset);
-    offset += static_cast<uint64_t>(s.ref->width()) * s.ref->height();
-  }
-  // Keys pack (depth bits << 32 | global pixel index): positive floats order like their bits, so
-  // an atomic minimum keeps the nearest splat, ties to the lower index (deterministic).
-  if (offset > 0xFFFFFFFFull)
-    return out;  // > 4 G reference pixels: no fallback (cannot happen
-                 // within the image size limits)
-  const Eigen::Vector3d eye = desired.center();
-  for (size_t j = 0; j < sources.size(); ++j) {
-    const ViewSource& s = sources[j];
-    const int w = s.ref->width(), h = s.ref->height();
-    const Eigen::Vector3d a = desired.P_inverse() * (s.ref->camera.center() - eye);
-    const Eigen::Matrix3d M = desired.P_inverse() * s.ref->camera.P();
-    const double f_ref = s.ref->camera.focal_pixels();
-    const double focal_ratio = f_ref > 0 ? desired.focal_pixels() / f_ref : 1.0;  // guard f = 0
-    const Eigen::Matrix3d ref_pinv = s.ref->camera.P_inverse();
-    const Eigen::Vector3d ref_c = s.ref->camera.center();
-    const cv::Mat3f* normals = s.normals != nullptr ? s.normals : &s.ref->normals;
-    if (normals->empty()) normals = nullptr;
-    tbb::parallel_for(tbb::blocked_range<int>(0, h, 32), [&](const tbb::blocked_range<int>& rows) {
-      for (int v = rows.begin(); v < rows.end(); ++v) {
-        const float* disp = s.ref->disparity.ptr<float>(v);
-        for (int u = 0; u < w; ++u) {
-          const double d1 = disp[u];
-          if (!(d1 > 0)) continue;
-          const bool interior = u > 0 && u + 1 < w && v > 0 && v + 1 < h &&
-                                Connected(s, u - 1, v, true) && Connected(s, u, v, true) &&
-                                Connected(s, u, v - 1, false) && Connected(s, u, v, false);
-          if (interior) continue;
-          const Eigen::Vector3d y = d1 * a + M * Eigen::Vector3d(u, v, 1.0);
-          const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
-          if (!(y.z() > kMinY3 * y_norm)) continue;  // behind the desired camera
-          const double px = y.x() / y.z(), py = y.y() / y.z();
-          // Candidate box: the square's corners are at most (half + 0.5) sqrt(2) reference
-          // pixels away, times the scale (f_d / z_d) / (f_j / z_j) = (f_d / f_j) / y3 and the
-          // stretch of an oblique surface (bounded by kMaxSplatRadius).
-          const double r =
-              std::min(kMaxSplatRadius, 1.0 + 2.0 * (half + 0.5) * focal_ratio / y.z());
-          if (!(px > -0.5 - r && px < dw - 0.5 + r && py > -0.5 - r && py < dh - 0.5 + r)) continue;
-          const float z = static_cast<float>(y.z() / d1);  // z2 = y3 / delta1
-          if (!(z > 0) || !std::isfinite(z)) continue;
-          uint32_t z_bits;
-          std::memcpy(&z_bits, &z, sizeof(z));
-          const uint64_t key = (static_cast<uint64_t>(z_bits) << 32) |
-                               (out.offsets[j] + static_cast<uint64_t>(v) * w + u);
-          const float z_cover = z * static_cast<float>(1.0 + kBlendDepthTolerance);
-          // The border pixel's tangent plane: its normal, else facing the reference centre.
-          const Eigen::Vector3d Xb = s.ref->camera.Backproject(u, v, d1);
-          Eigen::Vector3d nb = s.ref->camera.center() - Xb;
-          if (normals != nullptr) {
-            const cv::Vec3f nn = (*normals)(v, u);
-            const Eigen::Vector3d n3(nn[0], nn[1], nn[2]);
-            if (n3.allFinite() && n3.norm() > 1e-6) nb = n3;
-          }
-          const double nb_xb = nb.dot(Xb - eye);
-          const int x0 = std::max(0, static_cast<int>(std::ceil(px - r)));
-          const int x1 = std::min(dw - 1, static_cast<int>(std::floor(px + r)));
-          const int y0 = std::max(0, static_cast<int>(std::ceil(py - r)));
-          const int y1 = std::min(dh - 1, static_cast<int>(std::floor(py + r)));
-          for (int iv = y0; iv <= y1; ++iv) {
-            for (int iu = x0; iu <= x1; ++iu) {
-              // Desired pixel centre's ray meets the tangent plane at Y; Y seen from the
-              // reference must fall inside the border pixel's square of half size `half`.
-              const Eigen::Vector3d ray = desired.Ray(iu, iv);
-              const double den = nb.dot(ray);
-              if (!(std::abs(den) > 1e-12 * nb.norm() * ray.norm())) continue;  // edge-on plane
-              const double t = nb_xb / den;
-              if (!(t > 0)) continue;
-              const Eigen::Vector3d q = ref_pinv * (eye + t * ray - ref_c);
-              if (!(q.z() > 0)) continue;
-              const double du = q.x() / q.z() - u, dv = q.y() / q.z() - v;
-              if (!(std::abs(du) <= half + 1e-3 && std::abs(dv) <= half + 1e-3)) continue;
-              if (!(z_cover < depth_limit(iv, iu))) continue;  // a nearer surface is there
-              std::atomic_ref<uint64_t> slot(ws.splat_keys[static_cast<size_t>(iv) * dw + iu]);
-              uint64_t cur = slot.load(std::memory_order_relaxed);
-              while (key < cur &&
-                     !slot.compare_exchange_weak(cur, key, std::memory_order_relaxed)) {
-              }
-            }
-          }
-        }
-      }
-    });
-  }
-  return out;
-}
-
-Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) {
-  const std::string name = absl::StrCat("view source ", index);
-  if (s.ref == nullptr) return absl::InvalidArgumentError(absl::StrCat(name, ": no reference"));
-  const Camera& c = s.ref->camera;
-  const std::string id = absl::StrCat(name, " (", s.ref->name, ")");
-  if (c.width() <= 0 || c.height() <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": camera has no size"));
-  }
-  if (!SamePlaneSize(s.ref->disparity, c)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(id, ": disparity plane size differs from camera"));
-  }
-  if (!SamePlaneSize(s.ref->shading_albedo(), c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": colour/albedo plane size differs"));
-  }
-  if (!s.ref->object_id.empty() && !SamePlaneSize(s.ref->object_id, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": object_id plane size differs"));
-  }
-  const cv::Mat3f* normals = s.normals != nullptr ? s.normals : &s.ref->normals;
-  if (!normals->empty() && !SamePlaneSize(*normals, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": normals plane size differs"));
-  }
-  for (size_t l = 0; l < s.visibility.size() && l < num_lights; ++l) {
-    if (s.visibility[l] != nullptr && !SamePlaneSize(*s.visibility[l], c)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(id, ": visibility plane of light ", l, " size differs"));
-    }
-  }
-  if (!s.covered_quads.empty() &&
-      s.covered_quads.size() != static_cast<size_t>(c.width()) * c.height()) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": covered_quads has ",
-                                                   s.covered_quads.size(), " entries for ",
-                                                   c.width(), " x ", c.height(), " pixels"));
-  }
-  if (s.view_independent != nullptr && !s.view_independent->empty() &&
-      !SamePlaneSize(*s.view_independent, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": view-independent cache size differs"));
-  }
-  if (s.segmentation != nullptr && (s.segmentation->connect_right.rows != c.height() ||
-                                    s.segmentation->connect_right.cols != c.width() ||
-                                    s.segmentation->connect_down.rows != c.height() ||
-                                    s.segmentation->connect_down.cols != c.width())) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": segmentation size differs"));
-  }
-  if (s.mesh != nullptr && s.mesh->vertices.size() != static_cast<size_t>(c.width()) * c.height()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(id, ": mesh is not full resolution (vertex count != pixel count)"));
-  }
-  return absl::OkStatus();
-}
-
-SurfacePoint SourceSurfacePoint(const ViewSource& s, int pixel) {
-  const int w = s.ref->width();
-  const int u = pixel % w, v = pixel / w;
-  SurfacePoint p;
-  const double delta = s.ref->disparity(v, u);
-  p.position = delta > 0 ? s.ref->camera.Backproject(u, v, delta) : s.ref->camera.center();
-  const cv::Mat3f& normals = s.normals != nullptr ? *s.normals : s.ref->normals;
-  if (normals.empty()) {
-    p.normal = Eigen::Vector3f::Zero();
-  } else {
-    const cv::Vec3f n = normals(v, u);
-    p.normal = Eigen::Vector3f(n[0], n[1], n[2]);
-    if (!p.normal.allFinite()) p.normal.setZero();
-  }
-  const cv::Vec3f a = s.ref->shading_albedo()(v, u);
-  p.albedo = Eigen::Vector3f(a[0], a[1], a[2]);
-  return p;
-}
-
-const Material& SourceMaterial(const ViewSource& s, const MaterialTable& materials, int pixel) {
-  if (s.ref->object_id.empty()) return materials.default_material;
-  const int w = s.ref->width();
-  return materials.For(s.ref->object_id(pixel / w, pixel % w));
-}
-
-void SourceVisibility(const ViewSource& s, int pixel, size_t num_lights, std::vector<float>& out) {
-  out.assign(num_lights, 1.0f);
-  const int w = s.ref->width();
-  for (size_t l = 0; l < num_lights && l < s.visibility.size(); ++l) {
-    if (s.visibility[l] == nullptr) continue;
-    const float v = (*s.visibility[l])(pixel / w, pixel % w);
-    out[l] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
-  }
-}
-
-cv::Mat3f ComputeViewIndependentShading(const ViewSource& s, std::span<const Light> lights,
-                                        const MaterialTable& materials) {
-  // No irradiance map: every light's irradiance on the fly (core/shading_cache.h).
-  const std::vector<const cv::Mat3f*> no_maps(lights.size(), nullptr);
-  return ViewIndependentShadingFromMaps(s, lights, no_maps, materials);
-}
 
 std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const Camera& desired) {
   const int w = reference.width(), h = reference.height();
@@ -667,52 +384,6 @@ std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const C
     }
   }
   return sheets;
-}
-
-void FillHoles(Frame& frame, const RenderOptions& options) {
-  const int r = options.hole_radius;
-  if (r <= 0 || options.hole_fill == HoleFill::kBackground || frame.valid.empty()) return;
-  if (cv::countNonZero(frame.valid) == 0) return;
-  cv::Mat1b closed;
-  cv::morphologyEx(frame.valid, closed, cv::MORPH_CLOSE,
-                   cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-  cv::Mat1b holes = closed & ~frame.valid;
-  if (cv::countNonZero(holes) == 0) return;
-  if (options.hole_fill == HoleFill::kNearest) {
-    cv::Mat1b invalid = ~frame.valid;  // distanceTransform measures to the nearest zero = valid
-    cv::Mat1f dist;
-    cv::Mat1i labels;
-    cv::distanceTransform(invalid, dist, labels, cv::DIST_L2, cv::DIST_MASK_5,
-                          cv::DIST_LABEL_PIXEL);
-    double max_label = 0;
-    cv::minMaxLoc(labels, nullptr, &max_label);
-    std::vector<int> donor(static_cast<size_t>(max_label) + 1, -1);
-    const int w = frame.rgb.cols;
-    for (int v = 0; v < frame.rgb.rows; ++v) {
-      for (int u = 0; u < w; ++u) {
-        if (frame.valid(v, u)) donor[labels(v, u)] = v * w + u;
-      }
-    }
-    for (int v = 0; v < frame.rgb.rows; ++v) {
-      for (int u = 0; u < w; ++u) {
-        if (!holes(v, u)) continue;
-        const int d = donor[labels(v, u)];
-        if (d >= 0) frame.rgb(v, u) = frame.rgb(d / w, d % w);
-      }
-    }
-  } else {
-    cv::Mat1f channels[3];
-    cv::split(frame.rgb, channels);
-    for (cv::Mat1f& c : channels) {
-      cv::Mat1f filled;
-      cv::inpaint(c, holes, filled, r, cv::INPAINT_TELEA);
-      filled.copyTo(c, holes);
-    }
-    cv::merge(channels, 3, frame.rgb);
-    // Inpainting can overshoot on float data in principle; keep outputs finite and >= 0.
-    cv::patchNaNs(frame.rgb, 0.0);
-    cv::max(frame.rgb, cv::Scalar::all(0.0), frame.rgb);
-  }
 }
 
 StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,

@@ -59,11 +59,7 @@
 // warped coordinates go through memory and layers need no synchronisation. Pass 2 composites and
 // shades blocks of desired rows in parallel and writes every output pixel once (background
 // included) into planes recycled from the previous frame (AcquireFrame).
-// Holes: the validity mask marks pixels where a reference pixel landed. Invalid pixels inside the
-// morphological closing of the valid mask with a (2 r + 1)^2 square, r = RenderOptions.hole_radius,
-// are holes; the rest is background. Holes are filled per RenderOptions.hole_fill: background
-// colour, the colour of the nearest valid pixel (L2 distance transform), or cv::inpaint (Telea,
-// radius r) per channel. Filled pixels keep valid = 0, source_reference = -1, depth = +inf.
+// Holes: core/frame.h (FillHoles).
 #pragma once
 
 #include <cstdint>
@@ -73,133 +69,21 @@
 #include <vector>
 
 #include "core/camera.h"
+#include "core/frame.h"
 #include "core/lights.h"
-#include "core/mesh.h"
-#include "core/reference.h"
-#include "core/scene.h"
-#include "core/segment.h"
 #include "core/shade.h"
+#include "core/view_source.h"
+#include "core/view_workspace.h"
 
 namespace relight {
-
-// Everything a view needs of one reference. Pointers are borrowed for the call; all planes have
-// the reference's size.
-struct ViewSource {
-  const ReferenceImage* ref = nullptr;
-  // World-space unit normals per pixel (0 = unknown: ambient only). Null: ref->normals if present,
-  // else unknown everywhere.
-  const cv::Mat3f* normals = nullptr;
-  // One plane per light, in the order of the lights span, values in [0, 1]. Missing entries (or
-  // null) mean fully visible.
-  std::vector<const cv::Mat1f*> visibility;
-  // §4.5 cache: ComputeViewIndependentShading of this reference for the current lights. May be
-  // null; then (or with RenderOptions.use_shading_cache false) frames reshade fully.
-  const cv::Mat3f* view_independent = nullptr;
-  // Connectivity for the warp's quads (forward warp). Null: kFallbackConnectStep.
-  const Segmentation* segmentation = nullptr;
-  // Full-resolution mesh (vertex index = pixel index); needed by the ray-cast mode only.
-  const ComponentMesh* mesh = nullptr;
-  // Forward warp with quad splats: per quad (index v * W + u of its top-left pixel; W * H
-  // entries), non-zero where an earlier source of the same sources span holds that surface
-  // (PrimarySheets::covered_quads, core/primary_sheets.h). Valid only for exactly the sources it
-  // was selected over, in that order: a covering source left out of the span leaves holes.
-  // Empty: nothing is covered.
-  std::span<const uint8_t> covered_quads;
-};
 
 // Compositing and guard constants (see the header comment).
 inline constexpr double kBlendDepthTolerance = 0.01;  // relative depth window for blending
 inline constexpr double kBlendAngle0 = 0.5 * 3.14159265358979323846 / 180.0;  // 0.5 degree, rad
-inline constexpr double kMinY3 = 1e-9;                // y3 / |y| below this: dropped
-inline constexpr float kFallbackConnectStep = 0.05f;  // |d_a - d_b| <= step * max(d_a, d_b)
+inline constexpr double kMinY3 = 1e-9;  // y3 / |y| below this: dropped
 // Back-face culling margin tau = sin(5 degrees): a surface is culled only when the desired centre
 // lies more than 5 degrees behind its tangent plane, so grazing surfaces are kept.
 inline constexpr double kBackFaceCullSin = 0.08715574274765817;
-
-// Checks that the planes of a source have the reference's size and that the reference is usable.
-// INVALID_ARGUMENT naming the source index and plane.
-Status ValidateViewSource(const ViewSource& source, size_t index, size_t num_lights);
-
-// Ambient + diffuse with shadows for every reference pixel (the §4.5 cache, the paper's idea 2):
-// recompute after a light change; zero for background pixels. Parallel over rows (TBB).
-cv::Mat3f ComputeViewIndependentShading(const ViewSource& source, std::span<const Light> lights,
-                                        const MaterialTable& materials);
-
-// The surface point and material of one reference pixel (pixel index v * W + u, foreground).
-SurfacePoint SourceSurfacePoint(const ViewSource& source, int pixel);
-const Material& SourceMaterial(const ViewSource& source, const MaterialTable& materials, int pixel);
-// Visibility of one reference pixel to each light, into `out` (resized to lights).
-void SourceVisibility(const ViewSource& source, int pixel, size_t num_lights,
-                      std::vector<float>& out);
-
-// Per-frame buffers of the forward warp and the ray cast, reused across frames so that a frame
-// allocates (and page-faults) nothing. A workspace serves one render at a time; its contents
-// between renders are unspecified. Renders given no workspace borrow one from a process-wide pool
-// that keeps at most kWorkspacePoolSize idle workspaces (thread-safe).
-struct ViewWorkspace {
-  // One source's sample at one desired pixel.
-  struct LayerSample {
-    float depth;     // z in the desired view; +inf: nothing landed
-    int32_t source;  // reference pixel index, -1: nothing landed
-  };
-  // A reference pixel after the warping equation.
-  struct WarpedPoint {
-    float x, y;   // desired image position (pixels)
-    float delta;  // disparity in the desired view, 1 / z2; 0: dropped (x, y, z unspecified)
-    float z;      // float(1.0 / double(delta)): the point splat's depth
-  };
-  // Per source: its layer (per desired pixel, row-major) and the two warped reference rows the
-  // splat reads at a time (row v in rows[(v & 1) * W ...]).
-  std::vector<std::vector<LayerSample>> layers;
-  std::vector<std::vector<WarpedPoint>> warped_rows;
-  std::vector<std::vector<uint8_t>> culled_rows;  // per source: back-face flags of those rows
-  // The last output planes handed out; reused by the next render when the caller has released
-  // every plane (cv::Mat reference count 1), else replaced by fresh ones.
-  Frame recycled;
-  std::vector<uint64_t> splat_keys;  // SplatBorderPixels
-  cv::Mat1f splat_limit;             // the ray cast's depth limit for SplatBorderPixels
-};
-inline constexpr size_t kWorkspacePoolSize = 4;
-
-// The caller's workspace when given, else one borrowed from the pool for the lease's lifetime.
-class WorkspaceLease {
- public:
-  explicit WorkspaceLease(ViewWorkspace* given);
-  ~WorkspaceLease();
-  WorkspaceLease(const WorkspaceLease&) = delete;
-  WorkspaceLease& operator=(const WorkspaceLease&) = delete;
-  ViewWorkspace& get() { return given_ != nullptr ? *given_ : *owned_; }
-
- private:
-  ViewWorkspace* given_;
-  std::unique_ptr<ViewWorkspace> owned_;
-};
-
-// A frame of the desired camera's size with nothing in it: background colour, valid 0, depth
-// +inf, sources -1.
-Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options);
-// A frame of the desired camera's size whose planes have unspecified contents (the caller writes
-// every pixel): ws.recycled's planes when the previous frame's owner has released them all, else
-// fresh ones (then remembered in ws.recycled).
-Frame AcquireFrame(const Camera& desired, ViewWorkspace& ws);
-
-// Square splats of the sources' border pixels (foreground pixels with a 4-neighbour that is
-// outside the image, background, or not connected in the segmentation; without a segmentation,
-// kFallbackConnectStep decides): a border pixel (u, v) covers each desired pixel whose centre's
-// ray meets the pixel's tangent plane (its normal; unknown: facing the reference) at a point
-// that the reference sees within [u - half, u + half] x [v - half, v + half] (+1e-3 for rounding;
-// half = 0.5 is the pixel's square), where the splat's depth z satisfies
-// z (1 + kBlendDepthTolerance) < depth_limit (+inf: anything may land). Candidates lie within
-// 8 desired pixels of the splat's centre. The nearest splat wins per pixel (ties: lower source,
-// then lower pixel index). Keys live in ws.splat_keys.
-struct BorderSplats {
-  const std::vector<uint64_t>* keys = nullptr;
-  std::vector<uint64_t> offsets;  // offsets[j]: first global pixel index of source j
-  // The winning splat of desired pixel `index`: false when none landed there.
-  bool At(size_t index, int& source, int& pixel, float& z) const;
-};
-BorderSplats SplatBorderPixels(const Camera& desired, std::span<const ViewSource> sources,
-                               const cv::Mat1f& depth_limit, double half, ViewWorkspace& ws);
 
 // The forward-warped, composited and shaded frame. Sources that fail validation are an error.
 StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSource> sources,
@@ -219,8 +103,5 @@ struct WarpSheet {
   int col_begin, col_end, col_step;
 };
 std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const Camera& desired);
-
-// Fills holes of `frame.rgb` in place per options (see the header comment); uses frame.valid.
-void FillHoles(Frame& frame, const RenderOptions& options);
 
 }  // namespace relight

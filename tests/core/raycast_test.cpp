@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "core/shade.h"
+#include "core/shading_cache.h"
 #include "tests/core/views_test_scenes.h"
 
 namespace relight {

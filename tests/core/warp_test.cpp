@@ -8,6 +8,7 @@
 #include <set>
 
 #include "core/primary_sheets.h"
+#include "core/shading_cache.h"
 #include "tests/core/views_test_scenes.h"
 
 namespace relight {
