@@ -21,6 +21,8 @@ set(RELIGHT_CORE_SOURCES
   shade.cpp
   shading_cache.cpp
   raycast.cpp
+  raycast_gather.cpp
+  raycast_silhouette.cpp
   primary_sheets.cpp
   scene.cpp
   synth/shapes.cpp
