@@ -1,5 +1,6 @@
 // Forward warp: identity, analytic planes, occlusion, robustness at extreme cameras, lights,
-// the §4.5 cache, the specular pass, hole filling and the occlusion-compatible order.
+// the §4.5 cache, the specular pass and the occlusion-compatible order (hole filling:
+// tests/core/frame_test.cpp).
 #include "core/warp.h"
 
 #include <gtest/gtest.h>
@@ -563,49 +564,6 @@ TEST(WarpTest, SpecularPassSkippedForDiffuseMaterials) {
   EXPECT_EQ(fd.specular_pixels, 0);
   EXPECT_EQ(fg.specular_pixels, cv::countNonZero(fg.valid));
   EXPECT_GT(cv::norm(fd.rgb, fg.rgb, cv::NORM_INF), 0.01);  // the highlight shows
-}
-
-TEST(WarpTest, HoleFillingModes) {
-  Frame f;
-  f.rgb = cv::Mat3f(40, 40, cv::Vec3f(0, 0, 0));
-  f.valid = cv::Mat1b(40, 40, uchar{0});
-  // A valid square 10..29 with a 2-pixel hole at (20, 20)-(21, 20); left half red, right half blue.
-  for (int v = 10; v < 30; ++v) {
-    for (int u = 10; u < 30; ++u) {
-      f.valid(v, u) = 255;
-      f.rgb(v, u) = u < 21 ? cv::Vec3f(1, 0, 0) : cv::Vec3f(0, 0, 1);
-    }
-  }
-  f.valid(20, 20) = f.valid(20, 21) = 0;
-  f.rgb(20, 20) = f.rgb(20, 21) = cv::Vec3f(0, 0, 0);
-  RenderOptions opt;
-  {
-    Frame g = f;
-    g.rgb = f.rgb.clone();
-    opt.hole_fill = HoleFill::kBackground;
-    FillHoles(g, opt);
-    EXPECT_EQ(cv::norm(g.rgb, f.rgb, cv::NORM_INF), 0.0);
-  }
-  {
-    Frame g = f;
-    g.rgb = f.rgb.clone();
-    opt.hole_fill = HoleFill::kNearest;
-    FillHoles(g, opt);
-    EXPECT_EQ(g.rgb(20, 20), cv::Vec3f(1, 0, 0));  // nearest valid: (19, 20) or (20, 19), red
-    EXPECT_EQ(g.rgb(20, 21), cv::Vec3f(0, 0, 1));  // nearest: (22, 20), blue
-    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));    // background far from the object stays
-  }
-  {
-    Frame g = f;
-    g.rgb = f.rgb.clone();
-    opt.hole_fill = HoleFill::kInpaint;
-    FillHoles(g, opt);
-    const cv::Vec3f c = g.rgb(20, 20);
-    EXPECT_GT(c[0] + c[2], 0.5f);  // filled from its neighbours
-    EXPECT_LE(c[0], 1.0f + 1e-5f);
-    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));
-    EXPECT_TRUE(AllFinite(g.rgb));
-  }
 }
 
 // Every pixel once, whatever the epipole; and McMillan's claim for points: along the order, a

@@ -1,0 +1,106 @@
+// Frames (core/frame.h): the empty frame, and hole filling in each mode, on frames built by hand.
+#include "core/frame.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "tests/core/views_test_scenes.h"
+
+namespace relight {
+namespace {
+
+using testing_views::AllFinite;
+using testing_views::MakeCamera;
+
+TEST(FrameTest, EmptyFrameHoldsNothing) {
+  const Camera cam = MakeCamera(7, 5, 50, {0, 0, 3}, {0, 0, 0});
+  RenderOptions opt;
+  opt.background = Eigen::Vector3f(0.25f, 0.5f, 0.75f);
+  const Frame f = MakeEmptyFrame(cam, opt);
+  ASSERT_EQ(f.rgb.rows, 5);
+  ASSERT_EQ(f.rgb.cols, 7);
+  for (int v = 0; v < 5; ++v) {
+    for (int u = 0; u < 7; ++u) {
+      EXPECT_EQ(f.rgb(v, u), cv::Vec3f(0.25f, 0.5f, 0.75f));
+      EXPECT_EQ(f.valid(v, u), 0);
+      EXPECT_TRUE(std::isinf(f.depth(v, u)) && f.depth(v, u) > 0);
+      EXPECT_EQ(f.source_reference(v, u), -1);
+      EXPECT_EQ(f.source_pixel(v, u), -1);
+    }
+  }
+  EXPECT_EQ(f.camera.width(), 7);
+  EXPECT_EQ(f.specular_pixels, 0);
+}
+
+TEST(FrameTest, HoleFillingModes) {
+  Frame f;
+  f.rgb = cv::Mat3f(40, 40, cv::Vec3f(0, 0, 0));
+  f.valid = cv::Mat1b(40, 40, uchar{0});
+  // A valid square 10..29 with a 2-pixel hole at (20, 20)-(21, 20); left half red, right half blue.
+  for (int v = 10; v < 30; ++v) {
+    for (int u = 10; u < 30; ++u) {
+      f.valid(v, u) = 255;
+      f.rgb(v, u) = u < 21 ? cv::Vec3f(1, 0, 0) : cv::Vec3f(0, 0, 1);
+    }
+  }
+  f.valid(20, 20) = f.valid(20, 21) = 0;
+  f.rgb(20, 20) = f.rgb(20, 21) = cv::Vec3f(0, 0, 0);
+  RenderOptions opt;
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kBackground;
+    FillHoles(g, opt);
+    EXPECT_EQ(cv::norm(g.rgb, f.rgb, cv::NORM_INF), 0.0);
+  }
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kNearest;
+    FillHoles(g, opt);
+    EXPECT_EQ(g.rgb(20, 20), cv::Vec3f(1, 0, 0));  // nearest valid: (19, 20) or (20, 19), red
+    EXPECT_EQ(g.rgb(20, 21), cv::Vec3f(0, 0, 1));  // nearest: (22, 20), blue
+    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));    // background far from the object stays
+  }
+  {
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    opt.hole_fill = HoleFill::kInpaint;
+    FillHoles(g, opt);
+    const cv::Vec3f c = g.rgb(20, 20);
+    EXPECT_GT(c[0] + c[2], 0.5f);  // filled from its neighbours
+    EXPECT_LE(c[0], 1.0f + 1e-5f);
+    EXPECT_EQ(g.rgb(2, 2), cv::Vec3f(0, 0, 0));
+    EXPECT_TRUE(AllFinite(g.rgb));
+  }
+}
+
+// Radius 0 turns hole filling off, whatever the mode.
+TEST(FrameTest, ZeroHoleRadiusFillsNothing) {
+  Frame f;
+  f.rgb = cv::Mat3f(9, 9, cv::Vec3f(0, 0, 0));
+  f.valid = cv::Mat1b(9, 9, uchar{255});
+  f.valid(4, 4) = 0;
+  for (int v = 0; v < 9; ++v) {
+    for (int u = 0; u < 9; ++u) {
+      if (f.valid(v, u)) f.rgb(v, u) = cv::Vec3f(1, 1, 1);
+    }
+  }
+  RenderOptions opt;
+  opt.hole_radius = 0;
+  for (HoleFill mode : {HoleFill::kNearest, HoleFill::kInpaint}) {
+    opt.hole_fill = mode;
+    Frame g = f;
+    g.rgb = f.rgb.clone();
+    FillHoles(g, opt);
+    EXPECT_EQ(g.rgb(4, 4), cv::Vec3f(0, 0, 0));
+  }
+  opt.hole_radius = 1;
+  opt.hole_fill = HoleFill::kNearest;
+  FillHoles(f, opt);
+  EXPECT_EQ(f.rgb(4, 4), cv::Vec3f(1, 1, 1));  // the control: radius 1 fills it
+}
+
+}  // namespace
+}  // namespace relight
