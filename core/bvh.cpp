@@ -182,6 +182,12 @@ StatusOr<std::shared_ptr<const SceneBvh>> SceneBvh::Build(
                ? absl::ResourceExhaustedError("embree: out of memory building the BVH")
                : absl::InternalError(absl::StrCat("embree: scene build failed (error ",
                                                   static_cast<int>(err), ")"));
+  if (bvh->num_triangles_ > 0) {
+    RTCBounds b;
+    rtcGetSceneBounds(scene, &b);
+    bvh->lower_ = Eigen::Vector3f(b.lower_x, b.lower_y, b.lower_z);
+    bvh->upper_ = Eigen::Vector3f(b.upper_x, b.upper_y, b.upper_z);
+  }
   return std::shared_ptr<const SceneBvh>(std::move(bvh));
 }
 

@@ -96,6 +96,10 @@ class SceneBvh {
   SceneBvh& operator=(const SceneBvh&) = delete;
 
   const Eigen::Vector3d& origin() const { return origin_; }
+  // Bounding box of every triangle in the local frame (Embree's scene bounds after the build);
+  // lower > upper in every axis when the BVH holds no triangle.
+  const Eigen::Vector3f& local_lower() const { return lower_; }
+  const Eigen::Vector3f& local_upper() const { return upper_; }
   size_t num_meshes() const { return num_meshes_; }
   size_t num_triangles() const { return num_triangles_; }
 
@@ -124,6 +128,8 @@ class SceneBvh {
   std::shared_ptr<EmbreeDevice> device_;
   RTCSceneTy* scene_ = nullptr;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3f lower_ = Eigen::Vector3f::Constant(1.0f);
+  Eigen::Vector3f upper_ = Eigen::Vector3f::Constant(-1.0f);
   size_t num_meshes_ = 0;
   size_t num_triangles_ = 0;
   // Per mesh, Embree's primID -> the mesh's triangle index; empty: the identity (all triangles).

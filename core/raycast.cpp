@@ -1,6 +1,5 @@
 #include "core/raycast.h"
 
-#include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
@@ -83,10 +82,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   // in front of the desired camera.
   int tile_u0 = 0, tile_u1 = tiles_x - 1, tile_v0 = 0, tile_v1 = tile_rows - 1;
   {
-    RTCBounds b;
-    rtcGetSceneBounds(bvh.embree_scene(), &b);
-    const double lo[3] = {b.lower_x, b.lower_y, b.lower_z},
-                 hi[3] = {b.upper_x, b.upper_y, b.upper_z};
+    const Eigen::Vector3f& b_lo = bvh.local_lower();
+    const Eigen::Vector3f& b_hi = bvh.local_upper();
+    const double lo[3] = {b_lo.x(), b_lo.y(), b_lo.z()}, hi[3] = {b_hi.x(), b_hi.y(), b_hi.z()};
     double u_min = kInfD, u_max = -kInfD, v_min = kInfD, v_max = -kInfD;
     bool cull = lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2];  // empty scene: no culling
     for (int c = 0; c < 8 && cull; ++c) {

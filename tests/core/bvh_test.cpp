@@ -1,5 +1,6 @@
 // SceneBvh (core/bvh.h): RAII ownership, empty meshes, mesh_id / triangle_id mapping, origin
-// translation, packet vs single-ray occlusion, Intersect barycentrics, non-finite vertices.
+// translation, local bounds, packet vs single-ray occlusion, Intersect barycentrics, non-finite
+// vertices.
 #include "core/bvh.h"
 
 #include <gtest/gtest.h>
@@ -156,6 +157,30 @@ TEST(SceneBvh, MeshesAreTranslatedIntoTheBvhFrame) {
   // Same frame as the mesh: no translation.
   auto same = Build({&tri}, mesh_origin);
   EXPECT_NEAR(same->Intersect({0.25f, 0.25f, 1}, {0, 0, -1}, 0, kInfF).t, 1.0f, 1e-6f);
+}
+
+// The local bounds hold every triangle, translated like the rays (the ray cast culls tiles with
+// them), and are empty (lower > upper) without a triangle.
+TEST(SceneBvh, LocalBoundsHoldTheTranslatedTriangles) {
+  const Eigen::Vector3d mesh_origin(10, -20, 5);
+  const ComponentMesh a = UnitTriangle(0, mesh_origin), b = UnitTriangle(2, mesh_origin);
+  const Eigen::Vector3d bvh_origin = mesh_origin + Eigen::Vector3d(1, 0, 3);
+  auto bvh = Build({&a, &b}, bvh_origin);
+  ASSERT_NE(bvh, nullptr);
+  const Eigen::Vector3f lo = bvh->local_lower(), hi = bvh->local_upper();
+  // Triangles span x, y in [0, 1], z in [0, 2] in the mesh frame: local x - 1, z - 3.
+  EXPECT_NEAR(lo.x(), -1.0f, 1e-5f);
+  EXPECT_NEAR(hi.x(), 0.0f, 1e-5f);
+  EXPECT_NEAR(lo.y(), 0.0f, 1e-5f);
+  EXPECT_NEAR(hi.y(), 1.0f, 1e-5f);
+  EXPECT_NEAR(lo.z(), -3.0f, 1e-5f);
+  EXPECT_NEAR(hi.z(), -1.0f, 1e-5f);
+  const ComponentMesh none;
+  auto empty = Build({&none});
+  ASSERT_NE(empty, nullptr);
+  EXPECT_GT(empty->local_lower().x(), empty->local_upper().x());
+  EXPECT_GT(empty->local_lower().y(), empty->local_upper().y());
+  EXPECT_GT(empty->local_lower().z(), empty->local_upper().z());
 }
 
 TEST(SceneBvh, PacketAndSingleRayOcclusionAgree) {
