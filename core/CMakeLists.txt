@@ -10,6 +10,9 @@ set(RELIGHT_CORE_SOURCES
   simplify.cpp
   bvh.cpp
   lights.cpp
+  shadow_ray.cpp
+  shadow_mesh.cpp
+  visibility_surface.cpp
   visibility.cpp
   shadow_packet.cpp
   shadow_packet_avx512.cpp

@@ -21,14 +21,11 @@
 namespace relight {
 namespace {
 
-constexpr int kTile = 4;  // 4x4 pixel tiles: one coherent packet of 16 per sample index
+constexpr int kTile = kVisibilityTile;  // one coherent packet of 16 per sample index
 // Point-like passes: the smallest range of packets one TBB task traces (about 512 rays; a task
 // costs ~1 us, a packet ~1 us).
 constexpr int64_t kPacketsPerTask = 32;
-constexpr double kUnitRoundoff = 0x1p-24;
 constexpr double kInf = std::numeric_limits<double>::infinity();
-
-constexpr double Gamma(int n) { return n * kUnitRoundoff / (1 - n * kUnitRoundoff); }
 
 // What a pass does with one pixel.
 enum Mode : uint8_t {
@@ -39,13 +36,6 @@ enum Mode : uint8_t {
 
 // Why a pixel traced no ray.
 using Skip = PixelSkip;
-
-// Light-independent geometry of one foreground pixel (double; PixelSurface, ClassifyPoint).
-struct PixelGeom {
-  Eigen::Vector3d p_world;
-  Eigen::Vector3d n;  // unit
-  double footprint;   // z / f, scene units per pixel
-};
 
 // Light-dependent constants of a pass.
 struct LightPlan {
@@ -153,36 +143,6 @@ LightPlan MakePlan(const Light& light, const Eigen::Vector3d& origin, bool with_
   return plan;
 }
 
-// A pixel sees a surface when its disparity is a finite normal float. Denormals are excluded
-// explicitly: under denormals-are-zero (set on tracing threads) they compare equal to 0, so a
-// plain `d > 0` would give different answers on different threads. ValidateReference already
-// flushes them to background; this keeps the pass consistent for any caller.
-bool IsSurfaceDisparity(float d) {
-  return d >= std::numeric_limits<float>::min() && d <= std::numeric_limits<float>::max();
-}
-
-bool Geometry(const VisibilityInput& in, int u, int v, PixelGeom* g) {
-  const float delta = in.reference->disparity(v, u);
-  if (!IsSurfaceDisparity(delta)) return false;
-  const Camera& cam = in.reference->camera;
-  g->p_world = cam.Backproject(u, v, delta);
-  // focal_pixels() > 0 for every valid camera (fx, fy > 0).
-  g->footprint = (1.0 / static_cast<double>(delta)) / cam.focal_pixels();
-  const cv::Vec3f nf = (*in.normals)(v, u);
-  Eigen::Vector3d n(nf[0], nf[1], nf[2]);
-  const double len = n.norm();
-  if (len > 0 && std::isfinite(len)) {
-    n /= len;
-  } else {
-    // Unknown normal: the direction toward the camera (the surface faces the camera that saw it).
-    const Eigen::Vector3d to_cam = cam.center() - g->p_world;
-    const double d = to_cam.norm();
-    n = d > 0 ? Eigen::Vector3d(to_cam / d) : Eigen::Vector3d(0, 0, 1);
-  }
-  g->n = n;
-  return true;
-}
-
 // Pixel-level reasons for no ray (before sampling), general form (any light; world point).
 Skip Classify(const Light& light, const LightPlan& plan, const Eigen::Vector3d& p_world,
               const Eigen::Vector3d& n) {
@@ -250,9 +210,7 @@ inline Eigen::Vector3d P(const VisibilityPoint& sp) { return {sp.p[0], sp.p[1], 
 inline Eigen::Vector3d N(const VisibilityPoint& sp) { return {sp.n[0], sp.n[1], sp.n[2]}; }
 
 inline double Offset(const Pass& pass, const VisibilityPoint& sp) {
-  return pass.footprint_factor * sp.footprint + pass.occluder_max_error +
-         Gamma(8) *
-             (std::abs(double{sp.p[0]}) + std::abs(double{sp.p[1]}) + std::abs(double{sp.p[2]}));
+  return ShadowRayOffset(P(sp), sp.footprint, pass.occluder_max_error, pass.footprint_factor);
 }
 
 void CountSkip(Skip skip, LightUpdateStats* c) {
@@ -559,24 +517,8 @@ void TraceRow(const Pass& pass, int tile_row, RowBuffers* buf, LightUpdateStats*
   }
 }
 
-Status CheckPlanes(const VisibilityInput& in) {
-  if (in.reference == nullptr) return absl::InvalidArgumentError("visibility: no reference image");
-  const ReferenceImage& ref = *in.reference;
-  const int w = ref.camera.width(), h = ref.camera.height();
-  if (w <= 0 || h <= 0)
-    return absl::InvalidArgumentError(
-        absl::StrCat("visibility: reference ", ref.name, " has no camera"));
-  if (ref.disparity.rows != h || ref.disparity.cols != w)
-    return absl::InvalidArgumentError(
-        absl::StrCat("visibility: reference ", ref.name, ": disparity plane is not ", w, "x", h));
-  if (in.normals == nullptr || in.normals->rows != h || in.normals->cols != w)
-    return absl::InvalidArgumentError(absl::StrCat("visibility: reference ", ref.name,
-                                                   ": normals plane missing or not ", w, "x", h));
-  return absl::OkStatus();
-}
-
 Status CheckInput(const VisibilityInput& in, const Light& light) {
-  RELIGHT_RETURN_IF_ERROR(CheckPlanes(in));
+  RELIGHT_RETURN_IF_ERROR(CheckVisibilityPlanes(in));
   if (!(in.occluder_max_error >= 0) || !std::isfinite(in.occluder_max_error))
     return absl::InvalidArgumentError("visibility: occluder_max_error must be finite and >= 0");
   return ValidateLight(light);
@@ -798,177 +740,10 @@ double AreaReportedError(double sum_w, double sum_wu, double sum_w2, int n, int 
   return std::sqrt(2.0 / std::numbers::pi) * std::sqrt(std::max(0.0, p * (1 - p) / m * fpc));
 }
 
-bool PixelSurface(const VisibilityInput& input, int u, int v, Eigen::Vector3d* p_world,
-                  Eigen::Vector3d* n, double* footprint) {
-  PixelGeom g;
-  if (!Geometry(input, u, v, &g)) return false;
-  *p_world = g.p_world;
-  *n = g.n;
-  *footprint = g.footprint;
-  return true;
-}
-
 PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
                         const Eigen::Vector3d& n) {
   const LightPlan plan = MakePlan(light, Eigen::Vector3d::Zero(), /*with_order=*/false);
   return Classify(light, plan, p_world, n);
-}
-
-StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& input,
-                                                     const Eigen::Vector3d& bvh_origin) {
-  RELIGHT_RETURN_IF_ERROR(CheckPlanes(input));
-  if (!bvh_origin.allFinite())
-    return absl::InvalidArgumentError("VisibilitySurface: BVH origin must be finite");
-  VisibilitySurface s;
-  s.width_ = input.reference->width();
-  s.height_ = input.reference->height();
-  s.origin_ = bvh_origin;
-  const int W = s.width_, H = s.height_;
-  const int tile_rows = (H + kTile - 1) / kTile;
-  s.row_begin_.assign(tile_rows + 1, 0);
-  // Count per tile row, then fill each row in parallel (tile order inside a row).
-  for (int r = 0; r < tile_rows; ++r) {
-    int64_t n = 0;
-    for (int v = r * kTile; v < std::min(H, (r + 1) * kTile); ++v) {
-      const float* d = input.reference->disparity.ptr<float>(v);
-      // The same predicate as Geometry(): counting and filling must agree on every thread.
-      for (int u = 0; u < W; ++u) n += IsSurfaceDisparity(d[u]);
-    }
-    s.row_begin_[r + 1] = s.row_begin_[r] + n;
-  }
-  s.points_.resize(static_cast<size_t>(s.row_begin_.back()));
-  tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
-                    [&](const tbb::blocked_range<int>& rr) {
-                      for (int r = rr.begin(); r < rr.end(); ++r) {
-                        int64_t k = s.row_begin_[r];
-                        const int v0 = r * kTile, v1 = std::min(H, v0 + kTile);
-                        for (int u0 = 0; u0 < W; u0 += kTile)
-                          for (int v = v0; v < v1; ++v)
-                            for (int u = u0; u < std::min(W, u0 + kTile); ++u) {
-                              PixelGeom g;
-                              if (!Geometry(input, u, v, &g)) continue;
-                              VisibilityPoint& sp = s.points_[k++];
-                              const Eigen::Vector3d pl = g.p_world - bvh_origin;
-                              for (int a = 0; a < 3; ++a) {
-                                sp.p[a] = static_cast<float>(pl[a]);
-                                sp.n[a] = static_cast<float>(g.n[a]);
-                              }
-                              sp.footprint = static_cast<float>(g.footprint);
-                              sp.pixel = v * W + u;
-                            }
-                        RELIGHT_CHECK(k == s.row_begin_[r + 1]);
-                      }
-                    });
-  // The packets: each tile row's points 16 to a packet, in the same order.
-  s.packet_row_begin_.assign(tile_rows + 1, 0);
-  for (int r = 0; r < tile_rows; ++r)
-    s.packet_row_begin_[r + 1] =
-        s.packet_row_begin_[r] + (s.row_begin_[r + 1] - s.row_begin_[r] + 15) / 16;
-  s.packets_.resize(static_cast<size_t>(s.packet_row_begin_.back()));
-  const float g8 = static_cast<float>(Gamma(8));
-  tbb::parallel_for(
-      tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& rr) {
-        for (int r = rr.begin(); r < rr.end(); ++r) {
-          for (int64_t p = s.packet_row_begin_[r]; p < s.packet_row_begin_[r + 1]; ++p) {
-            PointPacket16& pk = s.packets_[p];
-            pk = PointPacket16{};
-            const int64_t first = s.row_begin_[r] + 16 * (p - s.packet_row_begin_[r]);
-            for (int i = 0; i < 16; ++i) {
-              const int64_t k = first + i;
-              if (k >= s.row_begin_[r + 1]) {
-                pk.pixel[i] = -1;
-                continue;
-              }
-              const VisibilityPoint& sp = s.points_[k];
-              pk.px[i] = sp.p[0], pk.py[i] = sp.p[1], pk.pz[i] = sp.p[2];
-              pk.nx[i] = sp.n[0], pk.ny[i] = sp.n[1], pk.nz[i] = sp.n[2];
-              pk.footprint[i] = sp.footprint;
-              // As the scalar form: g8 * (|x| + |y| + |z|) in float.
-              pk.float_error[i] = g8 * (std::abs(sp.p[0]) + std::abs(sp.p[1]) + std::abs(sp.p[2]));
-              pk.pixel[i] = sp.pixel;
-            }
-          }
-        }
-      });
-  return s;
-}
-
-ComponentMesh DropGrazingTriangles(const ComponentMesh& mesh, const Camera& camera,
-                                   double min_view_angle_deg, int64_t* dropped) {
-  ComponentMesh out;
-  out.origin = mesh.origin;
-  out.vertices = mesh.vertices;
-  out.max_error = mesh.max_error;
-  int64_t count = 0;
-  if (!(min_view_angle_deg > 0)) {
-    out.triangles = mesh.triangles;
-    out.triangle_component = mesh.triangle_component;
-    if (dropped != nullptr) *dropped = 0;
-    return out;
-  }
-  const double sin_min = std::sin(std::min(90.0, min_view_angle_deg) * std::numbers::pi / 180.0);
-  const Eigen::Vector3d c = camera.center() - mesh.origin;  // camera centre in the mesh frame
-  const bool has_component = mesh.triangle_component.size() == mesh.triangles.size();
-  out.triangles.reserve(mesh.triangles.size());
-  for (size_t t = 0; t < mesh.triangles.size(); ++t) {
-    const Triangle& tri = mesh.triangles[t];
-    bool grazing = false;
-    for (int k = 0; k < 3 && !grazing; ++k) {
-      const Eigen::Vector3d a = mesh.vertices[tri.v[k]].cast<double>();
-      const Eigen::Vector3d b = mesh.vertices[tri.v[(k + 1) % 3]].cast<double>();
-      const Eigen::Vector3d e = b - a, r = 0.5 * (a + b) - c;
-      const double le = e.norm(), lr = r.norm();
-      if (!(le > 0) || !(lr > 0)) continue;  // degenerate edge, or an edge through the centre
-      // |e x r| / (|e| |r|) = sin(angle between the edge and the line of sight).
-      grazing = e.cross(r).norm() < sin_min * le * lr;
-    }
-    if (grazing) {
-      ++count;
-      continue;
-    }
-    out.triangles.push_back(tri);
-    if (has_component) out.triangle_component.push_back(mesh.triangle_component[t]);
-  }
-  if (dropped != nullptr) *dropped = count;
-  return out;
-}
-
-double FloatErrorBound(const Eigen::Vector3d& p_local) {
-  return Gamma(8) * p_local.cwiseAbs().sum();
-}
-
-double ShadowRayOffset(const Eigen::Vector3d& p_local, double footprint, double occluder_max_error,
-                       double footprint_factor) {
-  return footprint_factor * footprint + occluder_max_error + FloatErrorBound(p_local);
-}
-
-bool SpawnShadowRay(const Eigen::Vector3d& p_local, const Eigen::Vector3d& n,
-                    const Eigen::Vector3d& wi, double distance, double offset, ShadowRay* ray) {
-  // Toward the light's side of the surface.
-  const double side = n.dot(wi) >= 0 ? 1.0 : -1.0;
-  const Eigen::Vector3d o = p_local + (side * offset) * n;
-  Eigen::Vector3d dir = wi;
-  double tfar = kInf;
-  if (std::isfinite(distance)) {
-    const Eigen::Vector3d light_point = p_local + wi * distance;
-    const Eigen::Vector3d d = light_point - o;
-    const double len = d.norm();
-    // Stop short of the light by the same bound, plus the light point's own float error.
-    const double stop = offset + FloatErrorBound(light_point);
-    // len <= tnear + stop: nothing but the surface itself can lie between (also len == 0).
-    if (!(len > offset + stop)) return false;
-    dir = d / len;
-    tfar = len - stop;
-  }
-  ray->org[0] = static_cast<float>(o.x());
-  ray->org[1] = static_cast<float>(o.y());
-  ray->org[2] = static_cast<float>(o.z());
-  ray->dir[0] = static_cast<float>(dir.x());
-  ray->dir[1] = static_cast<float>(dir.y());
-  ray->dir[2] = static_cast<float>(dir.z());
-  ray->tnear = static_cast<float>(offset);
-  ray->tfar = static_cast<float>(tfar);  // +inf stays +inf
-  return true;
 }
 
 StatusOr<cv::Mat1f> ComputeVisibility(const SceneBvh& bvh, const VisibilityInput& input,
