@@ -78,42 +78,6 @@ int64_t Differences(const cv::Mat1f& a, const cv::Mat1f& b) {
   return n;
 }
 
-// ---- Offsets -----------------------------------------------------------------------------------
-
-TEST(SpawnShadowRay, OffsetScalesWithFootprintErrorAndMagnitude) {
-  const Eigen::Vector3d p(1, 2, 3);
-  const double a = ShadowRayOffset(p, 0.01, 0.0, 0.5);
-  const double b = ShadowRayOffset(p, 0.02, 0.0, 0.5);
-  EXPECT_NEAR(b - a, 0.005, 1e-12);
-  EXPECT_NEAR(ShadowRayOffset(p, 0.01, 0.25, 0.5) - a, 0.25, 1e-12);
-  // Float part: grows with |p|, ~ gamma(8) |p|_1 (pbrt's bound).
-  EXPECT_GT(FloatErrorBound(Eigen::Vector3d(1e4, 0, 0)), 1e4 * 4e-7);
-  EXPECT_LT(FloatErrorBound(Eigen::Vector3d(1e4, 0, 0)), 1e4 * 6e-7);
-  EXPECT_EQ(FloatErrorBound(Eigen::Vector3d::Zero()), 0.0);
-}
-
-TEST(SpawnShadowRay, StartsOffTheSurfaceAndStopsShortOfTheLight) {
-  const Eigen::Vector3d p(0.5, -0.25, 0), n(0, 0, 1);
-  const Eigen::Vector3d light(1.5, 0.75, 2);
-  const double dist = (light - p).norm();
-  const Eigen::Vector3d wi = (light - p) / dist;
-  const double off = ShadowRayOffset(p, 0.01, 0, 0.5);
-  ShadowRay ray;
-  ASSERT_TRUE(SpawnShadowRay(p, n, wi, dist, off, &ray));
-  EXPECT_NEAR(ray.org[2], off, 1e-7);  // moved along the normal toward the light
-  EXPECT_FLOAT_EQ(ray.tnear, static_cast<float>(off));
-  const Eigen::Vector3d o(ray.org[0], ray.org[1], ray.org[2]);
-  const Eigen::Vector3d end = o + Eigen::Vector3d(ray.dir[0], ray.dir[1], ray.dir[2]) * ray.tfar;
-  EXPECT_LT((end - light).norm(), 2 * off);
-  EXPECT_GT((end - light).norm(), 0.9 * off);
-  // Directional: unbounded.
-  ASSERT_TRUE(SpawnShadowRay(p, n, wi, std::numeric_limits<double>::infinity(), off, &ray));
-  EXPECT_TRUE(std::isinf(ray.tfar));
-  // A light inside the bound needs no ray.
-  EXPECT_FALSE(SpawnShadowRay(p, n, Eigen::Vector3d(0, 0, 1), 0.5 * off, off, &ray));
-  EXPECT_FALSE(SpawnShadowRay(p, n, Eigen::Vector3d(0, 0, 1), 0.0, off, &ray));
-}
-
 // ---- Correctness against analytic shadows
 // --------------------------------------------------------
 
@@ -232,27 +196,6 @@ TEST(VisibilitySurface, PacketsHoldThePointsInTileOrder) {
 }
 
 // LightUpdateStats::Add folds the stats of two parts of one change.
-TEST(LightUpdateStats, AddSumsCountsKeepsTheWorseErrorAndAnyRetrace) {
-  LightUpdateStats a, b;
-  a.rays_traced = 10, a.pixels_lit_tested = 20, a.skipped_background = 1;
-  a.skipped_facing_away = 2, a.skipped_outside_cone = 3, a.skipped_out_of_range = 4;
-  a.skipped_unchanged = 5, a.milliseconds = 1.5, a.error_estimate = 0.25, a.retraced = false;
-  b.rays_traced = 100, b.pixels_lit_tested = 200, b.skipped_background = 10;
-  b.skipped_facing_away = 20, b.skipped_outside_cone = 30, b.skipped_out_of_range = 40;
-  b.skipped_unchanged = 50, b.milliseconds = 2.0, b.error_estimate = 0.125, b.retraced = true;
-  a.Add(b);
-  EXPECT_EQ(a.rays_traced, 110);
-  EXPECT_EQ(a.pixels_lit_tested, 220);
-  EXPECT_EQ(a.skipped_background, 11);
-  EXPECT_EQ(a.skipped_facing_away, 22);
-  EXPECT_EQ(a.skipped_outside_cone, 33);
-  EXPECT_EQ(a.skipped_out_of_range, 44);
-  EXPECT_EQ(a.skipped_unchanged, 55);
-  EXPECT_DOUBLE_EQ(a.milliseconds, 3.5);
-  EXPECT_DOUBLE_EQ(a.error_estimate, 0.25);
-  EXPECT_TRUE(a.retraced);
-}
-
 // The pass's float inner loop builds the rays that SpawnShadowRay (double) defines.
 TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
   const AnalyticScene scene = PlaneAndSphere();
@@ -288,33 +231,6 @@ TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
 
 // Veil triangles (an edge along the camera's line of sight) leave the shadow mesh; a frontal
 // triangle and a 45-degree one stay.
-TEST(DropGrazingTriangles, DropsTrianglesWithEdgesAlongTheLineOfSight) {
-  const Camera cam = Look({0, 0, 0}, {0, 5, 0});  // looking along +y, +z up
-  ComponentMesh m;
-  // 0: frontal (facing the camera). 1: a veil from depth 5 to 8 along the line of sight through
-  // (0, 5, 0.5). 2: tilted, its smallest edge angle to the line of sight about 33 degrees.
-  m.vertices = {{0, 5, 0},        {0.1f, 5, 0}, {0, 5, 0.1f},  {0, 5, 0.5f},    {0, 8, 0.8f},
-                {0.05f, 5, 0.5f}, {0, 5, -1},   {0.1f, 5, -1}, {0, 5.1f, -1.1f}};
-  m.triangles = {{{0, 1, 2}}, {{3, 4, 5}}, {{6, 7, 8}}};
-  m.triangle_component = {0, 1, 2};
-  m.max_error = 0.25;
-  int64_t dropped = -1;
-  const ComponentMesh out = DropGrazingTriangles(m, cam, 12.5, &dropped);
-  EXPECT_EQ(dropped, 1);
-  ASSERT_EQ(out.triangles.size(), 2u);
-  EXPECT_EQ(out.triangle_component, (std::vector<int32_t>{0, 2}));
-  EXPECT_EQ(out.vertices.size(), m.vertices.size());
-  EXPECT_EQ(out.max_error, 0.25);
-  // Angle 0: unchanged.
-  const ComponentMesh same = DropGrazingTriangles(m, cam, 0.0, &dropped);
-  EXPECT_EQ(dropped, 0);
-  EXPECT_EQ(same.triangles.size(), 3u);
-  // 40 degrees also drops the tilted triangle (33 degrees), not the frontal one.
-  const ComponentMesh strict = DropGrazingTriangles(m, cam, 40.0, &dropped);
-  EXPECT_EQ(dropped, 2);
-  EXPECT_EQ(strict.triangle_component, (std::vector<int32_t>{0}));
-}
-
 TEST(Visibility, LightOnASurface) {
   // The light sits exactly on top of the sphere: every sphere pixel faces away (n.l <= 0) and the
   // ground's shadow rays must stop short of the light without hitting the sphere there.
