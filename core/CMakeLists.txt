@@ -3,6 +3,8 @@
 set(RELIGHT_CORE_SOURCES
   log.cpp
   camera.cpp
+  io_boundary.cpp
+  exr_reference.cpp
   image_io.cpp
   reference.cpp
   segment.cpp
