@@ -42,6 +42,8 @@
 #include "core/bvh.h"
 #include "core/mesh.h"
 #include "core/shadow_map.h"
+#include "core/shadow_mesh.h"
+#include "core/shadow_ray.h"
 #include "core/simplify.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"

@@ -1,4 +1,5 @@
-// SceneBvh: the one RAII wrapper around Embree. Nothing else in the project includes Embree.
+// SceneBvh: the one RAII wrapper around Embree. Nothing else in core/ includes Embree (only
+// bench/visibility_bench.cpp, for its bare-Embree loops over embree_scene()).
 //
 // A SceneBvh is immutable once built: adding or removing a mesh means building a new SceneBvh and
 // swapping a shared_ptr, so scene modification never overlaps queries (FIELD-NOTES: Embree).

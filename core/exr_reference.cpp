@@ -21,7 +21,6 @@
 #include <mutex>
 #include <vector>
 
-#include "core/image_io.h"  // DepthKindName
 #include "core/io_boundary.h"
 #include "core/log.h"
 
@@ -103,18 +102,11 @@ uint32_t ReadLe32(const unsigned char* p) {
   return uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24;
 }
 
-bool StartsWithExrMagic(std::string_view bytes) {
-  return bytes.size() >= 4 && static_cast<unsigned char>(bytes[0]) == 0x76 &&
-         static_cast<unsigned char>(bytes[1]) == 0x2f &&
-         static_cast<unsigned char>(bytes[2]) == 0x31 &&
-         static_cast<unsigned char>(bytes[3]) == 0x01;
-}
-
 // Refuses deep and multi-part files from the version flags, and walks the header's attribute
 // list checking that every declared attribute size lies inside the buffer, so OpenEXR never
 // allocates for an attribute the file cannot hold.
 Status CheckExrBytes(std::string_view bytes, const std::string& name) {
-  if (!StartsWithExrMagic(bytes))
+  if (!HasExrMagic(bytes))
     return absl::InvalidArgumentError(
         absl::StrCat(name, ": not an OpenEXR file (bad magic number)"));
   if (bytes.size() < 8)
@@ -673,7 +665,12 @@ Status WriteExrReferenceFile(const ReferenceImage& ref, const std::string& path,
   return WriteFileBytes(path, bytes);
 }
 
-bool HasExrMagic(std::string_view bytes) { return StartsWithExrMagic(bytes); }
+bool HasExrMagic(std::string_view bytes) {
+  return bytes.size() >= 4 && static_cast<unsigned char>(bytes[0]) == 0x76 &&
+         static_cast<unsigned char>(bytes[1]) == 0x2f &&
+         static_cast<unsigned char>(bytes[2]) == 0x31 &&
+         static_cast<unsigned char>(bytes[3]) == 0x01;
+}
 
 StatusOr<std::string> EncodeExrRgb(const cv::Mat3f& rgb, float exposure_stops, bool zip) {
   return EncodeExrRgbWith(rgb, exposure_stops, zip ? Imf::ZIP_COMPRESSION : Imf::NO_COMPRESSION);

@@ -224,27 +224,6 @@ bool ValidBundleName(const std::string& s) {
 
 }  // namespace
 
-// ---- Public: names, limits ------------------------------------------------------------------
-const char* DepthKindName(DepthKind kind) {
-  switch (kind) {
-    case DepthKind::kZDepth:
-      return "z";
-    case DepthKind::kRange:
-      return "range";
-    case DepthKind::kDisparity:
-      return "disparity";
-  }
-  return "z";
-}
-
-StatusOr<DepthKind> DepthKindFromName(std::string_view name) {
-  if (name == "z") return DepthKind::kZDepth;
-  if (name == "range") return DepthKind::kRange;
-  if (name == "disparity") return DepthKind::kDisparity;
-  return absl::InvalidArgumentError(absl::StrCat("depth kind must be \"z\", \"range\" or ",
-                                                 "\"disparity\", got \"", std::string(name), "\""));
-}
-
 // ---- Public: PNG references -----------------------------------------------------------------
 StatusOr<ReferenceImage> ReadPngReference(std::string_view colour_bytes,
                                           std::string_view depth16_bytes, const Camera& camera,

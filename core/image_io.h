@@ -69,8 +69,4 @@ Status WriteBundle(const std::string& dir, std::span<const ReferenceImage> refs,
 StatusOr<std::vector<ReferenceImage>> ReadBundle(const std::string& dir,
                                                  const ExrReadOptions& options = {});
 
-// Name of a DepthKind in bundle.json / docs: "z", "range", "disparity"; and its inverse.
-const char* DepthKindName(DepthKind kind);
-StatusOr<DepthKind> DepthKindFromName(std::string_view name);
-
 }  // namespace relight

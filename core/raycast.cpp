@@ -7,11 +7,12 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <climits>
 #include <cmath>
-#include <cstdlib>
 #include <limits>
 #include <opencv2/imgproc.hpp>
+
+#include "core/raycast_gather.h"
+#include "core/raycast_silhouette.h"
 
 namespace relight {
 namespace {
@@ -292,8 +293,9 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
         missed += miss_count;
       });
 
-  // Silhouette fallback (header): a missed pixel within kRayCastSilhouetteReach pixels of a hit
-  // takes the nearest border-pixel square splat that the references' samples confirm.
+  // Silhouette fallback (core/raycast_silhouette.h): a missed pixel within kRayCastSilhouetteReach
+  // pixels of a hit takes the nearest border-pixel square splat that the references' samples
+  // confirm.
   if (missed.load() > 0) {
     constexpr int reach = kRayCastSilhouetteReach;
     const cv::Mat kernel = cv::Mat::ones(2 * reach + 1, 2 * reach + 1, CV_8U);

@@ -1,6 +1,7 @@
 // Ray-cast view mode: primary rays from the desired camera into the full-resolution component
 // meshes of every reference (one SceneBvh, mesh_id = source index, vertex index = pixel index),
-// with barycentric interpolation of the hit triangle's reference data. No holes inside surfaces
+// the hit point gathering every reference's data by bilinear reprojection (core/raycast_gather.h;
+// the hit triangle's barycentrics only as its own source's fallback). No holes inside surfaces
 // and exact occlusion between references, at the price of one primary ray per pixel. The BVH may
 // hold one sheet per surface instead of every reference's (core/primary_sheets.h; the server
 // builds it so): of the hit triangle only X, the skirt test's cos against its own reference and
@@ -29,12 +30,11 @@
 
 #include "core/bvh.h"
 #include "core/frame.h"
-#include "core/raycast_gather.h"
-#include "core/raycast_silhouette.h"
 #include "core/view_source.h"
-#include "core/view_workspace.h"
 
 namespace relight {
+
+struct ViewWorkspace;  // core/view_workspace.h (not used by the ray cast)
 
 inline constexpr double kRayCastMissJitter = 1e-3;   // pixels: retrace offset of missed rays
 inline constexpr int kRayCastMissReach = 2;          // columns: misses near a hit retraced

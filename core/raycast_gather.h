@@ -47,6 +47,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <opencv2/core.hpp>
@@ -54,7 +55,6 @@
 #include <vector>
 
 #include "core/bvh.h"
-#include "core/frame.h"
 #include "core/view_source.h"
 
 namespace relight {

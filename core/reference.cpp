@@ -5,6 +5,26 @@
 #include <utility>
 
 namespace relight {
+
+const char* DepthKindName(DepthKind kind) {
+  switch (kind) {
+    case DepthKind::kZDepth:
+      return "z";
+    case DepthKind::kRange:
+      return "range";
+    case DepthKind::kDisparity:
+      return "disparity";
+  }
+  return "z";
+}
+
+StatusOr<DepthKind> DepthKindFromName(std::string_view name) {
+  if (name == "z") return DepthKind::kZDepth;
+  if (name == "range") return DepthKind::kRange;
+  if (name == "disparity") return DepthKind::kDisparity;
+  return absl::InvalidArgumentError(absl::StrCat("depth kind must be \"z\", \"range\" or ",
+                                                 "\"disparity\", got \"", std::string(name), "\""));
+}
 namespace {
 
 const char* Describe(float x) {

@@ -5,6 +5,7 @@
 
 #include <opencv2/core.hpp>
 #include <string>
+#include <string_view>
 
 #include "core/camera.h"
 #include "core/status.h"
@@ -18,6 +19,10 @@ enum class DepthKind {
   kRange,      // distance from the centre of projection, scene units
   kDisparity,  // generalized disparity delta = 1 / z (ARCHITECTURE.md §3)
 };
+
+// Name of a DepthKind in bundle.json / docs: "z", "range", "disparity"; and its inverse.
+const char* DepthKindName(DepthKind kind);
+StatusOr<DepthKind> DepthKindFromName(std::string_view name);
 
 struct ReferenceImage {
   std::string name;  // for messages: a file name or a resource name

@@ -10,6 +10,8 @@
 #include "core/primary_sheets.h"
 #include "core/raycast.h"
 #include "core/shading_cache.h"
+#include "core/shadow_mesh.h"
+#include "core/shadow_ray.h"
 #include "core/simplify.h"
 #include "core/visibility.h"
 #include "core/warp.h"

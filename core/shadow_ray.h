@@ -1,7 +1,6 @@
-// Shadow rays from reference pixels: the one place that owns every ray offset (never a fixed
-// epsilon). Used by the visibility pass (core/visibility.h), its packet generator
-// (core/shadow_packet.h, which evaluates the same formulas sixteen lanes at a time) and the
-// shadow-map baseline.
+// Shadow rays from reference pixels. Used by the visibility pass (core/visibility.h), whose packet
+// generator (core/shadow_packet.h) evaluates the same formulas sixteen lanes at a time, by the
+// Scene's point queries and by the benchmark's bare-Embree rays.
 //
 // Ray origins (SpawnShadowRay, the one place that owns every offset; never a fixed epsilon):
 //   offset = footprint_factor * z / f   (pixel footprint: other references' meshes of the same

@@ -12,7 +12,8 @@
 
 namespace relight {
 
-// Per-frame buffers of the forward warp and the ray cast, reused across frames so that a frame
+// Per-frame buffers of the forward warp (the ray cast takes the argument but uses none), reused
+// across frames so that a frame
 // allocates (and page-faults) nothing. A workspace serves one render at a time; its contents
 // between renders are unspecified. Renders given no workspace borrow one from a process-wide pool
 // that keeps at most kWorkspacePoolSize idle workspaces (thread-safe).

@@ -17,6 +17,7 @@
 
 #include "core/log.h"
 #include "core/shadow_packet.h"
+#include "core/shadow_ray.h"
 
 namespace relight {
 namespace {

@@ -8,10 +8,10 @@
 //      V = sum_s w_s u_s / sum_s w_s,  w_s = |E_s| max(0, n . wi_s),  u_s in {0, 1},
 //    over SampleLight's stratum-centre samples (jitter 0.5, exactly the samples shading uses), so
 //    that rho/pi * V * sum_s E_s cos_s equals the per-sample sum of core/shade.h.
-//  - pixels left out (no ray): V = 0. Reasons, counted in LightUpdateStats: background (disparity
-//  0),
-//    beyond the light's range, outside a spot cone (falloff 0), facing away (n . wi <= 0 for every
-//    sample; also: the point is behind a one-sided emitter, or exactly at a point light).
+//  - pixels left out (no ray): V = 0. Reasons, counted in LightUpdateStats: background
+//    (disparity 0), beyond the light's range, outside a spot cone (falloff 0), facing away
+//    (n . wi <= 0 for every sample; also: the point is behind a one-sided emitter, or exactly at
+//    a point light).
 // Visibility never depends on the light's colour or intensity (samples are taken with unit
 // intensity), so SameShadowGeometry changes trace nothing.
 //
@@ -37,8 +37,6 @@
 #include "core/lights.h"
 #include "core/packet_layout.h"  // PointPacket16
 #include "core/reference.h"
-#include "core/shadow_mesh.h"
-#include "core/shadow_ray.h"
 #include "core/status.h"
 #include "core/visibility_surface.h"
 

@@ -14,7 +14,8 @@
 namespace relight {
 namespace {
 
-// Light-independent geometry of one foreground pixel (double; PixelSurface, ClassifyPoint).
+// Light-independent geometry of one foreground pixel (double; PixelSurface,
+// VisibilitySurface::Build).
 struct PixelGeom {
   Eigen::Vector3d p_world;
   Eigen::Vector3d n;  // unit

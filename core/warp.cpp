@@ -8,7 +8,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <opencv2/imgproc.hpp>
 
 #include "core/log.h"
 #include "core/shading_cache.h"

@@ -63,7 +63,6 @@
 #pragma once
 
 #include <cstdint>
-#include <memory>
 #include <opencv2/core.hpp>
 #include <span>
 #include <vector>

@@ -14,7 +14,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <random>
 
+#include "core/camera.h"
+#include "core/reference.h"
 #include "core/shade.h"
+#include "core/status.h"
 
 namespace relight::testing_io {
 

@@ -131,11 +131,13 @@ TEST(RayCastGather, OneSourceInterpolatesItsPixelsBilinearly) {
       const Eigen::Vector3d p = f->refs[0].camera.Project(X);
       const Eigen::Vector3f expected(static_cast<float>(p.x()), static_cast<float>(p.y()),
                                      static_cast<float>(p.x() * p.y()));
-      // Tolerance: X is a float hit on a float mesh, about 1e-6 of the scene, i.e. ~1e-4 pixel;
-      // u v reaches 4096, so its error scales with u + v.
+      // Tolerance: X is a float hit on a float mesh, about 1e-6 of the scene, i.e. ~1e-4 pixel,
+      // and u v's error scales with u + v; interpolating u v linearly instead would be off by up
+      // to 0.25.
       EXPECT_NEAR(sc.blended.cached.x(), expected.x(), 2e-3) << u << "," << v;
       EXPECT_NEAR(sc.blended.cached.y(), expected.y(), 2e-3) << u << "," << v;
-      EXPECT_NEAR(sc.blended.cached.z(), expected.z(), 2e-3 * (p.x() + p.y() + 1)) << u << "," << v;
+      EXPECT_NEAR(sc.blended.cached.z(), expected.z(), 2e-3 + 2e-4 * (p.x() + p.y()))
+          << u << "," << v;
       EXPECT_EQ(r.best_source, 0);
       EXPECT_TRUE(r.all_cached);
       ++compared;
@@ -171,6 +173,11 @@ TEST(RayCastGather, BackOfAnOpenSheetIsShadedAsItsOwnSide) {
       EXPECT_LT((sc.blended.normal + Eigen::Vector3f::UnitZ()).norm(), 1e-4f);
       ASSERT_EQ(sc.blended.vis.size(), 1u);
       EXPECT_EQ(sc.blended.vis[0], 1.0f);
+      // The cache alone was gathered (cached_only): the albedo of the anchor pixel is read for
+      // the fresh shading.
+      ASSERT_GE(sc.blended.pixel, 0);
+      const cv::Vec3f a = f->refs[0].colour(sc.blended.pixel / 48, sc.blended.pixel % 48);
+      EXPECT_EQ(sc.blended.albedo, Eigen::Vector3f(a[0], a[1], a[2]));
       ++compared;
     }
   }
@@ -202,7 +209,9 @@ TEST(RayCastGather, UnconfirmedEdgeOnTriangleIsLeftToTheCaller) {
       const Eigen::Vector3d to_c = grazing.center() - X;
       ASSERT_LT(std::abs(to_c.normalized().z()), kRayCastGrazingCos);  // the premise
       GatherResult r;
+      r.best_source = 7;  // a sentinel: a skipped hit decides nothing
       EXPECT_FALSE(GatherAtHit(views_alone, hit, eye, X, 0, true, sc1, r)) << u << "," << v;
+      EXPECT_EQ(r.best_source, 7);
       EXPECT_TRUE(GatherAtHit(views_alone, hit, eye, X, 0, false, sc1, r)) << u << "," << v;
       EXPECT_EQ(r.best_source, 0);
       const RayHit hit2 = HitOnMesh(*both, 0, eye, ray);

@@ -6,6 +6,7 @@
 
 #include <cmath>
 
+#include "core/raycast_gather.h"  // kRayCastQualityExponent
 #include "core/shade.h"
 #include "core/shading_cache.h"
 #include "tests/core/views_test_scenes.h"

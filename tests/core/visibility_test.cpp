@@ -7,6 +7,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "core/shadow_ray.h"
 #include "tests/core/visibility_test_scene.h"
 
 namespace relight {
