@@ -12,9 +12,7 @@ namespace {
 bool ConnectedTo(const RayCastSource& sv, int u, int v, bool right) {
   const int idx = v * sv.w + u;
   if (sv.connect_right != nullptr) return (right ? sv.connect_right : sv.connect_down)[idx] != 0;
-  const float a = sv.disparity[idx], b = sv.disparity[right ? idx + 1 : idx + sv.w];
-  if (!(a > 0.0f) || !(b > 0.0f)) return false;
-  return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
+  return FallbackConnected(sv.disparity[idx], sv.disparity[right ? idx + 1 : idx + sv.w]);
 }
 
 // A foreground pixel with a 4-neighbour outside the image, in the background, or not connected:

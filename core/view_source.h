@@ -3,6 +3,8 @@
 // call, and the per-pixel reads every view mode shares.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <span>
@@ -44,6 +46,11 @@ struct ViewSource {
 // Two neighbouring pixels lie on one surface without a segmentation when their disparities
 // differ by at most this fraction of the larger: |d_a - d_b| <= step * max(d_a, d_b).
 inline constexpr float kFallbackConnectStep = 0.05f;
+// The fallback rule itself, for two neighbouring disparities (background 0: never connected).
+inline bool FallbackConnected(float a, float b) {
+  if (!(a > 0.0f) || !(b > 0.0f)) return false;
+  return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
+}
 
 // Checks that the planes of a source have the reference's size and that the reference is usable.
 // INVALID_ARGUMENT naming the source index and plane.

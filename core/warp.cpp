@@ -134,10 +134,7 @@ bool Connected(const ViewSource& s, int u, int v, bool right) {
                  : s.segmentation->connect_down(v, u) != 0;
   }
   const cv::Mat1f& d = s.ref->disparity;
-  const float a = d(v, u);
-  const float b = right ? d(v, u + 1) : d(v + 1, u);
-  if (!(a > 0.0f) || !(b > 0.0f)) return false;
-  return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
+  return FallbackConnected(d(v, u), right ? d(v, u + 1) : d(v + 1, u));
 }
 
 // Back-face culling of one source (RenderOptions::cull_back_faces, header comment): the
