@@ -79,11 +79,9 @@ inline double QualityWeight(double q, double q_best) {
 
 }  // namespace
 
-std::vector<RayCastSource> MakeRayCastSources(std::span<const ViewSource> sources,
-                                              size_t num_lights, bool use_shading_cache,
-                                              bool specular) {
+std::vector<RayCastSource> MakeRayCastSources(std::span<const ViewSource> sources, size_t n_lights,
+                                              bool use_shading_cache, bool specular) {
   const size_t n_src = sources.size();
-  const size_t n_lights = num_lights;
   std::vector<RayCastSource> views(n_src);
   for (size_t i = 0; i < n_src; ++i) {
     const ViewSource& s = sources[i];
@@ -135,10 +133,9 @@ GatherScratch::GatherScratch(size_t num_sources)
       sides(num_sources) {}
 
 bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
-                 const Eigen::Vector3d& eye, const Eigen::Vector3d& X, size_t num_lights,
+                 const Eigen::Vector3d& eye, const Eigen::Vector3d& X, size_t n_lights,
                  bool may_skip, GatherScratch& sc, GatherResult& result) {
   const size_t n_src = views.size();
-  const size_t n_lights = num_lights;
   GatheredSample& blended = sc.blended;
   std::vector<double>& quality = sc.quality;
   std::vector<double>& weight = sc.weight;
