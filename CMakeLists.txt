@@ -14,6 +14,10 @@ option(RELIGHT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSaniti
 option(RELIGHT_WITH_SERVICE "Build the gRPC service and client (proto/, server/, client/)" ON)
 option(RELIGHT_WITH_BENCH "Build the Google Benchmark programs (bench/)" ON)
 option(RELIGHT_WERROR "Treat warnings as errors in project code" ON)
+# Precompiled headers (core/precompiled.h, tests/support/precompiled.h, server/precompiled.h): they
+# cut scripts/test's build by about a sixth. With RELIGHT_PCH=OFF nothing is force-included, so a
+# build with it off is the check that every file includes what it uses.
+option(RELIGHT_PCH "Precompile the third-party headers most files include" ON)
 
 if(RELIGHT_SANITIZE)
   # The sanitizer tree finds errors; its speed does not matter. -O1 keeps ASan's reports exact and
@@ -38,6 +42,23 @@ find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(absl REQUIRED CONFIG)
 find_package(CGAL REQUIRED)
 find_package(GTest REQUIRED)
+
+# relight_precompile(<target> HEADER <file>) gives <target> its own precompiled header;
+# relight_precompile(<target> REUSE <owner>) reuses <owner>'s. A target that reuses must compile
+# with its owner's flags (same tree, same -O, -f and -m options); GCC checks that (-Winvalid-pch
+# under -Werror), so a mismatch fails the build instead of silently parsing everything again.
+function(relight_precompile target mode arg)
+  if(NOT RELIGHT_PCH)
+    return()
+  endif()
+  if(mode STREQUAL "HEADER")
+    target_precompile_headers(${target} PRIVATE ${arg})
+  elseif(mode STREQUAL "REUSE")
+    target_precompile_headers(${target} REUSE_FROM ${arg})
+  else()
+    message(FATAL_ERROR "relight_precompile: mode is HEADER or REUSE, not ${mode}")
+  endif()
+endfunction()
 
 add_subdirectory(core)
 

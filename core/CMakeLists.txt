@@ -58,8 +58,9 @@ target_include_directories(relight_cgal SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 add_library(relight_core STATIC ${_present})
 # The AVX-512 build of the shadow-packet generator (core/shadow_packet.h picks it at run time).
 # No FMA contraction: its bits must equal the SSE2 build's.
+# Its -m and -f options differ from the precompiled header's, so it parses its headers itself.
 set_source_files_properties(shadow_packet_avx512.cpp PROPERTIES
-  COMPILE_OPTIONS "-mavx512f;-ffp-contract=off")
+  COMPILE_OPTIONS "-mavx512f;-ffp-contract=off" SKIP_PRECOMPILE_HEADERS ON)
 target_include_directories(relight_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(relight_core PUBLIC RELIGHT_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(relight_core
@@ -67,8 +68,10 @@ target_link_libraries(relight_core
   PRIVATE relight_cgal embree TBB::tbb OpenEXR::OpenEXR Threads::Threads relight_warnings)
 # Public headers include OpenCV's.
 target_include_directories(relight_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+relight_precompile(relight_core HEADER ${CMAKE_CURRENT_SOURCE_DIR}/precompiled.h)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/synth/relight_synth_main.cpp)
   add_executable(relight-synth synth/relight_synth_main.cpp)
   target_link_libraries(relight-synth PRIVATE relight_core relight_warnings)
+  relight_precompile(relight-synth REUSE relight_core)
 endif()

@@ -7,6 +7,7 @@ function(relight_add_test_dir dir)
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE relight_core relight_test_support GTest::gtest_main relight_warnings ${ARGN})
+    relight_precompile(${name} REUSE relight_test_support)
     add_test(NAME ${dir}/${name} COMMAND ${name})
     set_tests_properties(${dir}/${name} PROPERTIES TIMEOUT 600)
   endforeach()
@@ -15,6 +16,16 @@ endfunction()
 file(GLOB _support CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
 add_library(relight_test_support STATIC ${_support})
 target_link_libraries(relight_test_support PUBLIC relight_core GTest::gtest relight_warnings)
+if(RELIGHT_SANITIZE)
+  # The test code (not the code under test: relight_core keeps every check) is built without
+  # UBSan's null and alignment checks. Together they instrument every pointer and reference use,
+  # which made test files the slowest part of the sanitizer tree (tests/core/warp_test.cpp: 69 s
+  # with them, 43 s without, on the 2-vCPU CI machine). ASan still stops on any null dereference
+  # (SEGV) and any out-of-bounds or freed access in test code. -O0 instead would halve the build
+  # but made the suite 3.5x slower to run (the linker keeps the tests' -O0 copies of inline code).
+  target_compile_options(relight_test_support PUBLIC -fno-sanitize=null,alignment)
+endif()
+relight_precompile(relight_test_support HEADER ${CMAKE_CURRENT_SOURCE_DIR}/support/precompiled.h)
 
 relight_add_test_dir(core)
 relight_add_test_dir(stability)

@@ -10,6 +10,7 @@ foreach(src IN LISTS _tests)
   target_compile_definitions(${name} PRIVATE
     RELIGHTD_PATH="$<TARGET_FILE:relightd>" RELIGHT_CLIENT_PATH="$<TARGET_FILE:relight>")
   add_dependencies(${name} relightd relight)
+  relight_precompile(${name} REUSE relight_server)
   add_test(NAME integration/${name} COMMAND ${name})
   set_tests_properties(integration/${name} PROPERTIES TIMEOUT 600)
 endforeach()
