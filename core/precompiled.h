@@ -1,7 +1,8 @@
 // The precompiled header of relight_core and of every target that reuses it (CMake
 // target_precompile_headers; RELIGHT_PCH=OFF turns it off). It lists only third-party and standard
 // headers that most files of core/ include: parsing each of Eigen, OpenCV, TBB and Abseil costs
-// about 3 s per file on the 2-vCPU CI machine (core/'s files: 300 -> 194 CPU seconds, release).
+// about 3 s per file on the 2-vCPU CI machine (tests/core/warp_test.cpp, release: 31.6 s without,
+// 24.4 s with it).
 //
 // Nothing here replaces an #include: every file still includes what it uses, and a build with
 // -DRELIGHT_PCH=OFF checks that it does.
