@@ -61,16 +61,17 @@ ShadowRay DesiredRay(const Eigen::Vector3f& org, const Eigen::Vector3d& d, float
       kInf};
 }
 
-// The tiles whose rays can meet the BVH's bounding box, as inclusive index ranges; tiles outside
-// are not traced (their pixels are misses, as tracing them would give).
+// The tiles whose rays can meet the BVH's bounding box, as inclusive index ranges (empty, u0 > u1
+// or v0 > v1, when the box projects off the image); tiles outside are not traced (their pixels
+// are misses, as tracing them would give).
 struct TileRect {
   int u0, u1, v0, v1;
   bool Contains(int tx, int ty) const { return tx >= u0 && tx <= u1 && ty >= v0 && ty <= v1; }
 };
 
 // The box's corners projected into the desired image, a rectangle grown by kCullPadPixels (float
-// rays and bounds); every tile when a corner is not in front of the desired camera or the scene
-// is empty.
+// rays and bounds); every tile when the scene is empty, a corner is not in front of the desired
+// camera or the projected bounds are not finite.
 TileRect TilesThatCanHit(const Camera& desired, const SceneBvh& bvh, int tiles_x, int tile_rows) {
   TileRect all{0, tiles_x - 1, 0, tile_rows - 1};
   const Eigen::Vector3d eye = desired.center();
@@ -100,7 +101,9 @@ TileRect TilesThatCanHit(const Camera& desired, const SceneBvh& bvh, int tiles_x
                   std::min(tile_rows - 1, tile_of(v_max + kCullPadPixels, tile_rows))};
 }
 
-// What every desired pixel's shading reads, and the frame it writes (each pixel by one thread).
+// What every desired pixel's shading reads, and the frame it writes. const is shallow: Write (and
+// Resolve through it) changes `frame`, so callers on several threads write disjoint pixels (each
+// desired pixel belongs to one tile row, or to one row of the silhouette pass).
 struct RayCastContext {
   const Camera& desired;
   const SceneBvh& bvh;
@@ -165,7 +168,9 @@ struct RayCastContext {
   }
 };
 
-// One thread's buffers for a tile row (kept between rows and frames: thread_local below).
+// One thread's buffers for a tile row (kept between rows and frames: thread_local below). `rays`
+// and `hits` are scratch that each step below overwrites; what a later step needs is queued in
+// `pending` (with copies of its hits) and `missed_px`.
 struct TileRowBuffers {
   struct Pending {
     int pixel;
@@ -180,14 +185,19 @@ struct TileRowBuffers {
   std::vector<int> missed_px;     // missed rays near a hit (v * width + u), retraced jittered
   std::vector<uint8_t> band_hit;  // per column: a usable hit in the tile row
 
-  void Reserve(size_t n_rays) {
+  // Sizes the ray buffers for one tile row (the steps index them, they do not push_back) and
+  // empties the queues.
+  void PrepareRow(size_t n_rays) {
     rays.resize(n_rays);
     hits.resize(n_rays);
     pixel_u.resize(n_rays);
     pixel_v.resize(n_rays);
+    pending.clear();
+    missed_px.clear();
   }
 };
 
+// Per task: pixels given a specular term, and pixels left unwritten (any: run FillSilhouettes).
 struct TileRowCounts {
   int64_t specular = 0;
   int64_t missed = 0;
@@ -200,6 +210,7 @@ void TracePrimaryRays(const RayCastContext& ctx, const TileRect& tiles, int tr, 
                       TileRowBuffers& buf, GatherScratch& sc, std::atomic<int64_t>& trace_us,
                       TileRowCounts& counts) {
   const int dw = ctx.desired.width(), dh = ctx.desired.height();
+  buf.PrepareRow(static_cast<size_t>(tiles_x) * kTile * kTile);
   size_t n = 0;
   for (int tx = 0; tx < tiles_x; ++tx) {
     for (int j = 0; j < kTile * kTile; ++j) {
@@ -215,7 +226,6 @@ void TracePrimaryRays(const RayCastContext& ctx, const TileRect& tiles, int tr, 
       ++n;
     }
   }
-  buf.pending.clear();
   const auto tt = Clock::now();
   ctx.bvh.Intersect(std::span<const ShadowRay>(buf.rays.data(), n),
                     std::span<RayHit>(buf.hits.data(), n));
@@ -270,7 +280,6 @@ void RetraceMisses(const RayCastContext& ctx, TileRowBuffers& buf, GatherScratch
       ++counts.missed;
     }
   }
-  buf.missed_px.clear();
 }
 
 // Retraces skipped skirt hits from just behind them; a ray that then misses keeps its first hit.
@@ -398,22 +407,20 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   std::atomic<int64_t> missed{0};
   tbb::enumerable_thread_specific<GatherScratch> scratch(
       [&] { return GatherScratch(sources.size()); });
-  tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
-                    [&](const tbb::blocked_range<int>& range) {
-                      thread_local TileRowBuffers buf;
-                      buf.Reserve(static_cast<size_t>(tiles_x) * kTile * kTile);
-                      buf.pending.clear();
-                      buf.missed_px.clear();
-                      GatherScratch& sc = scratch.local();  // once per task, not per pixel
-                      TileRowCounts counts;
-                      for (int tr = range.begin(); tr < range.end(); ++tr) {
-                        TracePrimaryRays(ctx, tiles, tr, tiles_x, buf, sc, trace_us, counts);
-                        RetraceMisses(ctx, buf, sc, counts);
-                        RetraceSkirts(ctx, buf, sc, counts);
-                      }
-                      specular_pixels += counts.specular;
-                      missed += counts.missed;
-                    });
+  // Tile rows in parallel; each row's steps in order (they share the thread's buffers).
+  auto trace_rows = [&](const tbb::blocked_range<int>& rows) {
+    thread_local TileRowBuffers buf;
+    GatherScratch& sc = scratch.local();  // once per task, not per pixel
+    TileRowCounts counts;
+    for (int tr = rows.begin(); tr < rows.end(); ++tr) {
+      TracePrimaryRays(ctx, tiles, tr, tiles_x, buf, sc, trace_us, counts);
+      RetraceMisses(ctx, buf, sc, counts);
+      RetraceSkirts(ctx, buf, sc, counts);
+    }
+    specular_pixels += counts.specular;
+    missed += counts.missed;
+  };
+  tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1), trace_rows);
 
   if (missed.load() > 0) specular_pixels += FillSilhouettes(ctx);
   FillHoles(frame, options);
