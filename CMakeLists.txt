@@ -16,8 +16,9 @@ option(RELIGHT_WITH_BENCH "Build the Google Benchmark programs (bench/)" ON)
 option(RELIGHT_WERROR "Treat warnings as errors in project code" ON)
 # Precompiled headers (core/precompiled.h, tests/support/precompiled.h, server/precompiled.h): with
 # the sanitizer tree's test flags (tests/CMakeLists.txt) they cut scripts/test's build by about a
-# third (the same targets built back to back, 2 vCPUs: release 299 -> 196 s, ASan 351 -> 236 s). With RELIGHT_PCH=OFF nothing is force-included, so a
-# build with it off is the check that every file includes what it uses.
+# third (the same targets built back to back, 2 vCPUs: release 299 -> 196 s, ASan 351 -> 236 s).
+# With RELIGHT_PCH=OFF nothing is force-included, so a build with it off is the check that every
+# file includes what it uses.
 option(RELIGHT_PCH "Precompile the third-party headers most files include" ON)
 
 if(RELIGHT_SANITIZE)
