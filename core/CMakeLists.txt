@@ -22,6 +22,7 @@ set(RELIGHT_CORE_SOURCES
   frame.cpp
   view_source.cpp
   view_workspace.cpp
+  splat.cpp
   warp.cpp
   shade.cpp
   shading_cache.cpp
