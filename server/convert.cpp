@@ -16,7 +16,9 @@ StatusOr<Eigen::Vector3d> VecFromProto(const v1::Vec3& v, bool present, const st
   if (!present) return Invalid(field, "is required");
   Eigen::Vector3d out(v.x(), v.y(), v.z());
   if (!out.allFinite()) return Invalid(field, "must be finite");
-  if (nonzero && !(out.norm() > 0)) return Invalid(field, "must be non-zero");
+  // stableNorm: a finite vector such as 1e200 * (0.2, 0.1, 1) or 1e-170 * (1, 0, 0) overflows or
+  // underflows norm() but is a valid direction (normalised with stableNormalize).
+  if (nonzero && !(out.stableNorm() > 0)) return Invalid(field, "must be non-zero");
   return out;
 }
 
@@ -120,7 +122,7 @@ StatusOr<Light> LightFromProto(const v1::Light& p, const std::string& field) {
       l.kind = LightKind::kDirectional;
       RELIGHT_ASSIGN_OR_RETURN(l.direction, VecFromProto(s.direction(), s.has_direction(),
                                                          field + ".directional.direction", true));
-      l.direction.normalize();
+      l.direction.stableNormalize();
       RELIGHT_ASSIGN_OR_RETURN(l.intensity, RgbFromProto(s.irradiance(), s.has_irradiance(),
                                                          field + ".directional.irradiance"));
       break;
@@ -132,7 +134,7 @@ StatusOr<Light> LightFromProto(const v1::Light& p, const std::string& field) {
                                                         field + ".spot.position", false));
       RELIGHT_ASSIGN_OR_RETURN(l.direction, VecFromProto(s.direction(), s.has_direction(),
                                                          field + ".spot.direction", true));
-      l.direction.normalize();
+      l.direction.stableNormalize();
       RELIGHT_ASSIGN_OR_RETURN(
           l.intensity, RgbFromProto(s.intensity(), s.has_intensity(), field + ".spot.intensity"));
       if (s.inner_deg() == 0 && s.outer_deg() == 0) {
@@ -173,15 +175,15 @@ StatusOr<Light> LightFromProto(const v1::Light& p, const std::string& field) {
       if (l.shape != AreaShape::kSphere) {
         RELIGHT_ASSIGN_OR_RETURN(l.direction,
                                  VecFromProto(s.normal(), s.has_normal(), f + ".normal", true));
-        l.direction.normalize();
+        l.direction.stableNormalize();
       }
       if (l.shape == AreaShape::kRectangle) {
         RELIGHT_ASSIGN_OR_RETURN(
             l.tangent_u, VecFromProto(s.tangent_u(), s.has_tangent_u(), f + ".tangent_u", true));
         RELIGHT_ASSIGN_OR_RETURN(
             l.tangent_v, VecFromProto(s.tangent_v(), s.has_tangent_v(), f + ".tangent_v", true));
-        l.tangent_u.normalize();
-        l.tangent_v.normalize();
+        l.tangent_u.stableNormalize();
+        l.tangent_v.stableNormalize();
         if (std::abs(l.tangent_u.dot(l.direction)) > 1e-6 ||
             std::abs(l.tangent_v.dot(l.direction)) > 1e-6 ||
             std::abs(l.tangent_u.dot(l.tangent_v)) > 1e-6)

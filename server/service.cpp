@@ -168,6 +168,7 @@ grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerCo
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
     if (plan.light_ids.empty())
       for (const auto& [id, light] : entry->scene->Lights()) plan.light_ids.push_back(id);
+    RELIGHT_RETURN_IF_ERROR(CheckQueryWork(plan, entry->scene->Lights()));
     RELIGHT_ASSIGN_OR_RETURN(std::vector<float> vis,
                              entry->scene->QueryPoints(plan.points, plan.light_ids));
     for (const auto& id : plan.light_ids)

@@ -167,9 +167,34 @@ StatusOr<QueryPlan> ValidateQueryVisibility(const v1::QueryVisibilityRequest& re
     if (n.scene != plan.scene)
       return absl::InvalidArgumentError(
           absl::StrCat("lights[", i, "]: not in scene \"", plan.scene, "\""));
+    // A repeat would only multiply the work and the answer (and is a client bug).
+    for (int j = 0; j < i; ++j) {
+      if (plan.light_ids[j] == n.id)
+        return absl::InvalidArgumentError(
+            absl::StrCat("lights[", i, "]: repeats lights[", j, "] (\"", request.lights(i), "\")"));
+    }
     plan.light_ids.push_back(n.id);
   }
   return plan;
+}
+
+Status CheckQueryWork(const QueryPlan& plan, const std::map<std::string, Light>& scene_lights) {
+  const int64_t points = static_cast<int64_t>(plan.points.size());
+  const int64_t lights = static_cast<int64_t>(plan.light_ids.size());
+  if (points * lights > kMaxQueryValues)
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "points x lights: at most ", kMaxQueryValues, " values per call, got ", points, " x ",
+        lights, " = ", points * lights, " (split the points over several calls)"));
+  int64_t samples = 0;  // shadow rays per point, at most (unknown lights are NOT_FOUND later)
+  for (const std::string& id : plan.light_ids) {
+    auto it = scene_lights.find(id);
+    if (it != scene_lights.end()) samples += SampleCount(it->second);
+  }
+  if (points * samples > kMaxQueryRays)
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "points x light samples: at most ", kMaxQueryRays, " shadow rays per call, got ", points,
+        " x ", samples, " = ", points * samples, " (split the points over several calls)"));
+  return absl::OkStatus();
 }
 
 StatusOr<RenderPlan> ValidateRenderSettings(const v1::RenderSettings& s, const std::string& field) {

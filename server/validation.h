@@ -4,6 +4,8 @@
 // Existence checks (NOT_FOUND, ALREADY_EXISTS) belong to the scene store, which owns the state.
 #pragma once
 
+#include <cstdint>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
@@ -65,6 +67,14 @@ struct QueryPlan {
   std::vector<std::string> light_ids;  // empty: every light
 };
 StatusOr<QueryPlan> ValidateQueryVisibility(const v1::QueryVisibilityRequest& request);
+// QueryVisibility's work per call, checked once its lights are known (an empty list means every
+// light of the scene): RESOURCE_EXHAUSTED beyond kMaxQueryValues answers (points x lights, about
+// 4 MB of floats) or kMaxQueryRays shadow rays (points x the lights' samples; about a second of
+// one pool thread), so that no call allocates without bound or holds the pool shared by every
+// scene's viewers for long.
+inline constexpr int64_t kMaxQueryValues = 1000000;
+inline constexpr int64_t kMaxQueryRays = int64_t{1} << 24;
+Status CheckQueryWork(const QueryPlan& plan, const std::map<std::string, Light>& scene_lights);
 
 // RenderSettings with the documented defaults applied.
 struct RenderPlan {

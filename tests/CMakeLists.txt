@@ -30,5 +30,16 @@ relight_precompile(relight_test_support HEADER ${CMAKE_CURRENT_SOURCE_DIR}/suppo
 relight_add_test_dir(core)
 relight_add_test_dir(stability)
 if(RELIGHT_WITH_SERVICE)
+  # Unit tests of server/ (tests/server/convert_test.cpp for server/convert.cpp), in-process.
+  file(GLOB _server_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*_test.cpp)
+  foreach(src IN LISTS _server_tests)
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE relight_core relight_server relight_proto
+      GTest::gtest_main relight_warnings)
+    relight_precompile(${name} REUSE relight_server)
+    add_test(NAME server/${name} COMMAND ${name})
+    set_tests_properties(server/${name} PROPERTIES TIMEOUT 600)
+  endforeach()
   add_subdirectory(integration)
 endif()

@@ -102,6 +102,61 @@ TEST_F(Errors, Uploads) {
                "--max-references");
 }
 
+// QueryVisibility's work per call is bounded (server/validation.h CheckQueryWork): a repeated
+// light is INVALID_ARGUMENT; more than 1,000,000 answers (points x lights, also when the empty
+// list means every light) or 2^24 shadow rays (points x samples) is RESOURCE_EXHAUSTED naming
+// the product; a call within both is answered. Points at the origin cost 2 bytes each on the
+// wire (proto3 leaves zeros out), so the limits are reachable under the 8 MiB receive limit.
+TEST_F(Errors, QueryVisibilityWorkIsBounded) {
+  auto stub = server_->Stub();
+  ASSERT_TRUE(CreateScene(*stub, "query").ok());
+  v1::LightChange change;
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/query");
+  create.set_light_id("p");
+  *create.mutable_light() = PointLight(0, 0, 5, 1);
+  ASSERT_TRUE(stub->CreateLight(Ctx().get(), create, &change).ok());
+  create.set_light_id("a");
+  create.mutable_light()->Clear();
+  v1::AreaLight* area = create.mutable_light()->mutable_area();
+  area->set_shape(v1::AREA_SHAPE_SPHERE);
+  area->mutable_center()->set_z(5);
+  area->set_radius(0.5);
+  area->mutable_radiance()->set_r(1);
+  area->mutable_radiance()->set_g(1);
+  area->mutable_radiance()->set_b(1);
+  area->set_samples(1024);
+  const grpc::Status made = stub->CreateLight(Ctx().get(), create, &change);
+  ASSERT_TRUE(made.ok()) << made.error_message();
+
+  auto query = [&](int points, std::initializer_list<const char*> lights) {
+    v1::QueryVisibilityRequest q;
+    q.set_parent("scenes/query");
+    for (int i = 0; i < points; ++i) q.add_points();
+    for (const char* l : lights) q.add_lights(l);
+    v1::QueryVisibilityResponse r;
+    grpc::Status s = stub->QueryVisibility(Ctx().get(), q, &r);
+    return std::make_pair(s, r);
+  };
+  ExpectStatus(query(1, {"scenes/query/lights/p", "scenes/query/lights/p"}).first,
+               grpc::StatusCode::INVALID_ARGUMENT, "lights[1]: repeats lights[0]");
+  ExpectStatus(query(600000, {"scenes/query/lights/p", "scenes/query/lights/a"}).first,
+               grpc::StatusCode::RESOURCE_EXHAUSTED, "points x lights");
+  ExpectStatus(query(600000, {}).first, grpc::StatusCode::RESOURCE_EXHAUSTED, "points x lights");
+  ExpectStatus(query(20000, {"scenes/query/lights/a"}).first, grpc::StatusCode::RESOURCE_EXHAUSTED,
+               "points x light samples");
+  // Within both: 16000 x 1024 = 16,384,000 rays <= 2^24 (the scene has no reference: all lit).
+  const auto [ok, answer] = query(16000, {"scenes/query/lights/a", "scenes/query/lights/p"});
+  ASSERT_TRUE(ok.ok()) << ok.error_message();
+  ASSERT_EQ(answer.visibility_size(), 32000);
+  EXPECT_EQ(answer.lights(0), "scenes/query/lights/a");
+  for (float v : answer.visibility()) ASSERT_EQ(v, 1.0f);
+  v1::DeleteSceneRequest del;
+  del.set_name("scenes/query");
+  v1::DeleteSceneResponse dr;
+  EXPECT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+}
+
 TEST_F(Errors, LightsAndViews) {
   auto stub = server_->Stub();
   (void)CreateScene(*stub, "empty");

@@ -1,0 +1,77 @@
+// server/validation: QueryVisibility's request checks and its bounds on the work of one call
+// (CheckQueryWork), at the exact limits.
+#include "server/validation.h"
+
+#include <gtest/gtest.h>
+
+namespace relight::server {
+namespace {
+
+v1::QueryVisibilityRequest Query(int points, std::initializer_list<const char*> lights) {
+  v1::QueryVisibilityRequest q;
+  q.set_parent("scenes/s");
+  for (int i = 0; i < points; ++i) q.add_points();
+  for (const char* l : lights) q.add_lights(l);
+  return q;
+}
+
+void ExpectError(const Status& s, absl::StatusCode code, const std::string& fragment) {
+  EXPECT_EQ(s.code(), code) << s;
+  EXPECT_NE(s.message().find(fragment), std::string::npos)
+      << "\"" << s.message() << "\" lacks \"" << fragment << "\"";
+}
+
+TEST(ValidationTest, QueryVisibilityNamesTheBadField) {
+  ExpectError(ValidateQueryVisibility(Query(0, {})).status(), absl::StatusCode::kInvalidArgument,
+              "points: must not be empty");
+  v1::QueryVisibilityRequest nan = Query(3, {});
+  nan.mutable_points(2)->set_z(std::numeric_limits<double>::quiet_NaN());
+  ExpectError(ValidateQueryVisibility(nan).status(), absl::StatusCode::kInvalidArgument,
+              "points[2]: must be finite");
+  ExpectError(ValidateQueryVisibility(Query(1, {"scenes/t/lights/a"})).status(),
+              absl::StatusCode::kInvalidArgument, "lights[0]: not in scene \"s\"");
+  ExpectError(ValidateQueryVisibility(
+                  Query(1, {"scenes/s/lights/a", "scenes/s/lights/b", "scenes/s/lights/a"}))
+                  .status(),
+              absl::StatusCode::kInvalidArgument, "lights[2]: repeats lights[0]");
+  StatusOr<QueryPlan> ok = ValidateQueryVisibility(Query(2, {"scenes/s/lights/a"}));
+  ASSERT_TRUE(ok.ok()) << ok.status();
+  EXPECT_EQ(ok->points.size(), 2u);
+  ASSERT_EQ(ok->light_ids.size(), 1u);
+  EXPECT_EQ(ok->light_ids[0], "a");
+}
+
+// At most kMaxQueryValues answers and kMaxQueryRays shadow rays, each exactly at its limit.
+TEST(ValidationTest, QueryWorkIsBoundedAtTheExactLimits) {
+  Light area;
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kSphere;
+  area.samples = 1024;  // 32 x 32 strata
+  ASSERT_EQ(SampleCount(area), 1024);
+  std::map<std::string, Light> lights;
+  lights.emplace("p", Light{});
+  lights.emplace("q", Light{});
+  lights.emplace("a", area);
+  auto plan = [](int64_t points, std::initializer_list<const char*> ids) {
+    QueryPlan p;
+    p.scene = std::string("s");  // not = "s": GCC 12 -O3 false -Wrestrict (PR 105329)
+    p.points.assign(static_cast<size_t>(points), Eigen::Vector3d::Zero());
+    for (const char* id : ids) p.light_ids.emplace_back(id);
+    return p;
+  };
+  EXPECT_TRUE(CheckQueryWork(plan(500000, {"p", "q"}), lights).ok());
+  ExpectError(CheckQueryWork(plan(500001, {"p", "q"}), lights),
+              absl::StatusCode::kResourceExhausted, "points x lights: at most 1000000");
+  // 16384 x 1024 = 2^24 rays: the limit; one more point is over it.
+  EXPECT_TRUE(CheckQueryWork(plan(16384, {"a"}), lights).ok());
+  ExpectError(CheckQueryWork(plan(16385, {"a"}), lights), absl::StatusCode::kResourceExhausted,
+              "points x light samples: at most 16777216");
+  // Samples add up over the lights (1024 + 1 per point).
+  ExpectError(CheckQueryWork(plan(16384, {"a", "p"}), lights), absl::StatusCode::kResourceExhausted,
+              "16384 x 1025");
+  // An unknown light costs nothing here: the scene answers NOT_FOUND for it.
+  EXPECT_TRUE(CheckQueryWork(plan(16384, {"a", "missing"}), lights).ok());
+}
+
+}  // namespace
+}  // namespace relight::server
