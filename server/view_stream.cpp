@@ -238,12 +238,23 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   void ApplyEdits(const v1::ViewRequest& request) {  // on the pool, without the lock
     std::vector<v1::ViewResponse> results;
     Status failed;
+    // An edit names its scene; a viewer edits only the scene it views (entry_ is set by the first
+    // message, before any edit runs).
+    auto this_scene = [&](const std::string& scene, const std::string& f) -> Status {
+      if (scene == entry_->id) return absl::OkStatus();
+      return absl::InvalidArgumentError(absl::StrCat(
+          f, ": scene \"", scene, "\" is not this stream's scene \"", entry_->id, "\""));
+    };
     for (int i = 0; i < request.light_edits_size() && failed.ok(); ++i) {
       const v1::LightEdit& e = request.light_edits(i);
       const std::string field = absl::StrCat("light_edits[", i, "]");
       v1::ViewResponse r;
       if (e.has_create()) {
         StatusOr<LightEditPlan> plan = ValidateCreateLight(e.create(), field + ".create");
+        if (plan.ok()) {
+          Status own = this_scene(plan->scene, field + ".create.parent");
+          if (!own.ok()) plan = own;
+        }
         StatusOr<v1::LightChange> c =
             plan.ok() ? store_->CreateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
@@ -252,6 +263,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           failed = c.status();
       } else if (e.has_update()) {
         StatusOr<LightEditPlan> plan = ValidateUpdateLight(e.update(), field + ".update");
+        if (plan.ok()) {
+          Status own = this_scene(plan->scene, field + ".update.light.name");
+          if (!own.ok()) plan = own;
+        }
         StatusOr<v1::LightChange> c =
             plan.ok() ? store_->UpdateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
@@ -260,6 +275,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           failed = c.status();
       } else if (e.has_remove()) {
         StatusOr<LightId> id = ValidateDeleteLight(e.remove(), field + ".remove");
+        if (id.ok()) {
+          Status own = this_scene(id->scene, field + ".remove.name");
+          if (!own.ok()) id = own;
+        }
         failed = id.ok() ? store_->DeleteLight(*id) : id.status();
         if (failed.ok()) r.mutable_light_change()->mutable_light()->set_name(e.remove().name());
       } else {

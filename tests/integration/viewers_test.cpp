@@ -360,5 +360,57 @@ TEST(Viewers, StreamLightEditsAndWatchEvents) {
   (void)watch->Finish();
 }
 
+// A viewer edits only the scene it views: an edit naming another scene ends the stream with
+// INVALID_ARGUMENT naming the edit's field, and the other scene's lights are untouched.
+TEST(Viewers, LightEditsOfAnotherSceneAreRefused) {
+  auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  ASSERT_TRUE(CreateScene(*stub, "other").ok());
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/other");
+  create.set_light_id("x");
+  *create.mutable_light() = PointLight(0, 0, 3, 1);
+  v1::LightChange change;
+  ASSERT_TRUE(stub->CreateLight(Ctx().get(), create, &change).ok());
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_FALSE(refs.empty());
+
+  auto refused = [&](const v1::ViewRequest& edit, const std::string& field) {
+    Viewer v = OpenViewer(*stub, refs.at(0).camera());
+    ASSERT_TRUE(v.stream->Write(edit));
+    v1::ViewResponse r;
+    while (v.stream->Read(&r)) {
+    }
+    const grpc::Status s = v.stream->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << s.error_message();
+    EXPECT_NE(s.error_message().find(field + ": scene \"other\""), std::string::npos)
+        << s.error_message();
+  };
+  v1::ViewRequest edit;
+  auto* c = edit.add_light_edits()->mutable_create();
+  c->set_parent("scenes/other");
+  c->set_light_id("y");
+  *c->mutable_light() = PointLight(1, 1, 3, 1);
+  refused(edit, "light_edits[0].create.parent");
+  edit.Clear();
+  auto* u = edit.add_light_edits()->mutable_update();
+  *u->mutable_light() = PointLight(5, 5, 5, 9);
+  u->mutable_light()->set_name("scenes/other/lights/x");
+  refused(edit, "light_edits[0].update.light.name");
+  edit.Clear();
+  edit.add_light_edits()->mutable_remove()->set_name("scenes/other/lights/x");
+  refused(edit, "light_edits[0].remove.name");
+
+  v1::ListLightsRequest list;
+  list.set_parent("scenes/other");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  ASSERT_EQ(lights.lights_size(), 1);
+  EXPECT_EQ(lights.lights(0).name(), "scenes/other/lights/x");
+  EXPECT_EQ(lights.lights(0).point().position().z(), 3.0);
+  EXPECT_EQ(lights.lights(0).point().intensity().r(), 1.0f);
+}
+
 }  // namespace
 }  // namespace relight::testing
