@@ -53,7 +53,9 @@ Status SceneStore::Load() {
     }
     for (LoadedReference& lr : ls.references) {
       const v1::UploadHeader& header = lr.stored.header();
-      StatusOr<UploadPlan> plan = ValidateUploadHeader(header, Limits{});
+      // The configured limits, not the defaults: a reference over a lowered limit is skipped (and
+      // stays on disk for a restart with the limit raised again).
+      StatusOr<UploadPlan> plan = ValidateUploadHeader(header, limits_);
       Status s = plan.status();
       if (s.ok()) {
         StatusOr<ReferenceImage> image =

@@ -148,5 +148,40 @@ TEST(Persistence, CancelDuringPreprocessingLeavesNothing) {
   fs::remove_all(dir);
 }
 
+// A reload applies the server's configured limits (not the defaults): with --max-image-pixels
+// lowered below a stored reference it is skipped with a warning naming the flag, and it is back
+// after a restart with the limit raised again (nothing is deleted).
+TEST(Persistence, ReloadAppliesTheConfiguredLimits) {
+  const std::string dir = TempDir("limits");
+  SynthRefs synth = MakeTeapotRefs(1, 64);  // 4096 pixels
+  auto reference_count = [&](const std::vector<std::string>& flags, std::string* log) {
+    std::vector<std::string> args = {"--threads=2", "--data-dir=" + dir};
+    args.insert(args.end(), flags.begin(), flags.end());
+    auto server = Relightd::Start(args);
+    if (!server) return -1;
+    auto stub = server->Stub();
+    v1::GetSceneRequest gs;
+    gs.set_name("scenes/big");
+    v1::Scene scene;
+    if (!stub->GetScene(Ctx().get(), gs, &scene).ok()) return -2;
+    if (log != nullptr) *log = server->Log();
+    return static_cast<int>(scene.reference_count());
+  };
+  {
+    auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir, "--max-image-pixels=4096"});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    ASSERT_TRUE(CreateScene(*stub, "big").ok());
+    UploadResult up =
+        Upload(*stub, MakeHeader("big", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
+    ASSERT_TRUE(up.status.ok()) << up.status.error_message();
+    EXPECT_EQ(server->Stop(SIGTERM), 0) << server->Log();
+  }
+  std::string log;
+  EXPECT_EQ(reference_count({"--max-image-pixels=4095"}, &log), 0);
+  EXPECT_NE(log.find("--max-image-pixels"), std::string::npos) << log;
+  EXPECT_EQ(reference_count({"--max-image-pixels=4096"}, nullptr), 1);
+}
+
 }  // namespace
 }  // namespace relight::testing
