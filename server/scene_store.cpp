@@ -153,12 +153,16 @@ std::vector<v1::Scene> SceneStore::List() const {
 }
 
 Status SceneStore::DeleteScene(const std::string& id) {
-  std::shared_ptr<SceneEntry> entry;
+  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id));
+  // After the scene's mutation in progress (an upload's commit, a light edit), whose files are
+  // then deleted with the rest; every later mutation finds `deleted` and answers NOT_FOUND, so
+  // none writes into the directory of a deleted scene (or of a new scene with the same id).
+  // Lock order: mutation_mu, then mu_, then entry.mu.
+  std::lock_guard<std::mutex> mutation(entry->mutation_mu);
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = scenes_.find(id);
-    if (it == scenes_.end()) return SceneNotFound(id);
-    entry = it->second;
+    if (it == scenes_.end() || it->second != entry) return SceneNotFound(id);  // deleted meanwhile
     if (entry->persistent) RELIGHT_RETURN_IF_ERROR(data_dir_.DeleteScene(id));
     scenes_.erase(it);
   }
@@ -239,10 +243,14 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
         "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
         need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
   std::lock_guard<std::mutex> mutation(r.entry->mutation_mu);
+  bool deleted;
   {
     std::lock_guard<std::mutex> lock(r.entry->mu);
-    if (r.entry->deleted) return release(SceneNotFound(plan.scene));
+    deleted = r.entry->deleted;
   }
+  // Released outside entry->mu, which ReleaseUpload takes (releasing under it deadlocked the pool
+  // thread whenever a scene was deleted while its upload decoded).
+  if (deleted) return release(SceneNotFound(plan.scene));
   StatusOr<v1::Reference> ref =
       AddReference(r.entry, plan.reference, std::move(*image), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());
@@ -393,8 +401,8 @@ void SceneStore::Refine(SceneEntry& entry, const std::string& light_id, int64_t 
     if (!stats->retraced) return;
     LogInfo(absl::StrCat("refined ", light.name(), ": exact visibility, ", stats->rays_traced,
                          " rays in ", stats->milliseconds, " ms"));
+    Emit(entry, v1::SceneEvent::KIND_LIGHT_UPDATED, light.name(), &light);
   }
-  Emit(entry, v1::SceneEvent::KIND_LIGHT_UPDATED, light.name(), &light);
 }
 
 StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
@@ -404,14 +412,15 @@ StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
     std::lock_guard<std::mutex> mutation(entry->mutation_mu);
     {
       std::lock_guard<std::mutex> lock(entry->mu);
+      if (entry->deleted) return SceneNotFound(plan.scene);
       if (entry->lights.count(plan.light_id))
         return absl::AlreadyExistsError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" already exists"));
     }
     RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+    Emit(*entry, v1::SceneEvent::KIND_LIGHT_CREATED, change.light().name(), &change.light());
   }
-  Emit(*entry, v1::SceneEvent::KIND_LIGHT_CREATED, change.light().name(), &change.light());
   MaybeScheduleRefinement(entry, plan.light_id, change);
   return change;
 }
@@ -423,14 +432,15 @@ StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
     std::lock_guard<std::mutex> mutation(entry->mutation_mu);
     {
       std::lock_guard<std::mutex> lock(entry->mu);
+      if (entry->deleted) return SceneNotFound(plan.scene);
       if (!entry->lights.count(plan.light_id))
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" not found"));
     }
     RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+    Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, change.light().name(), &change.light());
   }
-  Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, change.light().name(), &change.light());
   MaybeScheduleRefinement(entry, plan.light_id, change);
   return change;
 }
@@ -441,6 +451,7 @@ Status SceneStore::DeleteLight(const LightId& id) {
     std::lock_guard<std::mutex> mutation(entry->mutation_mu);
     {
       std::lock_guard<std::mutex> lock(entry->mu);
+      if (entry->deleted) return SceneNotFound(id.scene);
       if (!entry->lights.count(id.light))
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(id.scene, id.light), "\" not found"));
@@ -451,8 +462,8 @@ Status SceneStore::DeleteLight(const LightId& id) {
       entry->lights.erase(id.light);
     }
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
+    Emit(*entry, v1::SceneEvent::KIND_LIGHT_DELETED, LightName(id.scene, id.light), nullptr);
   }
-  Emit(*entry, v1::SceneEvent::KIND_LIGHT_DELETED, LightName(id.scene, id.light), nullptr);
   return absl::OkStatus();
 }
 
@@ -476,9 +487,13 @@ StatusOr<Frame> SceneStore::Render(const SceneEntry& entry, const Camera& camera
   return entry.scene->Render(camera, options);
 }
 
-void SceneStore::Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer) {
+Status SceneStore::Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer) {
   std::lock_guard<std::mutex> lock(entry.mu);
+  // DeleteScene sets `deleted` under entry.mu before it emits SCENE_DELETED to the observers it
+  // finds then: an observer added later would never hear of the deletion.
+  if (entry.deleted) return SceneNotFound(entry.id);
   entry.observers.push_back(std::move(observer));
+  return absl::OkStatus();
 }
 
 void SceneStore::Unsubscribe(SceneEntry& entry, const SceneObserver* observer) {

@@ -3,9 +3,11 @@
 // watchers) about every change. server/ never computes anything itself: the core Scene does.
 //
 // Locking: `mu_` guards the scene map; each SceneEntry's `mu` guards its records and observers;
-// `mutation_mu` serialises one scene's mutations (light edits, references) together with their
-// persistence, so the data directory always matches the order the core Scene applied them in.
-// Observer callbacks run outside every lock and must not block.
+// `mutation_mu` serialises one scene's mutations (light edits, references, its deletion) together
+// with their persistence and their events, so the data directory and every observer see them in
+// the order the core Scene applied them. Lock order: mutation_mu, mu_, an entry's mu. Observer
+// callbacks run outside mu_ and the entries' mu, may run under mutation_mu, and must not block
+// or call back into the store.
 #pragma once
 
 #include <atomic>
@@ -122,7 +124,8 @@ class SceneStore {
                          const RenderOptions& options) const;
 
   // ---- Observers and gauges ----
-  void Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer);
+  // NOT_FOUND once the scene is deleted (the observer would never hear SCENE_DELETED).
+  Status Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer);
   void Unsubscribe(SceneEntry& entry, const SceneObserver* observer);
   // Viewer admission against --max-viewers; every successful Acquire needs one Release.
   Status AcquireViewer();

@@ -52,7 +52,8 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       admitted_ = true;
       entry_ = *entry;
       store_->ViewerJoined(*entry_, +1);
-      store_->Subscribe(*entry_, weak_from_this());
+      Status subscribed = store_->Subscribe(*entry_, weak_from_this());
+      if (!subscribed.ok()) return RequestFinish(ToGrpcStatus(subscribed));  // deleted meanwhile
       started_ = true;
       LogInfo(absl::StrCat("viewer ", id_, " opened on ", entry_->meta.name()));
     }

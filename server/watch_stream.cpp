@@ -28,7 +28,11 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       return;
     }
     entry_ = *entry;
-    store_->Subscribe(*entry_, weak_from_this());
+    Status subscribed = store_->Subscribe(*entry_, weak_from_this());
+    if (!subscribed.ok()) {  // deleted between Find and Subscribe
+      finish_ = ToGrpcStatus(subscribed);
+      Pump();
+    }
   }
 
   void OnSceneEvent(const v1::SceneEvent& event) override {

@@ -183,5 +183,59 @@ TEST(Persistence, ReloadAppliesTheConfiguredLimits) {
   EXPECT_EQ(reference_count({"--max-image-pixels=4096"}, nullptr), 1);
 }
 
+// DeleteScene while an upload is being preprocessed (at its first progress message past decoding)
+// waits for the upload's commit and then deletes its files too: the upload ends OK (it came
+// first) or NOT_FOUND, and a new scene with the same id has no reference, before and after a
+// restart (the commit used to write the reference into the deleted scene's directory, where the
+// new scene found it).
+TEST(Persistence, DeleteSceneDuringAnUploadLeavesNoGhostReference) {
+  const std::string dir = TempDir("ghost");
+  SynthRefs synth = MakeTeapotRefs(1, 512);
+  {
+    auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    ASSERT_TRUE(CreateScene(*stub, "same").ok());
+    auto ctx = Ctx();
+    auto stream = stub->UploadReference(ctx.get());
+    v1::UploadReferenceRequest first;
+    *first.mutable_header() = MakeHeader("same", "r0", synth.exr[0], synth.refs[0].camera);
+    ASSERT_TRUE(stream->Write(first));
+    v1::UploadReferenceRequest chunk;
+    for (size_t off = 0; off < synth.exr[0].size(); off += 1 << 20) {
+      chunk.set_chunk(synth.exr[0].substr(off, 1 << 20));
+      ASSERT_TRUE(stream->Write(chunk));
+    }
+    stream->WritesDone();
+    v1::UploadReferenceResponse resp;
+    bool progressed = false;
+    // Wait for preprocessing proper (past decode: the reference is being added to the scene).
+    while (!progressed && stream->Read(&resp))
+      progressed = resp.has_progress() && resp.progress().stage() >= v1::PREPROCESS_STAGE_SEGMENT;
+    ASSERT_TRUE(progressed);
+    v1::DeleteSceneRequest del;
+    del.set_name("scenes/same");
+    v1::DeleteSceneResponse dr;
+    const grpc::Status deleted = stub->DeleteScene(Ctx().get(), del, &dr);
+    ASSERT_TRUE(deleted.ok()) << deleted.error_message();
+    while (stream->Read(&resp)) {
+    }
+    const grpc::Status up = stream->Finish();
+    EXPECT_TRUE(up.ok() || up.error_code() == grpc::StatusCode::NOT_FOUND) << up.error_message();
+    ASSERT_TRUE(CreateScene(*stub, "same").ok());
+    EXPECT_TRUE(ListReferences(*stub, "same").empty());
+    EXPECT_EQ(server->Stop(SIGTERM), 0) << server->Log();
+  }
+  auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::GetSceneRequest gs;
+  gs.set_name("scenes/same");
+  v1::Scene scene;
+  const grpc::Status got = stub->GetScene(Ctx().get(), gs, &scene);
+  ASSERT_TRUE(got.ok()) << got.error_message();
+  EXPECT_EQ(scene.reference_count(), 0) << server->Log();
+}
+
 }  // namespace
 }  // namespace relight::testing
