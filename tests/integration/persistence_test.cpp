@@ -237,5 +237,41 @@ TEST(Persistence, DeleteSceneDuringAnUploadLeavesNoGhostReference) {
   EXPECT_EQ(scene.reference_count(), 0) << server->Log();
 }
 
+// DeleteScene right after an upload's last byte (while it decodes) ends the upload NOT_FOUND or
+// OK and costs the server nothing: with one pool thread, a later upload still completes. (The
+// commit's NOT_FOUND path used to deadlock its pool thread.)
+TEST(Persistence, DeleteSceneWhileAnUploadDecodesKeepsThePoolServing) {
+  const std::string dir = TempDir("decode");
+  SynthRefs synth = MakeTeapotRefs(1, 512);
+  auto server = Relightd::Start({"--threads=1", "--data-dir=" + dir});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  for (int round = 0; round < 3; ++round) {
+    ASSERT_TRUE(CreateScene(*stub, "gone").ok());
+    auto ctx = Ctx();
+    auto stream = stub->UploadReference(ctx.get());
+    v1::UploadReferenceRequest first;
+    *first.mutable_header() = MakeHeader("gone", "r0", synth.exr[0], synth.refs[0].camera);
+    ASSERT_TRUE(stream->Write(first));
+    v1::UploadReferenceRequest chunk;
+    chunk.set_chunk(synth.exr[0]);
+    ASSERT_TRUE(stream->Write(chunk));
+    stream->WritesDone();
+    v1::DeleteSceneRequest del;
+    del.set_name("scenes/gone");
+    v1::DeleteSceneResponse dr;
+    ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+    v1::UploadReferenceResponse resp;
+    while (stream->Read(&resp)) {
+    }
+    const grpc::Status up = stream->Finish();
+    EXPECT_TRUE(up.ok() || up.error_code() == grpc::StatusCode::NOT_FOUND) << up.error_message();
+  }
+  ASSERT_TRUE(CreateScene(*stub, "after").ok());
+  UploadResult later =
+      Upload(*stub, MakeHeader("after", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
+  EXPECT_TRUE(later.status.ok()) << later.status.error_message() << server->Log();
+}
+
 }  // namespace
 }  // namespace relight::testing
