@@ -12,6 +12,12 @@ struct Limits {
   int max_viewers = 64;       // StreamViews streams, whole server
   int64_t max_memory_mb = 0;  // estimated scene memory, whole server
   int64_t max_upload_bytes = int64_t{1} << 30;
+  // Declared bytes of the uploads held in memory at once (received, or being decoded), whole
+  // server: a header beyond it is RESOURCE_EXHAUSTED, so parallel uploads cannot exhaust memory.
+  int64_t max_upload_inflight_mb = 2048;
+  // An upload stream that sends no message for this long (before it half-closes) is ended with
+  // DEADLINE_EXCEEDED and frees its reference slot. Zero: never.
+  int upload_idle_timeout_s = 60;
 };
 
 }  // namespace relight::server

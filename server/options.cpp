@@ -27,6 +27,9 @@ std::string ServerUsage() {
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-viewers=N           concurrent StreamViews (default 64)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)
+  --max-upload-inflight-mb=N  declared bytes of the uploads in memory at once (default 2048;
+                            0 = no limit)
+  --upload-idle-timeout-s=N an upload silent this long is ended (default 60; 0 = never)
   --auth-token=TOKEN        require "authorization: Bearer TOKEN" on every call; needs TLS, or
                             else the server accepts local (loopback) connections only
   --tls-cert=PEM --tls-key=PEM   serve TLS
@@ -77,6 +80,11 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
     else if (name == "max-memory-mb")
       RELIGHT_RETURN_IF_ERROR(ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb));
+    else if (name == "max-upload-inflight-mb")
+      RELIGHT_RETURN_IF_ERROR(
+          ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb));
+    else if (name == "upload-idle-timeout-s")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.upload_idle_timeout_s));
     else if (name == "auth-token") {
       if (value.empty()) return absl::InvalidArgumentError("--auth-token: must not be empty");
       o.auth_token = value;

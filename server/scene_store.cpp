@@ -524,6 +524,20 @@ void SceneStore::Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::s
   for (const auto& t : targets) t->OnSceneEvent(event);
 }
 
+Status SceneStore::AcquireUploadBytes(int64_t bytes) {
+  const int64_t now = upload_bytes_inflight += bytes;
+  const int64_t limit = limits_.max_upload_inflight_mb * 1024 * 1024;
+  if (limits_.max_upload_inflight_mb > 0 && now > limit) {
+    upload_bytes_inflight -= bytes;
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "header.size_bytes: ", bytes, " more bytes would put the uploads in memory over ",
+        "--max-upload-inflight-mb ", limits_.max_upload_inflight_mb, "; retry later"));
+  }
+  return absl::OkStatus();
+}
+
+void SceneStore::ReleaseUploadBytes(int64_t bytes) { upload_bytes_inflight -= bytes; }
+
 Status SceneStore::AcquireViewer() {
   const int now = ++active_viewers_;
   if (limits_.max_viewers > 0 && now > limits_.max_viewers) {
@@ -560,6 +574,7 @@ v1::ServerStats SceneStore::Stats() const {
   s.set_active_viewers(active_viewers_.load());
   s.set_active_watchers(active_watchers.load());
   s.set_active_uploads(active_uploads.load());
+  s.set_upload_bytes_inflight(upload_bytes_inflight.load());
   s.set_frames_sent(frames_sent.load());
   s.set_frames_dropped(frames_dropped.load());
   s.set_memory_bytes(MemoryBytes());

@@ -127,6 +127,10 @@ class SceneStore {
   // NOT_FOUND once the scene is deleted (the observer would never hear SCENE_DELETED).
   Status Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> observer);
   void Unsubscribe(SceneEntry& entry, const SceneObserver* observer);
+  // Upload admission against --max-upload-inflight-mb (RESOURCE_EXHAUSTED): `bytes` declared
+  // bytes are held until the matching ReleaseUploadBytes.
+  Status AcquireUploadBytes(int64_t bytes);
+  void ReleaseUploadBytes(int64_t bytes);
   // Viewer admission against --max-viewers; every successful Acquire needs one Release.
   Status AcquireViewer();
   void ReleaseViewer();
@@ -138,6 +142,7 @@ class SceneStore {
   std::atomic<int64_t> frames_dropped{0};
   std::atomic<int> active_watchers{0};
   std::atomic<int> active_uploads{0};
+  std::atomic<int64_t> upload_bytes_inflight{0};
 
  private:
   std::shared_ptr<SceneEntry> NewEntry(const std::string& id, const std::string& display_name,

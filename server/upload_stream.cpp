@@ -22,13 +22,18 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
   // The session lives until both the call and the pool's commit let go of it, so
   // ServerStats.active_uploads counts an upload until its commit has finished or given up.
   explicit UploadSession(SceneStore* s) : store(s) { ++store->active_uploads; }
-  ~UploadSession() { --store->active_uploads; }
+  ~UploadSession() {
+    store->ReleaseUploadBytes(bytes_held);
+    --store->active_uploads;
+  }
   UploadSession(const UploadSession&) = delete;
   UploadSession& operator=(const UploadSession&) = delete;
 
   SceneStore* store = nullptr;
   WorkerPool* pool = nullptr;
   std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point last_message = start;  // guarded by mu
+  int64_t bytes_held = 0;  // declared bytes counted against --max-upload-inflight-mb
 
   std::mutex mu;
   Reactor* reactor = nullptr;
@@ -80,9 +85,33 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
     Pump();
   }
 
+  // --upload-idle-timeout-s: checks after the timeout whether a message came since; the timer
+  // holds the session weakly (a finished upload is not kept alive by it).
+  void ScheduleIdleCheck(std::chrono::milliseconds after) {  // caller holds mu
+    pool->SubmitAfter(after, [weak = weak_from_this()] {
+      if (auto self = weak.lock()) self->IdleCheck();
+    });
+  }
+  void IdleCheck() {
+    std::lock_guard<std::mutex> lock(mu);
+    if (finish || committing || finished || reactor == nullptr) return;
+    const auto timeout = std::chrono::seconds(store->limits().upload_idle_timeout_s);
+    const auto idle = std::chrono::steady_clock::now() - last_message;
+    if (idle < timeout) {
+      ScheduleIdleCheck(std::chrono::duration_cast<std::chrono::milliseconds>(timeout - idle) +
+                        std::chrono::milliseconds(1));
+      return;
+    }
+    if (have_header) store->ReleaseUpload(reservation);
+    Fail(absl::DeadlineExceededError(
+        absl::StrCat("upload: no message for ", store->limits().upload_idle_timeout_s,
+                     " s (--upload-idle-timeout-s); the reference slot is freed")));
+  }
+
   void OnRead(bool ok) {
     std::lock_guard<std::mutex> lock(mu);
     if (finish) return;
+    last_message = std::chrono::steady_clock::now();
     if (!ok) {
       Complete();
       return;
@@ -100,7 +129,15 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
       if (!r.ok()) return Fail(r.status());
       reservation = std::move(*r);
       have_header = true;
-      if (!reservation.existing) bytes.reserve(static_cast<size_t>(header.size_bytes()));
+      if (!reservation.existing) {
+        Status admitted = store->AcquireUploadBytes(header.size_bytes());
+        if (!admitted.ok()) {
+          store->ReleaseUpload(reservation);
+          return Fail(admitted);
+        }
+        bytes_held = header.size_bytes();
+        bytes.reserve(static_cast<size_t>(header.size_bytes()));
+      }
     } else {
       if (!in.has_chunk())
         return Fail(
@@ -210,6 +247,8 @@ class UploadReactor final : public Reactor {
     session_->pool = pool;
     session_->reactor = this;
     std::lock_guard<std::mutex> lock(session_->mu);
+    const int idle_s = store->limits().upload_idle_timeout_s;
+    if (idle_s > 0) session_->ScheduleIdleCheck(std::chrono::seconds(idle_s));
     StartRead(&session_->in);
   }
   void OnReadDone(bool ok) override { session_->OnRead(ok); }
