@@ -199,20 +199,30 @@ Status DataDir::DeleteReference(const std::string& scene, const std::string& ref
 }
 
 Status DataDir::DeleteScene(const std::string& scene) {
-  if (!enabled()) return absl::OkStatus();
+  RELIGHT_ASSIGN_OR_RETURN(std::string retired, RetireScene(scene));
+  RemoveRetired(retired);
+  return absl::OkStatus();
+}
+
+StatusOr<std::string> DataDir::RetireScene(const std::string& scene) {
+  if (!enabled()) return std::string();
   static std::atomic<int64_t> counter{0};
   const std::string dir = SceneDir(scene);
   const std::string doomed =
       absl::StrCat(dir, ".deleted-", std::chrono::steady_clock::now().time_since_epoch().count(),
                    "-", counter++);
   if (::rename(dir.c_str(), doomed.c_str()) != 0) {
-    if (errno == ENOENT) return absl::OkStatus();
+    if (errno == ENOENT) return std::string();
     return Errno("rename", dir);
   }
   RELIGHT_RETURN_IF_ERROR(FsyncDir((fs::path(root_) / "scenes").string()));
+  return doomed;
+}
+
+void DataDir::RemoveRetired(const std::string& retired) {
+  if (retired.empty()) return;
   std::error_code ec;
-  fs::remove_all(doomed, ec);
-  return absl::OkStatus();
+  fs::remove_all(retired, ec);
 }
 
 }  // namespace relight::server

@@ -51,6 +51,12 @@ class DataDir {
                        const v1::StoredReference& stored, std::string_view bytes);
   Status DeleteReference(const std::string& scene, const std::string& ref);
   Status DeleteScene(const std::string& scene);
+  // DeleteScene in two steps, so that a caller holding a lock does only the fast one: the rename
+  // (the scene is gone from here on, also across a crash) returns the renamed directory ("" when
+  // nothing was there), which RemoveRetired then deletes (slow for large scenes; a crash before
+  // it leaves a "*.deleted-*" directory that the next Load removes).
+  StatusOr<std::string> RetireScene(const std::string& scene);
+  void RemoveRetired(const std::string& retired);
 
  private:
   std::string SceneDir(const std::string& scene) const;

@@ -159,13 +159,17 @@ Status SceneStore::DeleteScene(const std::string& id) {
   // none writes into the directory of a deleted scene (or of a new scene with the same id).
   // Lock order: mutation_mu, then mu_, then entry.mu.
   std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+  std::string retired;  // the renamed directory, removed below outside mu_ (slow for big scenes)
   {
     std::lock_guard<std::mutex> lock(mu_);
     auto it = scenes_.find(id);
     if (it == scenes_.end() || it->second != entry) return SceneNotFound(id);  // deleted meanwhile
-    if (entry->persistent) RELIGHT_RETURN_IF_ERROR(data_dir_.DeleteScene(id));
+    if (entry->persistent) {
+      RELIGHT_ASSIGN_OR_RETURN(retired, data_dir_.RetireScene(id));
+    }
     scenes_.erase(it);
   }
+  data_dir_.RemoveRetired(retired);
   {
     std::lock_guard<std::mutex> lock(entry->mu);
     entry->deleted = true;

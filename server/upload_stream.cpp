@@ -170,14 +170,9 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
       return Fail(absl::DataLossError(absl::StrCat(
           "header.size_bytes: declared ", header.size_bytes(), ", received ", bytes.size())));
     }
-    const std::string actual =
-        header.checksum_kind() == v1::CHECKSUM_KIND_CRC32C ? Crc32cBytes(crc) : Sha256(bytes);
-    if (actual != header.checksum()) {
-      store->ReleaseUpload(reservation);
-      return Fail(absl::DataLossError("header.checksum: the received bytes do not match"));
-    }
+    // The checksum (SHA-256 of up to 1 GiB: seconds) is verified on the pool, not on this gRPC
+    // callback thread. From here on no read changes `bytes` (the client has half-closed).
     committing = true;
-    Progress(v1::PREPROCESS_STAGE_RECEIVED, 1.0);
     pool->Submit([self = shared_from_this()] { self->Commit(); });
   }
 
@@ -194,6 +189,19 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
   }
 
   void Commit() {  // on the pool
+    const std::string actual =
+        header.checksum_kind() == v1::CHECKSUM_KIND_CRC32C ? Crc32cBytes(crc) : Sha256(bytes);
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      if (actual != header.checksum() || cancelled) {
+        committing = false;
+        store->ReleaseUpload(reservation);
+        return Fail(cancelled
+                        ? absl::CancelledError("upload cancelled by the client")
+                        : absl::DataLossError("header.checksum: the received bytes do not match"));
+      }
+      Progress(v1::PREPROCESS_STAGE_RECEIVED, 1.0);
+    }
     ProgressFn progress = [this](PreprocessStage stage, double fraction) {
       std::lock_guard<std::mutex> lock(mu);
       Progress(StageToProto(stage), fraction);
