@@ -260,10 +260,20 @@ TEST(SceneBvh, Occluded16TracesValidLanesInPlaceAndLeavesTheOthers) {
     }
     std::vector<uint8_t> single(16);
     bvh->OccludedSingle(rays, single);
+    alignas(64) const ShadowPacket16 before = p;
     bvh->Occluded16(valid, &p);
+    // Every field of a lane, as bytes (a float's bits, so that a written NaN also shows).
+    auto lane = [](const ShadowPacket16& q, int i) {
+      const float f[] = {q.org_x[i], q.org_y[i], q.org_z[i], q.tnear[i], q.dir_x[i],
+                         q.dir_y[i], q.dir_z[i], q.time[i],  q.tfar[i]};
+      const uint32_t u[] = {q.mask[i], q.id[i], q.flags[i]};
+      std::string bytes(reinterpret_cast<const char*>(f), sizeof(f));
+      bytes.append(reinterpret_cast<const char*>(u), sizeof(u));
+      return bytes;
+    };
     for (int i = 0; i < 16; ++i) {
       if (!valid[i]) {
-        EXPECT_EQ(p.tfar[i], rays[i].tfar) << "invalid lane " << i << " was written";
+        EXPECT_EQ(lane(p, i), lane(before, i)) << "invalid lane " << i << " was written";
         continue;
       }
       ++traced;

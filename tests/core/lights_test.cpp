@@ -194,7 +194,12 @@ TEST(Lights, ZeroSizeAreaLightEqualsThePointLight) {
 }
 
 TEST(Lights, ValidationNamesTheField) {
-  auto message = [](const Light& l) { return std::string(ValidateLight(l).message()); };
+  // Every case is INVALID_ARGUMENT; the message is returned for the field check.
+  auto message = [](const Light& l) {
+    const Status s = ValidateLight(l);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+    return std::string(s.message());
+  };
   Light ok;
   EXPECT_TRUE(ValidateLight(ok).ok());
   Light l = ok;
@@ -231,8 +236,6 @@ TEST(Lights, ValidationNamesTheField) {
   l.radius = 0.5;
   l.samples = 0;
   EXPECT_NE(message(l).find("light.samples"), std::string::npos);
-  for (const Light& bad : {l})
-    EXPECT_EQ(ValidateLight(bad).code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST(Lights, SameShadowGeometryIgnoresColourOnly) {

@@ -138,7 +138,7 @@ TEST_P(DisparityRangeTest, WarpLandsWhereProjectSays) {
   const cv::Mat1f truth = TrueQuadVisibility(ref, s.scene, s.directional);
   auto mask = scene.VisibilityMask("r", "dir");
   ASSERT_TRUE(mask.ok());
-  int valid = 0;
+  int valid = 0, shade_checked = 0;  // shade_checked: source pixels whose mask equals the truth
   double worst_px = 0, worst_depth = 0, worst_rgb = 0;
   for (int v = 0; v < kH; ++v)
     for (int u = 0; u < kW; ++u) {
@@ -170,12 +170,15 @@ TEST_P(DisparityRangeTest, WarpLandsWhereProjectSays) {
         if (truth(sv, su) == (*mask)(sv, su))
           worst_rgb = std::max(worst_rgb, std::abs(got - want) / want);
       }
+      shade_checked += truth(sv, su) == (*mask)(sv, su);
     }
   EXPECT_GT(valid, kW * kH * 7 / 10) << "Z = " << Z;
   // Nearest quad corner: within sqrt(2)/2 px at unit magnification; 1 px stated.
   EXPECT_LE(worst_px, 1.0) << "Z = " << Z;
   EXPECT_LT(worst_depth, 1e-5) << "Z = " << Z;
   EXPECT_LT(worst_rgb, 1e-4) << "Z = " << Z;
+  // The shading check ran on nearly every valid pixel (the mask is wrong only at shadow edges).
+  EXPECT_GT(shade_checked, valid * 95 / 100) << "Z = " << Z;
   RecordProperty("worst_px", std::to_string(worst_px));
   RecordProperty("worst_depth_rel", std::to_string(worst_depth));
 }

@@ -91,9 +91,10 @@ TEST_P(ImageShapeTest, PipelineOnALonePlane) {
     auto frame = scene.Render(cam, opt);
     ASSERT_TRUE(frame.ok()) << frame.status();
     ASSERT_TRUE(FrameIsFinite(*frame));
-    if (mode == ViewMode::kForwardWarp) {
-      EXPECT_EQ(cv::countNonZero(frame->valid), w * h);
-    }
+    // The warp splats every pixel. The ray cast hits the mesh: a reference one pixel wide or tall
+    // has no pixel quad, so no triangle (an empty frame, not garbage); 2x2 is covered whole.
+    const int expected_valid = mode == ViewMode::kForwardWarp || (w > 1 && h > 1) ? w * h : 0;
+    EXPECT_EQ(cv::countNonZero(frame->valid), expected_valid);
     double worst_rgb = 0, worst_z = 0;
     for (int v = 0; v < h; ++v)
       for (int u = 0; u < w; ++u) {

@@ -357,8 +357,9 @@ TEST(NonFiniteApiTest, LightsWithNonFiniteFieldsAreRejectedByName) {
   EXPECT_TRUE(scene.Lights().empty());
 }
 
-// A direction that is finite but whose squared norm overflows (or underflows) double must either
-// behave as its unit direction or be rejected — never silently become a zero vector.
+// A direction that is finite but whose squared norm overflows (1e200 x d) or underflows
+// (1e-200 x d) double is a valid direction: it behaves as its unit direction, never silently a
+// zero vector (ValidateLight and CanonicalLight use stableNorm).
 TEST(NonFiniteApiTest, HugeDirectionBehavesAsItsUnitDirection) {
   auto ref = ReadExrReference(GoodExr().Build(), "good.exr", TestCamera());
   ASSERT_TRUE(ref.ok());
@@ -368,18 +369,21 @@ TEST(NonFiniteApiTest, HugeDirectionBehavesAsItsUnitDirection) {
   unit.kind = LightKind::kDirectional;
   unit.direction = Eigen::Vector3d(0.2, 0.1, 1).normalized();
   ASSERT_TRUE(scene.SetLight("unit", unit).ok());
-  Light huge = unit;
-  huge.direction = 1e200 * Eigen::Vector3d(0.2, 0.1, 1);
-  auto st = scene.SetLight("huge", huge);
-  if (!st.ok()) {
-    EXPECT_EQ(st.status().code(), kInvalid);
-    return;
-  }
-  auto a = scene.VisibilityMask("r", "unit"), b = scene.VisibilityMask("r", "huge");
-  ASSERT_TRUE(a.ok() && b.ok());
+  auto a = scene.VisibilityMask("r", "unit");
+  ASSERT_TRUE(a.ok());
   EXPECT_EQ(cv::countNonZero(*a), kW * kH);
-  // Scene stores CanonicalLight(light): the direction is scaled without overflow.
-  EXPECT_EQ(cv::countNonZero(*a != *b), 0) << "a huge direction vector changed the shadows";
+  for (double scale : {1e200, 1e-200}) {
+    SCOPED_TRACE(scale);
+    Light extreme = unit;
+    extreme.direction = scale * Eigen::Vector3d(0.2, 0.1, 1);
+    const std::string id = scale > 1 ? "huge" : "tiny";
+    auto st = scene.SetLight(id, extreme);
+    ASSERT_TRUE(st.ok()) << st.status();
+    auto b = scene.VisibilityMask("r", id);
+    ASSERT_TRUE(b.ok());
+    // Scene stores CanonicalLight(light): the direction is scaled without overflow.
+    EXPECT_EQ(cv::countNonZero(*a != *b), 0) << "an extreme direction vector changed the shadows";
+  }
   auto frame = scene.Render(ref->camera);
   ASSERT_TRUE(frame.ok());
   EXPECT_TRUE(FrameIsFinite(*frame));
