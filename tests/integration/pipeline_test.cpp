@@ -3,6 +3,7 @@
 #include <cstdlib>
 
 #include "core/scene.h"
+#include "core/synth/ground_truth.h"
 #include "tests/integration/relightd_process.h"
 
 namespace relight::testing {
@@ -169,19 +170,32 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   EXPECT_EQ(0, std::memcmp(mask.values().data(), local_mask->data, mask.values().size()));
 
   // QueryVisibility: a point high above the scene sees the light; one under the ground does not
-  // (the ground plane z = 0 covers it from a light above).
+  // (the ground plane z = 0, which both references see there, covers it from the light above).
+  // Each answer is checked against the true scene (a ray from the point to the light).
+  StatusOr<GroundTruth> truth = GroundTruth::Create(synth.scene);
+  ASSERT_TRUE(truth.ok()) << truth.status();
+  const Eigen::Vector3d key_position(1.5, -1.0, 2.5);
+  const Eigen::Vector3d query_points[] = {{1.4, -0.9, 2.3}, {0.6, -0.4, -0.05}};
   v1::QueryVisibilityRequest q;
   q.set_parent("scenes/tea");
-  auto* p = q.add_points();
-  p->set_x(1.4);
-  p->set_y(-0.9);
-  p->set_z(2.3);
+  for (const Eigen::Vector3d& x : query_points) {
+    auto* p = q.add_points();
+    p->set_x(x.x());
+    p->set_y(x.y());
+    p->set_z(x.z());
+  }
   v1::QueryVisibilityResponse qr;
   s = stub->QueryVisibility(Ctx().get(), q, &qr);
   ASSERT_TRUE(s.ok()) << s.error_message();
-  ASSERT_EQ(qr.visibility_size(), 1);
+  ASSERT_EQ(qr.visibility_size(), 2);
   EXPECT_EQ(qr.lights(0), "scenes/tea/lights/key");
-  EXPECT_FLOAT_EQ(qr.visibility(0), 1.0f);
+  for (int i = 0; i < 2; ++i) {
+    const Eigen::Vector3d to_light = key_position - query_points[i];
+    const TrueHit h = truth->Trace(query_points[i], to_light.normalized());
+    const float lit = h.hit && h.t < to_light.norm() ? 0.0f : 1.0f;
+    EXPECT_EQ(lit, i == 0 ? 1.0f : 0.0f) << "the test's points: " << i;
+    EXPECT_EQ(qr.visibility(i), lit) << "point " << i;
+  }
 
   // Idempotent re-upload with the same request id answers the same reference.
   v1::UploadHeader h = MakeHeader("tea", "r9", synth.exr[0], synth.refs[0].camera);
