@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cmath>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <thread>
 
 #include "core/image_io.h"
@@ -241,6 +242,13 @@ TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
   ASSERT_TRUE(gt.ok());
   const Camera& cam = f.refs[0].camera;
   const cv::Mat3f truth = gt->RenderRelit(cam, std::span<const Light>(&light, 1), 1);
+  // Pixels deep in a true shadow (the pixel and its 8 neighbours unlit): there the truth is the
+  // ambient term alone, so a renderer that lost the shadows (visibility 1) is off by the whole
+  // diffuse term; scored on their own below.
+  const cv::Mat1f true_vis = gt->TrueVisibility(f.refs[0], light, 1);
+  cv::Mat1f neighbourhood_max;
+  cv::dilate(true_vis, neighbourhood_max, cv::Mat());  // max over the 3x3 neighbourhood
+  const cv::Mat1b deep_shadow = (neighbourhood_max == 0.0f) & (f.refs[0].disparity > 0);
   for (ViewMode mode : {ViewMode::kForwardWarp, ViewMode::kRayCast}) {
     RenderOptions options;
     options.mode = mode;
@@ -248,8 +256,8 @@ TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
     ASSERT_TRUE(frame.ok()) << frame.status();
     ASSERT_EQ(frame->rgb.size(), truth.size());
     // Relative L1 error over pixels both cover; NaN would fail the finiteness check.
-    double err = 0, sum = 0;
-    int64_t covered = 0, fg = 0;
+    double err = 0, sum = 0, shadow_err = 0, shadow_sum = 0;
+    int64_t covered = 0, fg = 0, shadowed = 0;
     for (int v = 0; v < kSize; ++v)
       for (int u = 0; u < kSize; ++u) {
         const cv::Vec3f a = frame->rgb(v, u), b = truth(v, u);
@@ -262,13 +270,25 @@ TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
           err += std::abs(a[c] - b[c]);
           sum += std::abs(b[c]);
         }
+        if (deep_shadow(v, u)) {
+          ++shadowed;
+          for (int c = 0; c < 3; ++c) {
+            shadow_err += std::abs(a[c] - b[c]);
+            shadow_sum += std::abs(b[c]);
+          }
+        }
       }
+
     // Ray casting misses pixel centres on a component's outer border (the mesh spans pixel
     // centres, so border centres lie on its edge): 4-6 % of the foreground at 96^2.
     const double min_coverage = mode == ViewMode::kForwardWarp ? 0.99 : 0.93;
     EXPECT_GE(static_cast<double>(covered) / fg, min_coverage) << "mode " << static_cast<int>(mode);
-    // Tolerance: estimated normals and shadow edges differ from the truth on a 96^2 image.
-    EXPECT_LE(err / sum, 0.08) << "mode " << static_cast<int>(mode);
+    // Tolerances: estimated normals and shadow edges differ from the truth on a 96^2 image.
+    // Measured: 0.028 (warp) and 0.038 (ray cast) overall; 0.058 and 0.071 over the 197 pixels
+    // deep in shadow, where the truth is ambient only.
+    EXPECT_LE(err / sum, 0.05) << "mode " << static_cast<int>(mode);
+    ASSERT_GT(shadowed, 100);
+    EXPECT_LE(shadow_err / shadow_sum, 0.10) << "mode " << static_cast<int>(mode);
   }
 }
 
