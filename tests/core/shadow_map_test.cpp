@@ -45,6 +45,14 @@ TEST(ShadowMap, PointLightCubeMapMatchesTruthAndShadowRays) {
   Fixture f;
   Light light;
   light.position = {1.5, 1.0, 4.0};
+  // The shadow-ray engine on the same meshes: right as often as the truth demands, and the two
+  // methods disagree only near shadow edges (checked per resolution below).
+  auto bvh = SceneBvh::Build(EmbreeDevice::Default(), f.meshes, BvhOptions{});
+  ASSERT_TRUE(bvh.ok()) << bvh.status();
+  auto rays = ComputeVisibility(**bvh, f.input, light);
+  ASSERT_TRUE(rays.ok()) << rays.status();
+  EXPECT_LE(WrongElsewhere(f.scene, f.r, *rays, light.position, false), 0.005);
+  const int fg = cv::countNonZero(f.r.ref.disparity > 0.0f);
   for (int res : {256, 1024}) {
     ShadowMapOptions o;
     o.resolution = res;
@@ -58,6 +66,9 @@ TEST(ShadowMap, PointLightCubeMapMatchesTruthAndShadowRays) {
     EXPECT_EQ(stats.rays_traced, 0);
     EXPECT_LE(WrongElsewhere(f.scene, f.r, *vis, light.position, false), 0.01) << res;
     EXPECT_GT(Dark(*vis, f.r), 50);
+    const cv::Mat1b disagree = ((*vis < 0.5f) != (*rays < 0.5f)) & (f.r.ref.disparity > 0.0f);
+    // Measured: 15 (256) and 11 (1024) of 6718 foreground pixels; stated 2 %.
+    EXPECT_LE(cv::countNonZero(disagree), fg / 50) << "shadow map vs rays at " << res;
   }
 }
 

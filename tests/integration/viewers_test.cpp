@@ -318,6 +318,15 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   EXPECT_NE(exact.values(), coarse.values()) << "the refinement changed no pixel";
   EXPECT_NE(server->Log().find("refined scenes/teapot/lights/soft"), std::string::npos)
       << server->Log();
+  // "Exactly": the refined mask equals the same light created without a budget.
+  cl.set_light_id("soft_exact");
+  cl.clear_budget();
+  s = stub->CreateLight(Ctx().get(), cl, &change);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  mreq.set_light("scenes/teapot/lights/soft_exact");
+  v1::VisibilityMask unbudgeted;
+  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &unbudgeted).ok());
+  EXPECT_EQ(exact.values(), unbudgeted.values()) << "the refined mask is not the exact one";
   wctx->TryCancel();
   (void)watch->Finish();
 }
