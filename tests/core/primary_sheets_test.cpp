@@ -60,7 +60,7 @@ std::unique_ptr<Fixture> Build(const std::vector<std::vector<Rect>>& scenes,
 // hits.
 int ExpectSameHits(const Fixture& f, const std::vector<Rect>* scene, const Camera& des,
                    double depth_tol = 1e-4) {
-  int hits = 0;
+  int hits = 0, at_true_depth = 0;
   for (int v = 0; v < des.height(); ++v) {
     for (int u = 0; u < des.width(); ++u) {
       const Eigen::Vector3f org = des.center().cast<float>();
@@ -76,11 +76,17 @@ int ExpectSameHits(const Fixture& f, const std::vector<Rect>* scene, const Camer
       const auto truth = HitScene(*scene, des.center(), des.Ray(u, v));
       if (truth && std::abs(a.t - truth->second) <= 1e-4 * truth->second) {
         EXPECT_NEAR(s.t, truth->second, 1e-4 * truth->second) << "pixel " << u << "," << v;
+        ++at_true_depth;
       }
       // The reported triangle is one of the selected ones, indexed in its own mesh.
       const std::vector<uint32_t>& kept = f.sheets.triangles[s.mesh_id];
       EXPECT_TRUE(std::binary_search(kept.begin(), kept.end(), s.triangle_id));
     }
+  }
+  // The full BVH itself is at the true depth on 96-99.8 % of the hits (measured; the rest are
+  // mesh quads across silhouettes, which the truth does not have): the check above covers them.
+  if (scene != nullptr) {
+    EXPECT_GE(at_true_depth, hits * 95 / 100);
   }
   return hits;
 }

@@ -196,7 +196,6 @@ TEST(VisibilitySurface, PacketsHoldThePointsInTileOrder) {
   EXPECT_LT(padding, 16 * static_cast<int64_t>(rows.size()));
 }
 
-// LightUpdateStats::Add folds the stats of two parts of one change.
 // The pass's float inner loop builds the rays that SpawnShadowRay (double) defines.
 TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
   const AnalyticScene scene = PlaneAndSphere();
@@ -230,8 +229,6 @@ TEST(VisibilitySurface, PassRaysMatchSpawnShadowRay) {
   EXPECT_GT(k, 1000u);
 }
 
-// Veil triangles (an edge along the camera's line of sight) leave the shadow mesh; a frontal
-// triangle and a 45-degree one stay.
 TEST(Visibility, LightOnASurface) {
   // The light sits exactly on top of the sphere: every sphere pixel faces away (n.l <= 0) and the
   // ground's shadow rays must stop short of the light without hitting the sphere there.

@@ -411,7 +411,7 @@ TEST(LightInsideTest, LightInsideAClosedBox) {
     ASSERT_TRUE(scene.AddReference(absl::StrCat("r", refs.size() - 1), refs.back()).ok());
   }
   ASSERT_TRUE(scene.SetLight("l", l).ok());
-  int ground_px = 0, ground_lit = 0, box_lit = 0;
+  int ground_px = 0, ground_lit = 0, box_lit = 0, far_lit = 0;
   for (size_t i = 0; i < refs.size(); ++i) {
     const cv::Mat1f truth = gt->TrueVisibility(refs[i], l, 1);
     ASSERT_EQ(cv::countNonZero(truth), 0) << "ground truth: light escapes the box";
@@ -437,6 +437,15 @@ TEST(LightInsideTest, LightInsideAClosedBox) {
         if (id == 0) {
           ++ground_px;
           ground_lit += (*mask)(v, u) > 0;
+          if ((*mask)(v, u) > 0) {
+            bool near_box = false;
+            for (int dv = -1; dv <= 1; ++dv)
+              for (int du = -1; du <= 1; ++du) {
+                const int uu = std::clamp(u + du, 0, 63), vv = std::clamp(v + dv, 0, 63);
+                near_box |= refs[i].object_id(vv, uu) == 1;
+              }
+            far_lit += !near_box;
+          }
         }
       }
   }
@@ -444,6 +453,9 @@ TEST(LightInsideTest, LightInsideAClosedBox) {
   RecordProperty("box_contact_leak_pixels", std::to_string(box_lit));
   EXPECT_LE(box_lit, 8);
   EXPECT_LE(ground_lit, ground_px / 100) << ground_lit << " of " << ground_px << " ground pixels";
+  // A leak only at the box's bottom contact (measured: 1 ground pixel lit, next to the box): no
+  // lit ground pixel is more than a pixel away from the box, so no crack lets a wedge through.
+  EXPECT_EQ(far_lit, 0) << far_lit << " lit ground pixels away from the box";
   auto frame = scene.Render(ViewBetween(s, 0.125, 64, 64));
   ASSERT_TRUE(frame.ok());
   EXPECT_TRUE(FrameIsFinite(*frame));
