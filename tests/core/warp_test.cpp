@@ -1,6 +1,6 @@
 // Forward warp: identity, analytic planes, occlusion, robustness at extreme cameras, lights,
-// the §4.5 cache, the specular pass and the occlusion-compatible order (hole filling:
-// tests/core/frame_test.cpp).
+// the §4.5 cache and the specular pass (the occlusion-compatible order: tests/core/splat_test.cpp;
+// hole filling: tests/core/frame_test.cpp).
 #include "core/warp.h"
 
 #include <gtest/gtest.h>
@@ -564,71 +564,6 @@ TEST(WarpTest, SpecularPassSkippedForDiffuseMaterials) {
   EXPECT_EQ(fd.specular_pixels, 0);
   EXPECT_EQ(fg.specular_pixels, cv::countNonZero(fg.valid));
   EXPECT_GT(cv::norm(fd.rgb, fg.rgb, cv::NORM_INF), 0.01);  // the highlight shows
-}
-
-// Every pixel once, whatever the epipole; and McMillan's claim for points: along the order, a
-// later pixel landing on the same desired pixel is never farther (checked on a random scene).
-TEST(WarpTest, OcclusionCompatibleOrderVisitsEveryPixelOnce) {
-  const Camera ref = MakeCamera(20, 15, 60, {0, 0, 3}, {0, 0, 0});
-  const std::vector<Camera> desired = {
-      MakeCamera(20, 15, 60, {0.3, 0.2, 2.0}, {0, 0, 0}),  // epipole inside, e3 > 0
-      MakeCamera(20, 15, 60, {0.3, 0.2, 4.0}, {0, 0, 0}),  // e3 < 0
-      MakeCamera(20, 15, 60, {5.0, 0.0, 3.0}, {0, 0, 0}),  // e3 = 0, at infinity
-      MakeCamera(20, 15, 60, {0.0, 9.0, 2.5}, {0, 0, 0}),  // outside the image
-      MakeCamera(20, 15, 40, {0.0, 0.0, 3.0}, {1, 0, 0}),  // coincident centre
-  };
-  for (const Camera& d : desired) {
-    std::vector<int> count(20 * 15, 0);
-    for (const WarpSheet& s : OcclusionCompatibleOrder(ref, d)) {
-      for (int v = s.row_begin; v != s.row_end; v += s.row_step) {
-        for (int u = s.col_begin; u != s.col_end; u += s.col_step) {
-          ASSERT_TRUE(u >= 0 && u < 20 && v >= 0 && v < 15);
-          ++count[v * 20 + u];
-        }
-      }
-    }
-    for (int c : count) ASSERT_EQ(c, 1);
-  }
-}
-
-// McMillan's order: two pixels on one side of the epipole (same quadrant), where q is at least
-// as close to the epipole as p on both axes (closer on one), are visited p before q when e3 > 0
-// (toward the epipole) and q before p when e3 < 0. Pixels on an epipolar line are such pairs.
-TEST(WarpTest, OrderIsOcclusionCompatible) {
-  const int w = 20, h = 15;
-  const Camera ref = MakeCamera(w, h, 60, {0, 0, 3}, {0, 0, 0});
-  for (const Eigen::Vector3d& eye :
-       {Eigen::Vector3d(0.3, 0.2, 2.0), Eigen::Vector3d(-0.4, 0.1, 4.5),
-        Eigen::Vector3d(0.2, -0.3, 1.0)}) {
-    const Camera des = MakeCamera(w, h, 60, eye, {0, 0, 0});
-    const Eigen::Vector3d e = ref.P_inverse() * (des.center() - ref.center());
-    const double ex = e.x() / e.z(), ey = e.y() / e.z();
-    ASSERT_TRUE(ex > 0 && ex < w - 1 && ey > 0 && ey < h - 1) << "epipole inside for this test";
-    std::vector<int> order(w * h, -1);
-    int index = 0;
-    for (const WarpSheet& s : OcclusionCompatibleOrder(ref, des)) {
-      for (int v = s.row_begin; v != s.row_end; v += s.row_step) {
-        for (int u = s.col_begin; u != s.col_end; u += s.col_step) order[v * w + u] = index++;
-      }
-    }
-    int pairs = 0;
-    for (int p = 0; p < w * h; ++p) {
-      for (int q = 0; q < w * h; ++q) {
-        const double pu = p % w - ex, pv = p / w - ey, qu = q % w - ex, qv = q / w - ey;
-        if ((pu < 0) != (qu < 0) || (pv < 0) != (qv < 0)) continue;  // other quadrant
-        const bool closer = std::abs(qu) <= std::abs(pu) && std::abs(qv) <= std::abs(pv) &&
-                            (std::abs(qu) < std::abs(pu) || std::abs(qv) < std::abs(pv));
-        if (!closer) continue;
-        ++pairs;
-        if (e.z() > 0) {
-          ASSERT_GT(order[q], order[p]) << p << " " << q;
-        } else {
-          ASSERT_LT(order[q], order[p]) << p << " " << q;
-        }
-      }
-    }
-    EXPECT_GT(pairs, 1000);
-  }
 }
 
 // Back-face culling (RenderOptions::cull_back_faces) on a plane z = 0 seen by a reference in
