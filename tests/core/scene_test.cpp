@@ -292,6 +292,54 @@ TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
   }
 }
 
+// AddReference reports its stages in pipeline order, ending with kDone at fraction 1; a cancel
+// set before the call, or during it (here at the BVH stage), answers CANCELLED and adds nothing:
+// the id stays free, the other reference's visibility is unchanged.
+TEST(SceneTest, AddReferenceReportsProgressInOrderAndHonoursCancel) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene)).ok());
+  auto before = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(before.ok());
+
+  std::atomic<bool> cancel{true};
+  Status s = scene.AddReference("r1", f.refs[1], {}, &cancel);
+  EXPECT_EQ(s.code(), absl::StatusCode::kCancelled) << s;
+  EXPECT_EQ(scene.References().size(), 1u);
+
+  cancel = false;
+  auto cancel_at_bvh = [&](PreprocessStage stage, double) {
+    if (stage == PreprocessStage::kBvh) cancel = true;
+  };
+  s = scene.AddReference("r1", f.refs[1], cancel_at_bvh, &cancel);
+  EXPECT_EQ(s.code(), absl::StatusCode::kCancelled) << s;
+  ASSERT_EQ(scene.References().size(), 1u);
+  auto after = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(cv::countNonZero(*before != *after), 0);
+
+  std::vector<std::pair<PreprocessStage, double>> reported;
+  s = scene.AddReference("r1", f.refs[1], [&](PreprocessStage stage, double fraction) {
+    reported.emplace_back(stage, fraction);
+  });
+  ASSERT_TRUE(s.ok()) << s;
+  EXPECT_EQ(scene.References().size(), 2u);
+  ASSERT_FALSE(reported.empty());
+  for (size_t k = 0; k < reported.size(); ++k) {
+    EXPECT_GE(reported[k].second, 0.0);
+    EXPECT_LE(reported[k].second, 1.0);
+    if (k > 0) {
+      EXPECT_GE(static_cast<int>(reported[k].first), static_cast<int>(reported[k - 1].first));
+    }
+  }
+  EXPECT_EQ(reported.back().first, PreprocessStage::kDone);
+  EXPECT_EQ(reported.back().second, 1.0);
+  bool saw_bvh = false;
+  for (const auto& [stage, fraction] : reported) saw_bvh |= stage == PreprocessStage::kBvh;
+  EXPECT_TRUE(saw_bvh) << "the cancel above was never tried at the BVH stage";
+}
+
 TEST(SceneTest, RendersStayValidWhileLightsChange) {
   const Fixture& f = Teapot();
   Scene scene;
