@@ -14,6 +14,7 @@ function(relight_add_test_dir dir)
 endfunction()
 
 file(GLOB _support CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/support/*.cpp)
+list(FILTER _support EXCLUDE REGEX "_test\\.cpp$")  # the support code's own tests (below)
 add_library(relight_test_support STATIC ${_support})
 target_link_libraries(relight_test_support PUBLIC relight_core GTest::gtest relight_warnings)
 if(RELIGHT_SANITIZE)
@@ -29,6 +30,7 @@ relight_precompile(relight_test_support HEADER ${CMAKE_CURRENT_SOURCE_DIR}/suppo
 
 relight_add_test_dir(core)
 relight_add_test_dir(stability)
+relight_add_test_dir(support)
 if(RELIGHT_WITH_SERVICE)
   # Unit tests of server/ (tests/server/convert_test.cpp for server/convert.cpp), in-process.
   file(GLOB _server_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*_test.cpp)

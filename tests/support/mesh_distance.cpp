@@ -1,5 +1,6 @@
 #include "tests/support/mesh_distance.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -97,9 +98,29 @@ class TriangleGrid {
 
 }  // namespace
 
+namespace {
+
+// Distance from p to the segment ab (a point when a = b).
+double PointSegmentDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                            const Eigen::Vector3d& b) {
+  const Eigen::Vector3d ab = b - a;
+  const double len2 = ab.squaredNorm();
+  const double t = len2 > 0 ? std::clamp((p - a).dot(ab) / len2, 0.0, 1.0) : 0.0;
+  return (p - (a + t * ab)).norm();
+}
+
+}  // namespace
+
 double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
                              const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
   const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  // Collinear or coincident corners: Ericson's regions assume a proper triangle (its last branch
+  // divides by the area, and its edge regions can pick the wrong edge), so such a triangle is
+  // its three edges. tests/support/mesh_distance_test.cpp found a collinear case 0.6 % too far.
+  if (!(ab.cross(ac).squaredNorm() > 1e-24 * ab.squaredNorm() * ac.squaredNorm())) {
+    return std::min({PointSegmentDistance(p, a, b), PointSegmentDistance(p, b, c),
+                     PointSegmentDistance(p, a, c)});
+  }
   const double d1 = ab.dot(ap), d2 = ac.dot(ap);
   if (d1 <= 0 && d2 <= 0) return (p - a).norm();
   const Eigen::Vector3d bp = p - b;
