@@ -206,8 +206,10 @@ class ClientTest(unittest.TestCase):
         frames, summary = self.c.stream("teapot", ref="ref2", frames=5, encoding="raw")
         self.assertEqual(len(frames), 5)
         self.assertEqual(summary["frames"], 5)
+        # Numbered from 1 per stream, strictly increasing (newest-frame-wins may skip numbers).
         numbers = [f.frame.frame_number for f in frames]
-        self.assertEqual(numbers, sorted(numbers))
+        self.assertGreaterEqual(numbers[0], 1)
+        self.assertTrue(all(a < b for a, b in zip(numbers, numbers[1:])), numbers)
         for f in frames:
             self.assertEqual(f.image.shape, (DEMO_SIZE, DEMO_SIZE, 3))
         self.assertGreater(summary["frames_per_second"], 0)
