@@ -80,12 +80,16 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
     else if (name == "max-memory-mb")
       RELIGHT_RETURN_IF_ERROR(ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb));
-    else if (name == "max-upload-inflight-mb")
+    else if (name == "max-upload-inflight-mb") {
       RELIGHT_RETURN_IF_ERROR(
           ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb));
-    else if (name == "upload-idle-timeout-s")
+      if (o.limits.max_upload_inflight_mb > (int64_t{1} << 30))  // x 2^20 stays in int64
+        return absl::InvalidArgumentError("--max-upload-inflight-mb: at most 1073741824");
+    } else if (name == "upload-idle-timeout-s") {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.upload_idle_timeout_s));
-    else if (name == "auth-token") {
+      if (o.limits.upload_idle_timeout_s > 86400)  // an int, and a day is long enough
+        return absl::InvalidArgumentError("--upload-idle-timeout-s: at most 86400");
+    } else if (name == "auth-token") {
       if (value.empty()) return absl::InvalidArgumentError("--auth-token: must not be empty");
       o.auth_token = value;
     } else if (name == "tls-cert")

@@ -153,28 +153,32 @@ std::vector<v1::Scene> SceneStore::List() const {
 }
 
 Status SceneStore::DeleteScene(const std::string& id) {
-  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id));
-  // After the scene's mutation in progress (an upload's commit, a light edit), whose files are
-  // then deleted with the rest; every later mutation finds `deleted` and answers NOT_FOUND, so
-  // none writes into the directory of a deleted scene (or of a new scene with the same id).
-  // Lock order: mutation_mu, then mu_, then entry.mu.
-  std::lock_guard<std::mutex> mutation(entry->mutation_mu);
-  std::string retired;  // the renamed directory, removed below outside mu_ (slow for big scenes)
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    auto it = scenes_.find(id);
-    if (it == scenes_.end() || it->second != entry) return SceneNotFound(id);  // deleted meanwhile
-    if (entry->persistent) {
-      RELIGHT_ASSIGN_OR_RETURN(retired, data_dir_.RetireScene(id));
+  std::string retired;  // the renamed directory, removed at the end (slow for big scenes)
+  for (;;) {
+    RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id));
+    // After the scene's mutation in progress (an upload's commit, a light edit), whose files are
+    // then deleted with the rest; every later mutation finds `deleted` and answers NOT_FOUND, so
+    // none writes into the directory of a deleted scene (or of a new scene with the same id).
+    // Lock order: scene_store.h.
+    std::unique_lock<std::mutex> mutation(entry->mutation_mu);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      auto it = scenes_.find(id);
+      if (it == scenes_.end()) return SceneNotFound(id);
+      if (it->second != entry) continue;  // deleted and created again meanwhile: that one
+      if (entry->persistent) {
+        RELIGHT_ASSIGN_OR_RETURN(retired, data_dir_.RetireScene(id));
+      }
+      scenes_.erase(it);
     }
-    scenes_.erase(it);
+    {
+      std::lock_guard<std::mutex> lock(entry->mu);
+      entry->deleted = true;
+    }
+    Emit(*entry, v1::SceneEvent::KIND_SCENE_DELETED, SceneName(id), nullptr);
+    break;
   }
-  data_dir_.RemoveRetired(retired);
-  {
-    std::lock_guard<std::mutex> lock(entry->mu);
-    entry->deleted = true;
-  }
-  Emit(*entry, v1::SceneEvent::KIND_SCENE_DELETED, SceneName(id), nullptr);
+  data_dir_.RemoveRetired(retired);  // outside every lock: nothing waits for it
   return absl::OkStatus();
 }
 
@@ -314,6 +318,7 @@ Status SceneStore::DeleteReference(const ReferenceId& id) {
   std::lock_guard<std::mutex> mutation(entry->mutation_mu);
   {
     std::lock_guard<std::mutex> lock(entry->mu);
+    if (entry->deleted) return SceneNotFound(id.scene);  // deleted while this call waited
     if (!entry->references.count(id.reference))
       return absl::NotFoundError(
           absl::StrCat("reference \"", ReferenceName(id.scene, id.reference), "\" not found"));

@@ -5,9 +5,10 @@
 // Locking: `mu_` guards the scene map; each SceneEntry's `mu` guards its records and observers;
 // `mutation_mu` serialises one scene's mutations (light edits, references, its deletion) together
 // with their persistence and their events, so the data directory and every observer see them in
-// the order the core Scene applied them. Lock order: mutation_mu, mu_, an entry's mu. Observer
-// callbacks run outside mu_ and the entries' mu, may run under mutation_mu, and must not block
-// or call back into the store.
+// the order the core Scene applied them. Lock order: a scene's mutation_mu, then a stream
+// session's own mutex (view, watch, upload), then mu_, then an entry's mu; the worker pool's
+// mutex last. Observer callbacks run outside mu_ and the entries' mu but may run under
+// mutation_mu: they must not block, wait on the pool, or call the store's mutators.
 #pragma once
 
 #include <atomic>
@@ -32,7 +33,8 @@ namespace relight::server {
 class SceneObserver {
  public:
   virtual ~SceneObserver() = default;
-  // Any thread; must not block.
+  // Any thread, possibly under the scene's mutation_mu (header comment): must not block, wait on
+  // the pool, or call the store's mutators.
   virtual void OnSceneEvent(const v1::SceneEvent& event) = 0;
 };
 

@@ -166,9 +166,12 @@ grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerCo
   return OnPool(ctx, pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(QueryPlan plan, ValidateQueryVisibility(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
+    // One snapshot for both (a light edited in between could otherwise pass the ray bound with
+    // the old light's sample count; QueryPoints re-resolves the ids on its own snapshot).
+    const std::map<std::string, Light> lights = entry->scene->Lights();
     if (plan.light_ids.empty())
-      for (const auto& [id, light] : entry->scene->Lights()) plan.light_ids.push_back(id);
-    RELIGHT_RETURN_IF_ERROR(CheckQueryWork(plan, entry->scene->Lights()));
+      for (const auto& [id, light] : lights) plan.light_ids.push_back(id);
+    RELIGHT_RETURN_IF_ERROR(CheckQueryWork(plan, lights));
     RELIGHT_ASSIGN_OR_RETURN(std::vector<float> vis,
                              entry->scene->QueryPoints(plan.points, plan.light_ids));
     for (const auto& id : plan.light_ids)

@@ -43,6 +43,7 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
   UploadPlan plan;
   SceneStore::Reservation reservation;
   std::string bytes;
+  int64_t received = 0;  // chunk bytes so far (kept in `bytes` unless the upload is a repeat)
   uint32_t crc = 0;
   bool committing = false;
   // Set when the client cancels while the pool commits: Scene::AddReference then refuses the
@@ -144,9 +145,13 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
             absl::InvalidArgumentError("chunk: every message after the header carries bytes"));
       if (in.chunk().size() > 4u * 1024 * 1024)
         return Fail(absl::InvalidArgumentError("chunk: at most 4 MiB per message"));
-      if (static_cast<int64_t>(bytes.size() + in.chunk().size()) > header.size_bytes())
+      if (received + static_cast<int64_t>(in.chunk().size()) > header.size_bytes())
         return Fail(absl::DataLossError(
             absl::StrCat("chunk: more bytes than header.size_bytes ", header.size_bytes())));
+      received += static_cast<int64_t>(in.chunk().size());
+      // An idempotent repeat is answered with the existing reference: its bytes are counted and
+      // dropped (kept, they would be memory outside --max-upload-inflight-mb).
+      if (reservation.existing) return reactor->StartRead(&in);
       if (header.checksum_kind() == v1::CHECKSUM_KIND_CRC32C) crc = Crc32cExtend(crc, in.chunk());
       bytes.append(in.chunk());
     }
@@ -165,10 +170,10 @@ struct UploadSession : std::enable_shared_from_this<UploadSession> {
       Pump();
       return;
     }
-    if (static_cast<int64_t>(bytes.size()) != header.size_bytes()) {
+    if (received != header.size_bytes()) {
       store->ReleaseUpload(reservation);
-      return Fail(absl::DataLossError(absl::StrCat(
-          "header.size_bytes: declared ", header.size_bytes(), ", received ", bytes.size())));
+      return Fail(absl::DataLossError(absl::StrCat("header.size_bytes: declared ",
+                                                   header.size_bytes(), ", received ", received)));
     }
     // The checksum (SHA-256 of up to 1 GiB: seconds) is verified on the pool, not on this gRPC
     // callback thread. From here on no read changes `bytes` (the client has half-closed).

@@ -1,6 +1,7 @@
 #include "server/validation.h"
 
 #include <cmath>
+#include <unordered_map>
 
 #include "server/convert.h"
 #include "server/names.h"
@@ -161,18 +162,19 @@ StatusOr<QueryPlan> ValidateQueryVisibility(const v1::QueryVisibilityRequest& re
       return absl::InvalidArgumentError(absl::StrCat("points[", i, "]: must be finite"));
     plan.points.push_back(v);
   }
+  std::unordered_map<std::string, int> first_index;
   for (int i = 0; i < request.lights_size(); ++i) {
     RELIGHT_ASSIGN_OR_RETURN(
         ChildName n, ParseChildName(request.lights(i), "lights", absl::StrCat("lights[", i, "]")));
     if (n.scene != plan.scene)
       return absl::InvalidArgumentError(
           absl::StrCat("lights[", i, "]: not in scene \"", plan.scene, "\""));
-    // A repeat would only multiply the work and the answer (and is a client bug).
-    for (int j = 0; j < i; ++j) {
-      if (plan.light_ids[j] == n.id)
-        return absl::InvalidArgumentError(
-            absl::StrCat("lights[", i, "]: repeats lights[", j, "] (\"", request.lights(i), "\")"));
-    }
+    // A repeat would only multiply the work and the answer (and is a client bug). A map of first
+    // indices: a request can name some 400,000 lights within the receive limit.
+    const auto [first, inserted] = first_index.emplace(n.id, i);
+    if (!inserted)
+      return absl::InvalidArgumentError(absl::StrCat(
+          "lights[", i, "]: repeats lights[", first->second, "] (\"", request.lights(i), "\")"));
     plan.light_ids.push_back(n.id);
   }
   return plan;

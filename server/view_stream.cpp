@@ -312,7 +312,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       pending_.clear();
       current_change_time_ = pending_change_time_;
     }
-    if (!control_.empty() && (current_.empty() || current_.front().frame().chunk_index() == 0)) {
+    // Light-change results go out between frames, or at once when the stream is finishing (the
+    // frame being written is then abandoned, and the results must not be).
+    if (!control_.empty() &&
+        (finish_ || current_.empty() || current_.front().frame().chunk_index() == 0)) {
       out_ = std::move(control_.front());
       control_.pop_front();
     } else if (!current_.empty() && !finish_) {

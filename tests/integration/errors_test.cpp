@@ -299,13 +299,12 @@ TEST(Auth, TokenRequired) {
   EXPECT_NE(run.output.find("UNAUTHENTICATED"), std::string::npos) << run.output;
 }
 
-// Uploads cannot hold memory or slots without bound: a header beyond --max-upload-inflight-mb
-// (counting the uploads in memory) is RESOURCE_EXHAUSTED, and a stream silent for
-// --upload-idle-timeout-s ends DEADLINE_EXCEEDED and frees its slot (--max-references=1: the
-// next upload to that scene succeeds); afterwards nothing is counted as in flight.
-TEST(UploadLimits, InflightBytesAndIdleStreamsAreBounded) {
-  auto server = Relightd::Start({"--threads=2", "--max-references=1", "--upload-idle-timeout-s=1",
-                                 "--max-upload-inflight-mb=1"});
+// A header beyond --max-upload-inflight-mb (counting the uploads held in memory) is
+// RESOURCE_EXHAUSTED; once the holder is cancelled nothing is counted as in flight. (No idle
+// timeout here: the holder stays until cancelled, whatever the machine's speed.)
+TEST(UploadLimits, InflightBytesAreBounded) {
+  auto server =
+      Relightd::Start({"--threads=2", "--upload-idle-timeout-s=0", "--max-upload-inflight-mb=1"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
   SynthRefs synth = MakeTeapotRefs(1, 64);
@@ -313,27 +312,48 @@ TEST(UploadLimits, InflightBytesAndIdleStreamsAreBounded) {
   ASSERT_LT(bytes.size(), 1u << 19);  // half the budget
   ASSERT_TRUE(CreateScene(*stub, "s").ok());
   ASSERT_TRUE(CreateScene(*stub, "t").ok());
-
-  // A: the header only, then silence (holds s's one slot and its declared bytes).
-  auto actx = Ctx(10);
+  auto actx = Ctx();
   auto a = stub->UploadReference(actx.get());
   v1::UploadReferenceRequest header;
   *header.mutable_header() = MakeHeader("s", "r0", bytes, synth.refs[0].camera);
   ASSERT_TRUE(a->Write(header));
   ASSERT_TRUE(WaitForStats(
       *stub, [&](const v1::ServerStats& st) { return st.upload_bytes_inflight() > 0; }));
-
-  // B: 1 MiB declared, on top of A's bytes: over the 1 MiB budget.
+  // 1 MiB declared, on top of A's bytes: over the 1 MiB budget.
   const std::string big(1 << 20, 'x');
   ExpectStatus(Upload(*stub, MakeHeader("t", "r0", big, synth.refs[0].camera), big).status,
                grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-upload-inflight-mb");
+  actx->TryCancel();
+  v1::UploadReferenceResponse resp;
+  while (a->Read(&resp)) {
+  }
+  (void)a->Finish();
+  EXPECT_TRUE(WaitForStats(*stub, [](const v1::ServerStats& st) {
+    return st.upload_bytes_inflight() == 0 && st.active_uploads() == 0;
+  }));
+  UploadResult ok = Upload(*stub, MakeHeader("t", "r0", bytes, synth.refs[0].camera), bytes);
+  EXPECT_TRUE(ok.status.ok()) << ok.status.error_message();
+}
 
-  // A ends by the server's idle timeout (not the client's 10 s deadline).
+// A stream silent for --upload-idle-timeout-s ends DEADLINE_EXCEEDED (the server's, not the
+// client's 10 s deadline) and frees its slot: with --max-references=1 the next upload to that
+// scene succeeds.
+TEST(UploadLimits, IdleStreamsEndAndFreeTheirSlot) {
+  auto server = Relightd::Start({"--threads=2", "--max-references=1", "--upload-idle-timeout-s=1"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  SynthRefs synth = MakeTeapotRefs(1, 64);
+  const std::string& bytes = synth.exr[0];
+  ASSERT_TRUE(CreateScene(*stub, "s").ok());
+  auto actx = Ctx(10);
+  auto a = stub->UploadReference(actx.get());
+  v1::UploadReferenceRequest header;
+  *header.mutable_header() = MakeHeader("s", "r0", bytes, synth.refs[0].camera);
+  ASSERT_TRUE(a->Write(header));
   v1::UploadReferenceResponse resp;
   while (a->Read(&resp)) {
   }
   ExpectStatus(a->Finish(), grpc::StatusCode::DEADLINE_EXCEEDED, "--upload-idle-timeout-s");
-
   UploadResult ok = Upload(*stub, MakeHeader("s", "r1", bytes, synth.refs[0].camera), bytes);
   EXPECT_TRUE(ok.status.ok()) << ok.status.error_message();
   EXPECT_TRUE(WaitForStats(*stub, [](const v1::ServerStats& st) {

@@ -237,12 +237,12 @@ TEST(Persistence, DeleteSceneDuringAnUploadLeavesNoGhostReference) {
   EXPECT_EQ(scene.reference_count(), 0) << server->Log();
 }
 
-// DeleteScene right after an upload's last byte (while it decodes) ends the upload NOT_FOUND or
-// OK and costs the server nothing: with one pool thread, a later upload still completes. (The
-// commit's NOT_FOUND path used to deadlock its pool thread.)
-TEST(Persistence, DeleteSceneWhileAnUploadDecodesKeepsThePoolServing) {
+// DeleteScene between an upload's header and its bytes: the upload then ends NOT_FOUND (its
+// commit finds the scene deleted) and costs the server nothing: with one pool thread, a later
+// upload still completes. (That NOT_FOUND path used to deadlock its pool thread.)
+TEST(Persistence, DeleteSceneDuringAnUploadKeepsThePoolServing) {
   const std::string dir = TempDir("decode");
-  SynthRefs synth = MakeTeapotRefs(1, 512);
+  SynthRefs synth = MakeTeapotRefs(1, 64);
   auto server = Relightd::Start({"--threads=1", "--data-dir=" + dir});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
@@ -253,19 +253,22 @@ TEST(Persistence, DeleteSceneWhileAnUploadDecodesKeepsThePoolServing) {
     v1::UploadReferenceRequest first;
     *first.mutable_header() = MakeHeader("gone", "r0", synth.exr[0], synth.refs[0].camera);
     ASSERT_TRUE(stream->Write(first));
-    v1::UploadReferenceRequest chunk;
-    chunk.set_chunk(synth.exr[0]);
-    ASSERT_TRUE(stream->Write(chunk));
-    stream->WritesDone();
+    ASSERT_TRUE(WaitForStats(*stub, [](const v1::ServerStats& st) {
+      return st.upload_bytes_inflight() > 0;  // the header is in: the upload holds its slot
+    }));
     v1::DeleteSceneRequest del;
     del.set_name("scenes/gone");
     v1::DeleteSceneResponse dr;
     ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+    v1::UploadReferenceRequest chunk;
+    chunk.set_chunk(synth.exr[0]);
+    ASSERT_TRUE(stream->Write(chunk));
+    stream->WritesDone();
     v1::UploadReferenceResponse resp;
     while (stream->Read(&resp)) {
     }
     const grpc::Status up = stream->Finish();
-    EXPECT_TRUE(up.ok() || up.error_code() == grpc::StatusCode::NOT_FOUND) << up.error_message();
+    EXPECT_EQ(up.error_code(), grpc::StatusCode::NOT_FOUND) << up.error_message();
   }
   ASSERT_TRUE(CreateScene(*stub, "after").ok());
   UploadResult later =
