@@ -1,0 +1,51 @@
+// server/options: relightd's flags, their defaults and bounds, each error naming its flag.
+#include "server/options.h"
+
+#include <gtest/gtest.h>
+
+namespace relight::server {
+namespace {
+
+TEST(OptionsTest, DefaultsAndBothSpellings) {
+  StatusOr<ServerOptions> d = ParseServerFlags({});
+  ASSERT_TRUE(d.ok()) << d.status();
+  EXPECT_EQ(d->listen, "127.0.0.1:50051");
+  EXPECT_EQ(d->limits.max_upload_inflight_mb, 2048);
+  EXPECT_EQ(d->limits.upload_idle_timeout_s, 60);
+  StatusOr<ServerOptions> o = ParseServerFlags(
+      {"--max-upload-inflight-mb=0", "--upload-idle-timeout-s", "5", "--threads=3", "--demo"});
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->limits.max_upload_inflight_mb, 0);
+  EXPECT_EQ(o->limits.upload_idle_timeout_s, 5);
+  EXPECT_EQ(o->threads, 3);
+  EXPECT_TRUE(o->demo);
+}
+
+TEST(OptionsTest, EachBadFlagIsNamed) {
+  const std::pair<std::vector<std::string>, const char*> cases[] = {
+      {{"--threads=-1"}, "--threads"},
+      {{"--max-image-pixels=lots"}, "--max-image-pixels"},
+      {{"--max-upload-inflight-mb=1073741825"}, "--max-upload-inflight-mb: at most"},
+      {{"--upload-idle-timeout-s=86401"}, "--upload-idle-timeout-s: at most"},
+      {{"--upload-idle-timeout-s=-1"}, "--upload-idle-timeout-s"},
+      {{"--no-such-flag=1"}, "unknown flag --no-such-flag"},
+      {{"--tls-cert=a.pem"}, "--tls-cert and --tls-key"},
+      {{"--listen=localhost"}, "--listen"},
+      {{"--auth-token="}, "--auth-token"},
+      {{"--data-dir"}, "--data-dir: needs a value"},
+  };
+  for (const auto& [args, fragment] : cases) {
+    StatusOr<ServerOptions> o = ParseServerFlags(args);
+    ASSERT_FALSE(o.ok()) << fragment;
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_NE(o.status().message().find(fragment), std::string::npos)
+        << "\"" << o.status().message() << "\" lacks \"" << fragment << "\"";
+  }
+  // The upper bounds themselves are accepted.
+  EXPECT_TRUE(
+      ParseServerFlags({"--max-upload-inflight-mb=1073741824", "--upload-idle-timeout-s=86400"})
+          .ok());
+}
+
+}  // namespace
+}  // namespace relight::server
