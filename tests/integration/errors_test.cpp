@@ -313,10 +313,7 @@ TEST(UploadLimits, InflightBytesAreBounded) {
   ASSERT_TRUE(CreateScene(*stub, "s").ok());
   ASSERT_TRUE(CreateScene(*stub, "t").ok());
   auto actx = Ctx();
-  auto a = stub->UploadReference(actx.get());
-  v1::UploadReferenceRequest header;
-  *header.mutable_header() = MakeHeader("s", "r0", bytes, synth.refs[0].camera);
-  ASSERT_TRUE(a->Write(header));
+  auto a = BeginUpload(*stub, actx.get(), MakeHeader("s", "r0", bytes, synth.refs[0].camera));
   ASSERT_TRUE(WaitForStats(
       *stub, [&](const v1::ServerStats& st) { return st.upload_bytes_inflight() > 0; }));
   // 1 MiB declared, on top of A's bytes: over the 1 MiB budget.
@@ -346,10 +343,7 @@ TEST(UploadLimits, IdleStreamsEndAndFreeTheirSlot) {
   const std::string& bytes = synth.exr[0];
   ASSERT_TRUE(CreateScene(*stub, "s").ok());
   auto actx = Ctx(10);
-  auto a = stub->UploadReference(actx.get());
-  v1::UploadReferenceRequest header;
-  *header.mutable_header() = MakeHeader("s", "r0", bytes, synth.refs[0].camera);
-  ASSERT_TRUE(a->Write(header));
+  auto a = BeginUpload(*stub, actx.get(), MakeHeader("s", "r0", bytes, synth.refs[0].camera));
   v1::UploadReferenceResponse resp;
   while (a->Read(&resp)) {
   }

@@ -57,13 +57,9 @@ TEST(Persistence, RestartKeepsScenesAndKillDuringUploadLeavesNothing) {
 
     // Half an upload, then kill -9.
     auto ctx = Ctx();
-    auto stream = stub->UploadReference(ctx.get());
-    v1::UploadReferenceRequest first;
-    *first.mutable_header() = MakeHeader("kept", "half", synth.exr[1], synth.refs[1].camera);
-    ASSERT_TRUE(stream->Write(first));
-    v1::UploadReferenceRequest chunk;
-    chunk.set_chunk(synth.exr[1].substr(0, synth.exr[1].size() / 2));
-    ASSERT_TRUE(stream->Write(chunk));
+    auto stream = BeginUpload(*stub, ctx.get(),
+                              MakeHeader("kept", "half", synth.exr[1], synth.refs[1].camera));
+    ASSERT_TRUE(SendChunks(*stream, synth.exr[1].substr(0, synth.exr[1].size() / 2)));
     for (int i = 0; i < 200; ++i) {  // until the server holds the upload
       v1::ServerStats st;
       ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
@@ -111,16 +107,8 @@ TEST(Persistence, CancelDuringPreprocessingLeavesNothing) {
   header.set_request_id("upload-1");
   {
     auto ctx = Ctx();
-    auto stream = stub->UploadReference(ctx.get());
-    v1::UploadReferenceRequest first;
-    *first.mutable_header() = header;
-    ASSERT_TRUE(stream->Write(first));
-    constexpr size_t kChunk = 1 << 20;
-    for (size_t off = 0; off < synth.exr[0].size(); off += kChunk) {
-      v1::UploadReferenceRequest m;
-      m.set_chunk(synth.exr[0].substr(off, kChunk));
-      ASSERT_TRUE(stream->Write(m));
-    }
+    auto stream = BeginUpload(*stub, ctx.get(), header);
+    ASSERT_TRUE(SendChunks(*stream, synth.exr[0]));
     ASSERT_TRUE(stream->WritesDone());
     v1::UploadReferenceResponse resp;
     ASSERT_TRUE(stream->Read(&resp));  // the first progress: the bytes are verified
@@ -197,15 +185,9 @@ TEST(Persistence, DeleteSceneDuringAnUploadLeavesNoGhostReference) {
     auto stub = server->Stub();
     ASSERT_TRUE(CreateScene(*stub, "same").ok());
     auto ctx = Ctx();
-    auto stream = stub->UploadReference(ctx.get());
-    v1::UploadReferenceRequest first;
-    *first.mutable_header() = MakeHeader("same", "r0", synth.exr[0], synth.refs[0].camera);
-    ASSERT_TRUE(stream->Write(first));
-    v1::UploadReferenceRequest chunk;
-    for (size_t off = 0; off < synth.exr[0].size(); off += 1 << 20) {
-      chunk.set_chunk(synth.exr[0].substr(off, 1 << 20));
-      ASSERT_TRUE(stream->Write(chunk));
-    }
+    auto stream =
+        BeginUpload(*stub, ctx.get(), MakeHeader("same", "r0", synth.exr[0], synth.refs[0].camera));
+    ASSERT_TRUE(SendChunks(*stream, synth.exr[0]));
     stream->WritesDone();
     v1::UploadReferenceResponse resp;
     bool progressed = false;
@@ -249,10 +231,8 @@ TEST(Persistence, DeleteSceneDuringAnUploadKeepsThePoolServing) {
   for (int round = 0; round < 3; ++round) {
     ASSERT_TRUE(CreateScene(*stub, "gone").ok());
     auto ctx = Ctx();
-    auto stream = stub->UploadReference(ctx.get());
-    v1::UploadReferenceRequest first;
-    *first.mutable_header() = MakeHeader("gone", "r0", synth.exr[0], synth.refs[0].camera);
-    ASSERT_TRUE(stream->Write(first));
+    auto stream =
+        BeginUpload(*stub, ctx.get(), MakeHeader("gone", "r0", synth.exr[0], synth.refs[0].camera));
     ASSERT_TRUE(WaitForStats(*stub, [](const v1::ServerStats& st) {
       return st.upload_bytes_inflight() > 0;  // the header is in: the upload holds its slot
     }));
@@ -260,9 +240,7 @@ TEST(Persistence, DeleteSceneDuringAnUploadKeepsThePoolServing) {
     del.set_name("scenes/gone");
     v1::DeleteSceneResponse dr;
     ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
-    v1::UploadReferenceRequest chunk;
-    chunk.set_chunk(synth.exr[0]);
-    ASSERT_TRUE(stream->Write(chunk));
+    ASSERT_TRUE(SendChunks(*stream, synth.exr[0]));
     stream->WritesDone();
     v1::UploadReferenceResponse resp;
     while (stream->Read(&resp)) {

@@ -193,20 +193,36 @@ struct UploadResult {
   v1::Reference reference;
 };
 
+using UploadStream =
+    grpc::ClientReaderWriter<v1::UploadReferenceRequest, v1::UploadReferenceResponse>;
+
+// An upload stream on `ctx` whose header is sent (false from Write: the stream is broken).
+inline std::unique_ptr<UploadStream> BeginUpload(v1::Relight::Stub& stub, grpc::ClientContext* ctx,
+                                                 const v1::UploadHeader& header) {
+  auto stream = stub.UploadReference(ctx);
+  v1::UploadReferenceRequest first;
+  *first.mutable_header() = header;
+  EXPECT_TRUE(stream->Write(first));
+  return stream;
+}
+
+// Sends `bytes` in `chunk`-byte messages; false when a write fails.
+inline bool SendChunks(UploadStream& stream, const std::string& bytes, size_t chunk = 1 << 20) {
+  for (size_t off = 0; off < bytes.size(); off += chunk) {
+    v1::UploadReferenceRequest m;
+    m.set_chunk(bytes.substr(off, chunk));
+    if (!stream.Write(m)) return false;
+  }
+  return true;
+}
+
 // Uploads `bytes` in `chunk`-byte messages with `header`.
 inline UploadResult Upload(v1::Relight::Stub& stub, const v1::UploadHeader& header,
                            const std::string& bytes, size_t chunk = 64 * 1024) {
   UploadResult r;
   auto ctx = Ctx();
-  auto stream = stub.UploadReference(ctx.get());
-  v1::UploadReferenceRequest first;
-  *first.mutable_header() = header;
-  bool ok = stream->Write(first);
-  for (size_t off = 0; ok && off < bytes.size(); off += chunk) {
-    v1::UploadReferenceRequest m;
-    m.set_chunk(bytes.substr(off, chunk));
-    ok = stream->Write(m);
-  }
+  auto stream = BeginUpload(stub, ctx.get(), header);
+  SendChunks(*stream, bytes, chunk);
   stream->WritesDone();
   v1::UploadReferenceResponse resp;
   while (stream->Read(&resp)) {
