@@ -1,5 +1,8 @@
 // Many viewers per scene: one light edit re-renders every viewer; a viewer that disconnects frees
 // its resources (ServerStats.active_viewers and the "viewer N closed" log line).
+#include <atomic>
+#include <thread>
+
 #include "tests/integration/relightd_process.h"
 
 namespace relight::testing {
@@ -419,6 +422,68 @@ TEST(Viewers, LightEditsOfAnotherSceneAreRefused) {
   EXPECT_EQ(lights.lights(0).name(), "scenes/other/lights/x");
   EXPECT_EQ(lights.lights(0).point().position().z(), 3.0);
   EXPECT_EQ(lights.lights(0).point().intensity().r(), 1.0f);
+}
+
+// Concurrent edits of one light reach a watcher in the order the scene applied them: sequence
+// numbers strictly increase as received, and the last event's light is the one ListLights
+// reports. (Events used to be emitted after the scene's mutation lock was released, so two
+// edits could arrive swapped.)
+TEST(Viewers, ConcurrentLightEditsReachWatchersInOrder) {
+  auto server = Relightd::Start({"--demo", "--demo-size=32", "--threads=4"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  Watcher w = OpenWatcher(*stub, "teapot");
+  ASSERT_TRUE(w.subscribed);
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/teapot");
+  create.set_light_id("race");
+  *create.mutable_light() = PointLight(0, 0, 3, 1);
+  v1::LightChange change;
+  ASSERT_TRUE(stub->CreateLight(Ctx().get(), create, &change).ok());
+  constexpr int kThreads = 8, kEdits = 10;
+  std::vector<std::thread> threads;
+  std::atomic<int> failed{0};
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      for (int k = 0; k < kEdits; ++k) {
+        v1::UpdateLightRequest update;
+        *update.mutable_light() = PointLight(0.1 * t, 0.01 * k, 3, 1);
+        update.mutable_light()->set_name("scenes/teapot/lights/race");
+        v1::LightChange c;
+        failed += !stub->UpdateLight(Ctx().get(), update, &c).ok();
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  ASSERT_EQ(failed.load(), 0);
+  int updates = 0;
+  int64_t last_sequence = -1;
+  v1::Light last;
+  v1::SceneEvent ev;
+  while (updates < kThreads * kEdits && w.stream->Read(&ev)) {
+    EXPECT_GT(ev.sequence(), last_sequence) << "events arrived out of order";
+    last_sequence = ev.sequence();
+    if (ev.kind() == v1::SceneEvent::KIND_LIGHT_UPDATED &&
+        ev.resource() == "scenes/teapot/lights/race") {
+      ++updates;
+      last = ev.light();
+    }
+  }
+  ASSERT_EQ(updates, kThreads * kEdits);
+  v1::ListLightsRequest list;
+  list.set_parent("scenes/teapot");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  bool found = false;
+  for (const v1::Light& l : lights.lights()) {
+    if (l.name() != "scenes/teapot/lights/race") continue;
+    found = true;
+    EXPECT_EQ(l.point().position().x(), last.point().position().x());
+    EXPECT_EQ(l.point().position().y(), last.point().position().y());
+  }
+  EXPECT_TRUE(found);
+  w.ctx->TryCancel();
+  (void)w.stream->Finish();
 }
 
 }  // namespace
