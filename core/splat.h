@@ -23,9 +23,9 @@
 // whose edges lie inside one connected component (Segmentation connect_right / connect_down;
 // without a segmentation, a relative disparity step <= kFallbackConnectStep) is rasterised in the
 // desired view as two triangles (top-left/bottom-right split), as MPEG's RVS does. So a magnified
-// surface has no cracks while depth discontinuities stay open. Except (SplatOptions::covered): an
-// anchor pixel whose quad an earlier source holds (ViewSource::covered_quads) splats neither its
-// point nor its quad. Each covered desired pixel takes the quad's corner nearest to it in the
+// surface has no cracks while depth discontinuities stay open. Except (SplatOptions::skip_covered):
+// an anchor pixel whose quad an earlier source holds (ViewSource::covered_quads) splats neither
+// its point nor its quad. Each covered desired pixel takes the quad's corner nearest to it in the
 // desired image as its source pixel (no interpolation of reference data: the shading is the source
 // pixel's, as the paper), and its depth from the triangle's linearly interpolated disparity (exact
 // for a plane).
