@@ -233,6 +233,13 @@ void SceneStore::ReleaseUpload(Reservation& r) {
   r.reserved = false;
 }
 
+StatusOr<std::unique_lock<std::mutex>> SceneStore::LockForMutation(SceneEntry& entry) {
+  std::unique_lock<std::mutex> mutation(entry.mutation_mu);
+  std::lock_guard<std::mutex> lock(entry.mu);
+  if (entry.deleted) return SceneNotFound(entry.id);  // deleted while the caller waited
+  return mutation;
+}
+
 StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPlan& plan,
                                                  const v1::UploadHeader& header, std::string bytes,
                                                  const ProgressFn& progress,
@@ -250,15 +257,8 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
     return release(absl::ResourceExhaustedError(absl::StrCat(
         "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
         need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
-  std::lock_guard<std::mutex> mutation(r.entry->mutation_mu);
-  bool deleted;
-  {
-    std::lock_guard<std::mutex> lock(r.entry->mu);
-    deleted = r.entry->deleted;
-  }
-  // Released outside entry->mu, which ReleaseUpload takes (releasing under it deadlocked the pool
-  // thread whenever a scene was deleted while its upload decoded).
-  if (deleted) return release(SceneNotFound(plan.scene));
+  StatusOr<std::unique_lock<std::mutex>> mutation = LockForMutation(*r.entry);
+  if (!mutation.ok()) return release(mutation.status());
   StatusOr<v1::Reference> ref =
       AddReference(r.entry, plan.reference, std::move(*image), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());
@@ -315,10 +315,9 @@ StatusOr<v1::Reference> SceneStore::AddReference(const std::shared_ptr<SceneEntr
 
 Status SceneStore::DeleteReference(const ReferenceId& id) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id.scene));
-  std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+  RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
   {
     std::lock_guard<std::mutex> lock(entry->mu);
-    if (entry->deleted) return SceneNotFound(id.scene);  // deleted while this call waited
     if (!entry->references.count(id.reference))
       return absl::NotFoundError(
           absl::StrCat("reference \"", ReferenceName(id.scene, id.reference), "\" not found"));
@@ -418,10 +417,9 @@ StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
   v1::LightChange change;
   {
-    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
     {
       std::lock_guard<std::mutex> lock(entry->mu);
-      if (entry->deleted) return SceneNotFound(plan.scene);
       if (entry->lights.count(plan.light_id))
         return absl::AlreadyExistsError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" already exists"));
@@ -438,10 +436,9 @@ StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
   v1::LightChange change;
   {
-    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
     {
       std::lock_guard<std::mutex> lock(entry->mu);
-      if (entry->deleted) return SceneNotFound(plan.scene);
       if (!entry->lights.count(plan.light_id))
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" not found"));
@@ -457,10 +454,9 @@ StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
 Status SceneStore::DeleteLight(const LightId& id) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id.scene));
   {
-    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
     {
       std::lock_guard<std::mutex> lock(entry->mu);
-      if (entry->deleted) return SceneNotFound(id.scene);
       if (!entry->lights.count(id.light))
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(id.scene, id.light), "\" not found"));

@@ -152,6 +152,10 @@ class SceneStore {
   void Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,
             const v1::Light* light);
   Status PersistLights(SceneEntry& entry);
+  // The scene's mutation lock, held for the caller's whole mutation; NOT_FOUND (and no lock) when
+  // the scene was deleted, also while the caller waited for the lock. Every mutation starts here,
+  // so none writes into a deleted scene's directory. Takes entry.mu briefly: call it without.
+  StatusOr<std::unique_lock<std::mutex>> LockForMutation(SceneEntry& entry);
   int64_t MemoryBytes() const;
   StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan);
   void MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,

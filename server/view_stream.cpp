@@ -240,11 +240,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     std::vector<v1::ViewResponse> results;
     Status failed;
     // An edit names its scene; a viewer edits only the scene it views (entry_ is set by the first
-    // message, before any edit runs).
-    auto this_scene = [&](const std::string& scene, const std::string& f) -> Status {
-      if (scene == entry_->id) return absl::OkStatus();
-      return absl::InvalidArgumentError(absl::StrCat(
-          f, ": scene \"", scene, "\" is not this stream's scene \"", entry_->id, "\""));
+    // message, before any edit runs). `parsed` (a LightEditPlan or LightId) becomes the error.
+    auto require_this_scene = [&](auto& parsed, const std::string& f) {
+      if (!parsed.ok() || parsed->scene == entry_->id) return;
+      parsed = absl::InvalidArgumentError(absl::StrCat(
+          f, ": scene \"", parsed->scene, "\" is not this stream's scene \"", entry_->id, "\""));
     };
     for (int i = 0; i < request.light_edits_size() && failed.ok(); ++i) {
       const v1::LightEdit& e = request.light_edits(i);
@@ -252,10 +252,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       v1::ViewResponse r;
       if (e.has_create()) {
         StatusOr<LightEditPlan> plan = ValidateCreateLight(e.create(), field + ".create");
-        if (plan.ok()) {
-          Status own = this_scene(plan->scene, field + ".create.parent");
-          if (!own.ok()) plan = own;
-        }
+        require_this_scene(plan, field + ".create.parent");
         StatusOr<v1::LightChange> c =
             plan.ok() ? store_->CreateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
@@ -264,10 +261,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           failed = c.status();
       } else if (e.has_update()) {
         StatusOr<LightEditPlan> plan = ValidateUpdateLight(e.update(), field + ".update");
-        if (plan.ok()) {
-          Status own = this_scene(plan->scene, field + ".update.light.name");
-          if (!own.ok()) plan = own;
-        }
+        require_this_scene(plan, field + ".update.light.name");
         StatusOr<v1::LightChange> c =
             plan.ok() ? store_->UpdateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
@@ -276,10 +270,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           failed = c.status();
       } else if (e.has_remove()) {
         StatusOr<LightId> id = ValidateDeleteLight(e.remove(), field + ".remove");
-        if (id.ok()) {
-          Status own = this_scene(id->scene, field + ".remove.name");
-          if (!own.ok()) id = own;
-        }
+        require_this_scene(id, field + ".remove.name");
         failed = id.ok() ? store_->DeleteLight(*id) : id.status();
         if (failed.ok()) r.mutable_light_change()->mutable_light()->set_name(e.remove().name());
       } else {
