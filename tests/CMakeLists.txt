@@ -1,13 +1,23 @@
 # One executable per test file, named after it: tests/core/warp_test.cpp -> warp_test.
 include(GoogleTest)
 
+# relight_add_test_dir(<dir> [PCH <owner>] [LIBS <lib>...]): every <dir>/*_test.cpp, linked with
+# relight_core, GoogleTest's main and LIBS (default relight_test_support), reusing <owner>'s
+# precompiled header (default relight_test_support's).
 function(relight_add_test_dir dir)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "PCH" "LIBS")
+  if(NOT arg_PCH)
+    set(arg_PCH relight_test_support)
+  endif()
+  if(NOT arg_LIBS)
+    set(arg_LIBS relight_test_support)
+  endif()
   file(GLOB _tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*_test.cpp)
   foreach(src IN LISTS _tests)
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE relight_core relight_test_support GTest::gtest_main relight_warnings ${ARGN})
-    relight_precompile(${name} REUSE relight_test_support)
+    target_link_libraries(${name} PRIVATE relight_core ${arg_LIBS} GTest::gtest_main relight_warnings)
+    relight_precompile(${name} REUSE ${arg_PCH})
     add_test(NAME ${dir}/${name} COMMAND ${name})
     set_tests_properties(${dir}/${name} PROPERTIES TIMEOUT 600)
   endforeach()
@@ -33,15 +43,6 @@ relight_add_test_dir(stability)
 relight_add_test_dir(support)
 if(RELIGHT_WITH_SERVICE)
   # Unit tests of server/ (tests/server/convert_test.cpp for server/convert.cpp), in-process.
-  file(GLOB _server_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*_test.cpp)
-  foreach(src IN LISTS _server_tests)
-    get_filename_component(name ${src} NAME_WE)
-    add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE relight_core relight_server relight_proto
-      GTest::gtest_main relight_warnings)
-    relight_precompile(${name} REUSE relight_server)
-    add_test(NAME server/${name} COMMAND ${name})
-    set_tests_properties(server/${name} PROPERTIES TIMEOUT 600)
-  endforeach()
+  relight_add_test_dir(server PCH relight_server LIBS relight_server relight_proto)
   add_subdirectory(integration)
 endif()
