@@ -270,6 +270,8 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   // Visibility: the new reference's pixels against everything; the old references' lit pixels
   // only against the new meshes (new occluders can only darken).
   if (!next->lights.empty()) {
+    VisibilityOptions options;
+    options.cancel = cancel;  // a CANCELLED pass fails the call like any other error: nothing added
     std::shared_ptr<const SceneBvh> added_bvh;
     RELIGHT_ASSIGN_OR_RETURN(added_bvh, BuildBvh({shadow_mesh.get()}, next->origin));
     size_t done = 0;
@@ -278,9 +280,13 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
       for (size_t i = 0; i < next->references.size(); ++i) {
         const std::string& ref_id = next->references[i].id;
         StatusOr<cv::Mat1f> mask =
-            i == added ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light)
-                       : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
-                                                 light_entry.light, light_entry.visibility[ref_id]);
+            i == added
+                ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
+                                    options)
+                : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
+                                          light_entry.light, light_entry.visibility[ref_id],
+                                          options);
+        if (absl::IsCancelled(mask.status())) return cancelled();
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
@@ -327,7 +333,8 @@ std::vector<ReferenceInfo> Scene::References() const {
 }
 
 StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& requested,
-                                           const VisibilityBudget& budget) {
+                                           const VisibilityBudget& budget,
+                                           const std::atomic<bool>* cancel) {
   if (id.empty()) return absl::InvalidArgumentError("light id must not be empty");
   RELIGHT_RETURN_IF_ERROR(ValidateLight(requested));
   const Light light = CanonicalLight(requested);
@@ -342,6 +349,7 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
   LightUpdateStats total;
   VisibilityOptions options;
   options.budget = budget;
+  options.cancel = cancel;
   for (size_t i = 0; i < next->references.size(); ++i) {
     const std::string& ref_id = next->references[i].id;
     cv::Mat1f previous_mask;
@@ -353,6 +361,8 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
     auto mask = UpdateLight(*next->shadow_bvh, next->InputFor(i),
                             previous_mask.empty() ? nullptr : previous_light, previous_mask, light,
                             options, &stats);
+    if (absl::IsCancelled(mask.status()))
+      return absl::CancelledError(absl::StrCat("light \"", id, "\": cancelled; nothing changed"));
     if (!mask.ok()) return mask.status();
     entry.visibility[ref_id] = *std::move(mask);
     entry.AddIrradianceSlot(ref_id);  // this light's maps only: the others' stay
@@ -370,7 +380,8 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
 }
 
 StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id,
-                                              const VisibilityBudget& budget) {
+                                              const VisibilityBudget& budget,
+                                              const std::atomic<bool>* cancel) {
   const auto start = Clock::now();
   std::lock_guard<std::mutex> write(write_mutex_);
   const std::shared_ptr<const SceneState> old = Snapshot();
@@ -383,10 +394,14 @@ StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id,
   LightEntry& entry = next->lights[id];
   VisibilityOptions options;
   options.budget = budget;
+  options.cancel = cancel;
   for (size_t i = 0; i < next->references.size(); ++i) {
     LightUpdateStats stats;
     auto mask =
         ComputeVisibility(*next->shadow_bvh, next->InputFor(i), entry.light, options, &stats);
+    if (absl::IsCancelled(mask.status()))
+      return absl::CancelledError(
+          absl::StrCat("light \"", id, "\": refinement cancelled; nothing changed"));
     if (!mask.ok()) return mask.status();
     entry.visibility[next->references[i].id] = *std::move(mask);
     total.Add(stats);

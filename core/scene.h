@@ -72,15 +72,17 @@ class Scene {
   std::vector<ReferenceInfo> References() const;
 
   // Adds or replaces a light. A change that keeps the shadow geometry (colour, intensity) traces
-  // nothing; otherwise only this light is retraced.
+  // nothing; otherwise only this light is retraced. When `cancel` becomes true during the trace
+  // (polled between its tasks), nothing changes and the answer is CANCELLED.
   StatusOr<LightUpdateStats> SetLight(const std::string& id, const Light& light,
-                                      const VisibilityBudget& budget = {});
+                                      const VisibilityBudget& budget = {},
+                                      const std::atomic<bool>* cancel = nullptr);
   // Progressive refinement: retraces light `id` with `budget` when the visibility it holds was
   // approximate (an area light traced under an error target or time budget) with an error
   // estimate above budget.error_target (0 = exact); otherwise traces nothing (retraced = false).
-  // NOT_FOUND for an unknown id.
-  StatusOr<LightUpdateStats> RefineLight(const std::string& id,
-                                         const VisibilityBudget& budget = {});
+  // NOT_FOUND for an unknown id; CANCELLED (nothing changed) as SetLight.
+  StatusOr<LightUpdateStats> RefineLight(const std::string& id, const VisibilityBudget& budget = {},
+                                         const std::atomic<bool>* cancel = nullptr);
   Status RemoveLight(const std::string& id);
   std::map<std::string, Light> Lights() const;
 

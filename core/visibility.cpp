@@ -606,6 +606,10 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
         .count();
   };
   tbb::enumerable_thread_specific<RowBuffers> buffers;
+  auto cancelled = [cancel = options.cancel] {
+    return cancel != nullptr && cancel->load(std::memory_order_relaxed);
+  };
+  const Status kCancelled = absl::CancelledError("visibility: cancelled");
 
   int taken = 0;
   std::vector<int32_t> point_of;  // adaptive area passes: pixel -> surface point (-1: none)
@@ -623,6 +627,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
     const int64_t npackets = static_cast<int64_t>(surface->packets().size());
     tbb::parallel_for(tbb::blocked_range<int64_t>(0, npackets, kPacketsPerTask),
                       [&](const tbb::blocked_range<int64_t>& r) {
+                        if (cancelled()) return;
                         LightUpdateStats c;
                         if (stream)
                           TraceStream(pass, k, r.begin(), r.end(), &buffers.local(), &c);
@@ -630,12 +635,14 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
                           TracePackets(pass, k, r.begin(), r.end(), &c);
                         counts.local().Add(c);
                       });
+    if (cancelled()) return kCancelled;
   }
   while (plan.area) {
     pass.s_begin = taken;
     pass.s_end = pass.first_pass ? first : std::min(strata, taken + later);
     tbb::parallel_for(tbb::blocked_range<int>(0, tile_rows, 1),
                       [&](const tbb::blocked_range<int>& r) {
+                        if (cancelled()) return;
                         LightUpdateStats c;
                         RowBuffers& buf = buffers.local();
                         for (int row = r.begin(); row < r.end(); ++row) {
@@ -644,6 +651,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
                         }
                         counts.local().Add(c);
                       });
+    if (cancelled()) return kCancelled;
     taken = pass.s_end;
     pass.first_pass = false;
     if (taken >= strata) break;

@@ -27,6 +27,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <vector>
@@ -64,6 +65,10 @@ struct VisibilityOptions {
   // from its all-agreeing one by more than the target).
   int first_batch = 4;
   int later_batch = 4;
+  // Set by another thread (a client that went away, a mutation that preempts a refinement): the
+  // pass stops at its next task (a tile row or a range of packets; no task runs for more than a
+  // few milliseconds) and answers CANCELLED. Never read after the pass returns.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 // ---- Area-light estimator (adaptive passes) -----------------------------------------------------
@@ -91,7 +96,8 @@ PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
 // ---- Full passes -------------------------------------------------------------------------------
 // Visibility of every pixel of `input.reference` to `light` against `bvh`. Fills `stats` (may be
 // null): rays traced, pixels left out by reason, time, and for area lights the mean standard error
-// reached. INVALID_ARGUMENT for a missing/mis-sized plane or an invalid light.
+// reached. INVALID_ARGUMENT for a missing/mis-sized plane or an invalid light; CANCELLED when
+// options.cancel is set before the pass ends (its partial result is dropped).
 StatusOr<cv::Mat1f> ComputeVisibility(const SceneBvh& bvh, const VisibilityInput& input,
                                       const Light& light, const VisibilityOptions& options = {},
                                       LightUpdateStats* stats = nullptr);

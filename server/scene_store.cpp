@@ -160,7 +160,7 @@ Status SceneStore::DeleteScene(const std::string& id) {
     // then deleted with the rest; every later mutation finds `deleted` and answers NOT_FOUND, so
     // none writes into the directory of a deleted scene (or of a new scene with the same id).
     // Lock order: scene_store.h.
-    std::unique_lock<std::mutex> mutation(entry->mutation_mu);
+    std::unique_lock<std::mutex> mutation = WaitForMutation(*entry);
     {
       std::lock_guard<std::mutex> lock(mu_);
       auto it = scenes_.find(id);
@@ -233,8 +233,18 @@ void SceneStore::ReleaseUpload(Reservation& r) {
   r.reserved = false;
 }
 
-StatusOr<std::unique_lock<std::mutex>> SceneStore::LockForMutation(SceneEntry& entry) {
+std::unique_lock<std::mutex> SceneStore::WaitForMutation(SceneEntry& entry) {
+  // Counted first, flagged second: a refinement that clears the flag and then finds no waiter
+  // (Refine) cannot miss a mutation whose flag came before its clearing.
+  entry.mutations_waiting.fetch_add(1);
+  entry.preempt_refinement.store(true);
   std::unique_lock<std::mutex> mutation(entry.mutation_mu);
+  entry.mutations_waiting.fetch_sub(1);
+  return mutation;
+}
+
+StatusOr<std::unique_lock<std::mutex>> SceneStore::LockForMutation(SceneEntry& entry) {
+  std::unique_lock<std::mutex> mutation = WaitForMutation(entry);
   std::lock_guard<std::mutex> lock(entry.mu);
   if (entry.deleted) return SceneNotFound(entry.id);  // deleted while the caller waited
   return mutation;
@@ -358,9 +368,12 @@ Status SceneStore::PersistLights(SceneEntry& entry) {
 }
 
 // Caller holds entry.mutation_mu.
-StatusOr<v1::LightChange> SceneStore::ApplyLight(SceneEntry& entry, const LightEditPlan& plan) {
-  RELIGHT_ASSIGN_OR_RETURN(LightUpdateStats stats,
-                           entry.scene->SetLight(plan.light_id, plan.light, plan.budget));
+StatusOr<v1::LightChange> SceneStore::ApplyLight(SceneEntry& entry, const LightEditPlan& plan,
+                                                 const std::atomic<bool>* cancel) {
+  StatusOr<LightUpdateStats> traced =
+      entry.scene->SetLight(plan.light_id, plan.light, plan.budget, cancel);
+  if (absl::IsCancelled(traced.status())) ++light_edits_cancelled;
+  RELIGHT_ASSIGN_OR_RETURN(LightUpdateStats stats, std::move(traced));
   v1::LightChange change;
   *change.mutable_light() = LightToProto(plan.light, LightName(plan.scene, plan.light_id));
   *change.mutable_stats() = StatsToProto(stats);
@@ -384,68 +397,88 @@ void SceneStore::MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entr
     std::lock_guard<std::mutex> lock(entry->mu);
     edit = entry->light_edits[light_id];
   }
+  ScheduleRefinement(entry, light_id, edit);
+}
+
+void SceneStore::ScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
+                                    const std::string& light_id, int64_t edit) {
   // The store outlives the pool that runs the task (relightd_main); the entry may not.
   schedule_(refine_delay_, [this, weak = std::weak_ptr<SceneEntry>(entry), light_id, edit] {
-    if (std::shared_ptr<SceneEntry> e = weak.lock()) Refine(*e, light_id, edit);
+    if (std::shared_ptr<SceneEntry> e = weak.lock()) Refine(e, light_id, edit);
   });
 }
 
-void SceneStore::Refine(SceneEntry& entry, const std::string& light_id, int64_t edit) {
+void SceneStore::Refine(const std::shared_ptr<SceneEntry>& entry, const std::string& light_id,
+                        int64_t edit) {
   v1::Light light;
+  bool preempted = false;
   {
-    std::lock_guard<std::mutex> mutation(entry.mutation_mu);
+    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
     {
-      std::lock_guard<std::mutex> lock(entry.mu);
-      auto it = entry.lights.find(light_id);
-      if (entry.deleted || it == entry.lights.end() || entry.light_edits[light_id] != edit)
+      std::lock_guard<std::mutex> lock(entry->mu);
+      auto it = entry->lights.find(light_id);
+      if (entry->deleted || it == entry->lights.end() || entry->light_edits[light_id] != edit)
         return;  // deleted, or edited again: that edit schedules its own refinement
       light = it->second;
     }
-    StatusOr<LightUpdateStats> stats = entry.scene->RefineLight(light_id);
-    if (!stats.ok()) {
+    // Cleared, then the waiters counted (WaitForMutation raises the flag after counting itself):
+    // a mutation already waiting is seen here, a later one raises the flag during the retrace.
+    entry->preempt_refinement.store(false);
+    StatusOr<LightUpdateStats> stats = absl::CancelledError("a mutation is waiting");
+    if (entry->mutations_waiting.load() == 0) {
+      ++refinements_running;
+      stats = entry->scene->RefineLight(light_id, {}, &entry->preempt_refinement);
+      --refinements_running;
+    }
+    if (absl::IsCancelled(stats.status())) {
+      preempted = true;
+    } else if (!stats.ok()) {
       LogWarning(absl::StrCat("refining ", light.name(), ": ", stats.status().message()));
       return;
+    } else if (stats->retraced) {
+      LogInfo(absl::StrCat("refined ", light.name(), ": exact visibility, ", stats->rays_traced,
+                           " rays in ", stats->milliseconds, " ms"));
+      Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, light.name(), &light);
     }
-    if (!stats->retraced) return;
-    LogInfo(absl::StrCat("refined ", light.name(), ": exact visibility, ", stats->rays_traced,
-                         " rays in ", stats->milliseconds, " ms"));
-    Emit(entry, v1::SceneEvent::KIND_LIGHT_UPDATED, light.name(), &light);
+  }
+  if (preempted) {
+    // After the mutations that preempted it; if one of them edits this light, the edit count
+    // differs by then and this refinement is dropped.
+    ++refinements_preempted;
+    ScheduleRefinement(entry, light_id, edit);
   }
 }
 
-StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan) {
+StatusOr<v1::LightChange> SceneStore::CreateLight(const LightEditPlan& plan,
+                                                  const std::atomic<bool>* cancel) {
+  return EditLight(plan, /*create=*/true, cancel);
+}
+
+StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan,
+                                                  const std::atomic<bool>* cancel) {
+  return EditLight(plan, /*create=*/false, cancel);
+}
+
+StatusOr<v1::LightChange> SceneStore::EditLight(const LightEditPlan& plan, bool create,
+                                                const std::atomic<bool>* cancel) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
   v1::LightChange change;
   {
     RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
     {
       std::lock_guard<std::mutex> lock(entry->mu);
-      if (entry->lights.count(plan.light_id))
+      const bool exists = entry->lights.count(plan.light_id) > 0;
+      if (create && exists)
         return absl::AlreadyExistsError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" already exists"));
-    }
-    RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
-    RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
-    Emit(*entry, v1::SceneEvent::KIND_LIGHT_CREATED, change.light().name(), &change.light());
-  }
-  MaybeScheduleRefinement(entry, plan.light_id, change);
-  return change;
-}
-
-StatusOr<v1::LightChange> SceneStore::UpdateLight(const LightEditPlan& plan) {
-  RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(plan.scene));
-  v1::LightChange change;
-  {
-    RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
-    {
-      std::lock_guard<std::mutex> lock(entry->mu);
-      if (!entry->lights.count(plan.light_id))
+      if (!create && !exists)
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" not found"));
     }
-    RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan));
+    RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan, cancel));
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
-    Emit(*entry, v1::SceneEvent::KIND_LIGHT_UPDATED, change.light().name(), &change.light());
+    Emit(*entry, create ? v1::SceneEvent::KIND_LIGHT_CREATED : v1::SceneEvent::KIND_LIGHT_UPDATED,
+         change.light().name(), &change.light());
   }
   MaybeScheduleRefinement(entry, plan.light_id, change);
   return change;
@@ -580,6 +613,9 @@ v1::ServerStats SceneStore::Stats() const {
   s.set_active_watchers(active_watchers.load());
   s.set_active_uploads(active_uploads.load());
   s.set_upload_bytes_inflight(upload_bytes_inflight.load());
+  s.set_refinements_running(refinements_running.load());
+  s.set_refinements_preempted(refinements_preempted.load());
+  s.set_light_edits_cancelled(light_edits_cancelled.load());
   s.set_frames_sent(frames_sent.load());
   s.set_frames_dropped(frames_dropped.load());
   s.set_memory_bytes(MemoryBytes());

@@ -44,6 +44,13 @@ struct SceneEntry {
   bool persistent = true;  // false for the built-in demo scene
 
   std::mutex mutation_mu;
+  // A refinement (SceneStore::Refine) holds mutation_mu for a whole exact retrace, which for an
+  // area light of many samples takes seconds to minutes; it must not hold up an edit. Every other
+  // mutation counts itself in `mutations_waiting` and raises `preempt_refinement` before it waits
+  // for mutation_mu (WaitForMutation); a refinement stops at that flag, changes nothing, and is
+  // scheduled again.
+  std::atomic<int> mutations_waiting{0};
+  std::atomic<bool> preempt_refinement{false};
 
   mutable std::mutex mu;  // guards what follows
   v1::Scene meta;         // name, display name, create time (counts filled by Describe)
@@ -108,15 +115,19 @@ class SceneStore {
   StatusOr<std::vector<v1::Reference>> ListReferences(const std::string& scene) const;
 
   // ---- Lights ----
-  StatusOr<v1::LightChange> CreateLight(const LightEditPlan& plan);  // ALREADY_EXISTS
-  StatusOr<v1::LightChange> UpdateLight(const LightEditPlan& plan);  // NOT_FOUND
+  // `cancel` (the client went away) set during the trace: CANCELLED, nothing changed.
+  StatusOr<v1::LightChange> CreateLight(const LightEditPlan& plan,  // ALREADY_EXISTS
+                                        const std::atomic<bool>* cancel = nullptr);
+  StatusOr<v1::LightChange> UpdateLight(const LightEditPlan& plan,  // NOT_FOUND
+                                        const std::atomic<bool>* cancel = nullptr);
   Status DeleteLight(const LightId& id);                             // NOT_FOUND
   StatusOr<std::vector<v1::Light>> ListLights(const std::string& scene) const;
   // Progressive refinement: after a light edit whose visibility is approximate (an area light
   // under an error target or time budget), `schedule(delay, task)` is asked to run a task that,
   // if the light has not been edited since, retraces it exactly (Scene::RefineLight) and tells the
-  // scene's observers (KIND_LIGHT_UPDATED), so viewers re-render with the better shadows. Without
-  // a scheduler nothing is refined. Call before serving.
+  // scene's observers (KIND_LIGHT_UPDATED), so viewers re-render with the better shadows. A
+  // mutation of the scene that arrives meanwhile preempts it (SceneEntry::preempt_refinement):
+  // it is then asked again. Without a scheduler nothing is refined. Call before serving.
   using Scheduler = std::function<void(std::chrono::milliseconds, std::function<void()>)>;
   void SetRefinementScheduler(Scheduler schedule, std::chrono::milliseconds delay);
 
@@ -145,6 +156,9 @@ class SceneStore {
   std::atomic<int> active_watchers{0};
   std::atomic<int> active_uploads{0};
   std::atomic<int64_t> upload_bytes_inflight{0};
+  std::atomic<int> refinements_running{0};
+  std::atomic<int64_t> refinements_preempted{0};
+  std::atomic<int64_t> light_edits_cancelled{0};
 
  private:
   std::shared_ptr<SceneEntry> NewEntry(const std::string& id, const std::string& display_name,
@@ -156,11 +170,18 @@ class SceneStore {
   // the scene was deleted, also while the caller waited for the lock. Every mutation starts here,
   // so none writes into a deleted scene's directory. Takes entry.mu briefly: call it without.
   StatusOr<std::unique_lock<std::mutex>> LockForMutation(SceneEntry& entry);
+  // mutation_mu, preempting a refinement that holds it (SceneEntry::preempt_refinement).
+  static std::unique_lock<std::mutex> WaitForMutation(SceneEntry& entry);
   int64_t MemoryBytes() const;
-  StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan);
+  StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan,
+                                       const std::atomic<bool>* cancel = nullptr);
+  StatusOr<v1::LightChange> EditLight(const LightEditPlan& plan, bool create,
+                                      const std::atomic<bool>* cancel);
   void MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
                                const std::string& light_id, const v1::LightChange& change);
-  void Refine(SceneEntry& entry, const std::string& light_id, int64_t edit);
+  void ScheduleRefinement(const std::shared_ptr<SceneEntry>& entry, const std::string& light_id,
+                          int64_t edit);
+  void Refine(const std::shared_ptr<SceneEntry>& entry, const std::string& light_id, int64_t edit);
 
   Limits limits_;
   SceneOptions scene_options_;

@@ -1,7 +1,9 @@
 #include "server/service.h"
 
+#include <atomic>
 #include <chrono>
 #include <cstring>
+#include <type_traits>
 
 #include "server/frame_encoder.h"
 #include "server/status_mapping.h"
@@ -12,16 +14,33 @@
 namespace relight::server {
 namespace {
 
-// Runs `work` on the pool and finishes the unary call with its status.
+// A unary call's reactor whose cancellation (the client cancelled, or its deadline passed) long
+// work can poll: a light edit's trace stops at it (Scene::SetLight). gRPC calls OnDone only after
+// Finish, so the flag outlives every reader, which all run before Finish.
+class PoolReactor final : public grpc::ServerUnaryReactor {
+ public:
+  void OnCancel() override { cancelled_.store(true); }
+  void OnDone() override { delete this; }
+  const std::atomic<bool>* cancelled() const { return &cancelled_; }
+
+ private:
+  std::atomic<bool> cancelled_{false};
+};
+
+// Runs `work` on the pool and finishes the unary call with its status. `work` takes no argument,
+// or the call's cancellation flag.
 template <typename Work>
-grpc::ServerUnaryReactor* OnPool(grpc::CallbackServerContext* ctx, WorkerPool* pool, Work work) {
-  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
-  pool->Submit([reactor, ctx, work = std::move(work)]() mutable {
-    if (ctx->IsCancelled()) {
+grpc::ServerUnaryReactor* OnPool(WorkerPool* pool, Work work) {
+  auto* reactor = new PoolReactor;
+  pool->Submit([reactor, work = std::move(work)]() mutable {
+    if (reactor->cancelled()->load()) {
       reactor->Finish(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client"));
       return;
     }
-    reactor->Finish(ToGrpcStatus(work()));
+    if constexpr (std::is_invocable_v<Work&, const std::atomic<bool>*>)
+      reactor->Finish(ToGrpcStatus(work(reactor->cancelled())));
+    else
+      reactor->Finish(ToGrpcStatus(work()));
   });
   return reactor;
 }
@@ -34,10 +53,10 @@ int64_t NowUnixUs() {
 
 }  // namespace
 
-grpc::ServerUnaryReactor* RelightService::CreateScene(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::CreateScene(grpc::CallbackServerContext*,
                                                       const v1::CreateSceneRequest* request,
                                                       v1::Scene* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_RETURN_IF_ERROR(ValidateCreateScene(*request));
     RELIGHT_ASSIGN_OR_RETURN(*response,
                              store_->CreateScene(request->scene_id(), request->display_name()));
@@ -45,10 +64,10 @@ grpc::ServerUnaryReactor* RelightService::CreateScene(grpc::CallbackServerContex
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::GetScene(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::GetScene(grpc::CallbackServerContext*,
                                                    const v1::GetSceneRequest* request,
                                                    v1::Scene* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateGetScene(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(id));
     *response = store_->Describe(*entry);
@@ -56,19 +75,19 @@ grpc::ServerUnaryReactor* RelightService::GetScene(grpc::CallbackServerContext* 
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::ListScenes(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::ListScenes(grpc::CallbackServerContext*,
                                                      const v1::ListScenesRequest*,
                                                      v1::ListScenesResponse* response) {
-  return OnPool(ctx, pool_, [this, response]() -> Status {
+  return OnPool(pool_, [this, response]() -> Status {
     for (v1::Scene& s : store_->List()) *response->add_scenes() = std::move(s);
     return absl::OkStatus();
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::DeleteScene(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::DeleteScene(grpc::CallbackServerContext*,
                                                       const v1::DeleteSceneRequest* request,
                                                       v1::DeleteSceneResponse*) {
-  return OnPool(ctx, pool_, [this, request]() -> Status {
+  return OnPool(pool_, [this, request]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateDeleteScene(*request));
     return store_->DeleteScene(id);
   });
@@ -79,10 +98,10 @@ RelightService::UploadReference(grpc::CallbackServerContext* ctx) {
   return NewUploadReactor(ctx, store_, pool_);
 }
 
-grpc::ServerUnaryReactor* RelightService::ListReferences(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::ListReferences(grpc::CallbackServerContext*,
                                                          const v1::ListReferencesRequest* request,
                                                          v1::ListReferencesResponse* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateListReferences(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::vector<v1::Reference> refs, store_->ListReferences(id));
     for (auto& r : refs) *response->add_references() = std::move(r);
@@ -90,48 +109,48 @@ grpc::ServerUnaryReactor* RelightService::ListReferences(grpc::CallbackServerCon
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::DeleteReference(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::DeleteReference(grpc::CallbackServerContext*,
                                                           const v1::DeleteReferenceRequest* request,
                                                           v1::DeleteReferenceResponse*) {
-  return OnPool(ctx, pool_, [this, request]() -> Status {
+  return OnPool(pool_, [this, request]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(ReferenceId id, ValidateDeleteReference(*request));
     return store_->DeleteReference(id);
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::CreateLight(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::CreateLight(grpc::CallbackServerContext*,
                                                       const v1::CreateLightRequest* request,
                                                       v1::LightChange* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response](const std::atomic<bool>* cancel) -> Status {
     RELIGHT_ASSIGN_OR_RETURN(LightEditPlan plan, ValidateCreateLight(*request));
-    RELIGHT_ASSIGN_OR_RETURN(*response, store_->CreateLight(plan));
+    RELIGHT_ASSIGN_OR_RETURN(*response, store_->CreateLight(plan, cancel));
     return absl::OkStatus();
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::UpdateLight(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::UpdateLight(grpc::CallbackServerContext*,
                                                       const v1::UpdateLightRequest* request,
                                                       v1::LightChange* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response](const std::atomic<bool>* cancel) -> Status {
     RELIGHT_ASSIGN_OR_RETURN(LightEditPlan plan, ValidateUpdateLight(*request));
-    RELIGHT_ASSIGN_OR_RETURN(*response, store_->UpdateLight(plan));
+    RELIGHT_ASSIGN_OR_RETURN(*response, store_->UpdateLight(plan, cancel));
     return absl::OkStatus();
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::DeleteLight(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::DeleteLight(grpc::CallbackServerContext*,
                                                       const v1::DeleteLightRequest* request,
                                                       v1::DeleteLightResponse*) {
-  return OnPool(ctx, pool_, [this, request]() -> Status {
+  return OnPool(pool_, [this, request]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(LightId id, ValidateDeleteLight(*request));
     return store_->DeleteLight(id);
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::ListLights(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::ListLights(grpc::CallbackServerContext*,
                                                      const v1::ListLightsRequest* request,
                                                      v1::ListLightsResponse* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(std::string id, ValidateListLights(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::vector<v1::Light> lights, store_->ListLights(id));
     for (auto& l : lights) *response->add_lights() = std::move(l);
@@ -140,9 +159,9 @@ grpc::ServerUnaryReactor* RelightService::ListLights(grpc::CallbackServerContext
 }
 
 grpc::ServerUnaryReactor* RelightService::GetVisibilityMask(
-    grpc::CallbackServerContext* ctx, const v1::GetVisibilityMaskRequest* request,
+    grpc::CallbackServerContext*, const v1::GetVisibilityMaskRequest* request,
     v1::VisibilityMask* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(MaskPlan plan, ValidateGetVisibilityMask(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
     RELIGHT_ASSIGN_OR_RETURN(cv::Mat1f mask,
@@ -160,10 +179,10 @@ grpc::ServerUnaryReactor* RelightService::GetVisibilityMask(
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerContext*,
                                                           const v1::QueryVisibilityRequest* request,
                                                           v1::QueryVisibilityResponse* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(QueryPlan plan, ValidateQueryVisibility(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
     // One snapshot for both (a light edited in between could otherwise pass the ray bound with
@@ -181,10 +200,10 @@ grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerCo
   });
 }
 
-grpc::ServerUnaryReactor* RelightService::RenderView(grpc::CallbackServerContext* ctx,
+grpc::ServerUnaryReactor* RelightService::RenderView(grpc::CallbackServerContext*,
                                                      const v1::RenderViewRequest* request,
                                                      v1::Frame* response) {
-  return OnPool(ctx, pool_, [this, request, response]() -> Status {
+  return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(ViewPlan plan, ValidateRenderView(*request, store_->limits()));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
     EncodedFrameInfo info;

@@ -94,11 +94,13 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   }
 
   void OnCancelled() {
+    cancelled_.store(true);  // a light edit tracing now stops (nothing changes)
     std::lock_guard<std::mutex> lock(mu_);
     RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "viewer cancelled"));
   }
 
   void OnDone() {
+    cancelled_.store(true);
     {
       std::lock_guard<std::mutex> lock(mu_);
       reactor_ = nullptr;
@@ -254,7 +256,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
         StatusOr<LightEditPlan> plan = ValidateCreateLight(e.create(), field + ".create");
         require_this_scene(plan, field + ".create.parent");
         StatusOr<v1::LightChange> c =
-            plan.ok() ? store_->CreateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
+            plan.ok() ? store_->CreateLight(*plan, &cancelled_) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
           *r.mutable_light_change() = std::move(*c);
         else
@@ -263,7 +265,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
         StatusOr<LightEditPlan> plan = ValidateUpdateLight(e.update(), field + ".update");
         require_this_scene(plan, field + ".update.light.name");
         StatusOr<v1::LightChange> c =
-            plan.ok() ? store_->UpdateLight(*plan) : StatusOr<v1::LightChange>(plan.status());
+            plan.ok() ? store_->UpdateLight(*plan, &cancelled_) : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
           *r.mutable_light_change() = std::move(*c);
         else
@@ -332,6 +334,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   const int64_t id_;
   std::shared_ptr<SceneEntry> entry_;  // set once by the first message
   bool admitted_ = false;
+  std::atomic<bool> cancelled_{false};  // the client cancelled, or the stream is done
 
   std::mutex mu_;
   Reactor* reactor_;

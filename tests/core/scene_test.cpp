@@ -340,6 +340,49 @@ TEST(SceneTest, AddReferenceReportsProgressInOrderAndHonoursCancel) {
   EXPECT_TRUE(saw_bvh) << "the cancel above was never tried at the BVH stage";
 }
 
+// A light edit or a refinement whose cancel flag is set (the client went away, or a mutation
+// preempts the refinement) answers CANCELLED and changes nothing: no new light, the old light and
+// its masks and error estimate as they were.
+TEST(SceneTest, CancelledLightEditsChangeNothing) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  Light area = PointAbove(f.scene);
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kSphere;
+  area.radius = 0.08 * f.scene.bounds.diagonal().norm();
+  area.samples = 64;
+  VisibilityBudget coarse;
+  coarse.error_target = 0.2;
+  auto created = scene.SetLight("soft", area, coarse);
+  ASSERT_TRUE(created.ok()) << created.status();
+  ASSERT_GT(created->error_estimate, 0.0);
+  auto mask = scene.VisibilityMask("r0", "soft");
+  ASSERT_TRUE(mask.ok());
+
+  const std::atomic<bool> cancel{true};
+  auto added = scene.SetLight("new", PointAbove(f.scene), {}, &cancel);
+  EXPECT_EQ(added.status().code(), absl::StatusCode::kCancelled) << added.status();
+  Light moved = area;
+  moved.position.x() += 0.1 * f.scene.bounds.diagonal().norm();
+  auto move = scene.SetLight("soft", moved, coarse, &cancel);
+  EXPECT_EQ(move.status().code(), absl::StatusCode::kCancelled) << move.status();
+  auto refine = scene.RefineLight("soft", {}, &cancel);
+  EXPECT_EQ(refine.status().code(), absl::StatusCode::kCancelled) << refine.status();
+
+  const std::map<std::string, Light> lights = scene.Lights();
+  ASSERT_EQ(lights.size(), 1u);
+  EXPECT_EQ(lights.at("soft").position, area.position);
+  auto after = scene.VisibilityMask("r0", "soft");
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(MaxAbsDiff(*mask, *after), 0.0);
+  // The coarse error is still there to refine, and a refinement without the flag does it.
+  auto refined = scene.RefineLight("soft");
+  ASSERT_TRUE(refined.ok());
+  EXPECT_TRUE(refined->retraced);
+  EXPECT_EQ(refined->error_estimate, 0.0);
+}
+
 TEST(SceneTest, RendersStayValidWhileLightsChange) {
   const Fixture& f = Teapot();
   Scene scene;

@@ -850,5 +850,60 @@ TEST(Visibility, StreamAndPacketTracingGiveTheSameMasks) {
   }
 }
 
+// VisibilityOptions::cancel: set before the pass, every kind of pass answers CANCELLED; present
+// but never set, it changes nothing (the same mask, bit for bit).
+TEST(Visibility, CancelStopsEveryKindOfPass) {
+  AddRemoveFixture f;
+  const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = {-3, 0, 3};
+  area.direction = Eigen::Vector3d(3, 0, -3).normalized();
+  area.tangent_u = Eigen::Vector3d(1, 0, 1).normalized();
+  area.tangent_v = {0, 1, 0};
+  area.half_size = {0.2, 0.2};
+  area.samples = 16;
+  const std::atomic<bool> set{true}, unset{false};
+  for (const Light& light : {PointLight({-3, 0, 3}), area}) {
+    for (ShadowTracing tracing : {ShadowTracing::kPackets16, ShadowTracing::kStream}) {
+      for (double target : {0.0, 0.05}) {
+        SCOPED_TRACE(::testing::Message() << LightKindName(light.kind) << " stream "
+                                        << (tracing == ShadowTracing::kStream) << " target "
+                                        << target);
+        VisibilityOptions plain, live, stop;
+        plain.tracing = live.tracing = stop.tracing = tracing;
+        plain.budget.error_target = live.budget.error_target = stop.budget.error_target = target;
+        live.cancel = &unset;
+        stop.cancel = &set;
+        auto expected = ComputeVisibility(*both, Input(f.a), light, plain);
+        auto with_flag = ComputeVisibility(*both, Input(f.a), light, live);
+        ASSERT_TRUE(expected.ok() && with_flag.ok());
+        EXPECT_GT(CountBelow(*expected, f.a, 0.5f), 50);  // a shadow to lose
+        EXPECT_EQ(Differences(*expected, *with_flag), 0);
+        EXPECT_TRUE(absl::IsCancelled(ComputeVisibility(*both, Input(f.a), light, stop).status()));
+        // Incremental passes: reference B added, then removed again.
+        auto before = ComputeVisibility(*only_a, Input(f.a), light, plain);
+        ASSERT_TRUE(before.ok());
+        auto added = UpdateForAddedOccluders(*both, *only_b, Input(f.a), light, *before, live);
+        ASSERT_TRUE(added.ok());
+        EXPECT_TRUE(absl::IsCancelled(
+            UpdateForAddedOccluders(*both, *only_b, Input(f.a), light, *before, stop).status()));
+        EXPECT_TRUE(absl::IsCancelled(
+            UpdateForRemovedOccluders(*only_a, Input(f.a), light, *added, stop).status()));
+        // A moved light (a full pass); a colour change traces nothing, so there is nothing to stop.
+        Light moved = light;
+        moved.position += Eigen::Vector3d(0.5, 0, 0);
+        EXPECT_TRUE(absl::IsCancelled(
+            UpdateLight(*both, Input(f.a), &light, *expected, moved, stop).status()));
+        Light recoloured = light;
+        recoloured.intensity = {2, 1, 1};
+        auto same = UpdateLight(*both, Input(f.a), &light, *expected, recoloured, stop);
+        ASSERT_TRUE(same.ok());
+        EXPECT_EQ(Differences(*expected, *same), 0);
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace relight
