@@ -368,10 +368,12 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
     entry.AddIrradianceSlot(ref_id);  // this light's maps only: the others' stay
     total.Add(stats);
   }
-  // A change that traced nothing keeps the old masks, and with them their error.
+  // A change that traced nothing keeps the old masks, and with them their error, which is also
+  // the answer's (a caller that refines approximate lights must see that this one still is).
   entry.error_estimate = total.retraced || previous_light == nullptr
                              ? total.error_estimate
                              : previous->second.error_estimate;
+  total.error_estimate = entry.error_estimate;
   next->lights[id] = std::move(entry);
   next->ResetShadingCache();  // colour changes still change the cached shading
   Publish(std::move(next));

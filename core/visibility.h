@@ -66,8 +66,10 @@ struct VisibilityOptions {
   int first_batch = 4;
   int later_batch = 4;
   // Set by another thread (a client that went away, a mutation that preempts a refinement): the
-  // pass stops at its next task (a tile row or a range of packets; no task runs for more than a
-  // few milliseconds) and answers CANCELLED. Never read after the pass returns.
+  // pass stops at its next task and answers CANCELLED. A task is a range of 32 packets (point-like
+  // lights: well under a millisecond) or one tile row and batch of strata (area lights; an exact
+  // pass is one batch of all strata: 4 x 1024 pixels x 1024 samples is about a second on one
+  // core). Never read after the pass returns.
   const std::atomic<bool>* cancel = nullptr;
 };
 

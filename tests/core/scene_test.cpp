@@ -129,6 +129,8 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
   auto colour = scene.SetLight("soft", recoloured, coarse);
   ASSERT_TRUE(colour.ok());
   EXPECT_FALSE(colour->retraced);
+  // The masks are still the coarse ones, and the answer says so (the server refines on it).
+  EXPECT_EQ(colour->error_estimate, approximate->error_estimate);
   ASSERT_TRUE(exact_scene.SetLight("soft", recoloured).ok());
 
   auto refined = scene.RefineLight("soft");

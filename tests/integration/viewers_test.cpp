@@ -306,13 +306,26 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   mreq.set_light("scenes/teapot/lights/soft");
   v1::VisibilityMask coarse;
   ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &coarse).ok());
+  // A colour change at once (before the refinement's delay) keeps the coarse masks and must say
+  // so: the refinement scheduled for the creation is dropped (the light was edited since), so only
+  // this answer's error estimate can ask for another.
+  v1::UpdateLightRequest recolour;
+  *recolour.mutable_light() = change.light();
+  recolour.mutable_light()->mutable_area()->mutable_radiance()->set_r(10);
+  v1::LightChange recoloured;
+  s = stub->UpdateLight(Ctx().get(), recolour, &recoloured);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  EXPECT_FALSE(recoloured.stats().retraced());
+  EXPECT_EQ(recoloured.stats().error_estimate(), change.stats().error_estimate());
 
   v1::SceneEvent ev;
   bool created = false, refined = false;
+  int updates = 0;  // the colour change's, then the refinement's
   while (!refined && watch->Read(&ev)) {
     if (ev.resource() != "scenes/teapot/lights/soft") continue;
     created = created || ev.kind() == v1::SceneEvent::KIND_LIGHT_CREATED;
-    refined = ev.kind() == v1::SceneEvent::KIND_LIGHT_UPDATED;
+    updates += ev.kind() == v1::SceneEvent::KIND_LIGHT_UPDATED;
+    refined = updates == 2;
   }
   EXPECT_TRUE(created);
   ASSERT_TRUE(refined) << server->Log();
@@ -332,6 +345,96 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   EXPECT_EQ(exact.values(), unbudgeted.values()) << "the refined mask is not the exact one";
   wctx->TryCancel();
   (void)watch->Finish();
+}
+
+// A sphere light whose exact pass over the demo at 256^2 traces about 10^8 shadow rays: 10-30 s on
+// two threads, far longer than the deadlines below.
+v1::CreateLightRequest HeavyAreaLight(const std::string& id) {
+  v1::CreateLightRequest cl;
+  cl.set_parent("scenes/teapot");
+  cl.set_light_id(id);
+  v1::AreaLight* area = cl.mutable_light()->mutable_area();
+  area->set_shape(v1::AREA_SHAPE_SPHERE);
+  area->mutable_center()->set_x(1.5);
+  area->mutable_center()->set_y(-1.0);
+  area->mutable_center()->set_z(2.5);
+  area->set_radius(0.4);
+  area->set_samples(1024);
+  area->mutable_radiance()->set_r(20);
+  area->mutable_radiance()->set_g(20);
+  area->mutable_radiance()->set_b(20);
+  return cl;
+}
+
+v1::CreateLightRequest QuickPointLight(const std::string& id) {
+  v1::CreateLightRequest cl;
+  cl.set_parent("scenes/teapot");
+  cl.set_light_id(id);
+  v1::PointLight* point = cl.mutable_light()->mutable_point();
+  point->mutable_position()->set_z(3);
+  point->mutable_intensity()->set_r(5);
+  point->mutable_intensity()->set_g(5);
+  point->mutable_intensity()->set_b(5);
+  return cl;
+}
+
+v1::ServerStats Stats(v1::Relight::Stub& stub) {
+  v1::ServerStats stats;
+  EXPECT_TRUE(stub.GetServerStats(Ctx().get(), {}, &stats).ok());
+  return stats;
+}
+
+// A light edit whose client goes away (here: its deadline passes) stops tracing: the next edit of
+// the scene is served at once, and the abandoned light was never created. Without the
+// cancellation the next edit waits behind the whole trace and misses its 5 s deadline.
+TEST(Viewers, AbandonedLightEditStopsTracing) {
+  auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx(0.5).get(), HeavyAreaLight("heavy"), &change);
+  ASSERT_EQ(s.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << s.error_message();
+  s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
+  ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
+  v1::ListLightsRequest list;
+  list.set_parent("scenes/teapot");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  int heavy = 0, key = 0;
+  for (const v1::Light& l : lights.lights()) {
+    heavy += l.name() == "scenes/teapot/lights/heavy";
+    key += l.name() == "scenes/teapot/lights/key";
+  }
+  EXPECT_EQ(heavy, 0);
+  EXPECT_EQ(key, 1);
+  EXPECT_EQ(Stats(*stub).light_edits_cancelled(), 1);
+}
+
+// Progressive refinement yields: while the exact retrace of an approximate area light runs, an
+// edit of the same scene is served at once; the refinement stops, changes nothing, and starts
+// again afterwards. Without the preemption the edit waits behind the retrace (5 s deadline).
+TEST(Viewers, RefinementYieldsToAnEdit) {
+  auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::CreateLightRequest cl = HeavyAreaLight("soft");
+  cl.mutable_budget()->set_error_target(0.3);
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
+  ASSERT_TRUE(s.ok()) << s.error_message();
+  ASSERT_GT(change.stats().error_estimate(), 0.0) << "the coarse pass was exact";
+  auto wait_for_refinement = [&] {
+    for (int i = 0; i < 200; ++i) {
+      if (Stats(*stub).refinements_running() == 1) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return false;
+  };
+  ASSERT_TRUE(wait_for_refinement()) << server->Log();
+  s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
+  ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
+  EXPECT_EQ(Stats(*stub).refinements_preempted(), 1);
+  EXPECT_TRUE(wait_for_refinement()) << "the preempted refinement was not asked again";
 }
 
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
