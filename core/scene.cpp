@@ -280,12 +280,11 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
       for (size_t i = 0; i < next->references.size(); ++i) {
         const std::string& ref_id = next->references[i].id;
         StatusOr<cv::Mat1f> mask =
-            i == added
-                ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
-                                    options)
-                : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
-                                          light_entry.light, light_entry.visibility[ref_id],
-                                          options);
+            i == added ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
+                                           options)
+                       : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
+                                                 light_entry.light, light_entry.visibility[ref_id],
+                                                 options);
         if (absl::IsCancelled(mask.status())) return cancelled();
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
@@ -381,8 +380,7 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
   return total;
 }
 
-StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id,
-                                              const VisibilityBudget& budget,
+StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id, const VisibilityBudget& budget,
                                               const std::atomic<bool>* cancel) {
   const auto start = Clock::now();
   std::lock_guard<std::mutex> write(write_mutex_);

@@ -120,7 +120,7 @@ class SceneStore {
                                         const std::atomic<bool>* cancel = nullptr);
   StatusOr<v1::LightChange> UpdateLight(const LightEditPlan& plan,  // NOT_FOUND
                                         const std::atomic<bool>* cancel = nullptr);
-  Status DeleteLight(const LightId& id);                             // NOT_FOUND
+  Status DeleteLight(const LightId& id);  // NOT_FOUND
   StatusOr<std::vector<v1::Light>> ListLights(const std::string& scene) const;
   // Progressive refinement: after a light edit whose visibility is approximate (an area light
   // under an error target or time budget), `schedule(delay, task)` is asked to run a task that,

@@ -255,8 +255,8 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       if (e.has_create()) {
         StatusOr<LightEditPlan> plan = ValidateCreateLight(e.create(), field + ".create");
         require_this_scene(plan, field + ".create.parent");
-        StatusOr<v1::LightChange> c =
-            plan.ok() ? store_->CreateLight(*plan, &cancelled_) : StatusOr<v1::LightChange>(plan.status());
+        StatusOr<v1::LightChange> c = plan.ok() ? store_->CreateLight(*plan, &cancelled_)
+                                                : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
           *r.mutable_light_change() = std::move(*c);
         else
@@ -264,8 +264,8 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       } else if (e.has_update()) {
         StatusOr<LightEditPlan> plan = ValidateUpdateLight(e.update(), field + ".update");
         require_this_scene(plan, field + ".update.light.name");
-        StatusOr<v1::LightChange> c =
-            plan.ok() ? store_->UpdateLight(*plan, &cancelled_) : StatusOr<v1::LightChange>(plan.status());
+        StatusOr<v1::LightChange> c = plan.ok() ? store_->UpdateLight(*plan, &cancelled_)
+                                                : StatusOr<v1::LightChange>(plan.status());
         if (c.ok())
           *r.mutable_light_change() = std::move(*c);
         else

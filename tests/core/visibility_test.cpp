@@ -867,9 +867,9 @@ TEST(Visibility, CancelStopsEveryKindOfPass) {
   for (const Light& light : {PointLight({-3, 0, 3}), area}) {
     for (ShadowTracing tracing : {ShadowTracing::kPackets16, ShadowTracing::kStream}) {
       for (double target : {0.0, 0.05}) {
-        SCOPED_TRACE(::testing::Message() << LightKindName(light.kind) << " stream "
-                                        << (tracing == ShadowTracing::kStream) << " target "
-                                        << target);
+        SCOPED_TRACE(::testing::Message()
+                     << LightKindName(light.kind) << " stream "
+                     << (tracing == ShadowTracing::kStream) << " target " << target);
         VisibilityOptions plain, live, stop;
         plain.tracing = live.tracing = stop.tracing = tracing;
         plain.budget.error_target = live.budget.error_target = stop.budget.error_target = target;
