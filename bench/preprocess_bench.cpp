@@ -73,7 +73,7 @@ struct Crop {
 };
 std::vector<Crop> g_crops;
 constexpr double kCgalKeep = 0.10;            // SimplifyCgal keep ratio of the fixed-ratio rows
-constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: k x median pixel footprint
+constexpr double kGridErrorFootprints = 1.0;  // SimplifyGrid bound: FootprintErrorBound(ref, k)
 
 // Stage times are this thread's CPU time (the machine is shared: wall time counts other users).
 struct CpuClock {
@@ -423,10 +423,12 @@ Row Evaluate(RefCase& c) {
     row.cv_all[m] = Stats(c_all[m]);
     row.cv_bnd[m] = Stats(c_bnd[m]);
   }
-  // Fast simplifier at k x the median footprint.
-  row.grid_bound = kGridErrorFootprints * (zs.empty() ? 0.0 : zs[zs.size() / 2] / f);
+  // Fast simplifier at k footprints, the scene's bound (FootprintErrorBound); grid_bound is its
+  // cap (k footprints at the 5th percentile of depth).
+  const GridErrorBound grid_bound = FootprintErrorBound(ref, kGridErrorFootprints);
+  row.grid_bound = grid_bound.max_error;
   const auto s0 = CpuClock::now();
-  const ComponentMesh grid = SimplifyGrid(mesh, seg, ref, row.grid_bound);
+  const ComponentMesh grid = SimplifyGrid(mesh, seg, ref, grid_bound);
   const auto s1 = CpuClock::now();
   row.grid_ms = Ms(s0, s1);
   row.tri_grid = grid.num_triangles();
@@ -540,8 +542,8 @@ int RunCrops() {
 }
 
 // ---- Both simplification paths, one reference per scene and size -------------------------
-// Rows: grid (SimplifyGrid at kGridErrorFootprints x the median footprint), cgal (SimplifyCgal at
-// kCgalKeep), cgal_matched (SimplifyCgal at the grid's triangle count). reported_error is the
+// Rows: grid (SimplifyGrid at FootprintErrorBound(ref, kGridErrorFootprints)), cgal (SimplifyCgal
+// at kCgalKeep), cgal_matched (SimplifyCgal at the grid's triangle count). reported_error is the
 // mesh's own max_error (grid: ray-distance bound; cgal: measured); measured_error is
 // MaxDistanceToSimplified for all three (largest distance of a full vertex to its component's
 // simplified triangles). Times are this thread's CPU ms; measure_ms is the measurement's.
@@ -584,7 +586,8 @@ int RunSimplify(const std::string& path) {
     };
     const double tri = std::max<double>(1.0, double(mesh.num_triangles()));
     const double g0 = CpuClock::now();
-    const ComponentMesh grid = SimplifyGrid(mesh, seg, c.ref, kGridErrorFootprints * footprint);
+    const ComponentMesh grid =
+        SimplifyGrid(mesh, seg, c.ref, FootprintErrorBound(c.ref, kGridErrorFootprints));
     const double g1 = CpuClock::now();
     emit("grid", grid, double(grid.num_triangles()) / tri, Ms(g0, g1));
     for (const auto& [method, keep] :
@@ -636,7 +639,7 @@ void BM_Preprocess(benchmark::State& st, const char* scene, int res) {
 void BM_SimplifyGrid(benchmark::State& st, const char* scene, int res) {
   const ReferenceImage& ref = CachedReference(scene, res);
   const PreprocessedReference pre = Preprocess(ref);
-  const double bound = 1.0 / ref.disparity(res / 2, res / 2) / ref.camera.focal_pixels();
+  const GridErrorBound bound = FootprintErrorBound(ref, 1.0);
   size_t tris = 0;
   for (auto _ : st) tris = SimplifyGrid(pre.mesh, pre.segmentation, ref, bound).num_triangles();
   st.counters["triangles_full"] = double(pre.mesh.num_triangles());

@@ -94,7 +94,7 @@ struct Prepared {
 };
 
 // Shadow-mesh settings of a prepared scene: veil-triangle angle (0 = keep all) and simplification
-// bound in median pixel footprints (0 = full resolution).
+// bound in pixel footprints, FootprintErrorBound (0 = full resolution).
 double g_min_view_angle = kDefaultMinViewAngleDeg;
 double g_scale = 1.0;  // --scale: MakeScene's scale (acne at 1e-3 ... 1e4)
 // --factor: VisibilityOptions::footprint_factor of the diagnosis modes (--diagnose, --acne).
@@ -720,18 +720,6 @@ void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
   }
 }
 
-// Median pixel footprint z / f of a reference's foreground (as core/scene.cpp sizes the
-// simplifier's bound), 0 when all background.
-double MedianFootprint(const ReferenceImage& ref) {
-  std::vector<float> d;
-  for (int v = 0; v < ref.height(); ++v)
-    for (int u = 0; u < ref.width(); ++u)
-      if (ref.disparity(v, u) > 0) d.push_back(ref.disparity(v, u));
-  if (d.empty()) return 0.0;
-  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return 1.0 / (static_cast<double>(d[d.size() / 2]) * ref.camera.focal_pixels());
-}
-
 // One line of docs/results/visibility.csv.
 struct Row {
   std::string scene, light, method;
@@ -882,7 +870,7 @@ void Table(int size) {
   for (const std::string& name : scenes) {
     for (int count : {1, 2, 4}) {
       Prepared p = Prepare(name, count, size);
-      // Shadow meshes per simplification bound (median footprints; 0 = full resolution), veil
+      // Shadow meshes per simplification bound (footprints, FootprintErrorBound; 0 = full), veil
       // triangles dropped after simplification as core/scene.cpp does.
       struct Variant {
         double bound;
@@ -902,7 +890,7 @@ void Table(int size) {
           } else {
             const ComponentMesh simple =
                 SimplifyGrid(p.pre[i].mesh, p.pre[i].segmentation, p.refs[i],
-                             bound * MedianFootprint(p.refs[i]));
+                             FootprintErrorBound(p.refs[i], bound));
             var.meshes.push_back(DropGrazingTriangles(simple, p.refs[i].camera, g_min_view_angle));
           }
         }

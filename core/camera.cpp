@@ -10,6 +10,8 @@ namespace relight {
 namespace {
 
 constexpr double kRotationTolerance = 1e-6;
+constexpr double kMinFocalPixels = 1e-6;
+constexpr double kMaxFocalPixels = 1e12;
 
 bool AllFinite(const Eigen::MatrixXd& m) { return m.allFinite(); }
 
@@ -28,6 +30,19 @@ StatusOr<Camera> Camera::Create(int width, int height, const Eigen::Matrix3d& K,
     return absl::InvalidArgumentError(absl::StrCat("camera.K fy must be > 0, got ", K(1, 1)));
   if (K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0 || K(2, 2) != 1)
     return absl::InvalidArgumentError("camera.K must be upper triangular with K[2] = [0, 0, 1]");
+  // Pixels. Within these ranges K's determinant, inverse and the rays P x (|x| up to 2^24) stay
+  // far inside double range; beyond them K^-1 overflowed (fx = fy = 1e-170: det = 0, P = inf) or
+  // the rays' norms did, and the camera saw nothing without an error. The range still spans
+  // fields of view from 1e-10 degrees to within 1e-10 of 180 for images of 1 to 1e6 pixels.
+  if (!(K(0, 0) >= kMinFocalPixels && K(0, 0) <= kMaxFocalPixels) ||
+      !(K(1, 1) >= kMinFocalPixels && K(1, 1) <= kMaxFocalPixels))
+    return absl::InvalidArgumentError(absl::StrCat("camera.K fx and fy must be in [",
+                                                   kMinFocalPixels, ", ", kMaxFocalPixels,
+                                                   "] pixels, got ", K(0, 0), " and ", K(1, 1)));
+  if (!(std::abs(K(0, 1)) <= kMaxFocalPixels && std::abs(K(0, 2)) <= kMaxFocalPixels &&
+        std::abs(K(1, 2)) <= kMaxFocalPixels))
+    return absl::InvalidArgumentError(
+        absl::StrCat("camera.K skew, cx and cy must be within +-", kMaxFocalPixels, " pixels"));
   if (!AllFinite(world_to_camera))
     return absl::InvalidArgumentError("camera.world_to_camera has a NaN or Inf entry");
   if (world_to_camera(3, 0) != 0 || world_to_camera(3, 1) != 0 || world_to_camera(3, 2) != 0 ||
@@ -140,7 +155,7 @@ double Camera::RangeFromDisparity(double u, double v, double delta) const {
   return RayLength(u, v) / delta;
 }
 
-double Camera::focal_pixels() const { return std::sqrt(fx() * fy()); }
+double Camera::focal_pixels() const { return std::sqrt(fx()) * std::sqrt(fy()); }
 
 bool Camera::operator==(const Camera& o) const {
   return width_ == o.width_ && height_ == o.height_ && K_ == o.K_ && R_ == o.R_ && t_ == o.t_;

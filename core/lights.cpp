@@ -78,13 +78,15 @@ bool SameShadowGeometry(const Light& a, const Light& b) {
     case LightKind::kPoint:
       return a.position == b.position && a.range == b.range;
     case LightKind::kSpot:
+      // The inner cone shapes the falloff (shading) only: rays are left out beyond the outer.
       return a.position == b.position && a.range == b.range &&
              a.direction.normalized() == b.direction.normalized() &&
-             a.spot_outer_deg == b.spot_outer_deg && a.spot_inner_deg == b.spot_inner_deg;
+             a.spot_outer_deg == b.spot_outer_deg;
     case LightKind::kArea:
+      // Samples as traced: floor(sqrt(samples))^2 strata (SampleCount), so 16 and 20 are equal.
       return a.position == b.position && a.range == b.range && a.direction == b.direction &&
              a.shape == b.shape && a.tangent_u == b.tangent_u && a.tangent_v == b.tangent_v &&
-             a.half_size == b.half_size && a.radius == b.radius && a.samples == b.samples;
+             a.half_size == b.half_size && a.radius == b.radius && SampleCount(a) == SampleCount(b);
   }
   return false;
 }

@@ -112,18 +112,6 @@ class SceneState {
 
 namespace {
 
-// Median pixel footprint z / f of a reference's foreground (scene units), 0 when all background.
-double MedianFootprint(const ReferenceImage& ref) {
-  std::vector<float> d;
-  d.reserve(static_cast<size_t>(ref.width()) * ref.height() / 4 + 1);
-  for (int v = 0; v < ref.height(); v += 2)
-    for (int u = 0; u < ref.width(); u += 2)
-      if (ref.disparity(v, u) > 0) d.push_back(ref.disparity(v, u));
-  if (d.empty()) return 0.0;
-  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return 1.0 / (static_cast<double>(d[d.size() / 2]) * ref.camera.focal_pixels());
-}
-
 StatusOr<std::shared_ptr<const SceneBvh>> BuildBvh(const std::vector<const ComponentMesh*>& meshes,
                                                    const Eigen::Vector3d& origin) {
   BvhOptions options;
@@ -217,11 +205,11 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   RELIGHT_RETURN_IF_ERROR(cancelled());
   report(PreprocessStage::kNormals, 1.0);
   std::shared_ptr<const ComponentMesh> shadow_mesh;
-  const double footprint = MedianFootprint(ref);
-  if (options_.simplify_error_pixels > 0 && footprint > 0) {
+  const GridErrorBound bound = FootprintErrorBound(ref, options_.simplify_error_pixels);
+  if (bound.max_error > 0) {
     report(PreprocessStage::kSimplify, 0.0);
-    shadow_mesh = std::make_shared<ComponentMesh>(SimplifyGrid(
-        prep->mesh, prep->segmentation, ref, options_.simplify_error_pixels * footprint));
+    shadow_mesh =
+        std::make_shared<ComponentMesh>(SimplifyGrid(prep->mesh, prep->segmentation, ref, bound));
   } else {
     shadow_mesh = std::shared_ptr<const ComponentMesh>(prep, &prep->mesh);
   }

@@ -35,8 +35,9 @@ namespace relight {
 
 struct SceneOptions {
   SegmentationOptions segmentation;
-  // Fast image-space simplification of the shadow mesh: maximum geometric error relative to the
-  // pixel footprint (0 disables simplification).
+  // Fast image-space simplification of the shadow mesh: maximum geometric error in pixel
+  // footprints of each vertex's own depth, capped at the footprint of the nearest 5 % of the
+  // reference (FootprintErrorBound, core/simplify.h; 0 disables simplification).
   double simplify_error_pixels = 0.5;
   MaterialTable materials;
   int threads = 0;  // 0 = TBB default

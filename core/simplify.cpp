@@ -36,10 +36,17 @@ struct Grid {
   double delta(int u, int v) const { return ref->disparity(v, u); }
 };
 
-// Error of the block of side s at pixel (u0, v0): the largest ray distance of a full-resolution
-// vertex to any of the block's possible triangulations (two triangles; centre fan with or without
-// each side's midpoint), so that whichever the 2:1 balance picks stays within the bound.
-double BlockError(const Grid& g, int u0, int v0, int s, bool diag_ad) {
+struct BlockCheck {
+  double worst = 0.0;  // the largest vertex error, scene units
+  bool within = true;  // every vertex within its allowance
+};
+
+// Error of the block of side s at pixel (u0, v0): the ray distance of each full-resolution vertex
+// to any of the block's possible triangulations (two triangles; centre fan with or without each
+// side's midpoint), so that whichever the 2:1 balance picks stays within the bound; checked
+// against each vertex's allowance min(bound.max_error, bound.relative * z).
+BlockCheck BlockError(const Grid& g, const GridErrorBound& bound, int u0, int v0, int s,
+                      bool diag_ad) {
   const int h = s / 2;
   auto D = [&](int x, int y) { return g.delta(u0 + x, v0 + y); };
   const double dA = D(0, 0), dB = D(s, 0), dC = D(0, s), dDd = D(s, s), dM = D(h, h);
@@ -62,7 +69,7 @@ double BlockError(const Grid& g, int u0, int v0, int s, bool diag_ad) {
       {FitAffine(h, h, dM, s, 0, dB, s, h, dR), FitAffine(h, h, dM, s, h, dR, s, s, dDd)},
       {FitAffine(h, h, dM, s, s, dDd, h, s, dBo), FitAffine(h, h, dM, h, s, dBo, 0, s, dC)},
       {FitAffine(h, h, dM, 0, s, dC, 0, h, dL), FitAffine(h, h, dM, 0, h, dL, 0, 0, dA)}};
-  double worst = 0.0;
+  BlockCheck out;
   for (int y = 0; y <= s; ++y) {
     const float* drow = g.ref->disparity[v0 + y];
     const float* rl = &g.ray_length[size_t(v0 + y) * g.W + u0];
@@ -88,16 +95,42 @@ double BlockError(const Grid& g, int u0, int v0, int s, bool diag_ad) {
       const double e1 = std::fabs(z - 1.0 / two(x, y));
       const double e2 = std::fabs(z - 1.0 / q[quarter](x, y));
       const double e3 = std::fabs(z - 1.0 / m[quarter][half](x, y));
-      worst = std::max(worst, rl[x] * std::max(e1, std::max(e2, e3)));
+      const double e = rl[x] * std::max(e1, std::max(e2, e3));
+      out.worst = std::max(out.worst, e);
+      const double allowance =
+          bound.relative > 0 ? std::min(bound.max_error, bound.relative * z) : bound.max_error;
+      out.within = out.within && e <= allowance;
     }
   }
-  return worst;
+  return out;
 }
 
 }  // namespace
 
+GridErrorBound FootprintErrorBound(const ReferenceImage& ref, double error_pixels) {
+  std::vector<float> d;
+  d.reserve(static_cast<size_t>(ref.width()) * ref.height() / 4 + 1);
+  for (int v = 0; v < ref.height(); v += 2)
+    for (int u = 0; u < ref.width(); u += 2)
+      if (ref.disparity(v, u) > 0) d.push_back(ref.disparity(v, u));
+  const double f = ref.camera.focal_pixels();
+  if (d.empty() || !(error_pixels > 0) || !(f > 0)) return {};
+  // The 5th percentile of depth is the 95th of disparity.
+  const size_t k =
+      std::min(d.size() - 1, static_cast<size_t>(0.95 * static_cast<double>(d.size())));
+  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(k), d.end());
+  const double near_footprint = 1.0 / (static_cast<double>(d[k]) * f);
+  return GridErrorBound{error_pixels * near_footprint, error_pixels / f};
+}
+
 ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
                            const ReferenceImage& ref, double max_error) {
+  return SimplifyGrid(full, seg, ref, GridErrorBound{max_error, 0.0});
+}
+
+ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
+                           const ReferenceImage& ref, const GridErrorBound& bound) {
+  const double max_error = bound.max_error;
   ComponentMesh out;
   out.origin = full.origin;
   const int W = seg.width, H = seg.height;
@@ -159,10 +192,10 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
           const int u0 = bx * s, v0 = by * s;
           const bool diag_ad = std::fabs(g.delta(u0, v0) - g.delta(u0 + s, v0 + s)) <=
                                std::fabs(g.delta(u0 + s, v0) - g.delta(u0, v0 + s));
-          const double e = BlockError(g, u0, v0, s, diag_ad);
-          if (e <= max_error) {
+          const BlockCheck e = BlockError(g, bound, u0, v0, s, diag_ad);
+          if (e.within) {
             cur[size_t(by) * nbw + bx] = 1;
-            err[size_t(by) * nbw + bx] = float(e);
+            err[size_t(by) * nbw + bx] = float(e.worst);
             any = true;
           }
         }

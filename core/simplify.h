@@ -29,4 +29,25 @@ inline constexpr int kMaxSimplifyLevel = 7;
 ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
                            const ReferenceImage& ref, double max_error);
 
+// A vertex's allowance: min(max_error, relative * z), z its depth (scene units); relative = 0
+// means the uniform max_error.
+struct GridErrorBound {
+  double max_error = 0.0;  // scene units; <= 0: no simplification
+  double relative = 0.0;   // per unit of depth
+};
+ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
+                           const ReferenceImage& ref, const GridErrorBound& bound);
+
+// The bound of the scene's shadow meshes (core/scene.cpp): `error_pixels` pixel footprints
+// (z / f) of each vertex's own depth, capped at `error_pixels` footprints of the depth at the 5th
+// percentile of the foreground. Why not one footprint for the whole image (the median's, as
+// before): where far surfaces fill most of the image, the median footprint is theirs, and the
+// near geometry was simplified by many of its own footprints; the mesh's max_error (added to
+// every shadow ray's offset, core/shadow_ray.h) then moved near ray origins off their surface
+// and lost their shadows (tests/stability NearShadowBesideASlantedFarPlaneCoveringMostOfTheImage).
+// The cap keeps max_error, which is one number for all rays, at the near footprints; far
+// surfaces are simplified less than their own footprint would allow. An all-background image
+// (or error_pixels <= 0) gives {} (no simplification).
+GridErrorBound FootprintErrorBound(const ReferenceImage& ref, double error_pixels);
+
 }  // namespace relight

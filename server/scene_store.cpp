@@ -277,12 +277,17 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
   if (r.entry->persistent) {
     Status s = data_dir_.SaveReference(plan.scene, plan.reference, stored, bytes);
     if (!s.ok()) {
+      // AddReference published it and told the observers: take it back and tell them again.
       (void)r.entry->scene->RemoveReference(plan.reference);
-      std::lock_guard<std::mutex> lock(r.entry->mu);
-      r.entry->references.erase(plan.reference);
-      r.entry->memory.erase(plan.reference);
-      r.entry->uploading.erase(plan.reference);
-      r.reserved = false;
+      {
+        std::lock_guard<std::mutex> lock(r.entry->mu);
+        r.entry->references.erase(plan.reference);
+        r.entry->memory.erase(plan.reference);
+        r.entry->uploading.erase(plan.reference);
+        r.reserved = false;
+      }
+      Emit(*r.entry, v1::SceneEvent::KIND_REFERENCE_REMOVED,
+           ReferenceName(plan.scene, plan.reference), nullptr);
       return s;
     }
   }

@@ -126,6 +126,29 @@ TEST(CameraTest, RejectsInvalidCameras) {
   bad = K;
   bad(0, 2) = NAN;
   expect_error(Camera::Create(10, 10, bad, I), "NaN");
+  // Focal lengths whose K^-1 or rays leave double range (fx = fy = 1e-170: det underflows to 0,
+  // P was inf/NaN and the camera saw nothing), and their limits, which stay exact.
+  for (double f : {1e-170, 1e-7, 1e13, 1e200}) {
+    bad = K;
+    bad(0, 0) = bad(1, 1) = f;
+    expect_error(Camera::Create(10, 10, bad, I), "camera.K fx and fy");
+  }
+  bad = K;
+  bad(0, 2) = 1e13;
+  expect_error(Camera::Create(10, 10, bad, I), "cx and cy");
+  for (double f : {1e-6, 1e12}) {
+    Eigen::Matrix3d edge = K;
+    edge(0, 0) = edge(1, 1) = f;
+    auto cam = Camera::Create(10, 10, edge, I);
+    ASSERT_TRUE(cam.ok()) << cam.status();
+    EXPECT_TRUE(cam->P().allFinite() && cam->P_inverse().allFinite());
+    const double residual =
+        (cam->P() * cam->P_inverse() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+    EXPECT_LE(residual, 1e-14 * cam->P().norm() * cam->P_inverse().norm()) << f;
+    EXPECT_DOUBLE_EQ(cam->focal_pixels(), f);
+    const Eigen::Vector3d ray = cam->Ray(9.5, 9.5);
+    EXPECT_TRUE(ray.allFinite() && ray.norm() > 0 && std::isfinite(ray.norm())) << f;
+  }
   Eigen::Matrix4d scaled = I;
   scaled(0, 0) = 2;
   expect_error(Camera::Create(10, 10, K, scaled), "orthonormal");

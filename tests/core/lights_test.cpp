@@ -267,6 +267,9 @@ TEST(Lights, SameShadowGeometryIgnoresColourOnly) {
   Light t = s;
   t.spot_outer_deg += 1;
   EXPECT_FALSE(SameShadowGeometry(s, t));
+  t = s;
+  t.spot_inner_deg = s.spot_outer_deg / 2;  // the falloff changes, which pixels are lit does not
+  EXPECT_TRUE(SameShadowGeometry(s, t));
   Light area;
   area.kind = LightKind::kArea;
   Light bigger = area;
@@ -275,6 +278,13 @@ TEST(Lights, SameShadowGeometryIgnoresColourOnly) {
   bigger = area;
   bigger.samples = 64;
   EXPECT_FALSE(SameShadowGeometry(area, bigger));
+  // Strata as traced: floor(sqrt(n))^2.
+  Light a16 = area, a20 = area, a25 = area;
+  a16.samples = 16;
+  a20.samples = 20;
+  a25.samples = 25;
+  EXPECT_TRUE(SameShadowGeometry(a16, a20));
+  EXPECT_FALSE(SameShadowGeometry(a20, a25));
 }
 
 }  // namespace

@@ -180,6 +180,48 @@ TEST(SimplifyTest, CurvedSurfacesWithStepsRespectTheBoundAndStayCrackFree) {
   }
 }
 
+// FootprintErrorBound: a receding wall (depth 2 to about 40) with spheres near and far. Every
+// vertex lies within min(cap, relative * z) of the simplified mesh (the distance measured
+// independently), so the near geometry keeps its own footprints however much of the image is far
+// (tests/stability NearShadowBesideASlantedFarPlaneCoveringMostOfTheImage shows what the median
+// footprint's uniform bound cost).
+TEST(SimplifyTest, FootprintBoundHoldsEachVertexToItsOwnDepth) {
+  const Camera cam = MakeCamera(97, 81);
+  const ReferenceImage ref = Render(cam, [&](const auto& r, int, int) {
+    const double near_sphere = SphereDepth({-1.0, 0.2, 2.6}, 1.0, r);  // gently curved
+    const double far_sphere = SphereDepth({2.0, -0.5, 14.0}, 2.5, r);
+    const Eigen::Vector3d n = Eigen::Vector3d(0.9, 0.0, -0.45).normalized();
+    const double wall = PlaneDepth(n, n.dot(Eigen::Vector3d(0, 0, 3.0)), r);
+    return std::min({near_sphere, far_sphere, wall});
+  });
+  const PreprocessedReference pre = Preprocess(ref);
+  const double f = cam.focal_pixels();
+  const GridErrorBound bound = FootprintErrorBound(ref, 0.5);
+  EXPECT_DOUBLE_EQ(bound.relative, 0.5 / f);
+  ASSERT_GT(bound.max_error, 0.0);
+  // The scene's bound, and one whose cap (8x) leaves the relative part to bind up close.
+  for (const GridErrorBound& b : {bound, GridErrorBound{8 * bound.max_error, bound.relative}}) {
+    const ComponentMesh simp = SimplifyGrid(pre.mesh, pre.segmentation, ref, b);
+    EXPECT_LT(simp.num_triangles(), pre.mesh.num_triangles());
+    const std::vector<double> dist = test_support::VertexDistances(pre.mesh, simp);
+    int checked = 0, bad = 0;
+    for (int v = 0; v < ref.height(); ++v)
+      for (int u = 0; u < ref.width(); ++u) {
+        const double d = dist[size_t(v) * ref.width() + u];
+        if (d < 0) continue;
+        const double z = 1.0 / ref.disparity(v, u);
+        const double allowance = std::min(b.max_error, b.relative * z);
+        bad += d > allowance * (1 + 1e-5) + 1e-9;
+        ++checked;
+      }
+    EXPECT_GT(checked, 5000);
+    EXPECT_EQ(bad, 0) << "cap " << b.max_error;
+    EXPECT_LE(simp.max_error, b.max_error);
+  }
+  // Far vertices are held to the cap, not to their own (larger) footprints.
+  EXPECT_GT(bound.relative * 40.0, 2 * bound.max_error);
+}
+
 TEST(SimplifyTest, ZeroBoundKeepsTheFullMesh) {
   const Camera cam = MakeCamera(20, 16);
   const ReferenceImage ref = Render(cam, [&](const auto& r, int, int) {

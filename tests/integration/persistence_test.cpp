@@ -1,6 +1,7 @@
 // A restart keeps scenes, references and lights; kill -9 during an upload leaves no partial
 // reference; SIGTERM shuts down gracefully (exit 0).
 #include <filesystem>
+#include <fstream>
 
 #include "tests/integration/relightd_process.h"
 
@@ -252,6 +253,46 @@ TEST(Persistence, DeleteSceneDuringAnUploadKeepsThePoolServing) {
   UploadResult later =
       Upload(*stub, MakeHeader("after", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
   EXPECT_TRUE(later.status.ok()) << later.status.error_message() << server->Log();
+}
+
+// A reference whose files cannot be written (here: "references" is a regular file) fails the
+// upload, and the reference, which the scene had already published and announced, is taken
+// back and announced as removed: a watcher sees REFERENCE_ADDED then REFERENCE_REMOVED, and the
+// scene lists no reference.
+TEST(Persistence, FailedSaveTakesTheReferenceBackAndSaysSo) {
+  const std::string dir = TempDir("data");
+  SynthRefs synth = MakeTeapotRefs(1, 32);
+  auto server = Relightd::Start({"--threads=2", "--data-dir=" + dir});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  ASSERT_TRUE(CreateScene(*stub, "s").ok());
+  const fs::path refs = fs::path(dir) / "scenes" / "s" / "references";
+  fs::remove_all(refs);
+  { std::ofstream(refs.string()) << "not a directory"; }
+  ASSERT_TRUE(fs::is_regular_file(refs));
+  auto wctx = Ctx(60);
+  v1::WatchSceneRequest wreq;
+  wreq.set_name("scenes/s");
+  auto watch = stub->WatchScene(wctx.get(), wreq);
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
+  UploadResult up =
+      Upload(*stub, MakeHeader("s", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
+  ASSERT_FALSE(up.status.ok());
+  std::vector<v1::SceneEvent::Kind> kinds;
+  v1::SceneEvent ev;
+  while (kinds.size() < 2 && watch->Read(&ev))
+    if (ev.resource() == "scenes/s/references/r0") kinds.push_back(ev.kind());
+  ASSERT_EQ(kinds.size(), 2u);
+  EXPECT_EQ(kinds[0], v1::SceneEvent::KIND_REFERENCE_ADDED);
+  EXPECT_EQ(kinds[1], v1::SceneEvent::KIND_REFERENCE_REMOVED);
+  v1::ListReferencesRequest lr;
+  lr.set_parent("scenes/s");
+  v1::ListReferencesResponse refs_now;
+  ASSERT_TRUE(stub->ListReferences(Ctx().get(), lr, &refs_now).ok());
+  EXPECT_EQ(refs_now.references_size(), 0);
+  wctx->TryCancel();
+  (void)watch->Finish();
 }
 
 }  // namespace

@@ -295,3 +295,57 @@ TEST(DisparityRangeMixedTest, NearShadowBesideFarBackground) {
 
 }  // namespace
 }  // namespace relight::stability
+
+namespace relight::stability {
+namespace {
+
+// As above, but the far plane is slanted (its float disparities then differ, so its simplified
+// blocks carry a rounding error of about 1e9 x 1e-7 = 100 units) and covers most of the image, so
+// the median depth is the far plane's. The simplifier's bound and the ray offsets that follow from
+// it must still be those of the near surface: a bound sized by the median footprint merged the
+// near geometry and pushed every near ray origin about 100 units off its surface (the shadow
+// read lit).
+TEST(DisparityRangeMixedTest, NearShadowBesideASlantedFarPlaneCoveringMostOfTheImage) {
+  constexpr int W = 96, H = 80;
+  const Camera cam = MakeCamera(W, H, kFov, Eigen::Vector3d::Zero());
+  Quad near_plane;
+  near_plane.c = {-0.35, 0, 1};
+  near_plane.a = {0.25, 0, 0};
+  near_plane.b = {0, 1, 0};
+  Quad occ;
+  occ.c = {-0.1, -0.05, 0.7};
+  occ.a = {0.05, 0, 0};
+  occ.b = {0, 0.05, 0};
+  Quad far_plane;
+  far_plane.c = {0, 0, 1e9};
+  far_plane.a = {1e10, 0, 3e9};
+  far_plane.b = {0, 1e10, 0};
+  Light l;
+  l.kind = LightKind::kDirectional;
+  l.direction = Eigen::Vector3d(-0.8, 0.3, 1).normalized();
+  QuadScene qs;
+  qs.quads = {near_plane, occ, far_plane};
+  const ReferenceImage ref = RenderQuads(cam, qs);
+  ASSERT_GT(cv::countNonZero(ref.object_id == 2), W * H / 2) << "the far plane is not the median";
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r", ref).ok());
+  ASSERT_TRUE(scene.SetLight("l", l).ok());
+  auto mask = scene.VisibilityMask("r", "l");
+  ASSERT_TRUE(mask.ok());
+  ASSERT_TRUE(MaskIsSane(*mask));
+  const cv::Mat1f truth = TrueQuadVisibility(ref, qs, l);
+  ASSERT_GT(cv::countNonZero((truth == 0) & (ref.object_id == 0)), 30) << "no visible shadow";
+  const cv::Mat1b interior = InteriorMask(truth, ref.object_id, 1);
+  int wrong = 0, near_interior = 0;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      if (!interior(v, u) || ref.object_id(v, u) != 0) continue;
+      ++near_interior;
+      wrong += (*mask)(v, u) != truth(v, u);
+    }
+  ASSERT_GT(near_interior, 300);
+  EXPECT_EQ(wrong, 0);
+}
+
+}  // namespace
+}  // namespace relight::stability

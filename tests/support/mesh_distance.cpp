@@ -144,7 +144,7 @@ Eigen::Vector3d WorldVertex(const ComponentMesh& m, uint32_t i) {
   return m.origin + m.vertices[i].cast<double>();
 }
 
-double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
+std::vector<double> VertexDistances(const ComponentMesh& full, const ComponentMesh& simp) {
   std::vector<int32_t> label(full.vertices.size(), -1);
   for (size_t t = 0; t < full.triangles.size(); ++t)
     for (uint32_t v : full.triangles[t].v) label[v] = full.triangle_component[t];
@@ -153,13 +153,19 @@ double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
     by_component[simp.triangle_component[t]].push_back(static_cast<uint32_t>(t));
   std::map<int32_t, TriangleGrid> grids;
   for (const auto& [c, tris] : by_component) grids.emplace(c, TriangleGrid(simp, tris));
-  double worst = 0;
+  std::vector<double> out(full.vertices.size(), -1.0);
   for (size_t i = 0; i < full.vertices.size(); ++i) {
     if (label[i] < 0) continue;
     const auto it = grids.find(label[i]);
-    if (it == grids.end()) return kInf;
-    worst = std::max(worst, it->second.Nearest(WorldVertex(full, static_cast<uint32_t>(i))));
+    out[i] =
+        it == grids.end() ? kInf : it->second.Nearest(WorldVertex(full, static_cast<uint32_t>(i)));
   }
+  return out;
+}
+
+double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp) {
+  double worst = 0;
+  for (double d : VertexDistances(full, simp)) worst = std::max(worst, d);
   return worst;
 }
 

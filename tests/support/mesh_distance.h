@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/mesh.h"
 
@@ -22,5 +23,7 @@ double PointTriangleDistance(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
 // uniform grid per component and shells searched until no closer triangle can exist.
 // +inf when a vertex's component has no triangle in `simp`.
 double MaxVertexDistance(const ComponentMesh& full, const ComponentMesh& simp);
+// The same distance per vertex of `full` (index = vertex index); -1 for a vertex in no triangle.
+std::vector<double> VertexDistances(const ComponentMesh& full, const ComponentMesh& simp);
 
 }  // namespace relight::test_support
