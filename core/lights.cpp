@@ -155,15 +155,19 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
     q = l.position + rr * (std::cos(phi) * tu + std::sin(phi) * tv);
     area = kPi * l.radius * l.radius;
   } else {
-    // Sphere: uniform in area, z = 1 - 2a, phi = 2 pi b, in a frame facing p so strata are stable.
+    // Sphere: uniform in area over the hemisphere facing p, z = 1 - a, phi = 2 pi b, in a frame
+    // facing p so strata are stable. The far hemisphere emits nothing toward p (cos_light <= 0
+    // all over it; so does its near side's rim up to z = radius / |p - c|): sampling the whole
+    // sphere (z = 1 - 2a, as before) wasted half the samples, and a one-sample light (a = 1/2)
+    // sat on the terminator and lit nothing.
     Eigen::Vector3d w = p - l.position;
     const double wn = w.norm();
     w = wn > 0 ? Eigen::Vector3d(w / wn) : Eigen::Vector3d(0, 0, 1);
     const Eigen::Vector3d tu = Orthogonal(w), tv = w.cross(tu);
-    const double z = 1 - 2 * a, rxy = std::sqrt(std::max(0.0, 1 - z * z)), phi = 2 * kPi * b;
+    const double z = 1 - a, rxy = std::sqrt(std::max(0.0, 1 - z * z)), phi = 2 * kPi * b;
     nl = z * w + rxy * (std::cos(phi) * tu + std::sin(phi) * tv);
     q = l.position + l.radius * nl;
-    area = 4 * kPi * l.radius * l.radius;
+    area = 2 * kPi * l.radius * l.radius;
   }
   const Eigen::Vector3d d = q - p;
   const double r2 = d.squaredNorm();

@@ -74,21 +74,39 @@ Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& materia
   for (size_t i = 0; i < lights.size(); ++i) {
     const float vis = i < visibility.size() ? visibility[i] : 1.0f;
     if (vis <= 0.0f) continue;
-    // Centre direction; irradiance summed over samples (equal to one sample for point lights).
-    Light centre = lights[i];
-    if (centre.kind == LightKind::kArea) centre.samples = 1;
-    const LightSample ls = SampleLight(centre, point.position, 0);
-    if (ls.irradiance.isZero(0.0f) || n.dot(ls.wi) <= 0) continue;
-    const Eigen::Vector3d h_raw = ls.wi + v;
+    // Point-like lights: the one sample. Area lights: one lobe per light (a pow per sample and
+    // pixel would multiply the frame's specular cost by the sample count), toward the
+    // irradiance-weighted mean direction of the samples above the surface's horizon, times their
+    // irradiance (at normal incidence, as a point light's). Both are bounded by the samples, and
+    // the direction is above the horizon whenever a sample is. Before, the direction was the
+    // one-sample stratum's (for a sphere its terminator: no specular at all; for a disk
+    // off-centre) and the energy the cosine-weighted sum divided by that direction's cosine,
+    // unbounded where it lies near the tangent plane (a light on or through the surface).
+    Eigen::Vector3d wi = Eigen::Vector3d::Zero();
+    Eigen::Vector3f e = Eigen::Vector3f::Zero();
+    if (lights[i].kind == LightKind::kArea && !IsDegenerateArea(lights[i])) {
+      const int samples = SampleCount(lights[i]);
+      for (int s = 0; s < samples; ++s) {
+        const LightSample ls = SampleLight(lights[i], point.position, s);
+        if (!(n.dot(ls.wi) > 0)) continue;
+        e += ls.irradiance;
+        wi += static_cast<double>(ls.irradiance.sum()) * ls.wi;
+      }
+      const double len = wi.norm();
+      if (!(len > 0) || !std::isfinite(len)) continue;  // nothing above the horizon
+      wi /= len;
+    } else {
+      const LightSample ls = SampleLight(lights[i], point.position, 0);
+      wi = ls.wi;
+      e = ls.irradiance;
+    }
+    if (e.isZero(0.0f) || n.dot(wi) <= 0) continue;
+    const Eigen::Vector3d h_raw = wi + v;
     const double h_norm = h_raw.norm();
     if (!(h_norm > 0)) continue;  // light exactly behind the viewer direction: no half vector
     const double n_dot_h = std::max(0.0, n.dot(h_raw / h_norm));
     const float lobe =
         static_cast<float>(std::pow(n_dot_h, static_cast<double>(material.shininess)));
-    Eigen::Vector3f e = lights[i].kind == LightKind::kArea
-                            ? UnshadowedIrradiance(lights[i], point) /
-                                  std::max(1e-30f, static_cast<float>(n.dot(ls.wi)))
-                            : ls.irradiance;
     out += vis * lobe * material.specular.cwiseProduct(e);
   }
   return out;

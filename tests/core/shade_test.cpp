@@ -97,6 +97,78 @@ TEST(ShadeTest, BlinnPhongKnownValues) {
   EXPECT_TRUE(ShadeSpecular(Point(), m, {0, 0, 0}, lights, {}).isZero());
 }
 
+Light Sphere(const Eigen::Vector3d& c, double radius, float radiance, int samples) {
+  Light l;
+  l.kind = LightKind::kArea;
+  l.shape = AreaShape::kSphere;
+  l.position = c;
+  l.radius = radius;
+  l.intensity = Eigen::Vector3f::Constant(radiance);
+  l.samples = samples;
+  return l;
+}
+
+// A sphere of radiance L at distance D on a surface facing it: E = pi L (R / D)^2 (the cap's
+// projected solid angle). Samples cover the hemisphere facing the point, so one sample lights it
+// too (it sat on the terminator and lit nothing) and many converge to the analytic value.
+TEST(ShadeTest, SphereLightIrradianceMatchesTheAnalyticCap) {
+  const double R = 0.5, D = 4.0;
+  const float L = 10.0f;
+  const double truth = kPi * L * (R / D) * (R / D);
+  for (int samples : {1, 64, 1024}) {
+    const Eigen::Vector3f e = UnshadowedIrradiance(Sphere({0, 0, D}, R, L, samples), Point());
+    SCOPED_TRACE(samples);
+    EXPECT_GT(e.x(), 0.5 * truth);
+    if (samples >= 64) {
+      EXPECT_NEAR(e.x(), truth, 0.01 * truth);
+    }
+  }
+}
+
+// Area-light specular: lobe toward the samples' irradiance-weighted direction, times the
+// irradiance of the samples above the horizon. A mirror-like sphere highlight exists (none
+// before: the "centre" sample was on the terminator); a rectangle straddling the surface (its
+// centre on the tangent plane, the normal jittered by 1e-7) stays within k_s times the samples'
+// irradiance (it was divided by the centre's cosine: up to 1e6 x), and never NaN.
+TEST(ShadeTest, AreaLightSpecularIsBoundedAndSeesSpheres) {
+  Material m;
+  m.specular = Eigen::Vector3f::Constant(0.5f);
+  m.shininess = 64;
+  const std::vector<float> lit = {1.0f};
+  for (int samples : {1, 16}) {
+    const std::vector<Light> sphere = {Sphere({1, 0, 2}, 0.2, 10.0f, samples)};
+    // The viewer at the mirror direction of the sphere's centre about the normal (0, 0, 1).
+    const Eigen::Vector3f c = ShadeSpecular(Point(), m, {-1, 0, 2}, sphere, lit);
+    EXPECT_GT(c.x(), 0.0f) << samples;
+  }
+  Light rect;
+  rect.kind = LightKind::kArea;
+  rect.shape = AreaShape::kRectangle;
+  rect.position = {-1, 0, 0};  // on the surface's plane z = 0
+  rect.direction = {1, 0, 0};  // facing the point
+  rect.tangent_u = {0, 1, 0};
+  rect.tangent_v = {0, 0, 1};  // half above the plane, half below
+  rect.half_size = {0.3, 0.3};
+  rect.intensity = Eigen::Vector3f::Constant(5.0f);
+  rect.samples = 16;
+  for (float tilt : {-1e-7f, 0.0f, 1e-7f}) {
+    SurfacePoint p = Point();
+    p.normal = Eigen::Vector3f(tilt, 0, 1).normalized();
+    Eigen::Vector3f above = Eigen::Vector3f::Zero();
+    for (int s = 0; s < SampleCount(rect); ++s) {
+      const LightSample ls = SampleLight(rect, p.position, s);
+      if (p.normal.cast<double>().dot(ls.wi) > 0) above += ls.irradiance;
+    }
+    ASSERT_GT(above.x(), 0.0f);
+    const std::vector<Light> lights = {rect};
+    const Eigen::Vector3f c = ShadeSpecular(p, m, {1, 0, 0.5}, lights, lit);
+    SCOPED_TRACE(tilt);
+    EXPECT_TRUE(c.allFinite());
+    EXPECT_LE(c.x(), 0.5f * above.x() * (1 + 1e-6f));
+    EXPECT_GT(c.x(), 0.0f);
+  }
+}
+
 TEST(ShadeTest, MaterialTable) {
   MaterialTable t;
   EXPECT_FALSE(t.any_specular());
