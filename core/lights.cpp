@@ -155,19 +155,33 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
     q = l.position + rr * (std::cos(phi) * tu + std::sin(phi) * tv);
     area = kPi * l.radius * l.radius;
   } else {
-    // Sphere: uniform in area over the hemisphere facing p, z = 1 - a, phi = 2 pi b, in a frame
-    // facing p so strata are stable. The far hemisphere emits nothing toward p (cos_light <= 0
-    // all over it; so does its near side's rim up to z = radius / |p - c|): sampling the whole
-    // sphere (z = 1 - 2a, as before) wasted half the samples, and a one-sample light (a = 1/2)
-    // sat on the terminator and lit nothing.
-    Eigen::Vector3d w = p - l.position;
-    const double wn = w.norm();
-    w = wn > 0 ? Eigen::Vector3d(w / wn) : Eigen::Vector3d(0, 0, 1);
+    // Sphere: uniform in solid angle over the cone of directions from p that meet it (half-angle
+    // alpha, sin alpha = radius / D), cos theta = 1 - a (1 - cos alpha), phi = 2 pi b, in a frame
+    // facing p so strata are stable; each sample carries E = L * Omega / n at normal incidence,
+    // Omega = 2 pi (1 - cos alpha), so that sum E_s cos_s -> pi L sin^2 alpha on a facing surface
+    // (exact in the limit; every sample lands on the visible cap). It sampled the whole sphere
+    // uniformly in area: half the samples fell on the far side and carried nothing, and a
+    // one-sample light (a = 1/2) sat on the terminator and lit nothing.
+    Eigen::Vector3d w = l.position - p;  // toward the centre
+    const double D = w.norm();
+    const double R = l.radius;
+    if (!(D > R) || !std::isfinite(D)) return s;  // on or inside the emitter: it emits outward
+    w /= D;
     const Eigen::Vector3d tu = Orthogonal(w), tv = w.cross(tu);
-    const double z = 1 - a, rxy = std::sqrt(std::max(0.0, 1 - z * z)), phi = 2 * kPi * b;
-    nl = z * w + rxy * (std::cos(phi) * tu + std::sin(phi) * tv);
-    q = l.position + l.radius * nl;
-    area = 2 * kPi * l.radius * l.radius;
+    const double sin2_alpha = (R / D) * (R / D);
+    const double cos_alpha = std::sqrt(std::max(0.0, (D - R) * (D + R))) / D;
+    const double one_minus_cos_alpha = sin2_alpha / (1.0 + cos_alpha);  // no cancellation
+    const double one_minus_cos_t = a * one_minus_cos_alpha;
+    const double cos_t = 1.0 - one_minus_cos_t;
+    const double sin_t = std::sqrt(std::max(0.0, one_minus_cos_t * (2.0 - one_minus_cos_t)));
+    const double phi = 2 * kPi * b;
+    s.wi = cos_t * w + sin_t * (std::cos(phi) * tu + std::sin(phi) * tv);
+    // Nearest intersection of p + t wi with the sphere (D sin_t <= R up to rounding).
+    const double half_chord = std::sqrt(std::max(0.0, R * R - D * D * sin_t * sin_t));
+    s.distance = std::max(0.0, D * cos_t - half_chord);
+    const double omega = 2 * kPi * one_minus_cos_alpha;
+    s.irradiance = (l.intensity.cast<double>() * (omega / n)).cast<float>();
+    return s;
   }
   const Eigen::Vector3d d = q - p;
   const double r2 = d.squaredNorm();

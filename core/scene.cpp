@@ -85,10 +85,16 @@ class SceneState {
   // Per reference (same index): the §4.5 cache for these lights.
   std::vector<std::shared_ptr<ShadingCacheSlot>> shading_cache;
 
+  // The occluders' error bound that every shadow ray's offset includes: the largest simplifier
+  // error, rounded up to a power of 2^(1/4) (at most 19 % more). Masks traced under one value
+  // are only valid under that value, so a reference change that moves it retraces every mask
+  // in full (AddReference, RemoveReference); the rounding makes that the exception: references
+  // of similar footprints (errors within a few percent) keep the incremental updates.
   double OccluderMaxError() const {
     double e = 0;
     for (const auto& r : references) e = std::max(e, r.shadow_mesh->max_error);
-    return e;
+    if (!(e > 0) || !std::isfinite(e)) return 0.0;
+    return std::exp2(std::ceil(4.0 * std::log2(e)) / 4.0);
   }
   int IndexOf(const std::string& id) const {
     for (size_t i = 0; i < references.size(); ++i)
@@ -256,7 +262,11 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   report(PreprocessStage::kBvh, 1.0);
 
   // Visibility: the new reference's pixels against everything; the old references' lit pixels
-  // only against the new meshes (new occluders can only darken).
+  // only against the new meshes (new occluders can only darken). Unless the new mesh changes the
+  // occluders' error bound, which every ray's offset includes: then the old masks were traced
+  // with another offset, and keeping any of their pixels would make the masks depend on the
+  // order of the changes (SceneTest.IncrementalChangesEqualFromScratchWhenTheOffsetChanges).
+  const bool same_offsets = old->OccluderMaxError() == next->OccluderMaxError();
   if (!next->lights.empty()) {
     VisibilityOptions options;
     options.cancel = cancel;  // a CANCELLED pass fails the call like any other error: nothing added
@@ -268,11 +278,12 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
       for (size_t i = 0; i < next->references.size(); ++i) {
         const std::string& ref_id = next->references[i].id;
         StatusOr<cv::Mat1f> mask =
-            i == added ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
-                                           options)
-                       : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
-                                                 light_entry.light, light_entry.visibility[ref_id],
-                                                 options);
+            i == added || !same_offsets
+                ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
+                                    options)
+                : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
+                                          light_entry.light, light_entry.visibility[ref_id],
+                                          options);
         if (absl::IsCancelled(mask.status())) return cancelled();
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
@@ -296,14 +307,18 @@ Status Scene::RemoveReference(const std::string& id) {
   auto next = std::make_shared<SceneState>(*old);
   next->references.erase(next->references.begin() + index);
   RELIGHT_RETURN_IF_ERROR(RebuildBvhs(*next));
+  // As in AddReference: a changed error bound (the removed mesh had the largest) retraces all.
+  const bool same_offsets = old->OccluderMaxError() == next->OccluderMaxError();
   for (auto& [light_id, light_entry] : next->lights) {
     light_entry.visibility.erase(id);
     light_entry.irradiance.erase(id);
     // Removed occluders can only brighten: retrace the shadowed pixels only.
     for (size_t i = 0; i < next->references.size(); ++i) {
       const std::string& ref_id = next->references[i].id;
-      auto mask = UpdateForRemovedOccluders(*next->shadow_bvh, next->InputFor(i), light_entry.light,
-                                            light_entry.visibility[ref_id]);
+      auto mask = same_offsets
+                      ? UpdateForRemovedOccluders(*next->shadow_bvh, next->InputFor(i),
+                                                  light_entry.light, light_entry.visibility[ref_id])
+                      : ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light);
       if (!mask.ok()) return mask.status();
       light_entry.visibility[ref_id] = *std::move(mask);
     }

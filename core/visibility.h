@@ -133,6 +133,9 @@ StatusOr<cv::Mat1f> UpdateLight(const SceneBvh& bvh, const VisibilityInput& inpu
                                 const Light& light, const VisibilityOptions& options = {},
                                 LightUpdateStats* stats = nullptr);
 
+// Both updates below keep pixels of `previous_visibility`, so it must have been traced with the
+// same input.occluder_max_error (the offsets); otherwise retrace with ComputeVisibility.
+//
 // A reference was ADDED: for an OLD reference, new occluders can only darken. Pixels with V = 0 are
 // kept (skipped_unchanged); pixels with V = 1 are retested against `added_bvh` (a BVH of the new
 // reference's meshes only: they were unblocked by all the old ones); pixels with 0 < V < 1 (area

@@ -342,6 +342,41 @@ TEST(SceneTest, AddReferenceReportsProgressInOrderAndHonoursCancel) {
   EXPECT_TRUE(saw_bvh) << "the cancel above was never tried at the BVH stage";
 }
 
+// The same with references of very different footprints: the far one's simplified mesh has a
+// larger error, which every shadow ray's offset includes (OccluderMaxError). An incremental
+// update that kept the pixels traced with the old offset would depend on the order of the
+// changes; adding or removing a reference that changes the offset retraces everything.
+TEST(SceneTest, IncrementalChangesEqualFromScratchWhenTheOffsetChanges) {
+  const Fixture& f = Teapot();
+  auto gt = GroundTruth::Create(f.scene);
+  ASSERT_TRUE(gt.ok());
+  // A coarse reference: the same view as r1 at a quarter of the resolution (4x the footprint).
+  const ReferenceImage coarse =
+      gt->RenderReference(ReferenceCameras(f.scene, 3, kSize / 4, kSize / 4)[1]);
+  SceneOptions options;
+  options.simplify_error_pixels = 2.0;  // a large simplification error, so that it matters
+  const Light light = PointAbove(f.scene);
+  Scene full(options), incremental(options), removed(options);
+  ASSERT_TRUE(full.AddReference("r0", f.refs[0]).ok());
+  ASSERT_TRUE(full.AddReference("coarse", coarse).ok());
+  ASSERT_TRUE(full.SetLight("key", light).ok());
+  ASSERT_TRUE(incremental.AddReference("r0", f.refs[0]).ok());
+  ASSERT_TRUE(incremental.SetLight("key", light).ok());
+  auto alone = incremental.VisibilityMask("r0", "key");
+  ASSERT_TRUE(alone.ok());
+  ASSERT_TRUE(incremental.AddReference("coarse", coarse).ok());
+  for (const char* id : {"r0", "coarse"}) {
+    auto a = full.VisibilityMask(id, "key"), b = incremental.VisibilityMask(id, "key");
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(MaxAbsDiff(*a, *b), 0.0) << id;
+  }
+  // Removing the coarse reference gives back the mask traced without it.
+  ASSERT_TRUE(incremental.RemoveReference("coarse").ok());
+  auto back = incremental.VisibilityMask("r0", "key");
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(MaxAbsDiff(*alone, *back), 0.0);
+}
+
 // A light edit or a refinement whose cancel flag is set (the client went away, or a mutation
 // preempts the refinement) answers CANCELLED and changes nothing: no new light, the old light and
 // its masks and error estimate as they were.
