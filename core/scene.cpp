@@ -118,6 +118,35 @@ class SceneState {
 
 namespace {
 
+// The extent the BVH's float frame can hold, scene units. Embree drops every primitive with a
+// coordinate at or above about 1.8e18 (measured with Debian's 3.13.5) and misses triangles whose
+// edges are about 1e-15 (its products of coordinates underflow): both silently, so that shadows
+// vanish and ray-cast views go empty. The limits keep three orders of magnitude from both.
+constexpr double kMaxLocalExtent = 1e15;
+constexpr double kMinFootprint = 1e-12;
+
+// INVALID_ARGUMENT, naming the pixel, when a foreground pixel of `ref` lies beyond
+// kMaxLocalExtent of `origin` (the BVH's frame) or its footprint z / f is below kMinFootprint.
+Status CheckExtent(const std::string& id, const ReferenceImage& ref,
+                   const Eigen::Vector3d& origin) {
+  const double centre = (ref.camera.center() - origin).norm();
+  const double f = ref.camera.focal_pixels();
+  for (int v = 0; v < ref.height(); ++v)
+    for (int u = 0; u < ref.width(); ++u) {
+      const double d = ref.disparity(v, u);
+      if (!(d > 0)) continue;
+      const double extent = centre + ref.camera.RangeFromDisparity(u, v, d);
+      const double footprint = 1.0 / (d * f);
+      if (!(extent <= kMaxLocalExtent) || !(footprint >= kMinFootprint))
+        return absl::InvalidArgumentError(
+            absl::StrCat("reference \"", id, "\": pixel (", u, ", ", v, ") lies ", extent,
+                         " scene units from the scene's origin with a footprint of ", footprint,
+                         "; the shadow engine holds ", kMinFootprint, " to ", kMaxLocalExtent,
+                         " (rescale the scene's units)"));
+    }
+  return absl::OkStatus();
+}
+
 StatusOr<std::shared_ptr<const SceneBvh>> BuildBvh(const std::vector<const ComponentMesh*>& meshes,
                                                    const Eigen::Vector3d& origin) {
   BvhOptions options;
@@ -236,6 +265,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
     next->origin = mesh_options.origin;
     next->has_origin = true;
   }
+  RELIGHT_RETURN_IF_ERROR(CheckExtent(id, ref, next->origin));
   ReferenceEntry entry;
   entry.id = id;
   entry.image = std::make_shared<const ReferenceImage>(std::move(ref));

@@ -349,3 +349,34 @@ TEST(DisparityRangeMixedTest, NearShadowBesideASlantedFarPlaneCoveringMostOfTheI
 
 }  // namespace
 }  // namespace relight::stability
+
+namespace relight::stability {
+namespace {
+
+// Beyond what the BVH's float frame holds, a reference is refused with an error naming the
+// pixel (Embree silently dropped such geometry: no shadows, empty ray-cast views), and the scene
+// is unchanged; within it, the same scene at 1e9 works (DepthScales above).
+TEST(DisparityRangeLimitsTest, DepthsBeyondTheFloatFrameAreRefused) {
+  for (double Z : {1e19, 1e-16}) {
+    SCOPED_TRACE(Z);
+    PlaneSetup s = MakeSetup(Z);
+    const ReferenceImage ref = RenderQuads(s.cam, s.scene);
+    ASSERT_EQ(cv::countNonZero(ref.disparity > 0), kW * kH);
+    Scene scene;
+    const Status st = scene.AddReference("r", ref);
+    EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument) << st;
+    EXPECT_NE(st.message().find("pixel ("), std::string::npos) << st;
+    EXPECT_TRUE(scene.References().empty());
+  }
+  // A second reference whose camera is 1e16 from the first (the frame's origin).
+  PlaneSetup near = MakeSetup(1.0);
+  PlaneSetup far = MakeSetup(1.0, Eigen::Vector3d(1e16, 0, 0));
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("near", RenderQuads(near.cam, near.scene)).ok());
+  const Status st = scene.AddReference("far", RenderQuads(far.cam, far.scene));
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument) << st;
+  EXPECT_EQ(scene.References().size(), 1u);
+}
+
+}  // namespace
+}  // namespace relight::stability
