@@ -27,8 +27,11 @@ if(RELIGHT_SANITIZE)
   # halves the compile time (core/warp.cpp under ASan: 70 s -> 38 s on the 2-vCPU CI machine),
   # which keeps scripts/test on a fresh machine within CI's 30 minutes.
   set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-O1 -g1 -DNDEBUG")
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
-  add_link_options(-fsanitize=address,undefined)
+  # float-cast-overflow is not in GCC's "undefined" group: a float-to-int conversion out of range
+  # (undefined behaviour) is caught only with it.
+  add_compile_options(-fsanitize=address,undefined,float-cast-overflow -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined,float-cast-overflow)
+  add_link_options(-fsanitize=address,undefined,float-cast-overflow)
 endif()
 
 # Project warnings, applied per target so generated and third-party code is not affected.

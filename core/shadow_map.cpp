@@ -12,6 +12,15 @@
 namespace relight {
 namespace {
 
+// A texel coordinate clamped to [0, res - 1] in double before the cast: a vertex clipped to the
+// near plane (a light on or inside a surface) projects to |x| ~ res * 1e6, past INT_MAX for
+// res >= 4300, and converting that to int is undefined behaviour. NaN gives 0.
+int TexelIndex(double x, int res) {
+  if (!(x >= 0)) return 0;
+  if (x > res - 1) return res - 1;
+  return static_cast<int>(x);
+}
+
 constexpr float kInfF = std::numeric_limits<float>::infinity();
 
 // Rows of the rotation: face right, face down, face forward (a right-handed camera, like ours).
@@ -71,12 +80,10 @@ void RasteriseTriangle(const V3 (&tri)[3], bool ortho, double half, int res, dou
         (sx[i1] - sx[i0]) * (sy[i2] - sy[i0]) - (sy[i1] - sy[i0]) * (sx[i2] - sx[i0]);
     if (!(std::abs(area) > 1e-12)) continue;  // degenerate in screen space: covers no texel centre
     const double inv_area = 1.0 / area;
-    const int x0 = std::max(0, static_cast<int>(std::floor(std::min({sx[i0], sx[i1], sx[i2]}))));
-    const int x1 =
-        std::min(res - 1, static_cast<int>(std::ceil(std::max({sx[i0], sx[i1], sx[i2]}))));
-    const int y0 = std::max(0, static_cast<int>(std::floor(std::min({sy[i0], sy[i1], sy[i2]}))));
-    const int y1 =
-        std::min(res - 1, static_cast<int>(std::ceil(std::max({sy[i0], sy[i1], sy[i2]}))));
+    const int x0 = TexelIndex(std::floor(std::min({sx[i0], sx[i1], sx[i2]})), res);
+    const int x1 = TexelIndex(std::ceil(std::max({sx[i0], sx[i1], sx[i2]})), res);
+    const int y0 = TexelIndex(std::floor(std::min({sy[i0], sy[i1], sy[i2]})), res);
+    const int y1 = TexelIndex(std::ceil(std::max({sy[i0], sy[i1], sy[i2]})), res);
     for (int y = y0; y <= y1; ++y) {
       const double cy = y + 0.5;
       for (int x = x0; x <= x1; ++x) {
@@ -188,8 +195,8 @@ float ShadowMap::Lookup(const Eigen::Vector3d& p, const Eigen::Vector3d& n) cons
   }
   const double px = face->orthographic ? q.x() / face->half_extent : q.x() / q.z();
   const double py = face->orthographic ? q.y() / face->half_extent : q.y() / q.z();
-  const int x = std::clamp(static_cast<int>(std::floor((px + 1) * 0.5 * res)), 0, res - 1);
-  const int y = std::clamp(static_cast<int>(std::floor((py + 1) * 0.5 * res)), 0, res - 1);
+  const int x = TexelIndex(std::floor((px + 1) * 0.5 * res), res);
+  const int y = TexelIndex(std::floor((py + 1) * 0.5 * res), res);
   const float stored = face->depth[static_cast<size_t>(y) * res + x];
   // Texel world size at this depth, and the slope term from the angle to the light.
   const double texel = face->orthographic ? 2 * face->half_extent / res : 2 * q.z() / res;
