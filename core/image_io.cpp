@@ -228,9 +228,13 @@ bool ValidBundleName(const std::string& s) {
 StatusOr<ReferenceImage> ReadPngReference(std::string_view colour_bytes,
                                           std::string_view depth16_bytes, const Camera& camera,
                                           const std::string& name, const PngReadOptions& options) {
-  if (!(options.depth_scale > 0) || !std::isfinite(options.depth_scale))
-    return absl::InvalidArgumentError(
-        absl::StrCat(name, ": depth_scale must be finite and > 0, got ", options.depth_scale));
+  // Every 16-bit value / depth_scale (and the quantum 1 / depth_scale) must be a normal float:
+  // 1e-300 overflowed the conversion (undefined behaviour, inf in practice) and 1e300 made every
+  // pixel 0, i.e. background, without an error.
+  if (!(options.depth_scale >= kMinPngDepthScale && options.depth_scale <= kMaxPngDepthScale))
+    return absl::InvalidArgumentError(absl::StrCat(name, ": depth_scale must be in [",
+                                                   kMinPngDepthScale, ", ", kMaxPngDepthScale,
+                                                   "], got ", options.depth_scale));
   const std::string colour_name = absl::StrCat(name, " (colour)");
   const std::string depth_name = absl::StrCat(name, " (depth)");
   ReferenceImage ref;

@@ -24,9 +24,13 @@
 namespace relight {
 
 // ---- PNG/JPEG + 16-bit depth references ----------------------------------------------------
+// 65535 / depth_scale and 1 / depth_scale stay normal floats (about 1e-38 to 3e38) with margin.
+inline constexpr double kMinPngDepthScale = 1e-30;
+inline constexpr double kMaxPngDepthScale = 1e30;
+
 struct PngReadOptions {
   // 16-bit depth value per scene unit (TUM/Kinect: 5000 or 1000 per metre). Must be > 0.
-  double depth_scale = 1000.0;
+  double depth_scale = 1000.0;  // in [kMinPngDepthScale, kMaxPngDepthScale]
   DepthKind depth_kind = DepthKind::kZDepth;
   ValidationOptions validation;
 };

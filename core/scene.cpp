@@ -531,15 +531,23 @@ StatusOr<cv::Mat1f> Scene::VisibilityMask(const std::string& reference_id,
 }
 
 StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d> points,
-                                                std::span<const std::string> light_ids) const {
+                                                std::span<const std::string> light_ids,
+                                                int64_t max_rays) const {
   const std::shared_ptr<const SceneState> state = Snapshot();
   std::vector<const Light*> lights;
+  int64_t samples = 0;
   for (const std::string& id : light_ids) {
     auto it = state->lights.find(id);
     if (it == state->lights.end())
       return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
     lights.push_back(&it->second.light);
+    samples += SampleCount(it->second.light);
   }
+  const int64_t wanted = static_cast<int64_t>(points.size()) * samples;
+  if (max_rays > 0 && wanted > max_rays)
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "points x light samples: at most ", max_rays, " shadow rays per call, got ", points.size(),
+        " x ", samples, " = ", wanted, " (split the points over several calls)"));
   for (size_t i = 0; i < points.size(); ++i)
     if (!points[i].allFinite())
       return absl::InvalidArgumentError(absl::StrCat("points[", i, "] is not finite"));

@@ -94,8 +94,11 @@ class Scene {
                                      const std::string& light_id) const;
   // General visibility service: for each world point and each light, 1 if the light reaches the
   // point (fraction for area lights). Result is points.size() x lights, row-major.
+  // RESOURCE_EXHAUSTED when max_rays > 0 and points x the lights' samples exceeds it, counted on
+  // the lights this call traces (a light edited meanwhile cannot slip past the bound).
   StatusOr<std::vector<float>> QueryPoints(std::span<const Eigen::Vector3d> points,
-                                           std::span<const std::string> light_ids) const;
+                                           std::span<const std::string> light_ids,
+                                           int64_t max_rays = 0) const;
 
   const SceneOptions& options() const { return options_; }
 

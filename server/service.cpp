@@ -185,14 +185,14 @@ grpc::ServerUnaryReactor* RelightService::QueryVisibility(grpc::CallbackServerCo
   return OnPool(pool_, [this, request, response]() -> Status {
     RELIGHT_ASSIGN_OR_RETURN(QueryPlan plan, ValidateQueryVisibility(*request));
     RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, store_->Find(plan.scene));
-    // One snapshot for both (a light edited in between could otherwise pass the ray bound with
-    // the old light's sample count; QueryPoints re-resolves the ids on its own snapshot).
+    // The bounds on this snapshot name the fields; QueryPoints checks the ray bound again on the
+    // lights it traces (a light edited in between into one of more samples is refused there).
     const std::map<std::string, Light> lights = entry->scene->Lights();
     if (plan.light_ids.empty())
       for (const auto& [id, light] : lights) plan.light_ids.push_back(id);
     RELIGHT_RETURN_IF_ERROR(CheckQueryWork(plan, lights));
     RELIGHT_ASSIGN_OR_RETURN(std::vector<float> vis,
-                             entry->scene->QueryPoints(plan.points, plan.light_ids));
+                             entry->scene->QueryPoints(plan.points, plan.light_ids, kMaxQueryRays));
     for (const auto& id : plan.light_ids)
       response->add_lights(absl::StrCat("scenes/", plan.scene, "/lights/", id));
     response->mutable_visibility()->Assign(vis.begin(), vis.end());

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <unordered_map>
 
+#include "core/image_io.h"
 #include "server/convert.h"
 #include "server/names.h"
 
@@ -84,8 +85,11 @@ StatusOr<UploadPlan> ValidateUploadHeader(const v1::UploadHeader& h, const Limit
         return absl::InvalidArgumentError(
             absl::StrCat("header.colour_size_bytes: must be in [1, size_bytes - 1], got ",
                          h.colour_size_bytes()));
-      if (!(std::isfinite(h.depth_scale()) && h.depth_scale() >= 0))
-        return absl::InvalidArgumentError("header.depth_scale: must be finite and > 0 (0 = 1000)");
+      if (!(h.depth_scale() == 0 ||
+            (h.depth_scale() >= kMinPngDepthScale && h.depth_scale() <= kMaxPngDepthScale)))
+        return absl::InvalidArgumentError(absl::StrCat("header.depth_scale: must be in [",
+                                                       kMinPngDepthScale, ", ", kMaxPngDepthScale,
+                                                       "] (0 = 1000), got ", h.depth_scale()));
       plan.depth_scale = h.depth_scale() > 0 ? h.depth_scale() : 1000.0;
       break;
     default:

@@ -101,10 +101,22 @@ TEST(PngReferenceTest, InvalidInputs) {
                       kInvalid, "p (colour): image is 5x2 but the camera is 4x2"));
   EXPECT_TRUE(IsError(ReadPngReference("GIF89a....", depth, cam, "p").status(), kInvalid,
                       "p (colour): not a PNG or JPEG file"));
-  PngReadOptions zero;
-  zero.depth_scale = 0;
-  EXPECT_TRUE(IsError(ReadPngReference(colour, depth, cam, "p", zero).status(), kInvalid,
-                      "depth_scale must be finite and > 0"));
+  // depth_scale: 0, NaN, inf, and values whose depths or quantum leave the normal floats
+  // (1e-300: 65535 / scale overflows; 1e300: every depth rounds to 0, all background).
+  for (double scale : {0.0, -1.0, double(NAN), double(INFINITY), 1e-300, 1e-31, 1e31, 1e300}) {
+    PngReadOptions bad;
+    bad.depth_scale = scale;
+    EXPECT_TRUE(IsError(ReadPngReference(colour, depth, cam, "p", bad).status(), kInvalid,
+                        "depth_scale must be in [1e-30, 1e+30]"))
+        << scale;
+  }
+  for (double scale : {1e-30, 1e30}) {
+    PngReadOptions edge;
+    edge.depth_scale = scale;
+    auto ok = ReadPngReference(colour, depth, cam, "p", edge);
+    EXPECT_TRUE(ok.ok() || ok.status().message().find("depth_scale") == std::string::npos)
+        << ok.status();
+  }
   PngReadOptions small;
   small.validation.max_pixels = 7;
   EXPECT_TRUE(IsError(ReadPngReference(colour, depth, cam, "p", small).status(), kExhausted,

@@ -473,6 +473,18 @@ TEST(SceneTest, QueryPointsAnswersShadowAndLight) {
   EXPECT_EQ(scene.QueryPoints(points, unknown).status().code(), absl::StatusCode::kNotFound);
   const std::vector<Eigen::Vector3d> nan = {Eigen::Vector3d(NAN, 0, 0)};
   EXPECT_EQ(scene.QueryPoints(nan, ids).status().code(), absl::StatusCode::kInvalidArgument);
+  // The ray bound counts the lights as this call sees them: 2 points x 1 sample, then the light
+  // made an area light of 64 strata (2 x 64 rays).
+  EXPECT_TRUE(scene.QueryPoints(points, ids, 2).ok());
+  Light area = PointAbove(f.scene);
+  area.kind = LightKind::kArea;
+  area.shape = AreaShape::kSphere;
+  area.radius = 0.05 * f.scene.bounds.diagonal().norm();
+  area.samples = 64;
+  ASSERT_TRUE(scene.SetLight("sun", area).ok());
+  EXPECT_EQ(scene.QueryPoints(points, ids, 127).status().code(),
+            absl::StatusCode::kResourceExhausted);
+  EXPECT_TRUE(scene.QueryPoints(points, ids, 128).ok());
 }
 
 // A steep plane far away, stored as a disparity-kind 16-bit PNG: the quantisation steps are a few

@@ -4,6 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
+#include "server/convert.h"
+
 namespace relight::server {
 namespace {
 
@@ -39,6 +43,34 @@ TEST(ValidationTest, QueryVisibilityNamesTheBadField) {
   EXPECT_EQ(ok->points.size(), 2u);
   ASSERT_EQ(ok->light_ids.size(), 1u);
   EXPECT_EQ(ok->light_ids[0], "a");
+}
+
+// header.depth_scale of a PNG upload: 0 (= 1000) or within the range whose depths stay normal
+// floats; outside it the field is named.
+TEST(ValidationTest, UploadDepthScaleIsBounded) {
+  v1::UploadHeader h;
+  h.set_parent("scenes/s");
+  h.set_reference_id("r");
+  h.set_size_bytes(100);
+  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
+  h.set_checksum("abcd");
+  h.set_depth_kind(v1::DEPTH_KIND_Z);
+  StatusOr<Camera> cam = Camera::LookAt(4, 2, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
+  ASSERT_TRUE(cam.ok());
+  *h.mutable_camera() = CameraToProto(*cam);
+  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
+  h.set_colour_size_bytes(50);
+  for (double ok : {0.0, 1e-30, 1000.0, 1e30}) {
+    h.set_depth_scale(ok);
+    StatusOr<UploadPlan> plan = ValidateUploadHeader(h, Limits{});
+    ASSERT_TRUE(plan.ok()) << ok << ": " << plan.status();
+    EXPECT_EQ(plan->depth_scale, ok == 0 ? 1000.0 : ok);
+  }
+  for (double bad : {-1.0, 1e-31, 1e31, double(NAN), double(INFINITY)}) {
+    h.set_depth_scale(bad);
+    ExpectError(ValidateUploadHeader(h, Limits{}).status(), absl::StatusCode::kInvalidArgument,
+                "header.depth_scale: must be in [1e-30, 1e+30]");
+  }
 }
 
 // At most kMaxQueryValues answers and kMaxQueryRays shadow rays, each exactly at its limit.
