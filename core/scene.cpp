@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 
 #include "core/bvh.h"
 #include "core/log.h"
@@ -131,6 +132,24 @@ Status CheckExtent(const std::string& id, const ReferenceImage& ref,
                    const Eigen::Vector3d& origin) {
   const double centre = (ref.camera.center() - origin).norm();
   const double f = ref.camera.focal_pixels();
+  // Bounds first (one pass over the disparities, no ray per pixel: the call holds the scene's
+  // write lock); the pixel is looked for only when they fail.
+  float d_min = std::numeric_limits<float>::infinity(), d_max = 0.0f;
+  for (int v = 0; v < ref.height(); ++v) {
+    const float* row = ref.disparity[v];
+    for (int u = 0; u < ref.width(); ++u)
+      if (row[u] > 0.0f) {
+        d_min = std::min(d_min, row[u]);
+        d_max = std::max(d_max, row[u]);
+      }
+  }
+  if (!(d_max > 0.0f)) return absl::OkStatus();  // all background
+  double longest_ray = 0;                        // |P x| is largest at a corner of the image
+  for (double u : {-0.5, ref.width() - 0.5})
+    for (double v : {-0.5, ref.height() - 0.5})
+      longest_ray = std::max(longest_ray, ref.camera.RayLength(u, v));
+  if (centre + longest_ray / d_min <= kMaxLocalExtent && 1.0 / (d_max * f) >= kMinFootprint)
+    return absl::OkStatus();
   for (int v = 0; v < ref.height(); ++v)
     for (int u = 0; u < ref.width(); ++u) {
       const double d = ref.disparity(v, u);
