@@ -1,6 +1,7 @@
 #include "server/convert.h"
 
 #include <cmath>
+#include <limits>
 
 namespace relight::server {
 namespace {
@@ -58,6 +59,11 @@ StatusOr<Camera> CameraFromProto(const v1::Camera& c, const std::string& field,
     return absl::ResourceExhaustedError(absl::StrCat(field, ": ", c.width(), "x", c.height(), " = ",
                                                      pixels, " pixels exceeds --max-image-pixels ",
                                                      max_pixels));
+  // Frames and references index their pixels with int: --max-image-pixels=0 ("no limit") still
+  // stops at 2^31 - 1.
+  if (pixels > std::numeric_limits<int32_t>::max())
+    return absl::ResourceExhaustedError(absl::StrCat(field, ": ", c.width(), "x", c.height(), " = ",
+                                                     pixels, " pixels exceeds 2^31 - 1"));
   if (c.k_size() != 9)
     return Invalid(field + ".k",
                    absl::StrCat("must have 9 values (row-major 3x3), got ", c.k_size()));

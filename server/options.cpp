@@ -23,7 +23,7 @@ std::string ServerUsage() {
                             prints "relightd listening on HOST:PORT")
   --data-dir=DIR            persist scenes, references and lights here (default: none)
   --threads=N               worker threads (default: hardware threads)
-  --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0 = no limit)
+  --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0 = 2^31 - 1)
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-viewers=N           concurrent StreamViews (default 64)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)

@@ -242,5 +242,23 @@ TEST(ConvertTest, EachBadFieldIsNamed) {
   }
 }
 
+// A camera's size: --max-image-pixels, and with it at 0 ("no limit") still at most 2^31 - 1
+// pixels (frames index them with int); a camera of that size is not built, so nothing is
+// allocated here.
+TEST(ConvertTest, CameraSizeIsBoundedEvenWithoutALimit) {
+  StatusOr<Camera> base = Camera::LookAt(4, 2, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
+  ASSERT_TRUE(base.ok());
+  v1::Camera c = CameraToProto(*base);
+  ASSERT_TRUE(CameraFromProto(c, "camera", 0).ok());
+  EXPECT_EQ(CameraFromProto(c, "camera", 7).status().code(), absl::StatusCode::kResourceExhausted);
+  c.set_width(65536);
+  c.set_height(32768);  // 2^31 pixels
+  const Status s = CameraFromProto(c, "camera", 0).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+  EXPECT_NE(s.message().find("2^31 - 1"), std::string::npos) << s;
+  c.set_height(32767);  // just under: accepted (K is still 4x2's, which Create does not check)
+  EXPECT_TRUE(CameraFromProto(c, "camera", 0).ok());
+}
+
 }  // namespace
 }  // namespace relight::server
