@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace relight {
 namespace {
@@ -21,6 +22,14 @@ double SpotFalloff(const Light& l, const Eigen::Vector3d& from_light) {
   // Guard: inner == outer gives a hard edge (handled by the two tests above).
   const double t = (cos_angle - cos_outer) / (cos_inner - cos_outer);
   return t * t * (3.0 - 2.0 * t);
+}
+
+// Irradiance in float: a finite double beyond FLT_MAX (a huge emitter, a point next to a light) is
+// FLT_MAX, not an out-of-range conversion (undefined behaviour); inf stays inf.
+Eigen::Vector3f SaturateToFloat(const Eigen::Vector3d& e) {
+  constexpr double kMax = std::numeric_limits<float>::max();
+  return Eigen::Vector3d(std::min(e.x(), kMax), std::min(e.y(), kMax), std::min(e.z(), kMax))
+      .cast<float>();
 }
 
 // Any unit vector orthogonal to n.
@@ -51,11 +60,17 @@ Status ValidateLight(const Light& l) {
     if (l.shape == AreaShape::kRectangle) {
       if (!l.half_size.allFinite() || (l.half_size.array() < 0).any())
         return absl::InvalidArgumentError("light.half_size must be finite and >= 0");
+      // The emitting area (and for the sphere and disk below, pi r^2 and 4 pi r^2) must be a
+      // finite double: inf times a zero channel of the radiance was NaN in the shading.
+      if (!std::isfinite(4.0 * l.half_size.x() * l.half_size.y()))
+        return absl::InvalidArgumentError("light.half_size: the area 4 hx hy overflows");
       if (!Finite(l.tangent_u) || !Finite(l.tangent_v) || !(l.tangent_u.stableNorm() > 0) ||
           !(l.tangent_v.stableNorm() > 0))
         return absl::InvalidArgumentError("light.tangent_u/tangent_v must be finite and non-zero");
     } else if (!(std::isfinite(l.radius) && l.radius >= 0)) {
       return absl::InvalidArgumentError("light.radius must be finite and >= 0");
+    } else if (!std::isfinite(4.0 * kPi * l.radius * l.radius)) {
+      return absl::InvalidArgumentError("light.radius: the area 4 pi r^2 overflows");
     }
     if (l.samples < 1) return absl::InvalidArgumentError("light.samples must be >= 1");
   }
@@ -131,7 +146,7 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
     s.distance = r;
     double scale = 1.0 / r2;
     if (l.kind == LightKind::kSpot) scale *= SpotFalloff(l, -s.wi);
-    s.irradiance = (l.intensity.cast<double>() * scale).cast<float>();
+    s.irradiance = SaturateToFloat(l.intensity.cast<double>() * scale);
     return s;
   }
 
@@ -180,7 +195,7 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
     const double half_chord = std::sqrt(std::max(0.0, R * R - D * D * sin_t * sin_t));
     s.distance = std::max(0.0, D * cos_t - half_chord);
     const double omega = 2 * kPi * one_minus_cos_alpha;
-    s.irradiance = (l.intensity.cast<double>() * (omega / n)).cast<float>();
+    s.irradiance = SaturateToFloat(l.intensity.cast<double>() * (omega / n));
     return s;
   }
   const Eigen::Vector3d d = q - p;
@@ -191,7 +206,7 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
   s.distance = r;
   const double cos_light = nl.dot(-s.wi);  // one-sided emitter
   if (cos_light <= 0) return s;
-  s.irradiance = (l.intensity.cast<double>() * (cos_light * area / (n * r2))).cast<float>();
+  s.irradiance = SaturateToFloat(l.intensity.cast<double>() * (cos_light * area / (n * r2)));
   return s;
 }
 

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <string>
 
@@ -236,6 +237,39 @@ TEST(Lights, ValidationNamesTheField) {
   l.radius = 0.5;
   l.samples = 0;
   EXPECT_NE(message(l).find("light.samples"), std::string::npos);
+  // Emitters whose area overflows a double (inf times a zero channel was NaN in the shading).
+  l = ok;
+  l.kind = LightKind::kArea;
+  l.half_size = {1e200, 1e200};
+  EXPECT_NE(message(l).find("the area 4 hx hy overflows"), std::string::npos);
+  l.shape = AreaShape::kSphere;
+  l.radius = 1e160;
+  EXPECT_NE(message(l).find("the area 4 pi r^2 overflows"), std::string::npos);
+}
+
+// Irradiance beyond the float range saturates at FLT_MAX instead of an out-of-range conversion
+// (undefined behaviour; the sanitizer tree's float-cast-overflow check stops on it).
+TEST(Lights, IrradianceBeyondFloatSaturates) {
+  Light huge;
+  huge.kind = LightKind::kArea;
+  huge.shape = AreaShape::kRectangle;
+  huge.position = {0, 0, 1};
+  huge.direction = {0, 0, -1};
+  huge.tangent_u = {1, 0, 0};
+  huge.tangent_v = {0, 1, 0};
+  huge.half_size = {1e150, 1e150};
+  huge.intensity = {1.0f, 0.0f, 2.0f};
+  huge.samples = 1;
+  ASSERT_TRUE(ValidateLight(huge).ok());
+  const LightSample s = SampleLight(huge, Eigen::Vector3d::Zero(), 0);
+  EXPECT_TRUE(s.irradiance.allFinite()) << s.irradiance.transpose();
+  EXPECT_EQ(s.irradiance.x(), std::numeric_limits<float>::max());
+  EXPECT_EQ(s.irradiance.y(), 0.0f);
+  Light point;
+  point.position = {0, 0, 1e-30};
+  point.intensity = {1e30f, 1e30f, 1e30f};
+  const LightSample p = SampleLight(point, Eigen::Vector3d::Zero(), 0);
+  EXPECT_EQ(p.irradiance.x(), std::numeric_limits<float>::max());
 }
 
 TEST(Lights, SameShadowGeometryIgnoresColourOnly) {
