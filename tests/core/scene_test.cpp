@@ -49,6 +49,16 @@ Light PointAbove(const SynthScene& s, double x_shift = 0.0) {
   return l;
 }
 
+// A sphere light of 64 strata where PointAbove puts its point light.
+Light SphereAbove(const SynthScene& s) {
+  Light l = PointAbove(s);
+  l.kind = LightKind::kArea;
+  l.shape = AreaShape::kSphere;
+  l.radius = 0.08 * s.bounds.diagonal().norm();
+  l.samples = 64;
+  return l;
+}
+
 double MaxAbsDiff(const cv::Mat1f& a, const cv::Mat1f& b) { return cv::norm(a, b, cv::NORM_INF); }
 
 TEST(SceneTest, AddReferenceRejectsDuplicatesAndBadInput) {
@@ -114,11 +124,7 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
     ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
     ASSERT_TRUE(exact_scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
   }
-  Light area = PointAbove(f.scene);
-  area.kind = LightKind::kArea;
-  area.shape = AreaShape::kSphere;
-  area.radius = 0.08 * f.scene.bounds.diagonal().norm();
-  area.samples = 64;
+  const Light area = SphereAbove(f.scene);
   VisibilityBudget coarse;
   coarse.error_target = 0.2;
   auto approximate = scene.SetLight("soft", area, coarse);
@@ -384,11 +390,7 @@ TEST(SceneTest, CancelledLightEditsChangeNothing) {
   const Fixture& f = Teapot();
   Scene scene;
   ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
-  Light area = PointAbove(f.scene);
-  area.kind = LightKind::kArea;
-  area.shape = AreaShape::kSphere;
-  area.radius = 0.08 * f.scene.bounds.diagonal().norm();
-  area.samples = 64;
+  const Light area = SphereAbove(f.scene);
   VisibilityBudget coarse;
   coarse.error_target = 0.2;
   auto created = scene.SetLight("soft", area, coarse);

@@ -752,10 +752,9 @@ struct AddRemoveFixture {
   ComponentMesh empty;  // keeps mesh_id 1 = reference B in the added-only BVH
 };
 
-TEST(VisibilityUpdate, ReferenceAddedAfterLightsExistIsRetracedCorrectly) {
-  AddRemoveFixture f;
-  ASSERT_EQ(cv::countNonZero(f.a.shape_index == 1), 0);  // A does not see the sphere
-  const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
+// A 0.4 x 0.4 rectangle of 16 strata where the point light PointLight({-3, 0, 3}) is, facing the
+// scene of AddRemoveFixture.
+Light AreaBesidePointLight() {
   Light area;
   area.kind = LightKind::kArea;
   area.position = {-3, 0, 3};
@@ -764,6 +763,14 @@ TEST(VisibilityUpdate, ReferenceAddedAfterLightsExistIsRetracedCorrectly) {
   area.tangent_v = {0, 1, 0};
   area.half_size = {0.2, 0.2};
   area.samples = 16;
+  return area;
+}
+
+TEST(VisibilityUpdate, ReferenceAddedAfterLightsExistIsRetracedCorrectly) {
+  AddRemoveFixture f;
+  ASSERT_EQ(cv::countNonZero(f.a.shape_index == 1), 0);  // A does not see the sphere
+  const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
+  const Light area = AreaBesidePointLight();
   for (const Light& light : {PointLight({-3, 0, 3}), area}) {
     auto before = ComputeVisibility(*only_a, Input(f.a), light);
     ASSERT_TRUE(before.ok());
@@ -855,14 +862,7 @@ TEST(Visibility, StreamAndPacketTracingGiveTheSameMasks) {
 TEST(Visibility, CancelStopsEveryKindOfPass) {
   AddRemoveFixture f;
   const auto only_a = Bvh({&f.ma}), both = Bvh({&f.ma, &f.mb}), only_b = Bvh({&f.empty, &f.mb});
-  Light area;
-  area.kind = LightKind::kArea;
-  area.position = {-3, 0, 3};
-  area.direction = Eigen::Vector3d(3, 0, -3).normalized();
-  area.tangent_u = Eigen::Vector3d(1, 0, 1).normalized();
-  area.tangent_v = {0, 1, 0};
-  area.half_size = {0.2, 0.2};
-  area.samples = 16;
+  const Light area = AreaBesidePointLight();
   const std::atomic<bool> set{true}, unset{false};
   for (const Light& light : {PointLight({-3, 0, 3}), area}) {
     for (ShadowTracing tracing : {ShadowTracing::kPackets16, ShadowTracing::kStream}) {

@@ -272,6 +272,44 @@ TEST(Viewers, FastFramesInMotionArePointSplatsUnlessQuadsAreAsked) {
   }
 }
 
+// A sphere light over the demo teapot with `samples` strata. At 1024 its exact pass over the demo
+// at 256^2 traces about 10^8 shadow rays: 10-30 s on two threads, far longer than the deadlines of
+// the tests that use it.
+v1::CreateLightRequest SphereLight(const std::string& id, int samples) {
+  v1::CreateLightRequest cl;
+  cl.set_parent("scenes/teapot");
+  cl.set_light_id(id);
+  v1::AreaLight* area = cl.mutable_light()->mutable_area();
+  area->set_shape(v1::AREA_SHAPE_SPHERE);
+  area->mutable_center()->set_x(1.5);
+  area->mutable_center()->set_y(-1.0);
+  area->mutable_center()->set_z(2.5);
+  area->set_radius(0.4);
+  area->set_samples(samples);
+  area->mutable_radiance()->set_r(20);
+  area->mutable_radiance()->set_g(20);
+  area->mutable_radiance()->set_b(20);
+  return cl;
+}
+
+v1::CreateLightRequest QuickPointLight(const std::string& id) {
+  v1::CreateLightRequest cl;
+  cl.set_parent("scenes/teapot");
+  cl.set_light_id(id);
+  v1::PointLight* point = cl.mutable_light()->mutable_point();
+  point->mutable_position()->set_z(3);
+  point->mutable_intensity()->set_r(5);
+  point->mutable_intensity()->set_g(5);
+  point->mutable_intensity()->set_b(5);
+  return cl;
+}
+
+v1::ServerStats Stats(v1::Relight::Stub& stub) {
+  v1::ServerStats stats;
+  EXPECT_TRUE(stub.GetServerStats(Ctx().get(), {}, &stats).ok());
+  return stats;
+}
+
 // Progressive refinement of shadows: an area light created under a coarse error target answers
 // with approximate visibility; once it is still, the server retraces it exactly, tells watchers
 // (KIND_LIGHT_UPDATED, no client edit) and the mask changes.
@@ -283,19 +321,7 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   ASSERT_TRUE(w.subscribed);
   auto& watch = w.stream;
   auto& wctx = w.ctx;
-  v1::CreateLightRequest cl;
-  cl.set_parent("scenes/teapot");
-  cl.set_light_id("soft");
-  v1::AreaLight* area = cl.mutable_light()->mutable_area();
-  area->set_shape(v1::AREA_SHAPE_SPHERE);
-  area->mutable_center()->set_x(1.5);
-  area->mutable_center()->set_y(-1.0);
-  area->mutable_center()->set_z(2.5);
-  area->set_radius(0.4);
-  area->set_samples(64);
-  area->mutable_radiance()->set_r(20);
-  area->mutable_radiance()->set_g(20);
-  area->mutable_radiance()->set_b(20);
+  v1::CreateLightRequest cl = SphereLight("soft", 64);
   cl.mutable_budget()->set_error_target(0.2);
   v1::LightChange change;
   grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
@@ -347,43 +373,6 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   (void)watch->Finish();
 }
 
-// A sphere light whose exact pass over the demo at 256^2 traces about 10^8 shadow rays: 10-30 s on
-// two threads, far longer than the deadlines below.
-v1::CreateLightRequest HeavyAreaLight(const std::string& id) {
-  v1::CreateLightRequest cl;
-  cl.set_parent("scenes/teapot");
-  cl.set_light_id(id);
-  v1::AreaLight* area = cl.mutable_light()->mutable_area();
-  area->set_shape(v1::AREA_SHAPE_SPHERE);
-  area->mutable_center()->set_x(1.5);
-  area->mutable_center()->set_y(-1.0);
-  area->mutable_center()->set_z(2.5);
-  area->set_radius(0.4);
-  area->set_samples(1024);
-  area->mutable_radiance()->set_r(20);
-  area->mutable_radiance()->set_g(20);
-  area->mutable_radiance()->set_b(20);
-  return cl;
-}
-
-v1::CreateLightRequest QuickPointLight(const std::string& id) {
-  v1::CreateLightRequest cl;
-  cl.set_parent("scenes/teapot");
-  cl.set_light_id(id);
-  v1::PointLight* point = cl.mutable_light()->mutable_point();
-  point->mutable_position()->set_z(3);
-  point->mutable_intensity()->set_r(5);
-  point->mutable_intensity()->set_g(5);
-  point->mutable_intensity()->set_b(5);
-  return cl;
-}
-
-v1::ServerStats Stats(v1::Relight::Stub& stub) {
-  v1::ServerStats stats;
-  EXPECT_TRUE(stub.GetServerStats(Ctx().get(), {}, &stats).ok());
-  return stats;
-}
-
 // A light edit whose client goes away (here: its deadline passes) stops tracing: the next edit of
 // the scene is served at once, and the abandoned light was never created. Without the
 // cancellation the next edit waits behind the whole trace and misses its 5 s deadline.
@@ -392,7 +381,7 @@ TEST(Viewers, AbandonedLightEditStopsTracing) {
   ASSERT_TRUE(server);
   auto stub = server->Stub();
   v1::LightChange change;
-  grpc::Status s = stub->CreateLight(Ctx(0.5).get(), HeavyAreaLight("heavy"), &change);
+  grpc::Status s = stub->CreateLight(Ctx(0.5).get(), SphereLight("heavy", 1024), &change);
   ASSERT_EQ(s.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << s.error_message();
   s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
   ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
@@ -417,7 +406,7 @@ TEST(Viewers, RefinementYieldsToAnEdit) {
   auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::CreateLightRequest cl = HeavyAreaLight("soft");
+  v1::CreateLightRequest cl = SphereLight("soft", 1024);
   cl.mutable_budget()->set_error_target(0.3);
   v1::LightChange change;
   grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
