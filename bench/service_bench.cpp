@@ -15,6 +15,8 @@
 //
 //   service_bench [--size=512] [--edits=30] [--seconds=3] [--viewers=16] [--threads=2]
 //                 [--depth=4] [--csv=PATH]
+#include <tbb/global_control.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -259,7 +261,7 @@ int Run(const Flags& flags) {
   }
   SceneOptions options;
   options.materials = synth->materials;
-  options.threads = flags.threads;
+  tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism, flags.threads);
   Scene local(options);
   const std::vector<Camera> cams =
       ReferenceCameras(*synth, refs.references_size(), flags.size, flags.size);

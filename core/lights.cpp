@@ -24,8 +24,8 @@ double SpotFalloff(const Light& l, const Eigen::Vector3d& from_light) {
   return t * t * (3.0 - 2.0 * t);
 }
 
-// Irradiance in float: a finite double beyond FLT_MAX (a huge emitter, a point next to a light) is
-// FLT_MAX, not an out-of-range conversion (undefined behaviour); inf stays inf.
+// Irradiance in float: a value beyond FLT_MAX (a huge emitter, a point next to a light) is
+// FLT_MAX, not an out-of-range conversion (undefined behaviour).
 Eigen::Vector3f SaturateToFloat(const Eigen::Vector3d& e) {
   constexpr double kMax = std::numeric_limits<float>::max();
   return Eigen::Vector3d(std::min(e.x(), kMax), std::min(e.y(), kMax), std::min(e.z(), kMax))

@@ -337,6 +337,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
+      if (!same_offsets) light_entry.error_estimate = 0.0;  // every mask traced exactly
       light_entry.AddIrradianceSlot(next->references[added].id);
     }
   }
@@ -371,6 +372,7 @@ Status Scene::RemoveReference(const std::string& id) {
       if (!mask.ok()) return mask.status();
       light_entry.visibility[ref_id] = *std::move(mask);
     }
+    if (!same_offsets) light_entry.error_estimate = 0.0;  // every mask traced exactly
   }
   next->ResetShadingCache();
   Publish(std::move(next));

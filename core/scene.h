@@ -40,7 +40,6 @@ struct SceneOptions {
   // reference (FootprintErrorBound, core/simplify.h; 0 disables simplification).
   double simplify_error_pixels = 0.5;
   MaterialTable materials;
-  int threads = 0;  // 0 = TBB default
 };
 
 enum class PreprocessStage { kSegment, kMesh, kNormals, kSimplify, kBvh, kVisibility, kDone };

@@ -26,6 +26,7 @@ constexpr int kTile = kVisibilityTile;  // one coherent packet of 16 per sample 
 // Point-like passes: the smallest range of packets one TBB task traces (about 512 rays; a task
 // costs ~1 us, a packet ~1 us).
 constexpr int64_t kPacketsPerTask = 32;
+constexpr int kExactBatchStrata = 64;  // strata per batch of an exact area-light pass
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // What a pass does with one pixel.
@@ -598,8 +599,12 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   const double budget_ms = options.budget.time_budget_ms;
   const bool adaptive = plan.area && (target > 0 || budget_ms > 0);
   if (plan.area && !adaptive) plan.order = StratumOrder(plan.strata, /*balanced=*/false);
-  const int first = adaptive ? std::clamp(options.first_batch, 1, strata) : strata;
-  const int later = std::max(1, options.later_batch);
+  // Exact passes run in batches of kExactBatchStrata too, only so that a cancel is seen within a
+  // batch of a tile row (a 4096-wide row at 1024 strata is 1.7e7 rays); each pixel still adds its
+  // strata in the same order, so the result is the same, bit for bit.
+  const int first =
+      adaptive ? std::clamp(options.first_batch, 1, strata) : std::min(strata, kExactBatchStrata);
+  const int later = adaptive ? std::max(1, options.later_batch) : kExactBatchStrata;
   const int tile_rows = static_cast<int>(surface->row_begin().size()) - 1;
   auto elapsed_ms = [&] {
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
@@ -645,7 +650,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
                         if (cancelled()) return;
                         LightUpdateStats c;
                         RowBuffers& buf = buffers.local();
-                        for (int row = r.begin(); row < r.end(); ++row) {
+                        for (int row = r.begin(); row < r.end() && !cancelled(); ++row) {
                           if (pass.first_pass) InitRows(pass, row);
                           TraceRow(pass, row, &buf, &c);
                         }

@@ -66,10 +66,9 @@ struct VisibilityOptions {
   int first_batch = 4;
   int later_batch = 4;
   // Set by another thread (a client that went away, a mutation that preempts a refinement): the
-  // pass stops at its next task and answers CANCELLED. A task is a range of 32 packets (point-like
-  // lights: well under a millisecond) or one tile row and batch of strata (area lights; an exact
-  // pass is one batch of all strata: 4 x 1024 pixels x 1024 samples is about a second on one
-  // core). Never read after the pass returns.
+  // pass stops and answers CANCELLED. Polled per range of packets (point-like lights) and per
+  // tile row and batch of strata (area lights; exact passes run in batches of 64 strata, so a
+  // 1024-wide row is at most 4 x 1024 x 64 rays). Never read after the pass returns.
   const std::atomic<bool>* cancel = nullptr;
 };
 

@@ -22,7 +22,8 @@ std::string ServerUsage() {
   --listen=HOST:PORT        address to serve on (default 127.0.0.1:50051; port 0 picks one and
                             prints "relightd listening on HOST:PORT")
   --data-dir=DIR            persist scenes, references and lights here (default: none)
-  --threads=N               worker threads (default: hardware threads)
+  --threads=N               worker threads, and the parallelism of every pass (default: hardware
+                            threads)
   --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0 = 2^31 - 1)
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-viewers=N           concurrent StreamViews (default 64)

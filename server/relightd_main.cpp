@@ -4,11 +4,13 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/security/server_credentials.h>
 #include <signal.h>
+#include <tbb/global_control.h>
 
 #include <chrono>
 #include <cstdio>
 #include <functional>
 #include <iostream>
+#include <optional>
 #include <thread>
 
 #include "core/image_io.h"
@@ -73,8 +75,11 @@ int Run(int argc, char** argv) {
   relight::SetExrLimits(side, side);
 
   const int threads = o.threads > 0 ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  // --threads also bounds the parallel passes (TBB, and Embree's builds on TBB) for the whole
+  // process; without it they took every core whatever the flag said.
+  std::optional<tbb::global_control> parallelism;
+  if (o.threads > 0) parallelism.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
   relight::SceneOptions scene_options;
-  scene_options.threads = o.threads;
   relight::server::SceneStore store(o.limits, scene_options, relight::server::DataDir(o.data_dir));
   if (relight::Status s = store.Load(); !s.ok()) {
     std::cerr << "relightd: --data-dir " << o.data_dir << ": " << s.message() << "\n";

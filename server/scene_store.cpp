@@ -418,7 +418,14 @@ void SceneStore::Refine(const std::shared_ptr<SceneEntry>& entry, const std::str
   v1::Light light;
   bool preempted = false;
   {
-    std::lock_guard<std::mutex> mutation(entry->mutation_mu);
+    // Never waits for the lock: a refinement blocked behind another scene change (or another
+    // refinement) would hold a pool thread, and with every thread so held the edit that should
+    // preempt the running refinement could not even start. It is asked again later instead.
+    std::unique_lock<std::mutex> mutation(entry->mutation_mu, std::try_to_lock);
+    if (!mutation.owns_lock()) {
+      ScheduleRefinement(entry, light_id, edit);
+      return;
+    }
     {
       std::lock_guard<std::mutex> lock(entry->mu);
       auto it = entry->lights.find(light_id);
@@ -437,6 +444,7 @@ void SceneStore::Refine(const std::shared_ptr<SceneEntry>& entry, const std::str
     }
     if (absl::IsCancelled(stats.status())) {
       preempted = true;
+      ++refinements_preempted;  // before the lock is released: the preempting edit sees it
     } else if (!stats.ok()) {
       LogWarning(absl::StrCat("refining ", light.name(), ": ", stats.status().message()));
       return;
@@ -449,7 +457,6 @@ void SceneStore::Refine(const std::shared_ptr<SceneEntry>& entry, const std::str
   if (preempted) {
     // After the mutations that preempted it; if one of them edits this light, the edit count
     // differs by then and this refinement is dropped.
-    ++refinements_preempted;
     ScheduleRefinement(entry, light_id, edit);
   }
 }

@@ -327,11 +327,6 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
   ASSERT_TRUE(s.ok()) << s.error_message();
   ASSERT_GT(change.stats().error_estimate(), 0.0) << "the coarse pass was exact";
-  v1::GetVisibilityMaskRequest mreq;
-  mreq.set_reference("scenes/teapot/references/ref0");
-  mreq.set_light("scenes/teapot/lights/soft");
-  v1::VisibilityMask coarse;
-  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &coarse).ok());
   // A colour change at once (before the refinement's delay) keeps the coarse masks and must say
   // so: the refinement scheduled for the creation is dropped (the light was edited since), so only
   // this answer's error estimate can ask for another.
@@ -343,6 +338,13 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   ASSERT_TRUE(s.ok()) << s.error_message();
   EXPECT_FALSE(recoloured.stats().retraced());
   EXPECT_EQ(recoloured.stats().error_estimate(), change.stats().error_estimate());
+  // The coarse mask, read after the colour change, which keeps it: the 300 ms refinement delay
+  // runs from the colour change, so the mask is read well before it.
+  v1::GetVisibilityMaskRequest mreq;
+  mreq.set_reference("scenes/teapot/references/ref0");
+  mreq.set_light("scenes/teapot/lights/soft");
+  v1::VisibilityMask coarse;
+  ASSERT_TRUE(stub->GetVisibilityMask(Ctx().get(), mreq, &coarse).ok());
 
   v1::SceneEvent ev;
   bool created = false, refined = false;
@@ -380,6 +382,7 @@ TEST(Viewers, AbandonedLightEditStopsTracing) {
   auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
+  Stats(*stub);  // the channel is connected before the 0.5 s deadline starts
   v1::LightChange change;
   grpc::Status s = stub->CreateLight(Ctx(0.5).get(), SphereLight("heavy", 1024), &change);
   ASSERT_EQ(s.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << s.error_message();
@@ -424,6 +427,35 @@ TEST(Viewers, RefinementYieldsToAnEdit) {
   ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
   EXPECT_EQ(Stats(*stub).refinements_preempted(), 1);
   EXPECT_TRUE(wait_for_refinement()) << "the preempted refinement was not asked again";
+}
+
+// Two approximate lights of one scene on a two-thread pool: while the first one's refinement runs,
+// the second one's must not wait for the scene's lock on the other pool thread (it is asked again
+// later instead), or the edit that should preempt the first could not even start.
+TEST(Viewers, TwoRefinementsStillLetAnEditThrough) {
+  auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  for (const char* id : {"soft_a", "soft_b"}) {
+    v1::CreateLightRequest cl = SphereLight(id, 1024);
+    cl.mutable_budget()->set_error_target(0.3);
+    v1::LightChange change;
+    grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
+    ASSERT_TRUE(s.ok()) << s.error_message();
+    ASSERT_GT(change.stats().error_estimate(), 0.0) << id;
+  }
+  bool running = false;
+  for (int i = 0; i < 200 && !running; ++i) {
+    running = Stats(*stub).refinements_running() == 1;
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(running) << server->Log();
+  // Long enough for the second light's refinement (300 ms after its creation) to come and go.
+  std::this_thread::sleep_for(std::chrono::milliseconds(700));
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
+  ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
+  EXPECT_GE(Stats(*stub).refinements_preempted(), 1);
 }
 
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
