@@ -261,7 +261,8 @@ int Run(const Flags& flags) {
   }
   SceneOptions options;
   options.materials = synth->materials;
-  tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism, flags.threads);
+  tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
+                                  std::max(1, flags.threads));
   Scene local(options);
   const std::vector<Camera> cams =
       ReferenceCameras(*synth, refs.references_size(), flags.size, flags.size);
