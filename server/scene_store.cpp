@@ -405,8 +405,15 @@ void SceneStore::MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entr
   ScheduleRefinement(entry, light_id, edit);
 }
 
+void SceneStore::StopRefinements() {
+  refinements_stopped_.store(true);
+  std::lock_guard<std::mutex> lock(mu_);
+  for (const auto& [id, entry] : scenes_) entry->preempt_refinement.store(true);
+}
+
 void SceneStore::ScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
                                     const std::string& light_id, int64_t edit) {
+  if (refinements_stopped_.load()) return;
   // The store outlives the pool that runs the task (relightd_main); the entry may not.
   schedule_(refine_delay_, [this, weak = std::weak_ptr<SceneEntry>(entry), light_id, edit] {
     if (std::shared_ptr<SceneEntry> e = weak.lock()) Refine(e, light_id, edit);
@@ -437,7 +444,7 @@ void SceneStore::Refine(const std::shared_ptr<SceneEntry>& entry, const std::str
     // a mutation already waiting is seen here, a later one raises the flag during the retrace.
     entry->preempt_refinement.store(false);
     StatusOr<LightUpdateStats> stats = absl::CancelledError("a mutation is waiting");
-    if (entry->mutations_waiting.load() == 0) {
+    if (entry->mutations_waiting.load() == 0 && !refinements_stopped_.load()) {
       ++refinements_running;
       stats = entry->scene->RefineLight(light_id, {}, &entry->preempt_refinement);
       --refinements_running;

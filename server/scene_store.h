@@ -130,6 +130,9 @@ class SceneStore {
   // it is then asked again. Without a scheduler nothing is refined. Call before serving.
   using Scheduler = std::function<void(std::chrono::milliseconds, std::function<void()>)>;
   void SetRefinementScheduler(Scheduler schedule, std::chrono::milliseconds delay);
+  // Shutdown: running refinements stop (nothing changes) and none starts or is asked again, so
+  // the worker pool drains at once instead of waiting for exact retraces.
+  void StopRefinements();
 
   // ---- Queries ----
   // FAILED_PRECONDITION when the scene has no references yet.
@@ -161,6 +164,7 @@ class SceneStore {
   std::atomic<int64_t> light_edits_cancelled{0};
 
  private:
+  std::atomic<bool> refinements_stopped_{false};
   std::shared_ptr<SceneEntry> NewEntry(const std::string& id, const std::string& display_name,
                                        int64_t create_time, const SceneOptions& options) const;
   void Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,

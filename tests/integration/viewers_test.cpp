@@ -458,6 +458,30 @@ TEST(Viewers, TwoRefinementsStillLetAnEditThrough) {
   EXPECT_GE(Stats(*stub).refinements_preempted(), 1);
 }
 
+// SIGTERM during a refinement: the exact retrace stops, so the server exits (0) after its 5 s
+// shutdown grace (measured: 5.0 s without any refinement) rather than after the retrace, which
+// at 512^2 and 1024 samples takes well over 20 s on two threads. Bound: 12 s.
+TEST(Viewers, ShutdownStopsARunningRefinement) {
+  auto server = Relightd::Start({"--demo", "--demo-size=512", "--threads=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::CreateLightRequest cl = SphereLight("soft", 1024);
+  cl.mutable_budget()->set_error_target(0.3);
+  v1::LightChange change;
+  ASSERT_TRUE(stub->CreateLight(Ctx().get(), cl, &change).ok());
+  bool running = false;
+  for (int i = 0; i < 200 && !running; ++i) {
+    running = Stats(*stub).refinements_running() == 1;
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(running) << server->Log();
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(server->Stop(SIGTERM), 0);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(seconds, 12.0) << server->Log();
+}
+
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
   auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
   ASSERT_TRUE(server);
