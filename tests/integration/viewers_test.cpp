@@ -310,6 +310,20 @@ v1::ServerStats Stats(v1::Relight::Stub& stub) {
   return stats;
 }
 
+// The demo's sphere light at 1024 samples under a coarse error target: answered at once, then
+// refined by an exact retrace of many seconds.
+v1::CreateLightRequest CoarseHeavySphereLight(const std::string& id) {
+  v1::CreateLightRequest cl = SphereLight(id, 1024);
+  cl.mutable_budget()->set_error_target(0.3);
+  return cl;
+}
+
+// Polls until one refinement runs (10 s at most).
+bool WaitForRunningRefinement(v1::Relight::Stub& stub) {
+  return WaitForStats(
+      stub, [](const v1::ServerStats& st) { return st.refinements_running() == 1; }, 1000);
+}
+
 // Progressive refinement of shadows: an area light created under a coarse error target answers
 // with approximate visibility; once it is still, the server retraces it exactly, tells watchers
 // (KIND_LIGHT_UPDATED, no client edit) and the mask changes.
@@ -409,24 +423,15 @@ TEST(Viewers, RefinementYieldsToAnEdit) {
   auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::CreateLightRequest cl = SphereLight("soft", 1024);
-  cl.mutable_budget()->set_error_target(0.3);
   v1::LightChange change;
-  grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
+  grpc::Status s = stub->CreateLight(Ctx().get(), CoarseHeavySphereLight("soft"), &change);
   ASSERT_TRUE(s.ok()) << s.error_message();
   ASSERT_GT(change.stats().error_estimate(), 0.0) << "the coarse pass was exact";
-  auto wait_for_refinement = [&] {
-    for (int i = 0; i < 200; ++i) {
-      if (Stats(*stub).refinements_running() == 1) return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    return false;
-  };
-  ASSERT_TRUE(wait_for_refinement()) << server->Log();
+  ASSERT_TRUE(WaitForRunningRefinement(*stub)) << server->Log();
   s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
   ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
   EXPECT_EQ(Stats(*stub).refinements_preempted(), 1);
-  EXPECT_TRUE(wait_for_refinement()) << "the preempted refinement was not asked again";
+  EXPECT_TRUE(WaitForRunningRefinement(*stub)) << "the preempted refinement was not asked again";
 }
 
 // Two approximate lights of one scene on a two-thread pool: while the first one's refinement runs,
@@ -437,19 +442,12 @@ TEST(Viewers, TwoRefinementsStillLetAnEditThrough) {
   ASSERT_TRUE(server);
   auto stub = server->Stub();
   for (const char* id : {"soft_a", "soft_b"}) {
-    v1::CreateLightRequest cl = SphereLight(id, 1024);
-    cl.mutable_budget()->set_error_target(0.3);
     v1::LightChange change;
-    grpc::Status s = stub->CreateLight(Ctx().get(), cl, &change);
+    grpc::Status s = stub->CreateLight(Ctx().get(), CoarseHeavySphereLight(id), &change);
     ASSERT_TRUE(s.ok()) << s.error_message();
     ASSERT_GT(change.stats().error_estimate(), 0.0) << id;
   }
-  bool running = false;
-  for (int i = 0; i < 200 && !running; ++i) {
-    running = Stats(*stub).refinements_running() == 1;
-    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  ASSERT_TRUE(running) << server->Log();
+  ASSERT_TRUE(WaitForRunningRefinement(*stub)) << server->Log();
   // Long enough for the second light's refinement (300 ms after its creation) to come and go.
   std::this_thread::sleep_for(std::chrono::milliseconds(700));
   v1::LightChange change;
@@ -465,16 +463,9 @@ TEST(Viewers, ShutdownStopsARunningRefinement) {
   auto server = Relightd::Start({"--demo", "--demo-size=512", "--threads=2"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
-  v1::CreateLightRequest cl = SphereLight("soft", 1024);
-  cl.mutable_budget()->set_error_target(0.3);
   v1::LightChange change;
-  ASSERT_TRUE(stub->CreateLight(Ctx().get(), cl, &change).ok());
-  bool running = false;
-  for (int i = 0; i < 200 && !running; ++i) {
-    running = Stats(*stub).refinements_running() == 1;
-    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  ASSERT_TRUE(running) << server->Log();
+  ASSERT_TRUE(stub->CreateLight(Ctx().get(), CoarseHeavySphereLight("soft"), &change).ok());
+  ASSERT_TRUE(WaitForRunningRefinement(*stub)) << server->Log();
   const auto t0 = std::chrono::steady_clock::now();
   EXPECT_EQ(server->Stop(SIGTERM), 0);
   const double seconds =
