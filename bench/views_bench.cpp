@@ -49,7 +49,9 @@ constexpr double kNearView = 0.03, kFarView = 0.125;
 // --all-sheets: every reference's sheet in every frame: the ray cast traces every reference's
 // full mesh (no primary-sheet selection), the forward warp splats every reference's quads
 // (RenderOptions::skip_covered_quads off);
-// --verbose-sheets: the selection's counts and time per set-up (stderr).
+// --verbose-sheets: the selection's counts and time per set-up (stderr);
+// --splat-bands=N: the forward warp's bands of desired rows per reference (RenderOptions::
+// splat_bands; frames identical for every N, 0 = automatic).
 bool g_all_sheets = false;
 bool g_verbose_sheets = false;
 
@@ -148,6 +150,7 @@ std::unique_ptr<Setup> MakeSetup(const std::string& name, int res) {
 
 // --cull=on|off: RenderOptions::cull_back_faces for every frame (-1: the default).
 int g_cull_back_faces = -1;
+int g_splat_bands = 0;  // --splat-bands=N: RenderOptions::splat_bands (0 automatic)
 
 StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, const Camera& cam,
                             bool quad_splats = true, bool all_sheets = g_all_sheets) {
@@ -156,6 +159,7 @@ StatusOr<Frame> RenderFrame(const Setup& s, ViewMode mode, int k, bool cache, co
   opt.use_shading_cache = cache;
   opt.quad_splats = quad_splats;
   if (g_cull_back_faces >= 0) opt.cull_back_faces = g_cull_back_faces != 0;
+  opt.splat_bands = g_splat_bands;
   opt.skip_covered_quads = !all_sheets;
   const std::vector<ViewSource> src = s.Sources(k);
   if (mode == ViewMode::kRayCast) {
@@ -548,6 +552,7 @@ int main(int argc, char** argv) {
     if (a == "--cull=on") relight::g_cull_back_faces = 1;
     if (a == "--cull=off") relight::g_cull_back_faces = 0;
     if (a == "--all-sheets") relight::g_all_sheets = true;
+    if (a.rfind("--splat-bands=", 0) == 0) relight::g_splat_bands = std::stoi(a.substr(14));
     if (a == "--verbose-sheets") relight::g_verbose_sheets = true;
     if (a.rfind("--resolutions=", 0) == 0) {
       resolutions.clear();

@@ -49,6 +49,10 @@ struct RenderOptions {
   // quads, as before. Point splats (quad_splats false) and back-face culling (cull_back_faces)
   // never leave anything out.
   bool skip_covered_quads = true;
+  // Forward warp: bands of desired rows per reference, splatted in parallel (core/splat.h; the
+  // frame is bit-identical for any value). <= 0: automatic (with fewer references than threads,
+  // ceil(threads / references) bands each, so that one reference keeps every thread busy; else 1).
+  int splat_bands = 0;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
   // hole_fill; the rest stays background (see the header comment). 0 disables hole filling.

@@ -2,6 +2,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <limits>
 
@@ -43,16 +44,22 @@ inline int FloorToInt(float x) {
   return i - (static_cast<float>(i) > x ? 1 : 0);
 }
 
-// Rasterises one triangle of warped points into the layer: pixel centres inside (inclusive
-// edges) take the nearest corner's source pixel and the linearly interpolated disparity (affine in
-// the image for a plane). Most triangles are about half a desired pixel in size and cover no
-// pixel centre or one, so the centre bounding box is found first, in float (the points are float:
-// exact), and the double-precision barycentrics only run for the centres inside it.
+// The desired rows one splat call writes, inclusive: its band (SplatOptions::row_begin/row_end).
+struct RowBand {
+  int lo, hi;
+};
+
+// Rasterises one triangle of warped points into the layer's rows band.lo ..= band.hi: pixel
+// centres inside (inclusive edges) take the nearest corner's source pixel and the linearly
+// interpolated disparity (affine in the image for a plane). Most triangles are about half a
+// desired pixel in size and cover no pixel centre or one, so the centre bounding box is found
+// first, in float (the points are float: exact), and the double-precision barycentrics only run
+// for the centres inside it. A centre's arithmetic does not depend on the band.
 void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint& b,
                        int32_t b_source, const WarpedPoint& c, int32_t c_source, int width,
-                       int height, LayerSample* layer) {
-  const int y0 = std::max(0, CeilToInt(std::min(a.y, std::min(b.y, c.y))));
-  const int y1 = std::min(height - 1, FloorToInt(std::max(a.y, std::max(b.y, c.y))));
+                       RowBand band, LayerSample* layer) {
+  const int y0 = std::max(band.lo, CeilToInt(std::min(a.y, std::min(b.y, c.y))));
+  const int y1 = std::min(band.hi, FloorToInt(std::max(a.y, std::max(b.y, c.y))));
   if (y0 > y1) return;
   const int x0 = std::max(0, CeilToInt(std::min(a.x, std::min(b.x, c.x))));
   const int x1 = std::min(width - 1, FloorToInt(std::max(a.x, std::max(b.x, c.x))));
@@ -81,11 +88,12 @@ void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint
 }
 
 // False when no desired pixel centre lies in the bounding box of the quad's corners (clipped to
-// the image), so neither of its triangles covers one. q11 may be dropped (delta = 0: its
-// coordinates are unspecified); then the box is the first triangle's, the only one rasterised.
+// the image's columns and the band's rows), so neither of its triangles covers one there. q11 may
+// be dropped (delta = 0: its coordinates are unspecified); then the box is the first triangle's,
+// the only one rasterised.
 inline bool QuadMayCoverACentre(const WarpedPoint& q00, const WarpedPoint& q10,
                                 const WarpedPoint& q01, const WarpedPoint& q11, int width,
-                                int height) {
+                                RowBand band) {
   float x_lo = std::min(q00.x, std::min(q10.x, q01.x));
   float x_hi = std::max(q00.x, std::max(q10.x, q01.x));
   float y_lo = std::min(q00.y, std::min(q10.y, q01.y));
@@ -96,7 +104,7 @@ inline bool QuadMayCoverACentre(const WarpedPoint& q00, const WarpedPoint& q10,
     y_lo = std::min(y_lo, q11.y);
     y_hi = std::max(y_hi, q11.y);
   }
-  return std::max(0, CeilToInt(y_lo)) <= std::min(height - 1, FloorToInt(y_hi)) &&
+  return std::max(band.lo, CeilToInt(y_lo)) <= std::min(band.hi, FloorToInt(y_hi)) &&
          std::max(0, CeilToInt(x_lo)) <= std::min(width - 1, FloorToInt(x_hi));
 }
 
@@ -135,10 +143,12 @@ inline bool IsBackFace(const BackFaceCull& cull, const cv::Vec3f& nf, const Eige
   return nw * nw >= cull.tau2 * n.squaredNorm() * w.squaredNorm();
 }
 
-// The span of a warped row's points: [first, last] of the points kept (first > last: none) and
-// [live_first, live_last] of those not culled as back faces.
+// The span of a warped row's points: [first, last] of the points kept (first > last: none),
+// [live_first, live_last] of those not culled as back faces, and [y_lo, y_hi] the desired rows
+// (as coordinates) of the kept points (y_lo > y_hi: none).
 struct RowSpan {
   int first, last, live_first, live_last;
+  float y_lo, y_hi;
 };
 
 // The warping equation (ARCHITECTURE.md §3) for reference pixels (u, v), u in [u0, u1], in
@@ -153,6 +163,7 @@ RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen:
   const cv::Vec3f* nrow = cull.normals != nullptr ? cull.normals->ptr<cv::Vec3f>(v) : nullptr;
   const Eigen::Vector3d p1_row = cull.P1.col(1) * v + cull.P1.col(2);
   int first = u1 + 1, last = u0 - 1, live_first = u1 + 1, live_last = u0 - 1;
+  float y_lo = kInf, y_hi = -kInf;
   for (int u = u0; u <= u1; ++u) {
     pts[u].delta = 0.0f;
     culled[u] = 0;
@@ -172,6 +183,8 @@ RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen:
               static_cast<float>(1.0 / static_cast<double>(delta_f))};
     first = std::min(first, u);
     last = u;
+    y_lo = std::min(y_lo, pts[u].y);
+    y_hi = std::max(y_hi, pts[u].y);
     if (nrow != nullptr && IsBackFace(cull, nrow[u], cull.P1.col(0) * u + p1_row, d1)) {
       culled[u] = 1;
       continue;
@@ -179,7 +192,7 @@ RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen:
     live_first = std::min(live_first, u);
     live_last = u;
   }
-  return {first, last, live_first, live_last};
+  return {first, last, live_first, live_last, y_lo, y_hi};
 }
 
 // Warps one reference and splats it into its layer in occlusion-compatible order. The warp is
@@ -191,9 +204,12 @@ RowSpan WarpRow(const ViewSource& source, const Eigen::Vector3d& a, const Eigen:
 // spans (one column to the left) have no live corner and are skipped.
 // covered (null: none): per quad, non-zero where an earlier source holds the surface; that
 // anchor's point splat and quad are left out (ViewSource::covered_quads).
+// band: the desired rows written. An anchor row whose point and quads cannot reach them (the
+// warped y of rows v and v + 1, widened by the point splat's rounding) is skipped whole; every
+// write is also clipped to them, so the skip only saves work.
 void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen::Matrix3d& M,
                  const BackFaceCull& cull, const uint8_t* covered,
-                 std::span<const WarpSheet> sheets, int dw, int dh, bool quads,
+                 std::span<const WarpSheet> sheets, int dw, RowBand band, bool quads,
                  std::vector<WarpedPoint>& rows_buffer, std::vector<uint8_t>& culled_buffer,
                  LayerSample* layer) {
   const int w = source.ref->width(), h = source.ref->height();
@@ -226,6 +242,17 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
           seg && !last_row ? source.segmentation->connect_right.ptr<uint8_t>(v + 1) : nullptr;
       const uint8_t* down0 = seg ? source.segmentation->connect_down.ptr<uint8_t>(v) : nullptr;
       const int32_t row_index = v * w;
+      // Nothing of this anchor row lands in the band: the point splat rounds y to within 0.5 of
+      // it, the quads span the warped y of rows v and v + 1 (NaN-free: kept points are finite).
+      {
+        float y_lo = span[v & 1].y_lo, y_hi = span[v & 1].y_hi;
+        if (!last_row && quads) {
+          y_lo = std::min(y_lo, span[(v + 1) & 1].y_lo);
+          y_hi = std::max(y_hi, span[(v + 1) & 1].y_hi);
+        }
+        if (y_hi + 1.0f < static_cast<float>(band.lo) || y_lo - 1.0f > static_cast<float>(band.hi))
+          continue;
+      }
       // Anchors outside the span of the row's kept points do nothing: the sheet's columns,
       // clipped to that span (in the direction of travel).
       int first = span[v & 1].first, last = span[v & 1].last;
@@ -259,7 +286,7 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         // the desired pixel centre: it fills an empty pixel or covers a clearly farther surface,
         // but yields to quads of its surface (which interpolate the exact depth).
         const int px = RoundHalfAway(q00.x), py = RoundHalfAway(q00.y);
-        if (!c0[u] && px >= 0 && px < dw && py >= 0 && py < dh) {
+        if (!c0[u] && px >= 0 && px < dw && py >= band.lo && py <= band.hi) {
           LayerSample& stored = layer[static_cast<size_t>(py) * dw + px];
           if (q00.z * static_cast<float>(1.0 + kBlendDepthTolerance) < stored.depth) {
             stored = {q00.z, i00};
@@ -277,12 +304,12 @@ void SplatSource(const ViewSource& source, const Eigen::Vector3d& a, const Eigen
         // holds no pixel centre cover nothing (each triangle's box lies inside the quad's).
         const WarpedPoint& q11 = p1[u + 1];
         if (c0[u] && c0[u + 1] && c1[u] && (c1[u + 1] || !(q11.delta > 0.0f))) continue;
-        if (!QuadMayCoverACentre(q00, q10, q01, q11, dw, dh)) continue;
+        if (!QuadMayCoverACentre(q00, q10, q01, q11, dw, band)) continue;
         const bool d0 = seg ? down0[u] != 0 : Connected(source, u, v, false);
         const bool d1 = seg ? down0[u + 1] != 0 : Connected(source, u + 1, v, false);
-        if (r0 && d0) RasteriseTriangle(q00, i00, q10, i00 + 1, q01, i00 + w, dw, dh, layer);
+        if (r0 && d0) RasteriseTriangle(q00, i00, q10, i00 + 1, q01, i00 + w, dw, band, layer);
         if (r1 && d1 && q11.delta > 0.0f) {
-          RasteriseTriangle(q10, i00 + 1, q11, i00 + w + 1, q01, i00 + w, dw, dh, layer);
+          RasteriseTriangle(q10, i00 + 1, q11, i00 + w + 1, q01, i00 + w, dw, band, layer);
         }
       }
     }
@@ -347,14 +374,19 @@ std::vector<WarpSheet> OcclusionCompatibleOrder(const Camera& reference, const C
 
 void SplatReference(const Camera& desired, const ViewSource& source, const SplatOptions& options,
                     std::vector<WarpedPoint>& rows, std::vector<uint8_t>& culled,
-                    std::vector<LayerSample>& layer) {
+                    std::span<LayerSample> layer) {
   const Camera& ref = source.ref->camera;
+  const int dw = desired.width(), dh = desired.height();
+  assert(layer.size() == static_cast<size_t>(dw) * dh);  // the caller sizes the layer
+  const RowBand band{std::max(0, options.row_begin), std::min(dh, options.row_end) - 1};
+  if (band.lo > band.hi) return;
   const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
   const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
-  // Cleared by the task that splats into it: the clear also brings the layer into this core's
+  // Cleared by the task that splats into it: the clear also brings the band into this core's
   // cache for the splats' scattered writes (resetting it in pass 2 instead, spread over both
   // cores, made pass 1 slower).
-  layer.assign(static_cast<size_t>(desired.width()) * desired.height(), LayerSample{kInf, -1});
+  std::fill(layer.begin() + static_cast<ptrdiff_t>(band.lo) * dw,
+            layer.begin() + static_cast<ptrdiff_t>(band.hi + 1) * dw, LayerSample{kInf, -1});
   // Back-face culling needs normals and a desired centre apart from the reference's (a
   // coincident reference sees only its front sides: the identity warp stays exact).
   BackFaceCull cull;
@@ -369,8 +401,50 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Splat
   }
   const uint8_t* covered =
       options.skip_covered && !source.covered_quads.empty() ? source.covered_quads.data() : nullptr;
-  SplatSource(source, a, M, cull, covered, OcclusionCompatibleOrder(ref, desired), desired.width(),
-              desired.height(), options.quads, rows, culled, layer.data());
+  SplatSource(source, a, M, cull, covered, OcclusionCompatibleOrder(ref, desired), dw, band,
+              options.quads, rows, culled, layer.data());
+}
+
+std::vector<int> SplatBands(const Camera& desired, const ViewSource& source, int n_bands) {
+  const int dh = desired.height();
+  n_bands = std::clamp(n_bands, 1, std::max(1, dh));
+  std::vector<int> bounds{0};
+  if (n_bands > 1) {
+    // Histogram of the warped rows of every 4th pixel of every 4th row (the warping equation
+    // and the guards of WarpRow, without the culling).
+    const Camera& ref = source.ref->camera;
+    const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
+    const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
+    std::vector<int64_t> count(static_cast<size_t>(dh), 0);
+    int64_t total = 0;
+    constexpr int kStride = 4;
+    for (int v = 0; v < source.ref->height(); v += kStride) {
+      const float* disp = source.ref->disparity.ptr<float>(v);
+      const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+      for (int u = 0; u < source.ref->width(); u += kStride) {
+        const double d1 = disp[u];
+        if (!(d1 > 0)) continue;
+        const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
+        const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
+        if (!(y.z() > kMinY3 * y_norm)) continue;
+        const double v2 = y.y() / y.z();
+        if (!(v2 > -0.5 && v2 < dh - 0.5)) continue;  // lands on no row (also NaN)
+        ++count[static_cast<size_t>(std::lround(v2))];
+        ++total;
+      }
+    }
+    // Boundary k at the first row where the running count reaches k / n of the total.
+    int64_t running = 0;
+    for (int r = 0; r < dh && static_cast<int>(bounds.size()) < n_bands; ++r) {
+      running += count[static_cast<size_t>(r)];
+      const int k = static_cast<int>(bounds.size());
+      if (total > 0 ? running * n_bands >= total * k : r + 1 >= dh * k / n_bands) {
+        if (r + 1 > bounds.back() && r + 1 < dh) bounds.push_back(r + 1);
+      }
+    }
+  }
+  bounds.push_back(dh);
+  return bounds;
 }
 
 }  // namespace relight

@@ -41,10 +41,18 @@
 //
 // Execution: the reference's rows are warped as the sheets reach them (two rows of warped points
 // at a time), so no warped coordinates go through memory; a layer belongs to one source, so
-// sources splat in parallel without synchronisation.
+// sources splat in parallel without synchronisation. One source may also be splatted by several
+// tasks at once, each owning a band of desired rows (SplatOptions::row_begin / row_end): every
+// task visits the reference in the same occlusion-compatible order and writes only the pixels
+// of its band, so each desired pixel sees exactly the writes, in exactly the order, of a single
+// task over the whole image (the layer is bit-identical). The warping equation runs in every
+// band's task (it is a small part of the work); reference rows whose warped points all land
+// outside the band are skipped after it. SplatBands places the bands' boundaries so that they
+// share the source's warped pixels about evenly.
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <vector>
 
@@ -78,13 +86,25 @@ struct SplatOptions {
   // The source's ViewSource::covered_quads are left out (RenderOptions::skip_covered_quads, for a
   // source that is not the nearest to the desired centre).
   bool skip_covered = false;
+  // The band of desired rows [row_begin, row_end) this call clears and writes (clamped to the
+  // image); the default is the whole image. Bands of one layer must not overlap.
+  int row_begin = 0;
+  int row_end = std::numeric_limits<int>::max();
 };
 
-// Warps `source` to `desired` and splats it into `layer`, which this resizes to the desired
-// image's pixel count and clears to {+inf, -1} (nothing landed) first. rows and culled are scratch
-// (two warped reference rows and their back-face flags), kept by the caller across frames.
+// Warps `source` to `desired` and splats it into the rows [options.row_begin, options.row_end)
+// of `layer` (desired width x height samples, row-major), which it clears to {+inf, -1} (nothing
+// landed) first; other rows are neither read nor written, so tasks with disjoint bands may share
+// a layer. rows and culled are scratch (two warped reference rows and their back-face flags), one
+// pair per concurrent call, kept by the caller across frames.
 void SplatReference(const Camera& desired, const ViewSource& source, const SplatOptions& options,
                     std::vector<ViewWorkspace::WarpedPoint>& rows, std::vector<uint8_t>& culled,
-                    std::vector<ViewWorkspace::LayerSample>& layer);
+                    std::span<ViewWorkspace::LayerSample> layer);
+
+// Boundaries b[0] = 0 < ... < b[k] = desired height (k <= n_bands, fewer when the image has
+// fewer rows) of k bands that receive about equal numbers of the source's warped foreground
+// pixels, estimated from every 4th pixel of every 4th row (a sixteenth of the warping equation).
+// Rows nothing lands on go to the nearest band; with no sample at all the bands are equal.
+std::vector<int> SplatBands(const Camera& desired, const ViewSource& source, int n_bands);
 
 }  // namespace relight

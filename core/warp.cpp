@@ -2,6 +2,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <atomic>
@@ -67,8 +68,7 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   WorkspaceLease lease(workspace);
   ViewWorkspace& ws = lease.get();
   if (ws.layers.size() < n_src) ws.layers.resize(n_src);
-  if (ws.warped_rows.size() < n_src) ws.warped_rows.resize(n_src);
-  if (ws.culled_rows.size() < n_src) ws.culled_rows.resize(n_src);
+  for (size_t i = 0; i < n_src; ++i) ws.layers[i].resize(n_pixels);
 
   // Sources whose centre coincides with the desired centre take every pixel they reach alone.
   std::vector<uint8_t> coincident(n_src, 0);
@@ -86,18 +86,45 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const double d = (sources[i].ref->camera.center() - desired.center()).norm();
     if (d < nearest_d * (1.0 - 1e-6)) nearest = i, nearest_d = d;
   }
-  // Pass 1, one task per source: warp and splat into the source's layer.
-  tbb::parallel_for(size_t{0}, n_src, [&](size_t i) {
+  // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except by
+  // the source nearest the desired centre (a coincident one reproduces its reference exactly
+  // and alone; a near one dominates the blend), with point splats only, and with back-face
+  // culling (the covering source's samples of a two-sided sheet may be culled).
+  auto skips_covered = [&](size_t i) {
+    return options.quad_splats && options.skip_covered_quads && !options.cull_back_faces &&
+           i != nearest;
+  };
+  // Pass 1: warp and splat each source into its layer, in bands of desired rows (core/splat.h:
+  // the layer is the same for any banding). One task per band. With fewer sources than threads a
+  // source gets ceil(threads / sources) bands, so that a single reference still keeps every
+  // thread busy; otherwise one (every band repeats the warping equation: on 2 threads with 4
+  // references a second band for the nearest source made frames slower, docs/views.md).
+  struct SplatTask {
+    size_t source;
+    int row_begin, row_end;
+  };
+  std::vector<SplatTask> tasks;
+  {
+    const size_t threads =
+        static_cast<size_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
+    const int automatic = n_src < threads ? static_cast<int>((threads + n_src - 1) / n_src) : 1;
+    for (size_t i = 0; i < n_src; ++i) {
+      const int n_bands = options.splat_bands > 0 ? options.splat_bands : automatic;
+      const std::vector<int> bounds = SplatBands(desired, sources[i], n_bands);
+      for (size_t b = 0; b + 1 < bounds.size(); ++b) tasks.push_back({i, bounds[b], bounds[b + 1]});
+    }
+  }
+  if (ws.warped_rows.size() < tasks.size()) ws.warped_rows.resize(tasks.size());
+  if (ws.culled_rows.size() < tasks.size()) ws.culled_rows.resize(tasks.size());
+  tbb::parallel_for(size_t{0}, tasks.size(), [&](size_t t) {
+    const size_t i = tasks[t].source;
     SplatOptions splat;
     splat.quads = options.quad_splats;
     splat.cull_back_faces = options.cull_back_faces;
-    // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except by
-    // the source nearest the desired centre (a coincident one reproduces its reference exactly
-    // and alone; a near one dominates the blend), with point splats only, and with back-face
-    // culling (the covering source's samples of a two-sided sheet may be culled).
-    splat.skip_covered = options.quad_splats && options.skip_covered_quads &&
-                         !options.cull_back_faces && i != nearest;
-    SplatReference(desired, sources[i], splat, ws.warped_rows[i], ws.culled_rows[i], ws.layers[i]);
+    splat.skip_covered = skips_covered(i);
+    splat.row_begin = tasks[t].row_begin;
+    splat.row_end = tasks[t].row_end;
+    SplatReference(desired, sources[i], splat, ws.warped_rows[t], ws.culled_rows[t], ws.layers[i]);
   });
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();

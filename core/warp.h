@@ -21,7 +21,8 @@
 // highest-weight candidate. The view-independent shading (ambient + diffuse, cached or not) is
 // blended; the view-dependent specular is evaluated once, at the highest-weight candidate.
 //
-// Execution: pass 1 runs one TBB task per reference (SplatReference, each into its own layer).
+// Execution: pass 1 runs TBB tasks per reference and band of desired rows (SplatReference, each
+// reference into its own layer; RenderOptions::splat_bands, frames bit-identical for any banding).
 // Pass 2 composites and shades blocks of desired rows in parallel and writes every output pixel
 // once (background included) into planes recycled from the previous frame (AcquireFrame).
 // Holes: core/frame.h (FillHoles).

@@ -644,6 +644,110 @@ TEST(WarpTest, BackFaceCullingOfAClosedBoxLeavesOutTheFarReference) {
   EXPECT_EQ(cv::countNonZero(Warp(des, std::span(&src[1], 1), {}, MaterialTable{}, cull).valid), 0);
 }
 
+// Pass 1 in bands of desired rows (core/splat.h) writes every desired pixel with the same
+// writes in the same order as one task over the whole image: every plane of the frame is
+// bit-identical for any banding. Views: magnified (quads span many rows, across band
+// boundaries), minified, rolled 90 degrees (reference rows run down desired columns, so every
+// band needs every row), with covered quads, back-face culling and point splats; band counts up
+// to more than the image has rows.
+TEST(WarpTest, BandedSplatGivesIdenticalFrames) {
+  const auto scene = TwoPlanes();
+  const std::vector<Camera> cams = {MakeCamera(72, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0}),
+                                    MakeCamera(72, 64, 60, {0.9, -0.3, 3.1}, {0, 0, 0}),
+                                    MakeCamera(72, 64, 60, {0.1, 0.6, 2.9}, {0, 0, 0})};
+  std::vector<ReferenceImage> refs;
+  std::vector<ComponentMesh> meshes;
+  for (const Camera& c : cams) refs.push_back(RenderRects(scene, c));
+  for (const ReferenceImage& r : refs) meshes.push_back(testing_views::MeshOf(r));
+  std::vector<SheetSource> sheet_sources;
+  for (size_t i = 0; i < refs.size(); ++i)
+    sheet_sources.push_back({&refs[i], &meshes[i], &refs[i].normals});
+  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
+  std::vector<ViewSource> src;
+  for (size_t i = 0; i < refs.size(); ++i) {
+    ViewSource s = SourceOf(refs[i]);
+    s.covered_quads = sheets.covered_quads[i];
+    src.push_back(s);
+  }
+  const std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f)};
+  auto rolled = Camera::LookAt(96, 80, 50, {0.3, -0.2, 2.6}, {0, 0, 0}, {1, 0, 0});
+  ASSERT_TRUE(rolled.ok());
+  const std::vector<Camera> views = {MakeCamera(160, 150, 40, {0.1, 0.0, 2.2}, {0.1, 0, 0}),
+                                     MakeCamera(40, 36, 60, {-0.4, -0.5, 3.5}, {0, 0, 0}), *rolled};
+  RenderOptions culled;
+  culled.cull_back_faces = true;
+  RenderOptions points;
+  points.quad_splats = false;
+  for (const Camera& des : views) {
+    for (const RenderOptions& base : {RenderOptions{}, culled, points}) {
+      RenderOptions one = base;
+      one.splat_bands = 1;
+      const Frame reference = Warp(des, src, lights, MaterialTable{}, one);
+      ASSERT_GT(cv::countNonZero(reference.valid), des.width() * des.height() / 10);
+      for (int bands : {2, 3, 7, 1000}) {
+        RenderOptions banded = base;
+        banded.splat_bands = bands;
+        const Frame f = Warp(des, src, lights, MaterialTable{}, banded);
+        SCOPED_TRACE(::testing::Message()
+                     << des.width() << "x" << des.height() << ", " << bands << " bands, quads "
+                     << base.quad_splats << ", cull " << base.cull_back_faces);
+        EXPECT_EQ(cv::norm(f.rgb, reference.rgb, cv::NORM_INF), 0.0);
+        EXPECT_EQ(cv::norm(f.valid, reference.valid, cv::NORM_INF), 0.0);
+        EXPECT_EQ(cv::norm(f.source_reference, reference.source_reference, cv::NORM_INF), 0.0);
+        EXPECT_EQ(cv::norm(f.source_pixel, reference.source_pixel, cv::NORM_INF), 0.0);
+        // Depth: +inf at holes on both sides, so compare the finite ones.
+        cv::Mat1b same = (f.depth == reference.depth);
+        EXPECT_EQ(cv::countNonZero(same), des.width() * des.height());
+      }
+    }
+  }
+}
+
+// SplatBands: boundaries from 0 to the height, increasing, and each band receives about an
+// equal share of the warped pixels (counted here from a full warp by the projection of every
+// foreground pixel's true point).
+TEST(WarpTest, SplatBandsShareTheWarpedPixels) {
+  const auto scene = TwoPlanes();
+  const Camera ref_cam = MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
+  const ReferenceImage ref = RenderRects(scene, ref_cam);
+  const ViewSource src = SourceOf(ref);
+  // The plane sits in the upper part of this view: equal bands would not be balanced.
+  const Camera des = MakeCamera(64, 120, 60, {0.2, -1.2, 2.6}, {0, 0.9, 0});
+  std::vector<int64_t> per_row(static_cast<size_t>(des.height()), 0);
+  int64_t total = 0;
+  for (int v = 0; v < ref.height(); ++v) {
+    for (int u = 0; u < ref.width(); ++u) {
+      if (!ref.IsForeground(u, v)) continue;
+      const Eigen::Vector3d X = ref_cam.Backproject(u, v, ref.disparity(v, u));
+      const Eigen::Vector3d x = des.Project(X);  // (u, v, z)
+      const double row = x.y();
+      if (x.z() > 0 && row > -0.5 && row < des.height() - 0.5) {
+        ++per_row[static_cast<size_t>(std::lround(row))];
+        ++total;
+      }
+    }
+  }
+  ASSERT_GT(total, 2000);
+  for (int n : {1, 2, 4, 8}) {
+    const std::vector<int> b = SplatBands(des, src, n);
+    ASSERT_EQ(static_cast<int>(b.size()), n + 1);
+    EXPECT_EQ(b.front(), 0);
+    EXPECT_EQ(b.back(), des.height());
+    for (size_t k = 0; k + 1 < b.size(); ++k) {
+      ASSERT_LT(b[k], b[k + 1]);
+      int64_t in_band = 0;
+      for (int r = b[k]; r < b[k + 1]; ++r) in_band += per_row[static_cast<size_t>(r)];
+      // A sixteenth of the pixels estimates the split: within 30 % of the equal share.
+      EXPECT_NEAR(static_cast<double>(in_band), static_cast<double>(total) / n, 0.3 * total / n)
+          << n << " bands, band " << k;
+    }
+  }
+  // More bands than rows: one row each at most; nothing lands: equal bands.
+  EXPECT_EQ(SplatBands(MakeCamera(8, 5, 60, {0, 0, 3}, {0, 0, 0}), src, 100).size(), 6u);
+  const std::vector<int> away = SplatBands(MakeCamera(40, 40, 60, {0, 0, 3}, {0, 0, 6}), src, 4);
+  EXPECT_EQ(away, (std::vector<int>{0, 10, 20, 30, 40}));
+}
+
 TEST(WarpTest, InvalidSourcesAreErrors) {
   const Camera cam = MakeCamera(16, 16, 50, {0, 0, 3}, {0, 0, 0});
   ReferenceImage ref = RenderRects(TwoPlanes(), cam);
