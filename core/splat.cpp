@@ -405,46 +405,61 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Splat
               options.quads, rows, culled, layer.data());
 }
 
-std::vector<int> SplatBands(const Camera& desired, const ViewSource& source, int n_bands) {
+std::vector<SplatBand> SplatBands(const Camera& desired, const ViewSource& source,
+                                  bool skip_covered, int n_bands) {
   const int dh = desired.height();
   n_bands = std::clamp(n_bands, 1, std::max(1, dh));
-  std::vector<int> bounds{0};
-  if (n_bands > 1) {
-    // Histogram of the warped rows of every 4th pixel of every 4th row (the warping equation
-    // and the guards of WarpRow, without the culling).
-    const Camera& ref = source.ref->camera;
-    const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
-    const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
-    std::vector<int64_t> count(static_cast<size_t>(dh), 0);
-    int64_t total = 0;
-    constexpr int kStride = 4;
-    for (int v = 0; v < source.ref->height(); v += kStride) {
-      const float* disp = source.ref->disparity.ptr<float>(v);
-      const Eigen::Vector3d row = M.col(1) * v + M.col(2);
-      for (int u = 0; u < source.ref->width(); u += kStride) {
-        const double d1 = disp[u];
-        if (!(d1 > 0)) continue;
-        const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
-        const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
-        if (!(y.z() > kMinY3 * y_norm)) continue;
-        const double v2 = y.y() / y.z();
-        if (!(v2 > -0.5 && v2 < dh - 0.5)) continue;  // lands on no row (also NaN)
-        ++count[static_cast<size_t>(std::lround(v2))];
-        ++total;
-      }
-    }
-    // Boundary k at the first row where the running count reaches k / n of the total.
-    int64_t running = 0;
-    for (int r = 0; r < dh && static_cast<int>(bounds.size()) < n_bands; ++r) {
-      running += count[static_cast<size_t>(r)];
-      const int k = static_cast<int>(bounds.size());
-      if (total > 0 ? running * n_bands >= total * k : r + 1 >= dh * k / n_bands) {
-        if (r + 1 > bounds.back() && r + 1 < dh) bounds.push_back(r + 1);
-      }
+  const uint8_t* covered =
+      skip_covered && !source.covered_quads.empty() ? source.covered_quads.data() : nullptr;
+  // Every 4th pixel of every 4th row: the warping equation and the guards of WarpRow (without
+  // the culling); per desired row, the samples that land there and are splatted.
+  const Camera& ref = source.ref->camera;
+  const Eigen::Vector3d a = desired.P_inverse() * (ref.center() - desired.center());
+  const Eigen::Matrix3d M = desired.P_inverse() * ref.P();
+  std::vector<int64_t> splatted(static_cast<size_t>(dh), 0);
+  int64_t foreground = 0, total = 0;
+  constexpr int kStride = 4;
+  const int rw = source.ref->width();
+  for (int v = 0; v < source.ref->height(); v += kStride) {
+    const float* disp = source.ref->disparity.ptr<float>(v);
+    const Eigen::Vector3d row = M.col(1) * v + M.col(2);
+    for (int u = 0; u < rw; u += kStride) {
+      const double d1 = disp[u];
+      if (!(d1 > 0)) continue;
+      ++foreground;
+      if (covered != nullptr && covered[static_cast<size_t>(v) * rw + u]) continue;
+      const Eigen::Vector3d y = d1 * a + M.col(0) * u + row;
+      const double y_norm = std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z());
+      if (!(y.z() > kMinY3 * y_norm)) continue;
+      const double v2 = y.y() / y.z();
+      if (!(v2 > -0.5 && v2 < dh - 0.5)) continue;  // lands on no row (also NaN)
+      ++splatted[static_cast<size_t>(std::lround(v2))];
+      ++total;
     }
   }
+  // Boundary k at the first row where the running count reaches k / n of the total (equal
+  // heights when nothing is splatted).
+  std::vector<int> bounds{0};
+  int64_t running = 0;
+  for (int r = 0; r < dh && static_cast<int>(bounds.size()) < n_bands; ++r) {
+    running += splatted[static_cast<size_t>(r)];
+    const int64_t k = static_cast<int64_t>(bounds.size());
+    const bool reached =
+        total > 0 ? running * n_bands >= total * k : int64_t{r + 1} * n_bands >= int64_t{dh} * k;
+    if (reached && r + 1 > bounds.back() && r + 1 < dh) bounds.push_back(r + 1);
+  }
   bounds.push_back(dh);
-  return bounds;
+  std::vector<SplatBand> bands;
+  for (size_t b = 0; b + 1 < bounds.size(); ++b) {
+    int64_t in_band = 0;
+    for (int r = bounds[b]; r < bounds[b + 1]; ++r) in_band += splatted[static_cast<size_t>(r)];
+    // Every band repeats the warp of all the reference's foreground.
+    const double work =
+        kStride * kStride *
+        (kSplatWarpCost * static_cast<double>(foreground) + static_cast<double>(in_band));
+    bands.push_back({bounds[b], bounds[b + 1], work});
+  }
+  return bands;
 }
 
 }  // namespace relight

@@ -48,7 +48,8 @@
 // task over the whole image (the layer is bit-identical). The warping equation runs in every
 // band's task (it is a small part of the work); reference rows whose warped points all land
 // outside the band are skipped after it. SplatBands places the bands' boundaries so that they
-// share the source's warped pixels about evenly.
+// share the source's splatted pixels about evenly, and estimates each band's cost, by which the
+// caller orders its tasks.
 #pragma once
 
 #include <cstdint>
@@ -101,10 +102,24 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Splat
                     std::vector<ViewWorkspace::WarpedPoint>& rows, std::vector<uint8_t>& culled,
                     std::span<ViewWorkspace::LayerSample> layer);
 
-// Boundaries b[0] = 0 < ... < b[k] = desired height (k <= n_bands, fewer when the image has
-// fewer rows) of k bands that receive about equal numbers of the source's warped foreground
-// pixels, estimated from every 4th pixel of every 4th row (a sixteenth of the warping equation).
-// Rows nothing lands on go to the nearest band; with no sample at all the bands are equal.
-std::vector<int> SplatBands(const Camera& desired, const ViewSource& source, int n_bands);
+// One band of desired rows [row_begin, row_end) of a source and the estimated cost of splatting
+// it, in splatted reference pixels: each splatted pixel (its point and quad) counts 1, and every
+// reference foreground pixel counts kSplatWarpCost in every band (the warping equation, and the
+// anchor loop that passes a covered quad by). Measured on the teapot at 512^2 (4 references,
+// docs/views.md): 13 / 8 / 6.2 / 5.3 ms for 61 k foreground pixels of which 61 / 28 / 20 / 14 k
+// splatted fit 0.06 ms per thousand foreground and 0.15 per thousand splatted.
+inline constexpr double kSplatWarpCost = 0.4;
+struct SplatBand {
+  int row_begin, row_end;
+  double work;
+};
+
+// k <= n_bands bands from row 0 to the desired height (fewer when the image has fewer rows) that
+// receive about equal numbers of the source's splatted pixels (with skip_covered, the pixels
+// ViewSource::covered_quads leaves out are not splatted), estimated from every 4th pixel of every
+// 4th row (a sixteenth of the warping equation). Rows nothing lands on go to the nearest band;
+// with no splatted sample at all the bands are of equal height.
+std::vector<SplatBand> SplatBands(const Camera& desired, const ViewSource& source,
+                                  bool skip_covered, int n_bands);
 
 }  // namespace relight

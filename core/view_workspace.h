@@ -29,11 +29,12 @@ struct ViewWorkspace {
     float delta;  // disparity in the desired view, 1 / z2; 0: dropped (x, y, z unspecified)
     float z;      // float(1.0 / double(delta)): the point splat's depth
   };
-  // Per source: its layer (per desired pixel, row-major) and the two warped reference rows the
-  // splat reads at a time (row v in rows[(v & 1) * W ...]).
+  // Per source its layer (per desired pixel, row-major); per splat task (a source's band of
+  // desired rows, core/splat.h) the two warped reference rows it reads at a time (row v in
+  // rows[(v & 1) * W ...]) and their back-face flags.
   std::vector<std::vector<LayerSample>> layers;
   std::vector<std::vector<WarpedPoint>> warped_rows;
-  std::vector<std::vector<uint8_t>> culled_rows;  // per source: back-face flags of those rows
+  std::vector<std::vector<uint8_t>> culled_rows;
   // The last output planes handed out; reused by the next render when the caller has released
   // every plane (cv::Mat reference count 1), else replaced by fresh ones.
   Frame recycled;

@@ -1,6 +1,7 @@
 #include "core/warp.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -99,32 +100,46 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   // source gets ceil(threads / sources) bands, so that a single reference still keeps every
   // thread busy; otherwise one (every band repeats the warping equation: on 2 threads with 4
   // references a second band for the nearest source made frames slower, docs/views.md).
+  // The tasks run longest first (by SplatBand::work), each thread taking the next one when it is
+  // done, so that the nearest source (it leaves nothing out) does not start last.
   struct SplatTask {
     size_t source;
-    int row_begin, row_end;
+    SplatBand band;
   };
   std::vector<SplatTask> tasks;
+  // The threads this render can use: the arena's, bounded by a process-wide global_control
+  // (relightd --threads), which the arena's concurrency does not reflect.
+  const size_t threads = static_cast<size_t>(
+      std::max<int64_t>(1, std::min<int64_t>(tbb::this_task_arena::max_concurrency(),
+                                             static_cast<int64_t>(tbb::global_control::active_value(
+                                                 tbb::global_control::max_allowed_parallelism)))));
   {
-    const size_t threads =
-        static_cast<size_t>(std::max(1, tbb::this_task_arena::max_concurrency()));
-    const int automatic = n_src < threads ? static_cast<int>((threads + n_src - 1) / n_src) : 1;
+    const int automatic =
+        n_src > 0 && n_src < threads ? static_cast<int>((threads + n_src - 1) / n_src) : 1;
     for (size_t i = 0; i < n_src; ++i) {
       const int n_bands = options.splat_bands > 0 ? options.splat_bands : automatic;
-      const std::vector<int> bounds = SplatBands(desired, sources[i], n_bands);
-      for (size_t b = 0; b + 1 < bounds.size(); ++b) tasks.push_back({i, bounds[b], bounds[b + 1]});
+      for (const SplatBand& b : SplatBands(desired, sources[i], skips_covered(i), n_bands))
+        tasks.push_back({i, b});
     }
+    std::stable_sort(tasks.begin(), tasks.end(), [](const SplatTask& x, const SplatTask& y) {
+      return x.band.work > y.band.work;
+    });
   }
   if (ws.warped_rows.size() < tasks.size()) ws.warped_rows.resize(tasks.size());
   if (ws.culled_rows.size() < tasks.size()) ws.culled_rows.resize(tasks.size());
-  tbb::parallel_for(size_t{0}, tasks.size(), [&](size_t t) {
-    const size_t i = tasks[t].source;
-    SplatOptions splat;
-    splat.quads = options.quad_splats;
-    splat.cull_back_faces = options.cull_back_faces;
-    splat.skip_covered = skips_covered(i);
-    splat.row_begin = tasks[t].row_begin;
-    splat.row_end = tasks[t].row_end;
-    SplatReference(desired, sources[i], splat, ws.warped_rows[t], ws.culled_rows[t], ws.layers[i]);
+  std::atomic<size_t> next_task{0};
+  tbb::parallel_for(size_t{0}, std::min(threads, tasks.size()), [&](size_t) {
+    for (size_t t = next_task++; t < tasks.size(); t = next_task++) {
+      const size_t i = tasks[t].source;
+      SplatOptions splat;
+      splat.quads = options.quad_splats;
+      splat.cull_back_faces = options.cull_back_faces;
+      splat.skip_covered = skips_covered(i);
+      splat.row_begin = tasks[t].band.row_begin;
+      splat.row_end = tasks[t].band.row_end;
+      SplatReference(desired, sources[i], splat, ws.warped_rows[t], ws.culled_rows[t],
+                     ws.layers[i]);
+    }
   });
   const double warp_ms = MsSince(t0);
   const auto t1 = Clock::now();

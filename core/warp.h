@@ -12,8 +12,9 @@
 //
 // Pass 2, compositing of layers: per desired pixel, the nearest depth z_min over the layers;
 // candidates within z <= z_min * (1 + kBlendDepthTolerance) are blended with weights
-//   w = 1 / ((theta + kBlendAngle0) * d),
+//   w = 1 / ((chord(theta) + kBlendAngle0) * d),
 // theta = angle at the surface point between the rays to the desired and the reference centres,
+// measured by its chord 2 sin(theta / 2) (= theta to 1 % below 28 degrees; no acos),
 // d = distance from the reference centre to the point (a nearer reference samples the surface
 // more finely), as RVS/TMIV weigh by ray angle and distance. When a reference's centre coincides
 // with the desired centre (|C_ref - C_des| <= 1e-9 (1 + |C_des|)), its candidates alone are used,

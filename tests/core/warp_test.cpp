@@ -703,9 +703,9 @@ TEST(WarpTest, BandedSplatGivesIdenticalFrames) {
   }
 }
 
-// SplatBands: boundaries from 0 to the height, increasing, and each band receives about an
-// equal share of the warped pixels (counted here from a full warp by the projection of every
-// foreground pixel's true point).
+// SplatBands: bands from 0 to the height, adjacent, each receiving about an equal share of the
+// warped pixels (counted here from the projection of every foreground pixel's true point), with
+// the cost estimate its header states; covered pixels are not counted when skipped.
 TEST(WarpTest, SplatBandsShareTheWarpedPixels) {
   const auto scene = TwoPlanes();
   const Camera ref_cam = MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0});
@@ -729,23 +729,62 @@ TEST(WarpTest, SplatBandsShareTheWarpedPixels) {
   }
   ASSERT_GT(total, 2000);
   for (int n : {1, 2, 4, 8}) {
-    const std::vector<int> b = SplatBands(des, src, n);
-    ASSERT_EQ(static_cast<int>(b.size()), n + 1);
-    EXPECT_EQ(b.front(), 0);
-    EXPECT_EQ(b.back(), des.height());
-    for (size_t k = 0; k + 1 < b.size(); ++k) {
-      ASSERT_LT(b[k], b[k + 1]);
+    const std::vector<SplatBand> b = SplatBands(des, src, false, n);
+    ASSERT_EQ(static_cast<int>(b.size()), n);
+    EXPECT_EQ(b.front().row_begin, 0);
+    EXPECT_EQ(b.back().row_end, des.height());
+    for (size_t k = 0; k < b.size(); ++k) {
+      ASSERT_LT(b[k].row_begin, b[k].row_end);
+      if (k > 0) {
+        ASSERT_EQ(b[k].row_begin, b[k - 1].row_end);
+      }
       int64_t in_band = 0;
-      for (int r = b[k]; r < b[k + 1]; ++r) in_band += per_row[static_cast<size_t>(r)];
+      for (int r = b[k].row_begin; r < b[k].row_end; ++r)
+        in_band += per_row[static_cast<size_t>(r)];
       // A sixteenth of the pixels estimates the split: within 30 % of the equal share.
       EXPECT_NEAR(static_cast<double>(in_band), static_cast<double>(total) / n, 0.3 * total / n)
           << n << " bands, band " << k;
+      // The cost estimate: the band's splatted pixels plus kSplatWarpCost per foreground pixel
+      // of the reference (every band warps them all), within 30 %.
+      const double expected =
+          static_cast<double>(in_band) + kSplatWarpCost * cv::countNonZero(ref.disparity > 0);
+      EXPECT_NEAR(b[k].work, expected, 0.3 * expected) << n << " bands, band " << k;
     }
   }
+  // Covered pixels are not splatted: the left half covered moves the split to the right half's
+  // share and lowers the cost.
+  std::vector<uint8_t> left_covered(static_cast<size_t>(ref.width()) * ref.height(), 0);
+  for (int v = 0; v < ref.height(); ++v)
+    for (int u = 0; u < ref.width() / 2; ++u)
+      left_covered[static_cast<size_t>(v) * ref.width() + u] = 1;
+  ViewSource half = src;
+  half.covered_quads = left_covered;
+  const std::vector<SplatBand> all = SplatBands(des, src, false, 1);
+  const std::vector<SplatBand> skipped = SplatBands(des, half, true, 1);
+  const std::vector<SplatBand> not_skipped = SplatBands(des, half, false, 1);
+  EXPECT_LT(skipped[0].work, 0.8 * all[0].work);
+  EXPECT_EQ(not_skipped[0].work, all[0].work);
   // More bands than rows: one row each at most; nothing lands: equal bands.
-  EXPECT_EQ(SplatBands(MakeCamera(8, 5, 60, {0, 0, 3}, {0, 0, 0}), src, 100).size(), 6u);
-  const std::vector<int> away = SplatBands(MakeCamera(40, 40, 60, {0, 0, 3}, {0, 0, 6}), src, 4);
-  EXPECT_EQ(away, (std::vector<int>{0, 10, 20, 30, 40}));
+  EXPECT_EQ(SplatBands(MakeCamera(8, 5, 60, {0, 0, 3}, {0, 0, 0}), src, false, 100).size(), 5u);
+  const std::vector<SplatBand> away =
+      SplatBands(MakeCamera(40, 40, 60, {0, 0, 3}, {0, 0, 6}), src, false, 4);
+  ASSERT_EQ(away.size(), 4u);
+  for (size_t k = 0; k < 4; ++k) {
+    EXPECT_EQ(away[k].row_begin, 10 * static_cast<int>(k));
+    EXPECT_EQ(away[k].row_end, 10 * static_cast<int>(k) + 10);
+  }
+}
+
+// No source at all (a scene without references): a background frame (the automatic banding
+// divides by the source count only when there is one; the sanitizer build checks it).
+TEST(WarpTest, NoSourcesGiveABackgroundFrame) {
+  const Camera cam = MakeCamera(24, 16, 50, {0, 0, 3}, {0, 0, 0});
+  RenderOptions opt;
+  opt.background = Eigen::Vector3f(0.25f, 0.5f, 0.75f);
+  const Frame f = Warp(cam, {}, {}, MaterialTable{}, opt);
+  ASSERT_EQ(f.rgb.rows, 16);
+  EXPECT_EQ(cv::countNonZero(f.valid), 0);
+  EXPECT_EQ(cv::norm(f.rgb, cv::Mat3f(16, 24, cv::Vec3f(0.25f, 0.5f, 0.75f)), cv::NORM_INF), 0.0);
 }
 
 TEST(WarpTest, InvalidSourcesAreErrors) {
