@@ -47,6 +47,7 @@ const char* kUsage =
          [--hole-fill=background|nearest|inpaint] [--mode=forward|raycast] [--splat=quads|points]
   stream SCENE CAMERA [--frames=N] [--encoding=jpeg|png|raw|exr]
          [--quality=Q] [--move-light=ID] [--mode=forward|raycast] [--splat=quads|points]
+         [--max-message-bytes=B] (65536 .. 64 MiB; larger frames arrive in chunks)
          streams N frames (default 100) while orbiting the
          camera (or moving light ID), prints frames/s and latency percentiles
   mask SCENE REF LIGHT --out=FILE.png   saves the reference's visibility mask of the light
@@ -677,6 +678,7 @@ int CmdStream(Client& c, const Args& a) {
                                        : v1::ENCODING_JPEG);
   settings.set_jpeg_quality(std::atoi(a.Get("quality", "0").c_str()));
   settings.set_refine_delay_ms(-1);
+  settings.set_max_message_bytes(std::atoi(a.Get("max-message-bytes", "0").c_str()));
   if (int rc = ParseViewMode(a, &settings); rc != kExitOk) return rc;
   std::optional<v1::Light> moving;
   if (a.Has("move-light")) {
@@ -726,13 +728,18 @@ int CmdStream(Client& c, const Args& a) {
   v1::ViewResponse resp;
   std::string partial;
   int64_t bytes = 0;
+  int64_t frame_bytes = 0, frame_sequence = 0;  // of the frame being received (its chunk 0)
   while (received < frames && stream->Read(&resp)) {
     if (!resp.has_frame()) continue;
     const v1::Frame& f = resp.frame();
+    if (f.chunk_index() == 0) {  // the frame's fields other than its data are in chunk 0 only
+      frame_bytes = f.total_bytes();
+      frame_sequence = f.camera_sequence();
+    }
     if (f.chunk_index() + 1 < f.chunk_count()) continue;  // wait for the last chunk
-    bytes += f.total_bytes();
+    bytes += frame_bytes;
     ++received;
-    const int64_t answered = moving ? next - 1 : f.camera_sequence();
+    const int64_t answered = moving ? next - 1 : frame_sequence;
     {
       std::lock_guard<std::mutex> lock(mu);
       auto it = sent.find(answered);

@@ -157,6 +157,23 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   run = RunClient(*server, "stream tea --ref=r0 --frames=10");
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("frames=10"), std::string::npos) << run.output;
+  {
+    // Chunked frames (RAW 256 x 256 = 192 KiB in 64 KiB messages): the size and the camera
+    // sequence are read from chunk 0, so every frame counts its bytes and its latency.
+    const std::string big_cam = dir + "/big.json";
+    FILE* f = fopen(big_cam.c_str(), "w");
+    ASSERT_TRUE(f);
+    const std::string json = CameraToJson(ViewBetween(synth.scene, 0.25, 256, 256));
+    fwrite(json.data(), 1, json.size(), f);
+    fclose(f);
+    run = RunClient(*server, "stream tea --camera=" + big_cam +
+                                 " --encoding=raw --max-message-bytes=65536 --frames=4");
+    ASSERT_EQ(run.exit_code, 0) << run.output;
+    EXPECT_NE(run.output.find("mean_kb=192.0"), std::string::npos) << run.output;
+    const size_t p50 = run.output.find("p50=");
+    ASSERT_NE(p50, std::string::npos) << run.output;
+    EXPECT_GT(std::atof(run.output.c_str() + p50 + 4), 0.0) << run.output;
+  }
 
   // The visibility mask over the wire equals the in-process one.
   v1::GetVisibilityMaskRequest mreq;
