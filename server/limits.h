@@ -9,6 +9,7 @@ struct Limits {
   int64_t max_image_pixels = int64_t{4096} * 4096;  // per reference and per rendered view
   int max_scenes = 64;
   int max_references = 32;    // per scene
+  int max_lights = 64;        // per scene
   int max_viewers = 64;       // StreamViews streams, whole server
   int64_t max_memory_mb = 0;  // estimated scene memory, whole server
   int64_t max_upload_bytes = int64_t{1} << 30;

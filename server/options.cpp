@@ -26,6 +26,7 @@ std::string ServerUsage() {
                             threads)
   --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0 = 2^31 - 1)
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
+  --max-lights=N            per scene (default 64)
   --max-viewers=N           concurrent StreamViews (default 64)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)
   --max-upload-inflight-mb=N  declared bytes of the uploads in memory at once (default 2048;
@@ -77,11 +78,15 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_scenes));
     else if (name == "max-references")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_references));
+    else if (name == "max-lights")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_lights));
     else if (name == "max-viewers")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
-    else if (name == "max-memory-mb")
+    else if (name == "max-memory-mb") {
       RELIGHT_RETURN_IF_ERROR(ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb));
-    else if (name == "max-upload-inflight-mb") {
+      if (o.limits.max_memory_mb > (int64_t{1} << 30))  // x 2^20 stays in int64
+        return absl::InvalidArgumentError("--max-memory-mb: at most 1073741824");
+    } else if (name == "max-upload-inflight-mb") {
       RELIGHT_RETURN_IF_ERROR(
           ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb));
       if (o.limits.max_upload_inflight_mb > (int64_t{1} << 30))  // x 2^20 stays in int64

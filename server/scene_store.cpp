@@ -22,7 +22,15 @@ Status SceneNotFound(const std::string& id) {
 
 }  // namespace
 
-int64_t EstimateReferenceBytes(int width, int height) { return int64_t{256} * width * height; }
+int64_t EstimateReferenceBytes(int width, int height) {
+  return kReferenceBytesPerPixel * width * height;
+}
+
+int64_t SceneStore::ScenePixels(const SceneEntry& entry) {
+  int64_t pixels = 0;
+  for (const auto& [r, bytes] : entry.memory) pixels += bytes / kReferenceBytesPerPixel;
+  return pixels;
+}
 
 SceneStore::SceneStore(Limits limits, SceneOptions scene_options, DataDir data_dir)
     : limits_(limits), scene_options_(std::move(scene_options)), data_dir_(std::move(data_dir)) {}
@@ -192,6 +200,7 @@ int64_t SceneStore::MemoryBytes() const {
   for (const auto& e : entries) {
     std::lock_guard<std::mutex> lock(e->mu);
     for (const auto& [r, bytes] : e->memory) total += bytes;
+    total += static_cast<int64_t>(e->lights.size()) * kLightBytesPerPixel * ScenePixels(*e);
   }
   return total;
 }
@@ -262,7 +271,14 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
   StatusOr<ReferenceImage> image =
       DecodeUpload(plan, header, bytes, ReferenceName(plan.scene, plan.reference));
   if (!image.ok()) return release(image.status());
-  const int64_t need = EstimateReferenceBytes(image->width(), image->height());
+  int64_t lights = 0;
+  {
+    std::lock_guard<std::mutex> lock(r.entry->mu);
+    lights = static_cast<int64_t>(r.entry->lights.size());
+  }
+  // The reference, and one mask (and irradiance map) per light of the scene for it.
+  const int64_t need = EstimateReferenceBytes(image->width(), image->height()) +
+                       lights * kLightBytesPerPixel * image->width() * image->height();
   if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
     return release(absl::ResourceExhaustedError(absl::StrCat(
         "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
@@ -484,6 +500,7 @@ StatusOr<v1::LightChange> SceneStore::EditLight(const LightEditPlan& plan, bool 
   v1::LightChange change;
   {
     RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
+    int64_t pixels = 0;
     {
       std::lock_guard<std::mutex> lock(entry->mu);
       const bool exists = entry->lights.count(plan.light_id) > 0;
@@ -493,7 +510,22 @@ StatusOr<v1::LightChange> SceneStore::EditLight(const LightEditPlan& plan, bool 
       if (!create && !exists)
         return absl::NotFoundError(
             absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\" not found"));
+      if (create && limits_.max_lights > 0 &&
+          entry->lights.size() >= static_cast<size_t>(limits_.max_lights))
+        return absl::ResourceExhaustedError(absl::StrCat("scene \"", SceneName(plan.scene),
+                                                         "\" holds --max-lights ",
+                                                         limits_.max_lights, " lights"));
+      pixels = ScenePixels(*entry);
     }
+    // A new light keeps a mask (and an irradiance map) per reference pixel of the scene. Checked
+    // under the scene's mutation lock (its references cannot change meanwhile); MemoryBytes takes
+    // each scene's entry lock itself.
+    const int64_t need = kLightBytesPerPixel * pixels;
+    if (create && limits_.max_memory_mb > 0 &&
+        MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "light \"", LightName(plan.scene, plan.light_id), "\": needs about ",
+          need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb));
     RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan, cancel));
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
     Emit(*entry, create ? v1::SceneEvent::KIND_LIGHT_CREATED : v1::SceneEvent::KIND_LIGHT_UPDATED,

@@ -177,6 +177,8 @@ class SceneStore {
   // mutation_mu, preempting a refinement that holds it (SceneEntry::preempt_refinement).
   static std::unique_lock<std::mutex> WaitForMutation(SceneEntry& entry);
   int64_t MemoryBytes() const;
+  // The scene's reference pixels (from SceneEntry::memory); call with entry.mu held.
+  static int64_t ScenePixels(const SceneEntry& entry);
   StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan,
                                        const std::atomic<bool>* cancel = nullptr);
   StatusOr<v1::LightChange> EditLight(const LightEditPlan& plan, bool create,
@@ -199,8 +201,11 @@ class SceneStore {
   std::atomic<int> active_viewers_{0};
 };
 
-// Estimated bytes a reference of this size holds once preprocessed (colour, disparity, normals,
-// meshes, BVH): 256 bytes per pixel. Used for --max-memory-mb.
+// Memory estimates for --max-memory-mb, per reference pixel: what a reference holds once
+// preprocessed (colour, disparity, normals, meshes, BVHs, caches); and per light of its scene the
+// visibility mask and (area lights) the irradiance map (4 + 12 bytes).
+inline constexpr int64_t kReferenceBytesPerPixel = 256;
+inline constexpr int64_t kLightBytesPerPixel = 16;
 int64_t EstimateReferenceBytes(int width, int height);
 
 }  // namespace relight::server

@@ -355,5 +355,54 @@ TEST(UploadLimits, IdleStreamsEndAndFreeTheirSlot) {
   }));
 }
 
+// Lights are bounded per scene (--max-lights) and counted in the memory estimate (16 bytes per
+// reference pixel per light, docs/api.md): a light beyond either is RESOURCE_EXHAUSTED naming the
+// flag, and nothing else changes; a deleted light frees its slot.
+TEST(LightLimits, CountAndMemoryAreBounded) {
+  SynthRefs synth = MakeTeapotRefs(1, 64);
+  const std::string& bytes = synth.exr[0];
+  auto create = [](v1::Relight::Stub& stub, const std::string& id) {
+    v1::CreateLightRequest req;
+    req.set_parent("scenes/s");
+    req.set_light_id(id);
+    *req.mutable_light() = PointLight(0, 0, 5, 1);
+    v1::LightChange change;
+    return stub.CreateLight(Ctx().get(), req, &change);
+  };
+  {
+    auto server = Relightd::Start({"--threads=2", "--max-lights=2"});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    ASSERT_TRUE(CreateScene(*stub, "s").ok());
+    ASSERT_TRUE(create(*stub, "a").ok());
+    ASSERT_TRUE(create(*stub, "b").ok());
+    ExpectStatus(create(*stub, "c"), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-lights 2");
+    v1::DeleteLightRequest del;
+    del.set_name("scenes/s/lights/a");
+    v1::DeleteLightResponse empty;
+    ASSERT_TRUE(stub->DeleteLight(Ctx().get(), del, &empty).ok());
+    EXPECT_TRUE(create(*stub, "c").ok());
+  }
+  {
+    // 64 x 64 pixels: the reference is estimated at 256 x 4096 bytes = 1 MiB, exactly the limit;
+    // one light more needs 64 KiB.
+    auto server = Relightd::Start({"--threads=2", "--max-memory-mb=1"});
+    ASSERT_TRUE(server);
+    auto stub = server->Stub();
+    ASSERT_TRUE(CreateScene(*stub, "s").ok());
+    UploadResult up = Upload(*stub, MakeHeader("s", "r0", bytes, synth.refs[0].camera), bytes);
+    ASSERT_TRUE(up.status.ok()) << up.status.error_message();
+    ExpectStatus(create(*stub, "a"), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-memory-mb 1");
+    v1::ServerStats stats;
+    ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &stats).ok());
+    EXPECT_EQ(stats.memory_bytes(), 1 << 20);
+    v1::ListLightsRequest list;
+    list.set_parent("scenes/s");
+    v1::ListLightsResponse lights;
+    ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+    EXPECT_EQ(lights.lights_size(), 0);
+  }
+}
+
 }  // namespace
 }  // namespace relight::testing
