@@ -321,6 +321,10 @@ StatusOr<ViewUpdate> ValidateViewRequest(const v1::ViewRequest& request, bool fi
     RELIGHT_ASSIGN_OR_RETURN(update.settings,
                              ValidateRenderSettings(request.settings(), "settings"));
   }
+  if (request.light_edits_size() > kMaxLightEditsPerViewRequest)
+    return absl::ResourceExhaustedError(absl::StrCat("light_edits: ", request.light_edits_size(),
+                                                     " edits in one message; at most ",
+                                                     kMaxLightEditsPerViewRequest));
   return update;
 }
 

@@ -105,6 +105,9 @@ StatusOr<ViewPlan> ValidateRenderView(const v1::RenderViewRequest& request, cons
 // A StreamViews message. The first must name the scene and carry a camera; later ones may carry
 // a camera, settings and light edits (validated when applied, by ValidateCreateLight & co. with
 // the field prefix "light_edits[i]").
+// Light edits one ViewRequest may carry (RESOURCE_EXHAUSTED beyond): each traces shadow rays and
+// answers a light_change result, which the stream queues until the client reads it.
+inline constexpr int kMaxLightEditsPerViewRequest = 64;
 struct ViewUpdate {
   std::string scene;  // first message only
   std::optional<Camera> camera;

@@ -91,6 +91,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       ++store_->frames_sent;
     }
     Pump();
+    if (read_paused_ && control_.size() <= kMaxQueuedResults / 2 && !finish_ && reactor_) {
+      read_paused_ = false;
+      reactor_->StartRead(&in_);
+    }
   }
 
   void OnCancelled() {
@@ -287,7 +291,12 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       return;
     }
     Pump();
-    if (!finish_ && reactor_) reactor_->StartRead(&in_);
+    // A client that sends edits and reads no result would queue results without bound: past
+    // kMaxQueuedResults the next read waits until the writes have drained them (OnWrite).
+    if (control_.size() > kMaxQueuedResults)
+      read_paused_ = true;
+    else if (!finish_ && reactor_)
+      reactor_->StartRead(&in_);
   }
 
   void RequestFinish(grpc::Status status) {
@@ -357,6 +366,9 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   std::deque<v1::ViewResponse> pending_;  // the newest rendered frame, not started
   std::deque<v1::ViewResponse> current_;  // the rest of the frame being written
   std::deque<v1::ViewResponse> control_;  // light-change results: never dropped
+  // Results queued beyond this pause reading (ApplyEdits) until half of them are written.
+  static constexpr size_t kMaxQueuedResults = 256;
+  bool read_paused_ = false;
   bool write_in_flight_ = false;
   std::optional<grpc::Status> finish_;
   bool finished_ = false;

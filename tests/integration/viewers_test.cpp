@@ -473,6 +473,55 @@ TEST(Viewers, ShutdownStopsARunningRefinement) {
   EXPECT_LT(seconds, 12.0) << server->Log();
 }
 
+// A viewer that sends light edits and reads nothing: the server stops reading its messages once
+// results pile up (at most 256 queued beyond what the transport holds), so it does not apply,
+// and queue the results of, everything the client sends. Measured by the last intensity applied
+// to a light that every edit recolours (1, 2, 3, ...).
+TEST(Viewers, UnreadLightResultsStopTheReads) {
+  Demo d = StartDemo();
+  ASSERT_TRUE(d.server && !d.refs.empty());
+  v1::CreateLightRequest create;
+  create.set_parent("scenes/teapot");
+  create.set_light_id("c");
+  *create.mutable_light() = PointLight(0, 0, 5, 1);
+  v1::LightChange change;
+  ASSERT_TRUE(d.stub->CreateLight(Ctx().get(), create, &change).ok());
+  Viewer v = OpenViewer(*d.stub, d.refs[0].camera());
+  constexpr int kMessages = 1000, kEdits = 64;
+  std::atomic<int> written{0};
+  std::thread writer([&] {
+    for (int m = 0; m < kMessages; ++m) {
+      v1::ViewRequest req;
+      for (int e = 0; e < kEdits; ++e) {
+        v1::Light l = change.light();
+        const float k = static_cast<float>(m * kEdits + e + 1);
+        l.mutable_point()->mutable_intensity()->set_r(k);
+        *req.add_light_edits()->mutable_update()->mutable_light() = l;
+      }
+      if (!v.stream->Write(req)) break;
+      ++written;
+    }
+  });
+  // Let the server apply what it reads; then the last intensity it applied.
+  float applied = 0, previous = -1;
+  for (int i = 0; i < 40 && applied != previous; ++i) {
+    previous = applied;
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    v1::ListLightsRequest list;
+    list.set_parent("scenes/teapot");
+    v1::ListLightsResponse lights;
+    ASSERT_TRUE(d.stub->ListLights(Ctx().get(), list, &lights).ok());
+    for (const v1::Light& l : lights.lights())
+      if (l.name() == change.light().name()) applied = l.point().intensity().r();
+  }
+  std::fprintf(stderr, "applied %.0f of %d edits, %d messages written\n", applied,
+               kMessages * kEdits, written.load());
+  EXPECT_GT(applied, 0.0f);
+  EXPECT_LT(applied, 0.5f * kMessages * kEdits);
+  v.ctx->TryCancel();
+  writer.join();
+}
+
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
   auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
   ASSERT_TRUE(server);

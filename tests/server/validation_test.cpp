@@ -45,6 +45,18 @@ TEST(ValidationTest, QueryVisibilityNamesTheBadField) {
   EXPECT_EQ(ok->light_ids[0], "a");
 }
 
+// A StreamViews message carries at most kMaxLightEditsPerViewRequest edits (their results are
+// queued for the client): one more is RESOURCE_EXHAUSTED naming the field.
+TEST(ValidationTest, ViewRequestLightEditsAreBounded) {
+  v1::ViewRequest r;
+  for (int i = 0; i < kMaxLightEditsPerViewRequest; ++i)
+    r.add_light_edits()->mutable_remove()->set_name("scenes/s/lights/a");
+  EXPECT_TRUE(ValidateViewRequest(r, false, Limits{}).ok());
+  r.add_light_edits()->mutable_remove()->set_name("scenes/s/lights/a");
+  ExpectError(ValidateViewRequest(r, false, Limits{}).status(),
+              absl::StatusCode::kResourceExhausted, "light_edits: 65 edits in one message");
+}
+
 // header.depth_scale of a PNG upload: 0 (= 1000) or within the range whose depths stay normal
 // floats; outside it the field is named.
 TEST(ValidationTest, UploadDepthScaleIsBounded) {
