@@ -8,6 +8,7 @@
 
 #include "core/log.h"
 #include "server/frame_encoder.h"
+#include "server/names.h"
 #include "server/status_mapping.h"
 
 namespace relight::server {
@@ -200,7 +201,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       std::lock_guard<std::mutex> lock(mu_);
       render_running_ = false;
       if (!frame.ok()) {
-        RequestFinish(ToGrpcStatus(frame.status()));
+        RequestFinish(RenderFailure(frame.status()));
         return;
       }
       // Frame numbers follow render order (renders never overlap), so a smaller number is an
@@ -240,6 +241,19 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     pending_change_time_ = job.change_time;
     Pump();
     MaybeRender();
+  }
+
+  // A render that failed because the scene was deleted meanwhile ends the stream as the
+  // deletion's event does (ABORTED; the event may still be on its way), anything else with its
+  // own status. Lock order: the session's mutex, then the entry's.
+  grpc::Status RenderFailure(const Status& status) {
+    if (absl::IsNotFound(status)) {
+      std::lock_guard<std::mutex> lock(entry_->mu);
+      if (entry_->deleted)
+        return grpc::Status(grpc::StatusCode::ABORTED,
+                            absl::StrCat("scene \"", SceneName(entry_->id), "\" was deleted"));
+    }
+    return ToGrpcStatus(status);
   }
 
   void ApplyEdits(const v1::ViewRequest& request) {  // on the pool, without the lock

@@ -222,6 +222,42 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
   EXPECT_TRUE(CloseViewer(v).ok());
 }
 
+// Deleting a scene ends every viewer of it ABORTED ("was deleted"), also a viewer whose render
+// was under way when the scene went (it fails NOT_FOUND, and the stream must not end with that).
+TEST(Viewers, DeletingTheSceneAbortsEveryViewer) {
+  auto [server, stub, refs] = StartDemo();
+  ASSERT_TRUE(server);
+  ASSERT_EQ(refs.size(), 4u);
+  constexpr int kViewers = 6;
+  std::vector<Viewer> viewers;
+  for (int i = 0; i < kViewers; ++i) viewers.push_back(OpenViewer(*stub, refs.at(i % 4).camera()));
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> movers;
+  for (int i = 0; i < kViewers; ++i) {
+    movers.emplace_back([&, i] {  // keeps the viewer rendering: a move per frame received
+      v1::Frame f;
+      for (int k = 1; !stop && viewers[i].NextFrame(&f); ++k) {
+        v1::ViewRequest move;
+        *move.mutable_camera() = refs.at((i + k) % 4).camera();
+        if (!viewers[i].stream->Write(move)) break;
+      }
+    });
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  v1::DeleteSceneRequest del;
+  del.set_name("scenes/teapot");
+  v1::DeleteSceneResponse dr;
+  ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+  for (std::thread& t : movers) t.join();  // each stream ends, so NextFrame returns false
+  stop = true;
+  for (Viewer& v : viewers) {
+    const grpc::Status s = v.stream->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::ABORTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("scenes/teapot\" was deleted"), std::string::npos)
+        << s.error_message();
+  }
+}
+
 // Progressive: a still viewer gets a fast frame, then one refined frame, which is the ray-cast
 // view at JPEG quality 98 (byte-equal to RenderView asking for exactly that).
 TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
