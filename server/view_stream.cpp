@@ -30,8 +30,13 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   ViewSession(SceneStore* store, WorkerPool* pool, Reactor* reactor)
       : store_(store), pool_(pool), id_(g_next_viewer_id++), reactor_(reactor) {}
 
+  // Admission against --max-viewers happens when the stream opens, before its first message: a
+  // stream beyond it ends RESOURCE_EXHAUSTED at once; an admitted one holds its slot until it ends.
   void Start() {
     std::lock_guard<std::mutex> lock(mu_);
+    Status admitted = store_->AcquireViewer();
+    if (!admitted.ok()) return RequestFinish(ToGrpcStatus(admitted));
+    admitted_ = true;
     reactor_->StartRead(&in_);
   }
 
@@ -48,9 +53,6 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     if (first) {
       StatusOr<std::shared_ptr<SceneEntry>> entry = store_->Find(update->scene);
       if (!entry.ok()) return RequestFinish(ToGrpcStatus(entry.status()));
-      Status admitted = store_->AcquireViewer();
-      if (!admitted.ok()) return RequestFinish(ToGrpcStatus(admitted));
-      admitted_ = true;
       entry_ = *entry;
       store_->ViewerJoined(*entry_, +1);
       Status subscribed = store_->Subscribe(*entry_, weak_from_this());

@@ -225,8 +225,11 @@ TEST_F(Errors, LightsAndViews) {
     }
     ExpectStatus(stream->Finish(), grpc::StatusCode::INVALID_ARGUMENT, "camera");
   }
+  // The stream above held a viewer slot from its opening until it ended.
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_viewers() == 0; }));
   {
-    auto ctx1 = Ctx(), ctx2 = Ctx();
+    auto ctx1 = Ctx(), ctx2 = Ctx(), ctx3 = Ctx();
     auto s1 = stub->StreamViews(ctx1.get());
     v1::ViewRequest req;
     req.set_scene("scenes/up");  // has a reference (Uploads test) or fails NOT_FOUND/RENDER: fine
@@ -248,6 +251,11 @@ TEST_F(Errors, LightsAndViews) {
     while (s2->Read(&resp)) {
     }
     ExpectStatus(s2->Finish(), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-viewers");
+    // Refused at the opening, before any message: a silent stream cannot hold the server waiting.
+    auto s3 = stub->StreamViews(ctx3.get());
+    while (s3->Read(&resp)) {
+    }
+    ExpectStatus(s3->Finish(), grpc::StatusCode::RESOURCE_EXHAUSTED, "--max-viewers");
     ctx1->TryCancel();
     while (s1->Read(&resp)) {
     }
