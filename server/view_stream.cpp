@@ -77,7 +77,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       return;
     }
     // Light edits trace shadow rays: on the pool, in order; the next read starts when they are
-    // applied, so edits of one stream never reorder.
+    // applied, so edits of one stream never reorder. The frames they cause count their latency
+    // from now, the trace included.
+    edits_received_ = Clock::now();
+    applying_edits_ = true;
     auto edits = std::make_shared<v1::ViewRequest>(in_);
     pool_->Submit([self = shared_from_this(), edits] { self->ApplyEdits(*edits); });
   }
@@ -130,14 +133,16 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
                                  absl::StrCat("scene \"", event.resource(), "\" was deleted")));
       return;
     }
-    BumpLocked();
+    // This stream's own edit (its event comes while ApplyEdits runs): from when it was received.
+    BumpLocked(applying_edits_ ? edits_received_ : Clock::now());
   }
 
  private:
   // ---- everything below: caller holds mu_ ----
-  void BumpLocked() {
+  // A change of what the viewer sees, made at `when` (the newest input: Frame latency_ms).
+  void BumpLocked(Clock::time_point when = Clock::now()) {
     ++generation_;
-    change_time_ = Clock::now();
+    change_time_ = when;
     MaybeRender();
   }
 
@@ -301,6 +306,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       if (failed.ok()) results.push_back(std::move(r));
     }
     std::lock_guard<std::mutex> lock(mu_);
+    applying_edits_ = false;
     for (auto& r : results) control_.push_back(std::move(r));
     if (!failed.ok()) {
       RequestFinish(ToGrpcStatus(failed));
@@ -372,6 +378,9 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   int64_t generation_ = 0, rendered_generation_ = 0, refined_generation_ = 0,
           refine_timer_generation_ = 0;
   Clock::time_point change_time_ = Clock::now(), pending_change_time_, current_change_time_;
+  // The message whose light edits ApplyEdits is applying now, and when it was received.
+  bool applying_edits_ = false;
+  Clock::time_point edits_received_;
   bool render_running_ = false;
   // A render may start while this many frames encode; one that ends before the previous encode
   // does makes it one more, briefly. Bounds the frames held in memory per viewer.

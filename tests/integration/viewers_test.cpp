@@ -558,6 +558,29 @@ TEST(Viewers, UnreadLightResultsStopTheReads) {
   writer.join();
 }
 
+// A frame that answers the stream's own light edit counts its latency from when the edit was
+// received, so the edit's trace is part of it (FrameTimings.latency_ms, the proto).
+TEST(Viewers, LatencyOfAnEditIncludesItsTrace) {
+  Demo d = StartDemo();
+  ASSERT_TRUE(d.server && !d.refs.empty());
+  Viewer v = OpenViewer(*d.stub, d.refs[0].camera());
+  v1::Frame f;
+  ASSERT_TRUE(v.NextFrame(&f));
+  v1::ViewRequest edit;
+  *edit.add_light_edits()->mutable_create() = SphereLight("s", 256);
+  ASSERT_TRUE(v.stream->Write(edit));
+  v1::ViewResponse r;
+  double traced_ms = -1;
+  while (v.stream->Read(&r)) {
+    if (r.has_light_change()) traced_ms = r.light_change().stats().milliseconds();
+    if (r.has_frame() && traced_ms >= 0) break;  // the first frame after the edit's result
+  }
+  ASSERT_TRUE(r.has_frame());
+  EXPECT_GT(traced_ms, 20.0);  // a trace long enough to tell apart from a render
+  EXPECT_GE(r.frame().timings().latency_ms(), traced_ms);
+  EXPECT_TRUE(CloseViewer(v).ok());
+}
+
 TEST(Viewers, StreamLightEditsAndWatchEvents) {
   auto server = Relightd::Start({"--demo", "--demo-size=64", "--threads=2"});
   ASSERT_TRUE(server);
