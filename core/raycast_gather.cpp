@@ -262,8 +262,8 @@ bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
   // The back side of an open sheet that no reference saw from the eye's side (every
   // candidate's normal faces away, the blend's by more than kRayCastBackSideCos; header "back
   // sides"): the references' shading (cache, visibility) describes the other side. Shaded
-  // afresh with the normal flipped to face the eye, visibility 1 (unknown), albedo and material
-  // of the best source's anchor pixel.
+  // afresh with the normal flipped to face the eye, visibility 1 (unknown), the best source's
+  // material, and the blended albedo (the anchor pixel's where the cache-only blend has none).
   const double back_den = blended.normal.cast<double>().norm() * to_eye.norm();
   const bool back_side =
       n_front == 0 && back_den > 0 &&

@@ -24,8 +24,10 @@
 //     outline of a closed surface the interpolated normal may face slightly away: not flipped.) It
 //     is shaded afresh (cache or not) with the blended normal flipped to face the eye (as the
 //     truth's normals face each viewer; lights behind it then add nothing, by Lambert's cosine),
-//     visibility 1 for every light (unknown for this side), and the albedo and material of the
-//     highest-weight source's anchor corner.
+//     visibility 1 for every light (unknown for this side), the material of the highest-weight
+//     source's anchor corner, and the blended albedo; where only cached values were gathered
+//     (every source cached, no specular: the blend has no albedo) the anchor corner's albedo, so
+//     back sides with and without the cache differ by bilinear against nearest albedo.
 //   - quality q_j = f_j cos(theta_j) / r_j, reference pixels per unit length along the surface in
 //     j's most stretched direction (theta_j between the surface normal n, the normalised plain
 //     sum of the candidates' normals or else the hit triangle's geometric normal, facing the eye,

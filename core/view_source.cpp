@@ -9,8 +9,14 @@
 namespace relight {
 namespace {
 
-bool SamePlaneSize(const cv::Mat& m, const Camera& c) {
-  return m.rows == c.height() && m.cols == c.width();
+// Empty when m is a continuous plane of the camera's size (the renderers index planes as
+// ptr(0)[v * width + u]), else what is wrong with it.
+std::string PlaneProblem(const cv::Mat& m, const Camera& c) {
+  if (m.rows != c.height() || m.cols != c.width())
+    return absl::StrCat(": size ", m.cols, " x ", m.rows, " differs from the camera's ", c.width(),
+                        " x ", c.height());
+  if (!m.isContinuous()) return ": not continuous (a region of a larger image; clone it)";
+  return "";
 }
 
 }  // namespace
@@ -23,25 +29,21 @@ Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) 
   if (c.width() <= 0 || c.height() <= 0) {
     return absl::InvalidArgumentError(absl::StrCat(id, ": camera has no size"));
   }
-  if (!SamePlaneSize(s.ref->disparity, c)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(id, ": disparity plane size differs from camera"));
-  }
-  if (!SamePlaneSize(s.ref->shading_albedo(), c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": colour/albedo plane size differs"));
-  }
-  if (!s.ref->object_id.empty() && !SamePlaneSize(s.ref->object_id, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": object_id plane size differs"));
-  }
+  auto check = [&](const cv::Mat& m, const std::string& what) -> Status {
+    const std::string problem = PlaneProblem(m, c);
+    if (problem.empty()) return absl::OkStatus();
+    return absl::InvalidArgumentError(absl::StrCat(id, ": ", what, problem));
+  };
+  RELIGHT_RETURN_IF_ERROR(check(s.ref->disparity, "disparity plane"));
+  RELIGHT_RETURN_IF_ERROR(check(s.ref->shading_albedo(), "colour/albedo plane"));
+  if (!s.ref->object_id.empty())
+    RELIGHT_RETURN_IF_ERROR(check(s.ref->object_id, "object_id plane"));
   const cv::Mat3f* normals = s.normals != nullptr ? s.normals : &s.ref->normals;
-  if (!normals->empty() && !SamePlaneSize(*normals, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": normals plane size differs"));
-  }
+  if (!normals->empty()) RELIGHT_RETURN_IF_ERROR(check(*normals, "normals plane"));
   for (size_t l = 0; l < s.visibility.size() && l < num_lights; ++l) {
-    if (s.visibility[l] != nullptr && !SamePlaneSize(*s.visibility[l], c)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(id, ": visibility plane of light ", l, " size differs"));
-    }
+    if (s.visibility[l] != nullptr)
+      RELIGHT_RETURN_IF_ERROR(
+          check(*s.visibility[l], absl::StrCat("visibility plane of light ", l)));
   }
   if (!s.covered_quads.empty() &&
       s.covered_quads.size() != static_cast<size_t>(c.width()) * c.height()) {
@@ -49,16 +51,19 @@ Status ValidateViewSource(const ViewSource& s, size_t index, size_t num_lights) 
                                                    s.covered_quads.size(), " entries for ",
                                                    c.width(), " x ", c.height(), " pixels"));
   }
-  if (s.view_independent != nullptr && !s.view_independent->empty() &&
-      !SamePlaneSize(*s.view_independent, c)) {
-    return absl::InvalidArgumentError(absl::StrCat(id, ": view-independent cache size differs"));
-  }
+  if (s.view_independent != nullptr && !s.view_independent->empty())
+    RELIGHT_RETURN_IF_ERROR(check(*s.view_independent, "view-independent cache"));
   if (s.segmentation != nullptr && (s.segmentation->connect_right.rows != c.height() ||
                                     s.segmentation->connect_right.cols != c.width() ||
                                     s.segmentation->connect_down.rows != c.height() ||
                                     s.segmentation->connect_down.cols != c.width())) {
     return absl::InvalidArgumentError(absl::StrCat(id, ": segmentation size differs"));
   }
+  if (s.segmentation != nullptr &&
+      (!s.segmentation->connect_right.isContinuous() ||
+       !s.segmentation->connect_down.isContinuous() ||
+       !(s.segmentation->labels.empty() || s.segmentation->labels.isContinuous())))
+    return absl::InvalidArgumentError(absl::StrCat(id, ": segmentation planes not continuous"));
   if (s.mesh != nullptr && s.mesh->vertices.size() != static_cast<size_t>(c.width()) * c.height()) {
     return absl::InvalidArgumentError(
         absl::StrCat(id, ": mesh is not full resolution (vertex count != pixel count)"));

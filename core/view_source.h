@@ -52,8 +52,9 @@ inline bool FallbackConnected(float a, float b) {
   return std::abs(a - b) <= kFallbackConnectStep * std::max(a, b);
 }
 
-// Checks that the planes of a source have the reference's size and that the reference is usable.
-// INVALID_ARGUMENT naming the source index and plane.
+// Checks that the planes of a source have the reference's size and are continuous (the renderers
+// index them as one array; a region of a larger cv::Mat is refused), and that the reference is
+// usable. INVALID_ARGUMENT naming the source index and plane.
 Status ValidateViewSource(const ViewSource& source, size_t index, size_t num_lights);
 
 // The surface point and material of one reference pixel (pixel index v * W + u, foreground).

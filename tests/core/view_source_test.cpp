@@ -74,6 +74,17 @@ TEST(ViewSourceTest, ValidationNamesTheSourceAndThePlane) {
   ReferenceImage bad_ids = ref;
   bad_ids.object_id = cv::Mat1i(kH, kW + 2, 0);
 
+  // Regions of larger images: the right size, not continuous.
+  const cv::Mat3f wide3(kH, kW + 3, cv::Vec3f(0, 0, 1));
+  const cv::Mat3f region3 = wide3(cv::Rect(1, 0, kW, kH));
+  const cv::Mat1f wide1(kH, kW + 3, 1.0f);
+  const cv::Mat1f region1 = wide1(cv::Rect(0, 0, kW, kH));
+  ReferenceImage region_disparity = ref;
+  region_disparity.disparity = cv::Mat1f(kH, kW + 1, 0.5f)(cv::Rect(0, 0, kW, kH));
+  Segmentation region_seg;
+  region_seg.connect_right = cv::Mat1b(kH, kW + 1, uchar{1})(cv::Rect(0, 0, kW, kH));
+  region_seg.connect_down = cv::Mat1b(kH, kW, uchar{1});
+
   struct Case {
     const char* what;
     std::function<void(ViewSource&)> spoil;
@@ -89,6 +100,13 @@ TEST(ViewSourceTest, ValidationNamesTheSourceAndThePlane) {
       {"segmentation size", [&](ViewSource& s) { s.segmentation = &small_seg; }},
       {"mesh is not full resolution", [&](ViewSource& s) { s.mesh = &small_mesh; }},
       {"no reference", [&](ViewSource& s) { s.ref = nullptr; }},
+      {"disparity plane: not continuous", [&](ViewSource& s) { s.ref = &region_disparity; }},
+      {"normals plane: not continuous", [&](ViewSource& s) { s.normals = &region3; }},
+      {"visibility plane of light 0: not continuous",
+       [&](ViewSource& s) { s.visibility[0] = &region1; }},
+      {"view-independent cache: not continuous",
+       [&](ViewSource& s) { s.view_independent = &region3; }},
+      {"segmentation planes not continuous", [&](ViewSource& s) { s.segmentation = &region_seg; }},
   };
   for (const Case& c : cases) {
     ViewSource s = FullSource(ref, p, mesh);
