@@ -77,10 +77,14 @@ void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint
       if (wa < -kInsideEps || wb < -kInsideEps || wc < -kInsideEps) continue;
       const double delta = wa * a.delta + wb * b.delta + wc * c.delta;
       if (!(delta > 0)) continue;  // convex combination of positive disparities; guard anyway
+      // The corner nearest the pixel centre in the desired image (ties: a, then b).
+      const double da = (px - ax) * (px - ax) + (py - ay) * (py - ay);
+      const double db = (px - bx) * (px - bx) + (py - by) * (py - by);
+      const double dc = (px - cx) * (px - cx) + (py - cy) * (py - cy);
       int32_t source = a_source;
-      if (wb > wa && wb >= wc)
+      if (db < da && db <= dc)
         source = b_source;
-      else if (wc > wa && wc > wb)
+      else if (dc < da && dc < db)
         source = c_source;
       Write(layer, static_cast<size_t>(py) * width + px, static_cast<float>(1.0 / delta), source);
     }

@@ -199,6 +199,43 @@ TEST(WarpTest, QuadSplatsCloseTheCracksOfAMagnifiedView) {
   EXPECT_GT(covered_points, plane_pixels / 6);
 }
 
+// A magnified pixel takes the quad corner nearest to it in the desired image (header of
+// core/splat.h): same centre, 4x the focal length and the principal point moved by 0.4 px, so
+// reference pixel (u, v) lands on (4u + 0.4, 4v + 0.4) (world to camera: identity, plane z = 3).
+// Every covered desired pixel's source is the reference pixel whose landing point is nearest,
+// found independently by rounding. (The largest barycentric weight picked (u + 1, v) at
+// (4u + 2, 4v + 2), 2.9 px away against 2.3.)
+TEST(WarpTest, MagnifiedPixelsTakeTheNearestCorner) {
+  const int n = 24;
+  Eigen::Matrix3d K1;
+  K1 << 30, 0, 11.5, 0, 30, 11.5, 0, 0, 1;
+  Eigen::Matrix3d K2 = K1;
+  K2(0, 0) = K2(1, 1) = 120;
+  K2(0, 2) = K2(1, 2) = 4 * 11.5 + 0.4;
+  auto ref_cam = Camera::Create(n, n, K1, Eigen::Matrix4d::Identity());
+  auto des = Camera::Create(4 * n, 4 * n, K2, Eigen::Matrix4d::Identity());
+  ASSERT_TRUE(ref_cam.ok() && des.ok());
+  const std::vector<Rect> plane = {Rect{{0, 0, 3}, {1, 0, 0}, {0, 1, 0}, 5.0, 5.0, {1, 1, 1}}};
+  const ReferenceImage ref = RenderRects(plane, *ref_cam);
+  const ViewSource src = SourceOf(ref);
+  RenderOptions opt;
+  opt.hole_radius = 0;
+  const Frame f = Warp(*des, std::span(&src, 1), {}, MaterialTable{}, opt);
+  int checked = 0;
+  for (int y = 0; y < 4 * n; ++y) {
+    for (int x = 0; x < 4 * n; ++x) {
+      // Inside the landing points' hull: x, y in [0.4, 4 (n - 1) + 0.4].
+      if (x < 1 || y < 1 || x > 4 * (n - 1) || y > 4 * (n - 1)) continue;
+      const int u = static_cast<int>(std::lround((x - 0.4) / 4.0));
+      const int v = static_cast<int>(std::lround((y - 0.4) / 4.0));
+      ASSERT_TRUE(f.valid(y, x)) << x << "," << y;
+      EXPECT_EQ(f.source_pixel(y, x), v * n + u) << x << "," << y;
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 8000);
+}
+
 // Two references, a side view: the visible surface (front plane over back plane) wins, checked
 // against analytic ray casting; blending draws on both references.
 TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
