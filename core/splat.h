@@ -25,10 +25,10 @@
 // desired view as two triangles (top-left/bottom-right split), as MPEG's RVS does. So a magnified
 // surface has no cracks while depth discontinuities stay open. Except (SplatOptions::skip_covered):
 // an anchor pixel whose quad an earlier source holds (ViewSource::covered_quads) splats neither
-// its point nor its quad. Each covered desired pixel takes the quad's corner nearest to it in the
-// desired image as its source pixel (no interpolation of reference data: the shading is the source
-// pixel's, as the paper), and its depth from the triangle's linearly interpolated disparity (exact
-// for a plane).
+// its point nor its quad. Each covered desired pixel takes the corner of its triangle nearest to it
+// in the desired image as its source pixel (no interpolation of reference data: the shading is the
+// source pixel's, as the paper), and its depth from the triangle's linearly interpolated disparity
+// (exact for a plane).
 //
 // Back-face culling (SplatOptions::cull_back_faces): a warped reference pixel whose unit normal n
 // satisfies n . (C2 - X) <= -tau |C2 - X| (tau = kBackFaceCullSin, so grazing surfaces are kept)

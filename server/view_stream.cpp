@@ -274,6 +274,11 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
           f, ": scene \"", parsed->scene, "\" is not this stream's scene \"", entry_->id, "\""));
     };
     for (int i = 0; i < request.light_edits_size() && failed.ok(); ++i) {
+      // A stream that went away applies none of its remaining edits (the one tracing stops too).
+      if (cancelled_.load()) {
+        failed = absl::CancelledError(absl::StrCat("light_edits[", i, "]: the viewer went away"));
+        break;
+      }
       const v1::LightEdit& e = request.light_edits(i);
       const std::string field = absl::StrCat("light_edits[", i, "]");
       v1::ViewResponse r;
