@@ -269,6 +269,35 @@ TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
   EXPECT_GT(from[1], 100);
 }
 
+// Three references of `scene` (w x h) around the z axis, their meshes, the primary-sheet
+// selection and view sources carrying its covered quads (the sources point into refs).
+struct ThreeSources {
+  std::vector<Camera> cams;
+  std::vector<ReferenceImage> refs;
+  std::vector<ComponentMesh> meshes;
+  PrimarySheets sheets;
+  std::vector<ViewSource> sources;
+};
+std::unique_ptr<ThreeSources> ThreeSourcesWithCoveredQuads(const std::vector<Rect>& scene, int w,
+                                                           int h) {
+  auto t = std::make_unique<ThreeSources>();
+  t->cams = {MakeCamera(w, h, 60, {-0.8, 0.2, 3.0}, {0, 0, 0}),
+             MakeCamera(w, h, 60, {0.9, -0.3, 3.1}, {0, 0, 0}),
+             MakeCamera(w, h, 60, {0.1, 0.6, 2.9}, {0, 0, 0})};
+  for (const Camera& c : t->cams) t->refs.push_back(RenderRects(scene, c));
+  for (const ReferenceImage& r : t->refs) t->meshes.push_back(testing_views::MeshOf(r));
+  std::vector<SheetSource> sheet_sources;
+  for (size_t i = 0; i < t->refs.size(); ++i)
+    sheet_sources.push_back({&t->refs[i], &t->meshes[i], &t->refs[i].normals});
+  t->sheets = SelectPrimarySheets(sheet_sources);
+  for (size_t i = 0; i < t->refs.size(); ++i) {
+    ViewSource s = SourceOf(t->refs[i]);
+    s.covered_quads = t->sheets.covered_quads[i];
+    t->sources.push_back(s);
+  }
+  return t;
+}
+
 // Quads an earlier reference holds (core/primary_sheets.h) are left out of the forward warp: the
 // frame covers what the full warp covers (within 0.2 % of its valid pixels, the silhouettes'
 // sub-pixel differences), at the analytic depth and object as often as the full warp, with
@@ -276,24 +305,12 @@ TEST(WarpTest, OcclusionAndCompositingMatchAnalyticVisibility) {
 // reference exactly (a coincident source leaves nothing out).
 TEST(WarpTest, CoveredQuadsLeftOutKeepCoverageAndIdentity) {
   const auto scene = TwoPlanes();
-  const std::vector<Camera> cams = {MakeCamera(96, 96, 60, {-0.8, 0.2, 3.0}, {0, 0, 0}),
-                                    MakeCamera(96, 96, 60, {0.9, -0.3, 3.1}, {0, 0, 0}),
-                                    MakeCamera(96, 96, 60, {0.1, 0.6, 2.9}, {0, 0, 0})};
-  std::vector<ReferenceImage> refs;
-  std::vector<ComponentMesh> meshes;
-  for (const Camera& c : cams) refs.push_back(RenderRects(scene, c));
-  for (const ReferenceImage& r : refs) meshes.push_back(testing_views::MeshOf(r));
-  std::vector<SheetSource> sheet_sources;
-  for (size_t i = 0; i < refs.size(); ++i)
-    sheet_sources.push_back({&refs[i], &meshes[i], &refs[i].normals});
-  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
-  ASSERT_GT(sheets.left_out, (meshes[1].triangles.size() + meshes[2].triangles.size()) / 2);
-  std::vector<ViewSource> src;
-  for (size_t i = 0; i < refs.size(); ++i) {
-    ViewSource s = SourceOf(refs[i]);
-    s.covered_quads = sheets.covered_quads[i];
-    src.push_back(s);
-  }
+  const auto three = ThreeSourcesWithCoveredQuads(scene, 96, 96);
+  const std::vector<Camera>& cams = three->cams;
+  const std::vector<ReferenceImage>& refs = three->refs;
+  const std::vector<ComponentMesh>& meshes = three->meshes;
+  const std::vector<ViewSource>& src = three->sources;
+  ASSERT_GT(three->sheets.left_out, (meshes[1].triangles.size() + meshes[2].triangles.size()) / 2);
   RenderOptions all;
   all.skip_covered_quads = false;
   const std::vector<Camera> views = {MakeCamera(96, 96, 60, {0.1, 0.0, 3.0}, {0, 0, 0}),
@@ -688,24 +705,8 @@ TEST(WarpTest, BackFaceCullingOfAClosedBoxLeavesOutTheFarReference) {
 // band needs every row), with covered quads, back-face culling and point splats; band counts up
 // to more than the image has rows.
 TEST(WarpTest, BandedSplatGivesIdenticalFrames) {
-  const auto scene = TwoPlanes();
-  const std::vector<Camera> cams = {MakeCamera(72, 64, 60, {-0.8, 0.2, 3.0}, {0, 0, 0}),
-                                    MakeCamera(72, 64, 60, {0.9, -0.3, 3.1}, {0, 0, 0}),
-                                    MakeCamera(72, 64, 60, {0.1, 0.6, 2.9}, {0, 0, 0})};
-  std::vector<ReferenceImage> refs;
-  std::vector<ComponentMesh> meshes;
-  for (const Camera& c : cams) refs.push_back(RenderRects(scene, c));
-  for (const ReferenceImage& r : refs) meshes.push_back(testing_views::MeshOf(r));
-  std::vector<SheetSource> sheet_sources;
-  for (size_t i = 0; i < refs.size(); ++i)
-    sheet_sources.push_back({&refs[i], &meshes[i], &refs[i].normals});
-  const PrimarySheets sheets = SelectPrimarySheets(sheet_sources);
-  std::vector<ViewSource> src;
-  for (size_t i = 0; i < refs.size(); ++i) {
-    ViewSource s = SourceOf(refs[i]);
-    s.covered_quads = sheets.covered_quads[i];
-    src.push_back(s);
-  }
+  const auto three = ThreeSourcesWithCoveredQuads(TwoPlanes(), 72, 64);
+  const std::vector<ViewSource>& src = three->sources;
   const std::vector<Light> lights = {PointLight({1, 1, 2}, 5.0f)};
   auto rolled = Camera::LookAt(96, 80, 50, {0.3, -0.2, 2.6}, {0, 0, 0}, {1, 0, 0});
   ASSERT_TRUE(rolled.ok());
