@@ -19,6 +19,9 @@ struct Limits {
   // An upload stream that sends no message for this long (before it half-closes) is ended with
   // DEADLINE_EXCEEDED and frees its reference slot. Zero: never.
   int upload_idle_timeout_s = 60;
+  // A StreamViews stream that sends no first message for this long ends DEADLINE_EXCEEDED and
+  // frees its --max-viewers slot. Zero: never. (Later silence is normal: a still viewer.)
+  int viewer_open_timeout_s = 30;
 };
 
 }  // namespace relight::server

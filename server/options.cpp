@@ -32,6 +32,8 @@ std::string ServerUsage() {
   --max-upload-inflight-mb=N  declared bytes of the uploads in memory at once (default 2048;
                             0 = no limit)
   --upload-idle-timeout-s=N an upload silent this long is ended (default 60; 0 = never)
+  --viewer-open-timeout-s=N a view stream without a first message this long is ended (default
+                            30; 0 = never)
   --auth-token=TOKEN        require "authorization: Bearer TOKEN" on every call; needs TLS, or
                             else the server accepts local (loopback) connections only
   --tls-cert=PEM --tls-key=PEM   serve TLS
@@ -91,6 +93,10 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
           ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb));
       if (o.limits.max_upload_inflight_mb > (int64_t{1} << 30))  // x 2^20 stays in int64
         return absl::InvalidArgumentError("--max-upload-inflight-mb: at most 1073741824");
+    } else if (name == "viewer-open-timeout-s") {
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.viewer_open_timeout_s));
+      if (o.limits.viewer_open_timeout_s > 86400)
+        return absl::InvalidArgumentError("--viewer-open-timeout-s: at most 86400");
     } else if (name == "upload-idle-timeout-s") {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.upload_idle_timeout_s));
       if (o.limits.upload_idle_timeout_s > 86400)  // an int, and a day is long enough

@@ -38,6 +38,21 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     if (!admitted.ok()) return RequestFinish(ToGrpcStatus(admitted));
     admitted_ = true;
     reactor_->StartRead(&in_);
+    // A stream that never says which scene it views would hold its slot for ever.
+    if (const int s = store_->limits().viewer_open_timeout_s; s > 0) {
+      pool_->SubmitAfter(std::chrono::seconds(s), [weak = weak_from_this()] {
+        if (auto self = weak.lock()) self->OnOpenTimeout();
+      });
+    }
+  }
+
+  void OnOpenTimeout() {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (started_ || finish_) return;
+    RequestFinish(grpc::Status(
+        grpc::StatusCode::DEADLINE_EXCEEDED,
+        absl::StrCat("no first message within ", store_->limits().viewer_open_timeout_s,
+                     " s (--viewer-open-timeout-s); the viewer slot is freed")));
   }
 
   void OnRead(bool ok) {

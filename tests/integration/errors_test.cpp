@@ -363,6 +363,38 @@ TEST(UploadLimits, IdleStreamsEndAndFreeTheirSlot) {
   }));
 }
 
+// A view stream that never sends its first message ends DEADLINE_EXCEEDED after
+// --viewer-open-timeout-s and frees its --max-viewers slot; the next viewer is admitted.
+TEST(ViewerLimits, SilentStreamEndsAndFreesItsSlot) {
+  auto server =
+      Relightd::Start({"--threads=2", "--demo", "--max-viewers=1", "--viewer-open-timeout-s=1"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  auto silent_ctx = Ctx(10);
+  auto silent = stub->StreamViews(silent_ctx.get());
+  v1::ViewResponse resp;
+  while (silent->Read(&resp)) {
+  }
+  ExpectStatus(silent->Finish(), grpc::StatusCode::DEADLINE_EXCEEDED, "--viewer-open-timeout-s");
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_viewers() == 0; }));
+  const std::vector<v1::Reference> refs = ListReferences(*stub, "teapot");
+  ASSERT_FALSE(refs.empty());
+  auto ctx = Ctx(10);
+  auto viewer = stub->StreamViews(ctx.get());
+  v1::ViewRequest open;
+  open.set_scene("scenes/teapot");
+  *open.mutable_camera() = refs[0].camera();
+  ASSERT_TRUE(viewer->Write(open));
+  bool frame = false;
+  while (!frame && viewer->Read(&resp)) frame = resp.has_frame();
+  EXPECT_TRUE(frame);
+  viewer->WritesDone();
+  while (viewer->Read(&resp)) {
+  }
+  EXPECT_TRUE(viewer->Finish().ok());
+}
+
 // Lights are bounded per scene (--max-lights) and counted in the memory estimate (16 bytes per
 // reference pixel per light, docs/api.md): a light beyond either is RESOURCE_EXHAUSTED naming the
 // flag, and nothing else changes; a deleted light frees its slot.
