@@ -729,7 +729,11 @@ int CmdStream(Client& c, const Args& a) {
   std::string partial;
   int64_t bytes = 0;
   int64_t frame_bytes = 0, frame_sequence = 0;  // of the frame being received (its chunk 0)
+  // --move-light: message 1 + k carries the k-th edit, and its light_change result comes before
+  // the frames that show it, so a frame answers message 1 + (results received so far).
+  int64_t changes = 0;
   while (received < frames && stream->Read(&resp)) {
+    if (resp.has_light_change()) ++changes;
     if (!resp.has_frame()) continue;
     const v1::Frame& f = resp.frame();
     if (f.chunk_index() == 0) {  // the frame's fields other than its data are in chunk 0 only
@@ -739,7 +743,7 @@ int CmdStream(Client& c, const Args& a) {
     if (f.chunk_index() + 1 < f.chunk_count()) continue;  // wait for the last chunk
     bytes += frame_bytes;
     ++received;
-    const int64_t answered = moving ? next - 1 : frame_sequence;
+    const int64_t answered = moving ? 1 + changes : frame_sequence;
     {
       std::lock_guard<std::mutex> lock(mu);
       auto it = sent.find(answered);

@@ -157,6 +157,18 @@ TEST(Pipeline, UploadLightsAndFramesMatchInProcess) {
   run = RunClient(*server, "stream tea --ref=r0 --frames=10");
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("frames=10"), std::string::npos) << run.output;
+  // Moving a light (one of its own, removed after): every frame's latency is counted from the
+  // edit it answers.
+  ASSERT_EQ(RunClient(*server, "light add tea mover --point=1,1,3").exit_code, 0);
+  run = RunClient(*server, "stream tea --ref=r0 --move-light=mover --frames=6");
+  EXPECT_EQ(RunClient(*server, "light remove tea mover").exit_code, 0);
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("frames=6"), std::string::npos) << run.output;
+  {
+    const size_t p50 = run.output.find("p50=");
+    ASSERT_NE(p50, std::string::npos) << run.output;
+    EXPECT_GT(std::atof(run.output.c_str() + p50 + 4), 0.0) << run.output;
+  }
   {
     // Chunked frames (RAW 256 x 256 = 192 KiB in 64 KiB messages): the size and the camera
     // sequence are read from chunk 0, so every frame counts its bytes and its latency.
