@@ -729,8 +729,10 @@ int CmdStream(Client& c, const Args& a) {
   std::string partial;
   int64_t bytes = 0;
   int64_t frame_bytes = 0, frame_sequence = 0;  // of the frame being received (its chunk 0)
-  // --move-light: message 1 + k carries the k-th edit, and its light_change result comes before
-  // the frames that show it, so a frame answers message 1 + (results received so far).
+  // --move-light: message 1 + k carries the k-th edit; a frame is credited to message 1 + (the
+  // light_change results received before it). Approximate: the server may send an edit's result
+  // before the frame of the previous state, whose latency is then understated by up to a frame
+  // interval (frames do not say which edit they show).
   int64_t changes = 0;
   while (received < frames && stream->Read(&resp)) {
     if (resp.has_light_change()) ++changes;

@@ -117,8 +117,8 @@ struct SplatBand {
 // k <= n_bands bands from row 0 to the desired height (fewer when the image has fewer rows) that
 // receive about equal numbers of the source's splatted pixels (with skip_covered, the pixels
 // ViewSource::covered_quads leaves out are not splatted), estimated from every 4th pixel of every
-// 4th row (a sixteenth of the warping equation). Rows nothing lands on go to the nearest band;
-// with no splatted sample at all the bands are of equal height.
+// 4th row (a sixteenth of the warping equation). Rows nothing lands on go with the next row that
+// receives samples; with no splatted sample at all the bands are of equal height.
 std::vector<SplatBand> SplatBands(const Camera& desired, const ViewSource& source,
                                   bool skip_covered, int n_bands);
 

@@ -271,6 +271,10 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
   StatusOr<ReferenceImage> image =
       DecodeUpload(plan, header, bytes, ReferenceName(plan.scene, plan.reference));
   if (!image.ok()) return release(image.status());
+  // Under the scene's mutation lock, so that a light created meanwhile is counted (its masks
+  // appear only when its trace is done).
+  StatusOr<std::unique_lock<std::mutex>> mutation = LockForMutation(*r.entry);
+  if (!mutation.ok()) return release(mutation.status());
   int64_t lights = 0;
   {
     std::lock_guard<std::mutex> lock(r.entry->mu);
@@ -283,8 +287,6 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
     return release(absl::ResourceExhaustedError(absl::StrCat(
         "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
         need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
-  StatusOr<std::unique_lock<std::mutex>> mutation = LockForMutation(*r.entry);
-  if (!mutation.ok()) return release(mutation.status());
   StatusOr<v1::Reference> ref =
       AddReference(r.entry, plan.reference, std::move(*image), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());

@@ -5,6 +5,8 @@
 #include <deque>
 #include <mutex>
 #include <optional>
+#include <set>
+#include <string>
 
 #include "core/log.h"
 #include "server/frame_encoder.h"
@@ -96,6 +98,13 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     // from now, the trace included.
     edits_received_ = Clock::now();
     applying_edits_ = true;
+    edited_lights_.clear();
+    for (const v1::LightEdit& e : in_.light_edits()) {
+      if (e.has_create())
+        edited_lights_.insert(absl::StrCat(e.create().parent(), "/lights/", e.create().light_id()));
+      if (e.has_update()) edited_lights_.insert(e.update().light().name());
+      if (e.has_remove()) edited_lights_.insert(e.remove().name());
+    }
     auto edits = std::make_shared<v1::ViewRequest>(in_);
     pool_->Submit([self = shared_from_this(), edits] { self->ApplyEdits(*edits); });
   }
@@ -148,8 +157,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
                                  absl::StrCat("scene \"", event.resource(), "\" was deleted")));
       return;
     }
-    // This stream's own edit (its event comes while ApplyEdits runs): from when it was received.
-    BumpLocked(applying_edits_ ? edits_received_ : Clock::now());
+    // This stream's own edit (its event comes while ApplyEdits runs and names a light the message
+    // edits): from when it was received; any other change from now.
+    const bool own = applying_edits_ && edited_lights_.count(event.resource()) > 0;
+    BumpLocked(own ? edits_received_ : Clock::now());
   }
 
  private:
@@ -223,7 +234,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
       std::lock_guard<std::mutex> lock(mu_);
       render_running_ = false;
       if (!frame.ok()) {
-        RequestFinish(RenderFailure(frame.status()));
+        RequestFinish(DeletionAwareStatus(frame.status()));
         return;
       }
       // Frame numbers follow render order (renders never overlap), so a smaller number is an
@@ -265,10 +276,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     MaybeRender();
   }
 
-  // A render that failed because the scene was deleted meanwhile ends the stream as the
-  // deletion's event does (ABORTED; the event may still be on its way), anything else with its
-  // own status. Lock order: the session's mutex, then the entry's.
-  grpc::Status RenderFailure(const Status& status) {
+  // A render or light edit that failed because the scene was deleted meanwhile ends the stream as
+  // the deletion's event does (ABORTED; the event may still be on its way), anything else with
+  // its own status. Lock order: the session's mutex, then the entry's.
+  grpc::Status DeletionAwareStatus(const Status& status) {
     if (absl::IsNotFound(status)) {
       std::lock_guard<std::mutex> lock(entry_->mu);
       if (entry_->deleted)
@@ -329,7 +340,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     applying_edits_ = false;
     for (auto& r : results) control_.push_back(std::move(r));
     if (!failed.ok()) {
-      RequestFinish(ToGrpcStatus(failed));
+      RequestFinish(DeletionAwareStatus(failed));
       return;
     }
     Pump();
@@ -401,6 +412,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   // The message whose light edits ApplyEdits is applying now, and when it was received.
   bool applying_edits_ = false;
   Clock::time_point edits_received_;
+  std::set<std::string> edited_lights_;  // its lights' names ("scenes/{s}/lights/{l}")
   bool render_running_ = false;
   // A render may start while this many frames encode; one that ends before the previous encode
   // does makes it one more, briefly. Bounds the frames held in memory per viewer.

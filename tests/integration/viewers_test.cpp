@@ -222,8 +222,9 @@ TEST(Viewers, RapidCameraMovesKeepFramesInOrder) {
   EXPECT_TRUE(CloseViewer(v).ok());
 }
 
-// Deleting a scene ends every viewer of it ABORTED ("was deleted"), also a viewer whose render
-// was under way when the scene went (it fails NOT_FOUND, and the stream must not end with that).
+// Deleting a scene ends every viewer of it ABORTED ("was deleted"), also a viewer whose render or
+// light edit was under way when the scene went (it fails NOT_FOUND, and the stream must not end
+// with that).
 TEST(Viewers, DeletingTheSceneAbortsEveryViewer) {
   auto [server, stub, refs] = StartDemo();
   ASSERT_TRUE(server);
@@ -231,14 +232,26 @@ TEST(Viewers, DeletingTheSceneAbortsEveryViewer) {
   constexpr int kViewers = 6;
   std::vector<Viewer> viewers;
   for (int i = 0; i < kViewers; ++i) viewers.push_back(OpenViewer(*stub, refs.at(i % 4).camera()));
+  v1::ListLightsRequest list;
+  list.set_parent("scenes/teapot");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  ASSERT_GT(lights.lights_size(), 0);
   std::atomic<bool> stop{false};
   std::vector<std::thread> movers;
   for (int i = 0; i < kViewers; ++i) {
-    movers.emplace_back([&, i] {  // keeps the viewer rendering: a move per frame received
+    // Keeps the viewer busy: per frame received a camera move, and for odd viewers a recolour of
+    // a light as well (an edit that may meet the deletion).
+    movers.emplace_back([&, i] {
       v1::Frame f;
       for (int k = 1; !stop && viewers[i].NextFrame(&f); ++k) {
         v1::ViewRequest move;
         *move.mutable_camera() = refs.at((i + k) % 4).camera();
+        if (i % 2 == 1) {
+          v1::Light l = lights.lights(0);
+          if (l.has_point()) l.mutable_point()->mutable_intensity()->set_r(1.0f + 0.01f * k);
+          *move.add_light_edits()->mutable_update()->mutable_light() = l;
+        }
         if (!viewers[i].stream->Write(move)) break;
       }
     });
