@@ -16,6 +16,21 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
+// A rectangle light at height z above the origin, facing down (-z), with these half sizes.
+Light DownwardRectangle(double z, const Eigen::Vector2d& half_size,
+                        const Eigen::Vector3f& intensity) {
+  Light l;
+  l.kind = LightKind::kArea;
+  l.shape = AreaShape::kRectangle;
+  l.position = {0, 0, z};
+  l.direction = {0, 0, -1};
+  l.tangent_u = {1, 0, 0};
+  l.tangent_v = {0, 1, 0};
+  l.half_size = half_size;
+  l.intensity = intensity;
+  return l;
+}
+
 double Deg(double d) { return d * kPi / 180.0; }
 
 // Irradiance on a surface at p with unit normal n: sum over the light's samples of E_s max(0,
@@ -122,15 +137,7 @@ TEST(Lights, AreaLightSamplesSumToTheAnalyticIrradianceOfASmallDistantEmitter) {
   const Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::UnitZ();
   const double d = 10, L = 3;
   // Rectangle 2a x 2b facing down at height d: E ~= L A / d^2 (cosines 1 to O((a/d)^2)).
-  Light rect;
-  rect.kind = LightKind::kArea;
-  rect.shape = AreaShape::kRectangle;
-  rect.position = {0, 0, d};
-  rect.direction = {0, 0, -1};
-  rect.tangent_u = {1, 0, 0};
-  rect.tangent_v = {0, 1, 0};
-  rect.half_size = {0.2, 0.1};
-  rect.intensity = {L, L, L};
+  Light rect = DownwardRectangle(d, {0.2, 0.1}, {L, L, L});
   // Disk of radius R facing down: exact E = L pi R^2 / (d^2 + R^2).
   Light disk = rect;
   disk.shape = AreaShape::kDisk;
@@ -250,15 +257,7 @@ TEST(Lights, ValidationNamesTheField) {
 // Irradiance beyond the float range saturates at FLT_MAX instead of an out-of-range conversion
 // (undefined behaviour; the sanitizer tree's float-cast-overflow check stops on it).
 TEST(Lights, IrradianceBeyondFloatSaturates) {
-  Light huge;
-  huge.kind = LightKind::kArea;
-  huge.shape = AreaShape::kRectangle;
-  huge.position = {0, 0, 1};
-  huge.direction = {0, 0, -1};
-  huge.tangent_u = {1, 0, 0};
-  huge.tangent_v = {0, 1, 0};
-  huge.half_size = {1e150, 1e150};
-  huge.intensity = {1.0f, 0.0f, 2.0f};
+  Light huge = DownwardRectangle(1, {1e150, 1e150}, {1.0f, 0.0f, 2.0f});
   huge.samples = 1;
   ASSERT_TRUE(ValidateLight(huge).ok());
   const LightSample s = SampleLight(huge, Eigen::Vector3d::Zero(), 0);

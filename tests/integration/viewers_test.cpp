@@ -465,19 +465,44 @@ TEST(Viewers, AbandonedLightEditStopsTracing) {
   EXPECT_EQ(Stats(*stub).light_edits_cancelled(), 1);
 }
 
+// relightd --demo at size^2 with the coarse heavy sphere light "soft" created (approximate) and
+// its exact refinement running; a null server (after a test failure) when any step fails.
+struct Refining {
+  std::unique_ptr<Relightd> server;
+  std::unique_ptr<v1::Relight::Stub> stub;
+};
+Refining StartRefining(int size) {
+  Refining r;
+  auto server = Relightd::Start({"--demo", absl::StrCat("--demo-size=", size), "--threads=2"});
+  if (!server) return r;
+  auto stub = server->Stub();
+  v1::LightChange change;
+  grpc::Status s = stub->CreateLight(Ctx().get(), CoarseHeavySphereLight("soft"), &change);
+  if (!s.ok()) {
+    ADD_FAILURE() << s.error_message();
+    return r;
+  }
+  if (!(change.stats().error_estimate() > 0.0)) {
+    ADD_FAILURE() << "the coarse pass was exact";
+    return r;
+  }
+  if (!WaitForRunningRefinement(*stub)) {
+    ADD_FAILURE() << "no refinement ran\n" << server->Log();
+    return r;
+  }
+  r.server = std::move(server);
+  r.stub = std::move(stub);
+  return r;
+}
+
 // Progressive refinement yields: while the exact retrace of an approximate area light runs, an
 // edit of the same scene is served at once; the refinement stops, changes nothing, and starts
 // again afterwards. Without the preemption the edit waits behind the retrace (5 s deadline).
 TEST(Viewers, RefinementYieldsToAnEdit) {
-  auto server = Relightd::Start({"--demo", "--demo-size=256", "--threads=2"});
+  auto [server, stub] = StartRefining(256);
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
   v1::LightChange change;
-  grpc::Status s = stub->CreateLight(Ctx().get(), CoarseHeavySphereLight("soft"), &change);
-  ASSERT_TRUE(s.ok()) << s.error_message();
-  ASSERT_GT(change.stats().error_estimate(), 0.0) << "the coarse pass was exact";
-  ASSERT_TRUE(WaitForRunningRefinement(*stub)) << server->Log();
-  s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
+  grpc::Status s = stub->CreateLight(Ctx(5).get(), QuickPointLight("key"), &change);
   ASSERT_TRUE(s.ok()) << s.error_message() << "\n" << server->Log();
   EXPECT_EQ(Stats(*stub).refinements_preempted(), 1);
   EXPECT_TRUE(WaitForRunningRefinement(*stub)) << "the preempted refinement was not asked again";
@@ -509,12 +534,8 @@ TEST(Viewers, TwoRefinementsStillLetAnEditThrough) {
 // shutdown grace (measured: 5.0 s without any refinement) rather than after the retrace, which
 // at 512^2 and 1024 samples takes well over 20 s on two threads. Bound: 12 s.
 TEST(Viewers, ShutdownStopsARunningRefinement) {
-  auto server = Relightd::Start({"--demo", "--demo-size=512", "--threads=2"});
+  auto [server, stub] = StartRefining(512);
   ASSERT_TRUE(server);
-  auto stub = server->Stub();
-  v1::LightChange change;
-  ASSERT_TRUE(stub->CreateLight(Ctx().get(), CoarseHeavySphereLight("soft"), &change).ok());
-  ASSERT_TRUE(WaitForRunningRefinement(*stub)) << server->Log();
   const auto t0 = std::chrono::steady_clock::now();
   EXPECT_EQ(server->Stop(SIGTERM), 0);
   const double seconds =
