@@ -100,8 +100,9 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   // source gets ceil(threads / sources) bands, so that a single reference still keeps every
   // thread busy; otherwise one (every band repeats the warping equation: on 2 threads with 4
   // references a second band for the nearest source made frames slower, docs/views.md).
-  // The tasks run longest first (by SplatBand::work), each thread taking the next one when it is
-  // done, so that the nearest source (it leaves nothing out) does not start last.
+  // Each thread takes the next task when it is done. The nearest source's tasks (it leaves nothing
+  // out: the most work) go first, then bands by SplatBand::work. A source of one band needs no
+  // band boundaries, so SplatBands (a sixteenth of the warping equation) is not run for it.
   struct SplatTask {
     size_t source;
     SplatBand band;
@@ -118,10 +119,16 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
         n_src > 0 && n_src < threads ? static_cast<int>((threads + n_src - 1) / n_src) : 1;
     for (size_t i = 0; i < n_src; ++i) {
       const int n_bands = options.splat_bands > 0 ? options.splat_bands : automatic;
+      if (n_bands == 1) {
+        tasks.push_back({i, SplatBand{0, dh, 0.0}});
+        continue;
+      }
       for (const SplatBand& b : SplatBands(desired, sources[i], skips_covered(i), n_bands))
         tasks.push_back({i, b});
     }
-    std::stable_sort(tasks.begin(), tasks.end(), [](const SplatTask& x, const SplatTask& y) {
+    std::stable_sort(tasks.begin(), tasks.end(), [&](const SplatTask& x, const SplatTask& y) {
+      const bool x_first = !skips_covered(x.source), y_first = !skips_covered(y.source);
+      if (x_first != y_first) return x_first;
       return x.band.work > y.band.work;
     });
   }
