@@ -19,6 +19,7 @@ set(RELIGHT_CORE_SOURCES
   shadow_packet.cpp
   shadow_packet_avx512.cpp
   shadow_map.cpp
+  environment.cpp
   frame.cpp
   view_source.cpp
   view_workspace.cpp

@@ -20,15 +20,20 @@ Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options) {
   return frame;
 }
 
-void FillHoles(Frame& frame, const RenderOptions& options) {
+cv::Mat1b HoleMask(const Frame& frame, const RenderOptions& options) {
   const int r = options.hole_radius;
-  if (r <= 0 || options.hole_fill == HoleFill::kBackground || frame.valid.empty()) return;
-  if (cv::countNonZero(frame.valid) == 0) return;
+  if (r <= 0 || options.hole_fill == HoleFill::kBackground || frame.valid.empty()) return {};
+  if (cv::countNonZero(frame.valid) == 0) return {};
   cv::Mat1b closed;
   cv::morphologyEx(frame.valid, closed, cv::MORPH_CLOSE,
                    cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-  cv::Mat1b holes = closed & ~frame.valid;
-  if (cv::countNonZero(holes) == 0) return;
+  return closed & ~frame.valid;
+}
+
+void FillHoles(Frame& frame, const RenderOptions& options) {
+  const int r = options.hole_radius;
+  const cv::Mat1b holes = HoleMask(frame, options);
+  if (holes.empty() || cv::countNonZero(holes) == 0) return;
   if (options.hole_fill == HoleFill::kNearest) {
     cv::Mat1b invalid = ~frame.valid;  // distanceTransform measures to the nearest zero = valid
     cv::Mat1f dist;

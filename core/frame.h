@@ -54,6 +54,9 @@ struct RenderOptions {
   // ceil(threads / references) bands each, so that one reference keeps every thread busy; else 1).
   int splat_bands = 0;
   Eigen::Vector3f background = Eigen::Vector3f::Zero();  // linear RGB of holes / background
+  // Points at infinity (delta = 0) of sources with ViewSource::points_at_infinity show through the
+  // background, warped by rotation only (core/environment.h). false: the background colour.
+  bool points_at_infinity = true;
   // Invalid pixels within the closing of the valid mask by a (2 r + 1)^2 square are holes and get
   // hole_fill; the rest stays background (see the header comment). 0 disables hole filling.
   int hole_radius = 3;
@@ -69,11 +72,19 @@ struct Frame {
   cv::Mat1i source_pixel;
   double warp_ms = 0, shade_ms = 0, total_ms = 0;
   int64_t specular_pixels = 0;  // pixels that ran the specular pass (0 for a diffuse scene)
+  // Background pixels that show a reference's point at infinity (core/environment.h); 0 when no
+  // source captured an environment (then none was looked up).
+  int64_t environment_pixels = 0;
 };
 
 // A frame of the desired camera's size with nothing in it: background colour, valid 0, depth
 // +inf, sources -1.
 Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options);
+
+// The holes of `frame` per options (see the header comment): 255 where an invalid pixel lies in
+// the closing of the valid mask. Empty when no hole is filled (hole_radius <= 0, hole_fill
+// kBackground, or no valid pixel): then every invalid pixel is background.
+cv::Mat1b HoleMask(const Frame& frame, const RenderOptions& options);
 
 // Fills holes of `frame.rgb` in place per options (see the header comment); uses frame.valid.
 void FillHoles(Frame& frame, const RenderOptions& options);

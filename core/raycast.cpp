@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
+#include "core/environment.h"
 #include "core/raycast_gather.h"
 #include "core/raycast_silhouette.h"
 
@@ -424,6 +425,7 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
 
   if (missed.load() > 0) specular_pixels += FillSilhouettes(ctx);
   FillHoles(frame, options);
+  frame.environment_pixels = WarpPointsAtInfinity(sources, options, frame);
   frame.specular_pixels = specular_pixels.load();
   frame.total_ms = MsSince(t0);
   // warp_ms: CPU time inside Embree summed over threads; shade_ms: the rest of the wall time.

@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "core/bvh.h"
+#include "core/environment.h"
 #include "core/log.h"
 #include "core/mesh.h"
 #include "core/primary_sheets.h"
@@ -52,6 +53,7 @@ struct ReferenceEntry {
   // Light-independent visibility data (points in the scene's BVH frame), built once.
   std::shared_ptr<const VisibilitySurface> surface;
   ReferenceInfo info;
+  bool points_at_infinity = false;  // HasPointsAtInfinity(*image), core/environment.h
 };
 
 struct LightEntry {
@@ -288,6 +290,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
   ReferenceEntry entry;
   entry.id = id;
   entry.image = std::make_shared<const ReferenceImage>(std::move(ref));
+  entry.points_at_infinity = HasPointsAtInfinity(*entry.image);
   entry.prep = prep;
   entry.shadow_mesh = shadow_mesh;
   {
@@ -502,6 +505,7 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
     s.normals = &r.prep->normals;
     s.segmentation = &r.prep->segmentation;
     s.mesh = &r.prep->mesh;
+    s.points_at_infinity = r.points_at_infinity;
     if (state->covered_quads != nullptr && i < state->covered_quads->size() &&
         !(*state->covered_quads)[i].empty())
       s.covered_quads = (*state->covered_quads)[i];

@@ -4,8 +4,9 @@
 // Warping equation (ARCHITECTURE.md §3), reference 1 -> desired view 2, x1 = [u, v, 1]^T:
 //   y = delta1(x1) * P2^-1 (C1 - C2) + P2^-1 P1 x1,   x2 = y / y3,   z2 = y3 / delta1.
 // Evaluated in double per pixel. Guards:
-//   - delta1 = 0 (background, points at infinity): such pixels would warp by rotation only
-//     (x2 ~ P2^-1 P1 x1), but our references' background is empty (no sky), so they are skipped.
+//   - delta1 = 0 (points at infinity): no surface to splat, so they are skipped here; where a
+//     reference captured an environment, the frame's background shows them afterwards, warped by
+//     rotation only (x2 ~ P2^-1 P1 x1, by inverse mapping: core/environment.h).
 //   - y3 <= kMinY3 * |y| (behind the desired camera, or on its focal plane, x2 undefined): dropped.
 //   - non-finite x2 or |x2| beyond +-2^24 pixels (far outside the image): dropped.
 //

@@ -41,6 +41,10 @@ struct ViewSource {
   // was selected over, in that order: a covering source left out of the span leaves holes.
   // Empty: nothing is covered.
   std::span<const uint8_t> covered_quads;
+  // The reference captured an environment: its delta = 0 pixels are points at infinity shown
+  // behind every surface (core/environment.h; HasPointsAtInfinity, computed once per reference by
+  // the caller). false: they are empty background.
+  bool points_at_infinity = false;
 };
 
 // Two neighbouring pixels lie on one surface without a segmentation when their disparities

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <limits>
 
+#include "core/environment.h"
 #include "core/log.h"
 #include "core/shading_cache.h"
 
@@ -326,6 +327,7 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     specular_pixels += spec_count;
   });
   FillHoles(frame, options);
+  frame.environment_pixels = WarpPointsAtInfinity(sources, options, frame);
   frame.specular_pixels = specular_pixels.load();
   frame.warp_ms = warp_ms;
   frame.shade_ms = MsSince(t1);

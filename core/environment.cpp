@@ -1,0 +1,73 @@
+#include "core/environment.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <Eigen/Core>
+#include <atomic>
+#include <cmath>
+#include <vector>
+
+namespace relight {
+
+bool HasPointsAtInfinity(const ReferenceImage& ref) {
+  for (int v = 0; v < ref.disparity.rows; ++v) {
+    const float* d = ref.disparity.ptr<float>(v);
+    const cv::Vec3f* c = ref.colour.ptr<cv::Vec3f>(v);
+    for (int u = 0; u < ref.disparity.cols; ++u) {
+      if (d[u] == 0.0f && (c[u][0] != 0.0f || c[u][1] != 0.0f || c[u][2] != 0.0f)) return true;
+    }
+  }
+  return false;
+}
+
+int64_t WarpPointsAtInfinity(std::span<const ViewSource> sources, const RenderOptions& options,
+                             Frame& frame) {
+  if (!options.points_at_infinity) return 0;
+  // x1 ~ H x2 per source, H = P1^-1 P2 (double: camera algebra).
+  struct Lookup {
+    const ReferenceImage* ref;
+    Eigen::Matrix3d H;
+  };
+  std::vector<Lookup> lookups;
+  for (const ViewSource& s : sources) {
+    if (s.points_at_infinity && s.ref != nullptr)
+      lookups.push_back({s.ref, s.ref->camera.P_inverse() * frame.camera.P()});
+  }
+  if (lookups.empty()) return 0;
+  const cv::Mat1b holes = HoleMask(frame, options);
+  const int w = frame.rgb.cols, h = frame.rgb.rows;
+  std::atomic<int64_t> shown{0};
+  tbb::parallel_for(tbb::blocked_range<int>(0, h, 8), [&](const tbb::blocked_range<int>& rows) {
+    int64_t count = 0;
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      const uint8_t* valid = frame.valid.ptr<uint8_t>(v);
+      const uint8_t* hole = holes.empty() ? nullptr : holes.ptr<uint8_t>(v);
+      cv::Vec3f* rgb = frame.rgb.ptr<cv::Vec3f>(v);
+      for (int u = 0; u < w; ++u) {
+        if (valid[u] != 0 || (hole != nullptr && hole[u] != 0)) continue;
+        for (const Lookup& l : lookups) {
+          const Eigen::Vector3d y = l.H.col(0) * u + l.H.col(1) * v + l.H.col(2);
+          // Behind the reference (or on its focal plane): that reference did not see this
+          // direction. The test also rejects NaN.
+          if (!(y.z() > 1e-12 * (std::abs(y.x()) + std::abs(y.y()) + std::abs(y.z())))) continue;
+          const double x1 = y.x() / y.z(), v1 = y.y() / y.z();
+          // Nearest pixel centre; outside the image (also non-finite): not seen.
+          if (!(x1 > -0.5 && x1 < l.ref->width() - 0.5 && v1 > -0.5 && v1 < l.ref->height() - 0.5))
+            continue;
+          const int pu = static_cast<int>(std::floor(x1 + 0.5));
+          const int pv = static_cast<int>(std::floor(v1 + 0.5));
+          // A surface of this reference lies in that direction: try the next source.
+          if (l.ref->disparity(pv, pu) != 0.0f) continue;
+          rgb[u] = l.ref->colour(pv, pu);
+          ++count;
+          break;
+        }
+      }
+    }
+    shown += count;
+  });
+  return shown.load();
+}
+
+}  // namespace relight

@@ -1,0 +1,217 @@
+// Points at infinity (core/environment.h): a sky whose colour is a known function of the world
+// direction, behind an analytic plane, warped by rotation only into both view modes.
+#include "core/environment.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/raycast.h"
+#include "core/warp.h"
+#include "tests/core/views_test_scenes.h"
+
+namespace relight {
+namespace {
+
+using testing_views::MakeCamera;
+using testing_views::MeshOf;
+using testing_views::Rect;
+using testing_views::RenderRects;
+
+// The sky's colour along a world direction: affine in the unit direction, so a lookup that is off
+// by an angle a changes each channel by at most 0.5 a.
+cv::Vec3f SkyColour(const Eigen::Vector3d& direction) {
+  const Eigen::Vector3d d = direction.normalized();
+  return cv::Vec3f(static_cast<float>(0.5 + 0.5 * d.x()), static_cast<float>(0.5 + 0.5 * d.y()),
+                   static_cast<float>(0.5 + 0.5 * d.z()));
+}
+
+// One plane in front of a sky: the plane's pixels as RenderRects makes them, every other pixel a
+// point at infinity (disparity 0) with the sky's colour along its ray.
+ReferenceImage PlaneBeforeSky(const Camera& cam) {
+  const std::vector<Rect> plane = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.6, 0.5, {0.8f, 0.6f, 0.4f}}};
+  ReferenceImage ref = RenderRects(plane, cam, "sky");
+  for (int v = 0; v < cam.height(); ++v)
+    for (int u = 0; u < cam.width(); ++u)
+      if (ref.disparity(v, u) == 0.0f) ref.colour(v, u) = SkyColour(cam.Ray(u, v));
+  return ref;
+}
+
+constexpr double kPi = 3.14159265358979323846;
+
+// The half diagonal of one reference pixel, in radians at the image centre (the largest angular
+// step of a nearest-pixel lookup for these fields of view), times the sky's slope 0.5, plus
+// float rounding.
+double SkyTolerance(const Camera& ref, double fov_deg) {
+  return 0.5 * (std::sqrt(2.0) * 0.5 * fov_deg * kPi / 180.0 / ref.width()) + 1e-5;
+}
+
+// Checks every background pixel of `f` against the truth: the direction of the desired pixel,
+// projected into the reference by Camera::Project (not by the homography the code uses); where
+// that lands on a reference pixel with disparity 0 the frame shows the sky's colour for the
+// desired direction, elsewhere the background colour. *sky: the number of sky pixels.
+void ExpectSkyWhereSeen(const Frame& f, const Camera& des, const ReferenceImage& ref,
+                        double tolerance, const cv::Vec3f& background, int64_t* sky) {
+  *sky = 0;
+  for (int v = 0; v < des.height(); ++v) {
+    for (int u = 0; u < des.width(); ++u) {
+      if (f.valid(v, u) != 0) continue;
+      EXPECT_EQ(f.source_reference(v, u), -1);
+      EXPECT_TRUE(std::isinf(f.depth(v, u)));
+      const Eigen::Vector3d d = des.Ray(u, v);
+      const Eigen::Vector3d p = ref.camera.Project(ref.camera.center() + d);
+      bool seen = false;
+      if (p.z() > 0) {
+        const int pu = static_cast<int>(std::lround(p.x())),
+                  pv = static_cast<int>(std::lround(p.y()));
+        seen = pu >= 0 && pv >= 0 && pu < ref.width() && pv < ref.height() &&
+               ref.disparity(pv, pu) == 0.0f;
+      }
+      const cv::Vec3f want = seen ? SkyColour(d) : background;
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_NEAR(f.rgb(v, u)[c], want[c], seen ? tolerance : 0.0) << u << "," << v;
+      }
+      *sky += seen;
+    }
+  }
+}
+
+TEST(EnvironmentTest, HasPointsAtInfinityOnlyWithAColouredSky) {
+  const Camera cam = MakeCamera(48, 40, 60, {0.2, 0.1, 3.0}, {0, 0, 0});
+  ReferenceImage ref = PlaneBeforeSky(cam);
+  EXPECT_TRUE(HasPointsAtInfinity(ref));
+  // A black background (the synthetic scenes') captured no environment.
+  const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.6, 0.5, {1, 1, 1}}};
+  EXPECT_FALSE(HasPointsAtInfinity(RenderRects(plane, cam)));
+  // One coloured point at infinity is enough; a coloured surface pixel is not one.
+  ReferenceImage black = RenderRects(plane, cam);
+  black.colour(0, 0) = cv::Vec3f(0, 0, 0.25f);
+  EXPECT_TRUE(HasPointsAtInfinity(black));
+}
+
+TEST(EnvironmentTest, ForwardWarpShowsTheSkyByRotationOnly) {
+  const double fov = 60;
+  const Camera ref_cam = MakeCamera(96, 80, fov, {0.0, 0.0, 3.0}, {0, 0, 0});
+  // Moved and turned, with a narrower field (magnified: a forward splat of the sky would crack).
+  const Camera des = MakeCamera(120, 100, 45, {0.7, 0.4, 2.2}, {0.3, 0.2, 0});
+  const ReferenceImage ref = PlaneBeforeSky(ref_cam);
+  ViewSource src;
+  src.ref = &ref;
+  src.points_at_infinity = HasPointsAtInfinity(ref);
+  ASSERT_TRUE(src.points_at_infinity);
+  RenderOptions opt;
+  opt.background = {0.05f, 0.1f, 0.15f};
+  auto f = RenderForwardWarp(des, std::span(&src, 1), {}, MaterialTable{}, opt);
+  ASSERT_TRUE(f.ok()) << f.status();
+  int64_t sky = 0;
+  ExpectSkyWhereSeen(*f, des, ref, SkyTolerance(ref_cam, fov), cv::Vec3f(0.05f, 0.1f, 0.15f), &sky);
+  if (HasFatalFailure()) return;
+  EXPECT_EQ(f->environment_pixels, sky);
+  EXPECT_GT(sky, 120 * 100 / 4);
+  // Surfaces are untouched: the same frame without the environment differs only in the sky.
+  opt.points_at_infinity = false;
+  auto plain = RenderForwardWarp(des, std::span(&src, 1), {}, MaterialTable{}, opt);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(plain->environment_pixels, 0);
+  EXPECT_EQ(cv::countNonZero(f->valid != plain->valid), 0);
+  cv::Mat1b same_rgb;
+  cv::compare(f->rgb.reshape(1), plain->rgb.reshape(1), same_rgb, cv::CMP_EQ);
+  int64_t differing = 0;
+  for (int v = 0; v < des.height(); ++v)
+    for (int u = 0; u < des.width(); ++u) {
+      const bool equal = same_rgb(v, 3 * u) && same_rgb(v, 3 * u + 1) && same_rgb(v, 3 * u + 2);
+      if (f->valid(v, u)) {
+        EXPECT_TRUE(equal) << u << "," << v;
+      }
+      differing += !equal;
+    }
+  EXPECT_GT(differing, 0);
+}
+
+TEST(EnvironmentTest, RayCastShowsTheSameSkyAndLooksBehindNothing) {
+  const double fov = 60;
+  const Camera ref_cam = MakeCamera(96, 80, fov, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(100, 90, 50, {-0.5, 0.3, 2.5}, {-0.1, 0.1, 0});
+  const ReferenceImage ref = PlaneBeforeSky(ref_cam);
+  const ComponentMesh mesh = MeshOf(ref);
+  const std::vector<const ComponentMesh*> meshes = {&mesh};
+  auto bvh = SceneBvh::Build(EmbreeDevice::Default(), meshes);
+  ASSERT_TRUE(bvh.ok()) << bvh.status();
+  ViewSource src;
+  src.ref = &ref;
+  src.mesh = &mesh;
+  src.points_at_infinity = true;
+  auto f = RenderRayCast(des, **bvh, std::span(&src, 1), {}, MaterialTable{}, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  int64_t sky = 0;
+  ExpectSkyWhereSeen(*f, des, ref, SkyTolerance(ref_cam, fov), {0, 0, 0}, &sky);
+  if (HasFatalFailure()) return;
+  EXPECT_EQ(f->environment_pixels, sky);
+  EXPECT_GT(sky, 100 * 90 / 4);
+  // Looking away from everything the reference saw: no direction of the frame is in front of
+  // the reference, so nothing is looked up into (no wrap-around through the homography's sign).
+  const Camera away = MakeCamera(64, 64, 50, {0.0, 0.0, 3.0}, {0.0, 0.0, 6.0});
+  auto back = RenderRayCast(away, **bvh, std::span(&src, 1), {}, MaterialTable{}, {});
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->environment_pixels, 0);
+  int64_t behind = -1;
+  ExpectSkyWhereSeen(*back, away, ref, 0.0, {0, 0, 0}, &behind);
+  EXPECT_EQ(behind, 0);
+}
+
+TEST(EnvironmentTest, FirstSourceThatSeesTheDirectionWins) {
+  // Two references of the same sky from different centres: directions both see take the first
+  // source's colour; where the first source's plane hides the sky, the second one's shows.
+  const Camera a = MakeCamera(64, 64, 70, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera b = MakeCamera(64, 64, 70, {1.5, 0.0, 2.6}, {0, 0, 0});
+  ReferenceImage ra = PlaneBeforeSky(a), rb = PlaneBeforeSky(b);
+  // Tint the second reference's sky so that the winner is visible.
+  for (int v = 0; v < 64; ++v)
+    for (int u = 0; u < 64; ++u)
+      if (rb.disparity(v, u) == 0.0f) rb.colour(v, u)[0] += 1.0f;
+  std::vector<ViewSource> src(2);
+  src[0].ref = &ra;
+  src[1].ref = &rb;
+  src[0].points_at_infinity = src[1].points_at_infinity = true;
+  const Camera des = MakeCamera(64, 64, 70, {0.0, 0.0, 3.0}, {0, 0, 0});  // a's view
+  RenderOptions opt;
+  opt.hole_radius = 0;
+  auto f = RenderForwardWarp(des, src, {}, MaterialTable{}, opt);
+  ASSERT_TRUE(f.ok()) << f.status();
+  int64_t from_a = 0, from_b = 0;
+  for (int v = 0; v < 64; ++v)
+    for (int u = 0; u < 64; ++u) {
+      if (f->valid(v, u)) continue;
+      if (ra.disparity(v, u) == 0.0f) {  // identity lookup into a: a's own colour, exactly
+        EXPECT_EQ(f->rgb(v, u), ra.colour(v, u)) << u << "," << v;
+        ++from_a;
+      } else if (f->rgb(v, u)[0] > 1.0f) {
+        ++from_b;
+      }
+    }
+  EXPECT_GT(from_a, 64 * 64 / 3);
+  // a's plane hides directions b sees past its plane's edge only if the warp left pixels there
+  // without a surface: the plane is splatted by both, so b contributes nowhere here.
+  EXPECT_EQ(from_b, 0);
+  // From b's side the roles turn: the frame is b's view with a listed first, so directions a
+  // sees take a's colour and the rest of b's field takes b's tinted sky.
+  auto g = RenderForwardWarp(b, src, {}, MaterialTable{}, opt);
+  ASSERT_TRUE(g.ok());
+  int64_t tinted = 0, plain = 0;
+  for (int v = 0; v < 64; ++v)
+    for (int u = 0; u < 64; ++u) {
+      if (g->valid(v, u)) continue;
+      if (g->rgb(v, u)[0] > 1.0f) {
+        ++tinted;
+      } else if (g->rgb(v, u) != cv::Vec3f(0, 0, 0)) {
+        ++plain;
+      }
+    }
+  EXPECT_GT(plain, 0);   // directions inside a's field: a first
+  EXPECT_GT(tinted, 0);  // directions only b saw
+  EXPECT_EQ(g->environment_pixels, plain + tinted);
+}
+
+}  // namespace
+}  // namespace relight
