@@ -4,18 +4,26 @@
 #include <tbb/parallel_for.h>
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <vector>
 
 namespace relight {
 
+namespace {
+
+inline bool IsBlack(const cv::Vec3f& c) { return c[0] == 0.0f && c[1] == 0.0f && c[2] == 0.0f; }
+
+}  // namespace
+
 bool HasPointsAtInfinity(const ReferenceImage& ref) {
+  if (!ref.points_at_infinity) return false;
   for (int v = 0; v < ref.disparity.rows; ++v) {
     const float* d = ref.disparity.ptr<float>(v);
     const cv::Vec3f* c = ref.colour.ptr<cv::Vec3f>(v);
     for (int u = 0; u < ref.disparity.cols; ++u) {
-      if (d[u] == 0.0f && (c[u][0] != 0.0f || c[u][1] != 0.0f || c[u][2] != 0.0f)) return true;
+      if (d[u] == 0.0f && !IsBlack(c[u])) return true;
     }
   }
   return false;
@@ -35,7 +43,7 @@ int64_t WarpPointsAtInfinity(std::span<const ViewSource> sources, const RenderOp
       lookups.push_back({s.ref, s.ref->camera.P_inverse() * frame.camera.P()});
   }
   if (lookups.empty()) return 0;
-  const cv::Mat1b holes = HoleMask(frame, options);
+  const cv::Mat1b holes = ClosingHoles(frame.valid, options.hole_radius);
   const int w = frame.rgb.cols, h = frame.rgb.rows;
   std::atomic<int64_t> shown{0};
   tbb::parallel_for(tbb::blocked_range<int>(0, h, 8), [&](const tbb::blocked_range<int>& rows) {
@@ -55,11 +63,14 @@ int64_t WarpPointsAtInfinity(std::span<const ViewSource> sources, const RenderOp
           // Nearest pixel centre; outside the image (also non-finite): not seen.
           if (!(x1 > -0.5 && x1 < l.ref->width() - 0.5 && v1 > -0.5 && v1 < l.ref->height() - 0.5))
             continue;
-          const int pu = static_cast<int>(std::floor(x1 + 0.5));
-          const int pv = static_cast<int>(std::floor(v1 + 0.5));
-          // A surface of this reference lies in that direction: try the next source.
-          if (l.ref->disparity(pv, pu) != 0.0f) continue;
-          rgb[u] = l.ref->colour(pv, pu);
+          // (The clamp only matters for a one-pixel side, where x1 + 0.5 can round up to 1.)
+          const int pu = std::min(l.ref->width() - 1, static_cast<int>(std::floor(x1 + 0.5)));
+          const int pv = std::min(l.ref->height() - 1, static_cast<int>(std::floor(v1 + 0.5)));
+          // A surface of this reference lies in that direction, or a black (masked) point at
+          // infinity: try the next source.
+          const cv::Vec3f& colour = l.ref->colour(pv, pu);
+          if (l.ref->disparity(pv, pu) != 0.0f || IsBlack(colour)) continue;
+          rgb[u] = colour;
           ++count;
           break;
         }

@@ -15,8 +15,18 @@
 // which a forward splat of delta = 0 pixels would not be. The colour is the reference's linear RGB,
 // unshaded: lights do not reach infinity.
 //
-// Leave out what a scene does not need: a reference whose delta = 0 pixels are all black (colour
-// exactly 0, as in the synthetic scenes: no environment was captured) is no source of environment
+// Which delta = 0 pixels are points at infinity: only those of a reference whose uploader declared
+// an environment (ReferenceImage::points_at_infinity; a depth of 0 is just as often a sensor's
+// missing measurement, whose colour belongs to a surface), and among those only the non-black
+// ones (masked non-finite pixels are black, delta = 0): a black one lets the next source, or the
+// background colour, show.
+//
+// Holes: pixels inside the closing of the valid mask by the hole radius (core/frame.h) are holes
+// of a surface whatever RenderOptions::hole_fill says, so the environment never shows through a
+// crack; with hole_radius 0 every invalid pixel is background. The environment is written before
+// FillHoles, so inpainting blends holes toward the sky next to them.
+//
+// Leave out what a scene does not need: a reference with no such pixel is no source of environment
 // (ViewSource::points_at_infinity false; HasPointsAtInfinity decides it once per reference), and a
 // frame without such a source looks nothing up (Frame::environment_pixels = 0).
 #pragma once
@@ -30,12 +40,13 @@
 
 namespace relight {
 
-// True when some pixel of `ref` is a point at infinity (disparity exactly 0) with a non-zero
-// colour channel: the reference captured an environment.
+// True when `ref` declares an environment (ReferenceImage::points_at_infinity) and some pixel of it
+// is a point at infinity: disparity exactly 0 and a non-zero colour channel.
 bool HasPointsAtInfinity(const ReferenceImage& ref);
 
-// Writes the environment into the background pixels of `frame` (valid 0 and not a filled hole,
-// core/frame.h HoleMask), from the sources with points_at_infinity set, as the header comment says.
+// Writes the environment into the background pixels of `frame` (valid 0 and outside the closing
+// of the valid mask: ClosingHoles), from the sources with points_at_infinity set, as the header
+// comment says. Called before FillHoles.
 // Such pixels keep valid = 0, depth = +inf and source_reference = -1. Returns how many pixels took
 // an environment colour (0 without such a source, or with RenderOptions::points_at_infinity off).
 int64_t WarpPointsAtInfinity(std::span<const ViewSource> sources, const RenderOptions& options,

@@ -20,19 +20,18 @@ Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options) {
   return frame;
 }
 
-cv::Mat1b HoleMask(const Frame& frame, const RenderOptions& options) {
-  const int r = options.hole_radius;
-  if (r <= 0 || options.hole_fill == HoleFill::kBackground || frame.valid.empty()) return {};
-  if (cv::countNonZero(frame.valid) == 0) return {};
+cv::Mat1b ClosingHoles(const cv::Mat1b& valid, int r) {
+  if (r <= 0 || valid.empty() || cv::countNonZero(valid) == 0) return {};
   cv::Mat1b closed;
-  cv::morphologyEx(frame.valid, closed, cv::MORPH_CLOSE,
+  cv::morphologyEx(valid, closed, cv::MORPH_CLOSE,
                    cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-  return closed & ~frame.valid;
+  return closed & ~valid;
 }
 
 void FillHoles(Frame& frame, const RenderOptions& options) {
   const int r = options.hole_radius;
-  const cv::Mat1b holes = HoleMask(frame, options);
+  if (options.hole_fill == HoleFill::kBackground) return;
+  const cv::Mat1b holes = ClosingHoles(frame.valid, r);
   if (holes.empty() || cv::countNonZero(holes) == 0) return;
   if (options.hole_fill == HoleFill::kNearest) {
     cv::Mat1b invalid = ~frame.valid;  // distanceTransform measures to the nearest zero = valid

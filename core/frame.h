@@ -1,6 +1,6 @@
 // A rendered view and the options that shape it: what the forward warp (core/warp.h) and the ray
-// cast (core/raycast.h) return, and the two frame-level steps both share: an empty frame to start
-// from and the filling of holes.
+// cast (core/raycast.h) return, and the frame-level steps both share: an empty frame to start
+// from and the filling of holes (the environment behind them: core/environment.h).
 // Holes: the validity mask marks pixels where a reference pixel landed. Invalid pixels inside the
 // morphological closing of the valid mask with a (2 r + 1)^2 square, r = RenderOptions.hole_radius,
 // are holes; the rest is background. Holes are filled per RenderOptions.hole_fill: background
@@ -81,10 +81,10 @@ struct Frame {
 // +inf, sources -1.
 Frame MakeEmptyFrame(const Camera& desired, const RenderOptions& options);
 
-// The holes of `frame` per options (see the header comment): 255 where an invalid pixel lies in
-// the closing of the valid mask. Empty when no hole is filled (hole_radius <= 0, hole_fill
-// kBackground, or no valid pixel): then every invalid pixel is background.
-cv::Mat1b HoleMask(const Frame& frame, const RenderOptions& options);
+// 255 where an invalid pixel lies in the closing of `valid` by a (2 r + 1)^2 square: the holes of
+// the header comment. Empty when r <= 0 or no pixel is valid (then every invalid pixel is
+// background).
+cv::Mat1b ClosingHoles(const cv::Mat1b& valid, int r);
 
 // Fills holes of `frame.rgb` in place per options (see the header comment); uses frame.valid.
 void FillHoles(Frame& frame, const RenderOptions& options);

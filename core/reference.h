@@ -41,6 +41,10 @@ struct ReferenceImage {
   // quantisation noise does not shatter planes (core/segment.h, SegmentationOptions).
   double depth_quantum = 0.0;      // z-depth / range step, scene units
   double disparity_quantum = 0.0;  // disparity step, 1 / scene units
+  // The uploader declared the delta = 0 pixels a captured environment (a sky, a far backdrop):
+  // frames show them behind every surface, warped by rotation only (core/environment.h). false:
+  // they are empty background whatever their colour (an RGB-D sensor's depth holes, masked pixels).
+  bool points_at_infinity = false;
 
   int width() const { return camera.width(); }
   int height() const { return camera.height(); }

@@ -28,6 +28,7 @@ StatusOr<ReferenceImage> DecodeUpload(const UploadPlan& plan, const v1::UploadHe
         "header.camera: ", plan.camera->width(), "x", plan.camera->height(),
         " does not match the image's ", image->camera.width(), "x", image->camera.height()));
   image->name = name;
+  image->points_at_infinity = plan.points_at_infinity;
   return image;
 }
 

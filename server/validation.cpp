@@ -99,6 +99,7 @@ StatusOr<UploadPlan> ValidateUploadHeader(const v1::UploadHeader& h, const Limit
   if (h.request_id().size() > 128)
     return absl::InvalidArgumentError("header.request_id: at most 128 bytes");
   plan.validation.mask_non_finite = h.mask_non_finite();
+  plan.points_at_infinity = h.points_at_infinity();
   if (limits.max_image_pixels > 0) plan.validation.max_pixels = limits.max_image_pixels;
   return plan;
 }

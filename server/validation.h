@@ -36,6 +36,7 @@ struct UploadPlan {
   v1::ReferenceFormat format = v1::REFERENCE_FORMAT_EXR;
   ValidationOptions validation;
   double depth_scale = 1000;
+  bool points_at_infinity = false;  // header.points_at_infinity
 };
 // The first message of UploadReference.
 StatusOr<UploadPlan> ValidateUploadHeader(const v1::UploadHeader& header, const Limits& limits);

@@ -27,11 +27,26 @@ cv::Vec3f SkyColour(const Eigen::Vector3d& direction) {
 }
 
 // One plane in front of a sky: the plane's pixels as RenderRects makes them, every other pixel a
-// point at infinity (disparity 0) with the sky's colour along its ray.
-ReferenceImage PlaneBeforeSky(const Camera& cam) {
+// point at infinity (disparity 0) with the sky's colour along its ray, declared an environment.
+ReferenceImage PlaneBeforeSky(const Camera& cam, double half_width = 0.6) {
   const std::vector<Rect> plane = {
-      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.6, 0.5, {0.8f, 0.6f, 0.4f}}};
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, half_width, 0.5, {0.8f, 0.6f, 0.4f}}};
   ReferenceImage ref = RenderRects(plane, cam, "sky");
+  ref.points_at_infinity = true;
+  for (int v = 0; v < cam.height(); ++v)
+    for (int u = 0; u < cam.width(); ++u)
+      if (ref.disparity(v, u) == 0.0f) ref.colour(v, u) = SkyColour(cam.Ray(u, v));
+  return ref;
+}
+
+// Two planes side by side with a gap of 0.1 (1.4 reference pixels at the test's distance) that
+// shows the sky: a gap narrower than the closing of the hole radius.
+ReferenceImage TwoPlanesBeforeSky(const Camera& cam) {
+  const std::vector<Rect> planes = {
+      Rect{{-0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.8f, 0.6f, 0.4f}},
+      Rect{{0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.4f, 0.6f, 0.8f}}};
+  ReferenceImage ref = RenderRects(planes, cam, "gap");
+  ref.points_at_infinity = true;
   for (int v = 0; v < cam.height(); ++v)
     for (int u = 0; u < cam.width(); ++u)
       if (ref.disparity(v, u) == 0.0f) ref.colour(v, u) = SkyColour(cam.Ray(u, v));
@@ -77,15 +92,19 @@ void ExpectSkyWhereSeen(const Frame& f, const Camera& des, const ReferenceImage&
   }
 }
 
-TEST(EnvironmentTest, HasPointsAtInfinityOnlyWithAColouredSky) {
+TEST(EnvironmentTest, HasPointsAtInfinityOnlyWithADeclaredColouredSky) {
   const Camera cam = MakeCamera(48, 40, 60, {0.2, 0.1, 3.0}, {0, 0, 0});
   ReferenceImage ref = PlaneBeforeSky(cam);
   EXPECT_TRUE(HasPointsAtInfinity(ref));
-  // A black background (the synthetic scenes') captured no environment.
+  // Undeclared, the same colours are empty background (depth holes of an RGB-D sensor).
+  ref.points_at_infinity = false;
+  EXPECT_FALSE(HasPointsAtInfinity(ref));
+  // Declared but black (the synthetic scenes' background): nothing to show.
   const std::vector<Rect> plane = {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.6, 0.5, {1, 1, 1}}};
-  EXPECT_FALSE(HasPointsAtInfinity(RenderRects(plane, cam)));
-  // One coloured point at infinity is enough; a coloured surface pixel is not one.
   ReferenceImage black = RenderRects(plane, cam);
+  black.points_at_infinity = true;
+  EXPECT_FALSE(HasPointsAtInfinity(black));
+  // One coloured point at infinity is enough.
   black.colour(0, 0) = cv::Vec3f(0, 0, 0.25f);
   EXPECT_TRUE(HasPointsAtInfinity(black));
 }
@@ -102,6 +121,7 @@ TEST(EnvironmentTest, ForwardWarpShowsTheSkyByRotationOnly) {
   ASSERT_TRUE(src.points_at_infinity);
   RenderOptions opt;
   opt.background = {0.05f, 0.1f, 0.15f};
+  opt.hole_radius = 0;  // every invalid pixel is background (holes: CracksAreHoles... below)
   auto f = RenderForwardWarp(des, std::span(&src, 1), {}, MaterialTable{}, opt);
   ASSERT_TRUE(f.ok()) << f.status();
   int64_t sky = 0;
@@ -142,7 +162,9 @@ TEST(EnvironmentTest, RayCastShowsTheSameSkyAndLooksBehindNothing) {
   src.ref = &ref;
   src.mesh = &mesh;
   src.points_at_infinity = true;
-  auto f = RenderRayCast(des, **bvh, std::span(&src, 1), {}, MaterialTable{}, {});
+  RenderOptions opt;
+  opt.hole_radius = 0;
+  auto f = RenderRayCast(des, **bvh, std::span(&src, 1), {}, MaterialTable{}, opt);
   ASSERT_TRUE(f.ok()) << f.status();
   int64_t sky = 0;
   ExpectSkyWhereSeen(*f, des, ref, SkyTolerance(ref_cam, fov), {0, 0, 0}, &sky);
@@ -211,6 +233,78 @@ TEST(EnvironmentTest, FirstSourceThatSeesTheDirectionWins) {
   EXPECT_GT(plain, 0);   // directions inside a's field: a first
   EXPECT_GT(tinted, 0);  // directions only b saw
   EXPECT_EQ(g->environment_pixels, plain + tinted);
+}
+
+TEST(EnvironmentTest, CracksAreHolesNotWindowsOntoTheSky) {
+  // Point splats only, magnified 2x: the planes' image is full of cracks, and the narrow gap
+  // between them, where the reference saw sky, lies inside the closing of the valid mask too.
+  // Such pixels are holes under every hole_fill policy: they equal the frame rendered without the
+  // environment, and the sky shows only outside the closing.
+  const Camera ref_cam = MakeCamera(48, 40, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const Camera des = MakeCamera(96, 80, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const ReferenceImage ref = TwoPlanesBeforeSky(ref_cam);
+  int gap = 0;  // reference pixels of sky between the planes, in the middle row
+  for (int u = 18; u < 30; ++u) gap += ref.disparity(20, u) == 0.0f;
+  ASSERT_GE(gap, 1);
+  ViewSource src;
+  src.ref = &ref;
+  src.points_at_infinity = HasPointsAtInfinity(ref);
+  for (HoleFill fill : {HoleFill::kBackground, HoleFill::kNearest, HoleFill::kInpaint}) {
+    RenderOptions opt;
+    opt.quad_splats = false;
+    opt.hole_fill = fill;
+    opt.background = {0.05f, 0.1f, 0.15f};
+    auto f = RenderForwardWarp(des, std::span(&src, 1), {}, MaterialTable{}, opt);
+    opt.points_at_infinity = false;
+    auto plain = RenderForwardWarp(des, std::span(&src, 1), {}, MaterialTable{}, opt);
+    ASSERT_TRUE(f.ok() && plain.ok());
+    const cv::Mat1b holes = ClosingHoles(f->valid, opt.hole_radius);
+    ASSERT_FALSE(holes.empty());
+    ASSERT_GT(cv::countNonZero(holes), 100) << "the view must crack";
+    int64_t sky = 0;
+    for (int v = 0; v < des.height(); ++v)
+      for (int u = 0; u < des.width(); ++u) {
+        if (f->valid(v, u)) continue;
+        if (holes(v, u)) {
+          if (fill == HoleFill::kInpaint) continue;  // blends toward the sky around it (header)
+          ASSERT_EQ(f->rgb(v, u), plain->rgb(v, u))
+              << static_cast<int>(fill) << " " << u << "," << v;
+        } else if (f->rgb(v, u) != plain->rgb(v, u)) {
+          ++sky;  // background pixels that show the sky (the rest keep the background colour)
+        }
+      }
+    EXPECT_GT(sky, des.width() * des.height() / 4);
+    EXPECT_EQ(f->environment_pixels, sky) << static_cast<int>(fill);
+  }
+}
+
+TEST(EnvironmentTest, BlackPointsAtInfinityLetTheNextSourceShow) {
+  // Masked pixels are black points at infinity: a square of them in the first source's sky lets
+  // the second source's (tinted) sky show there, and the background colour where no source has
+  // colour.
+  const Camera cam = MakeCamera(64, 64, 60, {0.0, 0.0, 3.0}, {0, 0, 0});
+  ReferenceImage a = PlaneBeforeSky(cam, 0.3), b = PlaneBeforeSky(cam, 0.3);
+  for (int v = 0; v < 8; ++v)
+    for (int u = 0; u < 8; ++u) {
+      a.colour(v, u) = cv::Vec3f(0, 0, 0);                             // masked in a
+      b.colour(v, u)[0] += 1.0f;                                       // tinted in b
+      a.colour(v, u + 20) = b.colour(v, u + 20) = cv::Vec3f(0, 0, 0);  // masked in both
+    }
+  std::vector<ViewSource> src(2);
+  src[0].ref = &a;
+  src[1].ref = &b;
+  src[0].points_at_infinity = HasPointsAtInfinity(a);
+  src[1].points_at_infinity = HasPointsAtInfinity(b);
+  RenderOptions opt;
+  opt.background = {0.05f, 0.1f, 0.15f};
+  auto f = RenderForwardWarp(cam, src, {}, MaterialTable{}, opt);
+  ASSERT_TRUE(f.ok()) << f.status();
+  for (int v = 0; v < 8; ++v)
+    for (int u = 0; u < 8; ++u) {
+      EXPECT_EQ(f->rgb(v, u), b.colour(v, u)) << u << "," << v;
+      EXPECT_EQ(f->rgb(v, u + 20), cv::Vec3f(0.05f, 0.1f, 0.15f)) << u + 20 << "," << v;
+      EXPECT_EQ(f->rgb(v + 10, u), a.colour(v + 10, u)) << u << "," << v + 10;
+    }
 }
 
 }  // namespace

@@ -61,6 +61,43 @@ Light SphereAbove(const SynthScene& s) {
 
 double MaxAbsDiff(const cv::Mat1f& a, const cv::Mat1f& b) { return cv::norm(a, b, cv::NORM_INF); }
 
+TEST(SceneTest, DeclaredEnvironmentShowsBehindTheTeapot) {
+  // A reference whose background is declared a (uniformly grey) sky shows it in the scene's
+  // frames; undeclared, the same colours are empty background and nothing is looked up.
+  const Fixture& f = Teapot();
+  ReferenceImage sky = f.refs[0];
+  sky.colour = sky.colour.clone();
+  for (int v = 0; v < kSize; ++v)
+    for (int u = 0; u < kSize; ++u)
+      if (sky.disparity(v, u) == 0.0f) sky.colour(v, u) = cv::Vec3f(0.2f, 0.3f, 0.4f);
+  for (bool declared : {true, false}) {
+    sky.points_at_infinity = declared;
+    Scene scene;
+    ASSERT_TRUE(scene.AddReference("sky", sky).ok());
+    auto frame = scene.Render(f.refs[0].camera, RenderOptions{});
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    // Its own view: the identity lookup shows every background pixel (outside the closing of the
+    // valid mask: holes stay holes) whose reference pixel is a point at infinity, in its colour.
+    const cv::Mat1b holes = ClosingHoles(frame->valid, RenderOptions{}.hole_radius);
+    int64_t background = 0;
+    for (int v = 0; v < kSize; ++v)
+      for (int u = 0; u < kSize; ++u) {
+        if (frame->valid(v, u) || (!holes.empty() && holes(v, u)) || sky.disparity(v, u) != 0.0f)
+          continue;
+        ++background;
+        if (declared) {
+          EXPECT_EQ(frame->rgb(v, u), cv::Vec3f(0.2f, 0.3f, 0.4f)) << u << "," << v;
+        }
+      }
+    if (declared) {
+      EXPECT_EQ(frame->environment_pixels, background);
+      EXPECT_GT(background, kSize * kSize / 4);
+    } else {
+      EXPECT_EQ(frame->environment_pixels, 0);
+    }
+  }
+}
+
 TEST(SceneTest, AddReferenceRejectsDuplicatesAndBadInput) {
   const Fixture& f = Teapot();
   Scene scene;

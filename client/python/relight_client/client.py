@@ -294,10 +294,12 @@ class Client:
 
     def upload_exr(self, scene, path, reference_id=None, camera=None, depth_kind="z",
                    request_id="", mask_non_finite=False, chunk_bytes=1024 * 1024,
-                   progress=None):
+                   progress=None, points_at_infinity=False):
         """Uploads one OpenEXR reference. `camera`: a pb.Camera or sidecar dict; None reads
         PATH's .json sidecar when present (else the EXR header must carry the camera).
-        `progress(stage_name, fraction)` sees preprocessing progress. Returns the pb.Reference."""
+        `progress(stage_name, fraction)` sees preprocessing progress. `points_at_infinity`: the
+        background pixels are a captured environment (UploadHeader.points_at_infinity). Returns
+        the pb.Reference."""
         if depth_kind not in _DEPTH_KINDS:
             raise ValueError(f"depth_kind: one of {sorted(_DEPTH_KINDS)}, got {depth_kind!r}")
         with open(path, "rb") as f:
@@ -313,7 +315,8 @@ class Client:
             parent=scene_name(scene), reference_id=reference_id, size_bytes=len(data),
             checksum_kind=pb.CHECKSUM_KIND_SHA256, checksum=hashlib.sha256(data).digest(),
             depth_kind=_DEPTH_KINDS[depth_kind], format=pb.REFERENCE_FORMAT_EXR,
-            mask_non_finite=mask_non_finite, request_id=request_id)
+            mask_non_finite=mask_non_finite, request_id=request_id,
+            points_at_infinity=points_at_infinity)
         if camera is not None:
             header.camera.CopyFrom(camera_proto(camera))
         chunk_bytes = max(1, min(chunk_bytes, MAX_CHUNK_BYTES))
