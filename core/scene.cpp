@@ -228,17 +228,32 @@ void Scene::Publish(std::shared_ptr<const SceneState> state) {
   state_ = std::move(state);
 }
 
+namespace {
+
+// CANCELLED once `cancel` is set: an added reference is refused until its state is published.
+Status CancelledUpload(const std::atomic<bool>* cancel, const std::string& id) {
+  if (cancel != nullptr && cancel->load())
+    return absl::CancelledError(absl::StrCat("reference \"", id, "\": cancelled; nothing added"));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 Status Scene::AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress,
                            const std::atomic<bool>* cancel) {
+  RELIGHT_ASSIGN_OR_RETURN(PreparedReference prepared,
+                           PrepareReference(id, std::move(ref), progress, cancel));
+  return CommitReference(std::move(prepared), progress, cancel);
+}
+
+StatusOr<PreparedReference> Scene::PrepareReference(const std::string& id, ReferenceImage ref,
+                                                    const ProgressFn& progress,
+                                                    const std::atomic<bool>* cancel) const {
   const auto start = Clock::now();
   auto report = [&](PreprocessStage stage, double fraction) {
     if (progress) progress(stage, fraction);
   };
-  auto cancelled = [&]() -> Status {
-    if (cancel != nullptr && cancel->load())
-      return absl::CancelledError(absl::StrCat("reference \"", id, "\": cancelled; nothing added"));
-    return absl::OkStatus();
-  };
+  auto cancelled = [&] { return CancelledUpload(cancel, id); };
   if (id.empty()) return absl::InvalidArgumentError("reference id must not be empty");
   if (ref.name.empty()) ref.name = id;
   RELIGHT_RETURN_IF_ERROR(ValidateReference(ref));
@@ -276,6 +291,29 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
       DropGrazingTriangles(*shadow_mesh, ref.camera, kDefaultMinViewAngleDeg));
   report(PreprocessStage::kSimplify, 1.0);
   RELIGHT_RETURN_IF_ERROR(cancelled());
+  PreparedReference prepared;
+  prepared.id = id;
+  prepared.image = std::make_shared<const ReferenceImage>(std::move(ref));
+  prepared.prep = std::move(prep);
+  prepared.shadow_mesh = std::move(shadow_mesh);
+  prepared.mesh_origin = mesh_options.origin;
+  prepared.prepare_ms = MillisecondsSince(start);
+  return prepared;
+}
+
+Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& progress,
+                              const std::atomic<bool>* cancel) {
+  const auto start = Clock::now();
+  const std::string& id = prepared.id;
+  auto report = [&](PreprocessStage stage, double fraction) {
+    if (progress) progress(stage, fraction);
+  };
+  auto cancelled = [&] { return CancelledUpload(cancel, id); };
+  if (prepared.image == nullptr || prepared.prep == nullptr || prepared.shadow_mesh == nullptr)
+    return absl::InvalidArgumentError("CommitReference: not a prepared reference");
+  const ReferenceImage& ref = *prepared.image;
+  const std::shared_ptr<const PreprocessedReference>& prep = prepared.prep;
+  const std::shared_ptr<const ComponentMesh>& shadow_mesh = prepared.shadow_mesh;
 
   std::lock_guard<std::mutex> write(write_mutex_);
   const std::shared_ptr<const SceneState> old = Snapshot();
@@ -283,13 +321,13 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
     return absl::AlreadyExistsError(absl::StrCat("reference \"", id, "\" already exists"));
   auto next = std::make_shared<SceneState>(*old);
   if (!next->has_origin) {
-    next->origin = mesh_options.origin;
+    next->origin = prepared.mesh_origin;
     next->has_origin = true;
   }
   RELIGHT_RETURN_IF_ERROR(CheckExtent(id, ref, next->origin));
   ReferenceEntry entry;
   entry.id = id;
-  entry.image = std::make_shared<const ReferenceImage>(std::move(ref));
+  entry.image = prepared.image;
   entry.points_at_infinity = HasPointsAtInfinity(*entry.image);
   entry.prep = prep;
   entry.shadow_mesh = shadow_mesh;
@@ -344,7 +382,7 @@ Status Scene::AddReference(const std::string& id, ReferenceImage ref, const Prog
       light_entry.AddIrradianceSlot(next->references[added].id);
     }
   }
-  next->references[added].info.preprocess_ms = MillisecondsSince(start);
+  next->references[added].info.preprocess_ms = prepared.prepare_ms + MillisecondsSince(start);
   next->ResetShadingCache();
   RELIGHT_RETURN_IF_ERROR(cancelled());  // the last point where the reference can be refused
   Publish(std::move(next));

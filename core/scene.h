@@ -43,6 +43,20 @@ struct SceneOptions {
 };
 
 enum class PreprocessStage { kSegment, kMesh, kNormals, kSimplify, kBvh, kVisibility, kDone };
+
+struct PreprocessedReference;
+struct ComponentMesh;
+
+// A validated, preprocessed reference not yet in a scene (Scene::PrepareReference); move-only in
+// practice (its planes are shared, never copied).
+struct PreparedReference {
+  std::string id;
+  std::shared_ptr<const ReferenceImage> image;
+  std::shared_ptr<const PreprocessedReference> prep;      // segmentation, full mesh, normals
+  std::shared_ptr<const ComponentMesh> shadow_mesh;       // simplified, veil triangles dropped
+  Eigen::Vector3d mesh_origin = Eigen::Vector3d::Zero();  // the meshes' float frame (world)
+  double prepare_ms = 0;  // counted into ReferenceInfo::preprocess_ms
+};
 using ProgressFn = std::function<void(PreprocessStage stage, double fraction)>;
 
 struct ReferenceInfo {
@@ -66,8 +80,20 @@ class Scene {
   // new meshes can cast shadows on old references). ALREADY_EXISTS for a used id. When `cancel`
   // becomes true before the new state is published (checked between stages and last under the
   // write lock), nothing is added and the answer is CANCELLED; once published, the reference stays.
+  // The same as PrepareReference then CommitReference.
   Status AddReference(const std::string& id, ReferenceImage ref, const ProgressFn& progress = {},
                       const std::atomic<bool>* cancel = nullptr);
+  // The first half of AddReference, which reads only the new reference and the scene's options
+  // and takes no lock: validation, segmentation, meshes, normals, the shadow mesh (progress stages
+  // kSegment .. kSimplify). A caller that serialises the scene's mutations can run it before
+  // taking its own lock, so that edits are not held up by preprocessing.
+  StatusOr<PreparedReference> PrepareReference(const std::string& id, ReferenceImage ref,
+                                               const ProgressFn& progress = {},
+                                               const std::atomic<bool>* cancel = nullptr) const;
+  // The second half, under the write lock: ALREADY_EXISTS (again: another reference may have
+  // taken the id meanwhile), the BVH, every light's masks (stages kBvh .. kDone), publication.
+  Status CommitReference(PreparedReference prepared, const ProgressFn& progress = {},
+                         const std::atomic<bool>* cancel = nullptr);
   Status RemoveReference(const std::string& id);
   std::vector<ReferenceInfo> References() const;
 

@@ -271,8 +271,15 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
   StatusOr<ReferenceImage> image =
       DecodeUpload(plan, header, bytes, ReferenceName(plan.scene, plan.reference));
   if (!image.ok()) return release(image.status());
-  // Under the scene's mutation lock, so that a light created meanwhile is counted (its masks
-  // appear only when its trace is done).
+  // Preprocessing (segmentation, meshes, normals, the shadow mesh: most of an upload's time) reads
+  // only the new reference, so it runs before the mutation lock: light edits and refinements of
+  // the scene go on meanwhile (SceneStoreTest.LightEditsGoOnWhileAnUploadPreprocesses).
+  StatusOr<PreparedReference> prepared =
+      r.entry->scene->PrepareReference(plan.reference, std::move(*image), progress, cancel);
+  if (!prepared.ok()) return release(prepared.status());
+  const int width = prepared->image->width(), height = prepared->image->height();
+  // The rest under the scene's mutation lock, so that a light created meanwhile is counted (its
+  // masks appear only when its trace is done).
   StatusOr<std::unique_lock<std::mutex>> mutation = LockForMutation(*r.entry);
   if (!mutation.ok()) return release(mutation.status());
   int64_t lights = 0;
@@ -281,14 +288,14 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
     lights = static_cast<int64_t>(r.entry->lights.size());
   }
   // The reference, and one mask (and irradiance map) per light of the scene for it.
-  const int64_t need = EstimateReferenceBytes(image->width(), image->height()) +
-                       lights * kLightBytesPerPixel * image->width() * image->height();
+  const int64_t need =
+      EstimateReferenceBytes(width, height) + lights * kLightBytesPerPixel * width * height;
   if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
     return release(absl::ResourceExhaustedError(absl::StrCat(
         "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
         need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
   StatusOr<v1::Reference> ref =
-      AddReference(r.entry, plan.reference, std::move(*image), 0, progress, cancel);
+      AddPreparedReference(r.entry, *std::move(prepared), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());
   v1::StoredReference stored;
   *stored.mutable_header() = header;
@@ -323,9 +330,20 @@ StatusOr<v1::Reference> SceneStore::AddReference(const std::shared_ptr<SceneEntr
                                                  const std::string& id, ReferenceImage image,
                                                  int64_t masked_pixels, const ProgressFn& progress,
                                                  const std::atomic<bool>* cancel) {
-  const int w = image.width(), h = image.height();
-  const Camera camera = image.camera;
-  RELIGHT_RETURN_IF_ERROR(entry->scene->AddReference(id, std::move(image), progress, cancel));
+  RELIGHT_ASSIGN_OR_RETURN(PreparedReference prepared,
+                           entry->scene->PrepareReference(id, std::move(image), progress, cancel));
+  return AddPreparedReference(entry, std::move(prepared), masked_pixels, progress, cancel);
+}
+
+StatusOr<v1::Reference> SceneStore::AddPreparedReference(const std::shared_ptr<SceneEntry>& entry,
+                                                         PreparedReference prepared,
+                                                         int64_t masked_pixels,
+                                                         const ProgressFn& progress,
+                                                         const std::atomic<bool>* cancel) {
+  const std::string id = prepared.id;
+  const int w = prepared.image->width(), h = prepared.image->height();
+  const Camera camera = prepared.image->camera;
+  RELIGHT_RETURN_IF_ERROR(entry->scene->CommitReference(std::move(prepared), progress, cancel));
   v1::Reference ref;
   ref.set_name(ReferenceName(entry->id, id));
   *ref.mutable_camera() = CameraToProto(camera);

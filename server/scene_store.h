@@ -170,6 +170,11 @@ class SceneStore {
   void Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,
             const v1::Light* light);
   Status PersistLights(SceneEntry& entry);
+  // AddReference after Scene::PrepareReference: commits it to the scene and records it.
+  StatusOr<v1::Reference> AddPreparedReference(const std::shared_ptr<SceneEntry>& entry,
+                                               PreparedReference prepared, int64_t masked_pixels,
+                                               const ProgressFn& progress,
+                                               const std::atomic<bool>* cancel);
   // The scene's mutation lock, held for the caller's whole mutation; NOT_FOUND (and no lock) when
   // the scene was deleted, also while the caller waited for the lock. Every mutation starts here,
   // so none writes into a deleted scene's directory. Takes entry.mu briefly: call it without.

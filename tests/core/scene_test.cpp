@@ -98,6 +98,25 @@ TEST(SceneTest, DeclaredEnvironmentShowsBehindTheTeapot) {
   }
 }
 
+TEST(SceneTest, PreparedReferenceIsCheckedAgainWhenCommitted) {
+  // PrepareReference takes no lock, so the id can be taken before the commit: the commit refuses
+  // it and changes nothing; a prepared reference with a free id commits like AddReference.
+  const Fixture& f = Teapot();
+  Scene scene;
+  StatusOr<PreparedReference> early = scene.PrepareReference("a", f.refs[0]);
+  ASSERT_TRUE(early.ok()) << early.status();
+  ASSERT_TRUE(scene.AddReference("a", f.refs[1]).ok());
+  EXPECT_EQ(scene.CommitReference(*std::move(early)).code(), absl::StatusCode::kAlreadyExists);
+  ASSERT_EQ(scene.References().size(), 1u);
+  StatusOr<PreparedReference> b = scene.PrepareReference("b", f.refs[0]);
+  ASSERT_TRUE(b.ok());
+  EXPECT_GT(b->prepare_ms, 0.0);
+  ASSERT_TRUE(scene.CommitReference(*std::move(b)).ok());
+  ASSERT_EQ(scene.References().size(), 2u);
+  EXPECT_EQ(scene.References()[1].id, "b");
+  EXPECT_EQ(scene.CommitReference(PreparedReference{}).code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(SceneTest, AddReferenceRejectsDuplicatesAndBadInput) {
   const Fixture& f = Teapot();
   Scene scene;
