@@ -128,7 +128,8 @@ int Run(int argc, char** argv) {
   int sig = 0;
   sigwait(&signals, &sig);
   relight::LogInfo(sig == SIGTERM ? "SIGTERM: shutting down" : "SIGINT: shutting down");
-  store.StopRefinements();  // an exact retrace in progress would otherwise hold up the pool's join
+  store.StopRefinements();   // an exact retrace in progress would otherwise hold up the pool's join
+  store.AnnounceStopping();  // viewers and watchers end UNAVAILABLE now, not at the grace's end
   // Graceful: refuse new calls, give running ones 5 s, then cancel them.
   server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
   server->Wait();

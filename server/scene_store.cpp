@@ -447,6 +447,15 @@ void SceneStore::StopRefinements() {
   for (const auto& [id, entry] : scenes_) entry->preempt_refinement.store(true);
 }
 
+void SceneStore::AnnounceStopping() {
+  std::vector<std::shared_ptr<SceneEntry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, entry] : scenes_) entries.push_back(entry);
+  }
+  for (const auto& entry : entries) Emit(*entry, v1::SceneEvent::KIND_SERVER_STOPPING, "", nullptr);
+}
+
 void SceneStore::ScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
                                     const std::string& light_id, int64_t edit) {
   if (refinements_stopped_.load()) return;

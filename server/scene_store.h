@@ -133,6 +133,9 @@ class SceneStore {
   // Shutdown: running refinements stop (nothing changes) and none starts or is asked again, so
   // the worker pool drains at once instead of waiting for exact retraces.
   void StopRefinements();
+  // Shutdown: tells every scene's observers KIND_SERVER_STOPPING, on which viewers and watchers
+  // end UNAVAILABLE, so that the server's graceful shutdown does not wait for their grace period.
+  void AnnounceStopping();
 
   // ---- Queries ----
   // FAILED_PRECONDITION when the scene has no references yet.

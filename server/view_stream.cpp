@@ -157,6 +157,10 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
                                  absl::StrCat("scene \"", event.resource(), "\" was deleted")));
       return;
     }
+    if (event.kind() == v1::SceneEvent::KIND_SERVER_STOPPING) {
+      RequestFinish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
+      return;
+    }
     // This stream's own edit (its event comes while ApplyEdits runs and names a light the message
     // edits): from when it was received; any other change from now.
     const bool own = applying_edits_ && edited_lights_.count(event.resource()) > 0;

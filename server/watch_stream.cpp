@@ -45,6 +45,8 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
     } else {
       queue_.push_back(event);
       if (event.kind() == v1::SceneEvent::KIND_SCENE_DELETED) finish_ = grpc::Status::OK;
+      if (event.kind() == v1::SceneEvent::KIND_SERVER_STOPPING)
+        finish_ = grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down");
     }
     Pump();
   }

@@ -261,9 +261,14 @@ TEST(Viewers, DeletingTheSceneAbortsEveryViewer) {
   del.set_name("scenes/teapot");
   v1::DeleteSceneResponse dr;
   ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
-  for (std::thread& t : movers) t.join();  // each stream ends, so NextFrame returns false
+  for (std::thread& t : movers) t.join();  // each stream ends: NextFrame or Write fails
   stop = true;
   for (Viewer& v : viewers) {
+    // A mover that stopped at a failed Write left messages unread, and the synchronous Finish
+    // waits for them to be read (it hung until the 120 s deadline in about 1 of 4 loaded runs).
+    v1::ViewResponse unread;
+    while (v.stream->Read(&unread)) {
+    }
     const grpc::Status s = v.stream->Finish();
     EXPECT_EQ(s.error_code(), grpc::StatusCode::ABORTED) << s.error_message();
     EXPECT_NE(s.error_message().find("scenes/teapot\" was deleted"), std::string::npos)
@@ -541,6 +546,36 @@ TEST(Viewers, ShutdownStopsARunningRefinement) {
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_LT(seconds, 12.0) << server->Log();
+}
+
+// SIGTERM with a viewer and a watcher open: both end UNAVAILABLE at once (the watcher after a
+// KIND_SERVER_STOPPING event) instead of being cancelled when the shutdown's 5 s grace runs out.
+// (The process itself may still take the grace to exit: in about half the runs Debian's gRPC
+// 1.51 transport holds its graceful GOAWAY ping behind a BDP ping until the deadline; docs/api.md.)
+TEST(Viewers, ShutdownEndsViewersAndWatchersAtOnce) {
+  Demo d = StartDemo();
+  ASSERT_TRUE(d.server && !d.refs.empty());
+  Viewer v = OpenViewer(*d.stub, d.refs[0].camera());
+  v1::Frame frame;
+  ASSERT_TRUE(v.NextFrame(&frame));  // subscribed to the scene
+  Watcher w = OpenWatcher(*d.stub, "teapot");
+  ASSERT_TRUE(w.subscribed);
+  const auto t0 = std::chrono::steady_clock::now();
+  std::thread stop([&] { EXPECT_EQ(d.server->Stop(SIGTERM), 0); });
+  v1::ViewResponse r;
+  while (v.stream->Read(&r)) {
+  }
+  const grpc::Status viewer = v.stream->Finish();
+  v1::SceneEvent event, last;
+  while (w.stream->Read(&event)) last = event;
+  const grpc::Status watcher = w.stream->Finish();
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  stop.join();
+  EXPECT_EQ(viewer.error_code(), grpc::StatusCode::UNAVAILABLE) << viewer.error_message();
+  EXPECT_EQ(watcher.error_code(), grpc::StatusCode::UNAVAILABLE) << watcher.error_message();
+  EXPECT_EQ(last.kind(), v1::SceneEvent::KIND_SERVER_STOPPING);
+  EXPECT_LT(seconds, 2.0) << "the streams waited for the grace";
 }
 
 // A viewer that sends light edits and reads nothing: the server stops reading its messages once
