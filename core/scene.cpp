@@ -311,6 +311,7 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
   auto cancelled = [&] { return CancelledUpload(cancel, id); };
   if (prepared.image == nullptr || prepared.prep == nullptr || prepared.shadow_mesh == nullptr)
     return absl::InvalidArgumentError("CommitReference: not a prepared reference");
+  RELIGHT_RETURN_IF_ERROR(cancelled());  // cancelled while the caller waited for its own lock
   const ReferenceImage& ref = *prepared.image;
   const std::shared_ptr<const PreprocessedReference>& prep = prepared.prep;
   const std::shared_ptr<const ComponentMesh>& shadow_mesh = prepared.shadow_mesh;

@@ -271,29 +271,36 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
   StatusOr<ReferenceImage> image =
       DecodeUpload(plan, header, bytes, ReferenceName(plan.scene, plan.reference));
   if (!image.ok()) return release(image.status());
+  const int width = image->width(), height = image->height();
+  // The memory the reference will take: itself, and one mask (and irradiance map) per light of
+  // the scene for it. Checked before preprocessing, so that a refused upload costs no work, and
+  // again under the mutation lock, where a light created meanwhile counts.
+  auto check_memory = [&]() -> Status {
+    int64_t lights = 0;
+    {
+      std::lock_guard<std::mutex> lock(r.entry->mu);
+      lights = static_cast<int64_t>(r.entry->lights.size());
+    }
+    const int64_t need =
+        EstimateReferenceBytes(width, height) + lights * kLightBytesPerPixel * width * height;
+    if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
+          need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb));
+    return absl::OkStatus();
+  };
+  if (Status s = check_memory(); !s.ok()) return release(s);
   // Preprocessing (segmentation, meshes, normals, the shadow mesh: most of an upload's time) reads
   // only the new reference, so it runs before the mutation lock: light edits and refinements of
   // the scene go on meanwhile (SceneStoreTest.LightEditsGoOnWhileAnUploadPreprocesses).
   StatusOr<PreparedReference> prepared =
       r.entry->scene->PrepareReference(plan.reference, std::move(*image), progress, cancel);
   if (!prepared.ok()) return release(prepared.status());
-  const int width = prepared->image->width(), height = prepared->image->height();
   // The rest under the scene's mutation lock, so that a light created meanwhile is counted (its
   // masks appear only when its trace is done).
   StatusOr<std::unique_lock<std::mutex>> mutation = LockForMutation(*r.entry);
   if (!mutation.ok()) return release(mutation.status());
-  int64_t lights = 0;
-  {
-    std::lock_guard<std::mutex> lock(r.entry->mu);
-    lights = static_cast<int64_t>(r.entry->lights.size());
-  }
-  // The reference, and one mask (and irradiance map) per light of the scene for it.
-  const int64_t need =
-      EstimateReferenceBytes(width, height) + lights * kLightBytesPerPixel * width * height;
-  if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
-    return release(absl::ResourceExhaustedError(absl::StrCat(
-        "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
-        need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb)));
+  if (Status s = check_memory(); !s.ok()) return release(s);
   StatusOr<v1::Reference> ref =
       AddPreparedReference(r.entry, *std::move(prepared), 0, progress, cancel);
   if (!ref.ok()) return release(ref.status());
@@ -448,6 +455,7 @@ void SceneStore::StopRefinements() {
 }
 
 void SceneStore::AnnounceStopping() {
+  stopping_.store(true);  // before the events: Subscribe checks it under the entry's mu
   std::vector<std::shared_ptr<SceneEntry>> entries;
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -610,6 +618,9 @@ Status SceneStore::Subscribe(SceneEntry& entry, std::weak_ptr<SceneObserver> obs
   // DeleteScene sets `deleted` under entry.mu before it emits SCENE_DELETED to the observers it
   // finds then: an observer added later would never hear of the deletion.
   if (entry.deleted) return SceneNotFound(entry.id);
+  // After AnnounceStopping's flag (its events collect the observers under this mu: a subscriber
+  // either is among them or sees the flag).
+  if (stopping_.load()) return absl::UnavailableError("the server is shutting down");
   entry.observers.push_back(std::move(observer));
   return absl::OkStatus();
 }

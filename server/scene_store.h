@@ -134,7 +134,11 @@ class SceneStore {
   // the worker pool drains at once instead of waiting for exact retraces.
   void StopRefinements();
   // Shutdown: tells every scene's observers KIND_SERVER_STOPPING, on which viewers and watchers
-  // end UNAVAILABLE, so that the server's graceful shutdown does not wait for their grace period.
+  // end UNAVAILABLE, so that the server's graceful shutdown does not wait for their grace period;
+  // later subscriptions are refused UNAVAILABLE. Emitted without the scenes' mutation locks (an
+  // edit's trace may hold one for seconds): it is the one event that may overtake another
+  // (a watcher ends at it and drops what follows). A viewer that has not sent its first message
+  // yet is not subscribed: it ends when its first message comes, or at the grace's end.
   void AnnounceStopping();
 
   // ---- Queries ----
@@ -168,6 +172,9 @@ class SceneStore {
 
  private:
   std::atomic<bool> refinements_stopped_{false};
+  // Set by AnnounceStopping before its events: Subscribe refuses from then on (UNAVAILABLE), so
+  // no viewer or watcher subscribes after the announcement and misses it.
+  std::atomic<bool> stopping_{false};
   std::shared_ptr<SceneEntry> NewEntry(const std::string& id, const std::string& display_name,
                                        int64_t create_time, const SceneOptions& options) const;
   void Emit(SceneEntry& entry, v1::SceneEvent::Kind kind, const std::string& resource,

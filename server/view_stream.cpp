@@ -153,11 +153,13 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   void OnSceneEvent(const v1::SceneEvent& event) override {
     std::lock_guard<std::mutex> lock(mu_);
     if (event.kind() == v1::SceneEvent::KIND_SCENE_DELETED) {
+      cancelled_.store(true);  // a light edit of this stream tracing now stops
       RequestFinish(grpc::Status(grpc::StatusCode::ABORTED,
                                  absl::StrCat("scene \"", event.resource(), "\" was deleted")));
       return;
     }
     if (event.kind() == v1::SceneEvent::KIND_SERVER_STOPPING) {
+      cancelled_.store(true);
       RequestFinish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
       return;
     }

@@ -574,6 +574,8 @@ TEST(Viewers, ShutdownEndsViewersAndWatchersAtOnce) {
   stop.join();
   EXPECT_EQ(viewer.error_code(), grpc::StatusCode::UNAVAILABLE) << viewer.error_message();
   EXPECT_EQ(watcher.error_code(), grpc::StatusCode::UNAVAILABLE) << watcher.error_message();
+  EXPECT_NE(viewer.error_message().find("shutting down"), std::string::npos);  // not the transport
+  EXPECT_NE(watcher.error_message().find("shutting down"), std::string::npos);
   EXPECT_EQ(last.kind(), v1::SceneEvent::KIND_SERVER_STOPPING);
   EXPECT_LT(seconds, 2.0) << "the streams waited for the grace";
 }

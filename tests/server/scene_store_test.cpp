@@ -21,6 +21,35 @@ std::string Encode(const cv::Mat& image) {
   return std::string(bytes.begin(), bytes.end());
 }
 
+// A width x height PNG upload of reference "r" to scene "s": a plane at depth 2 (16-bit depth in
+// millimetres), its header and the validated plan.
+struct Upload {
+  std::string bytes;
+  v1::UploadHeader header;
+  UploadPlan plan;
+};
+Upload PlaneUpload(int width, int height) {
+  Upload u;
+  const std::string colour = Encode(cv::Mat3b(height, width, cv::Vec3b(90, 120, 150)));
+  u.bytes = colour + Encode(cv::Mat1w(height, width, uint16_t{2000}));
+  v1::UploadHeader& h = u.header;
+  h.set_parent("scenes/s");
+  h.set_reference_id("r");
+  h.set_size_bytes(static_cast<int64_t>(u.bytes.size()));
+  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
+  h.set_checksum("abcd");  // not checked by CommitUpload (the stream checks it)
+  h.set_depth_kind(v1::DEPTH_KIND_Z);
+  StatusOr<Camera> cam = Camera::LookAt(width, height, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
+  EXPECT_TRUE(cam.ok());
+  if (cam.ok()) *h.mutable_camera() = CameraToProto(*cam);
+  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
+  h.set_colour_size_bytes(static_cast<int64_t>(colour.size()));
+  StatusOr<UploadPlan> plan = ValidateUploadHeader(h, Limits{});
+  EXPECT_TRUE(plan.ok()) << plan.status();
+  if (plan.ok()) u.plan = *plan;
+  return u;
+}
+
 // A light is created on the scene from inside the upload's first progress report (the
 // segmentation stage). Before, CommitUpload took the mutation lock before preprocessing, so the
 // edit waited for the whole upload (here: the 10 s wait below ran out, then both finished). Now it
@@ -29,23 +58,10 @@ TEST(SceneStoreTest, LightEditsGoOnWhileAnUploadPreprocesses) {
   SceneStore store(Limits{}, SceneOptions{}, DataDir(""));
   ASSERT_TRUE(store.CreateScene("s", "S").ok());
 
-  // A 64 x 48 PNG upload: a plane at depth 2 (16-bit depth in millimetres).
-  const std::string colour = Encode(cv::Mat3b(48, 64, cv::Vec3b(90, 120, 150)));
-  const std::string bytes = colour + Encode(cv::Mat1w(48, 64, uint16_t{2000}));
-  v1::UploadHeader h;
-  h.set_parent("scenes/s");
-  h.set_reference_id("r");
-  h.set_size_bytes(static_cast<int64_t>(bytes.size()));
-  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
-  h.set_checksum("abcd");  // not checked by CommitUpload (the stream checks it)
-  h.set_depth_kind(v1::DEPTH_KIND_Z);
-  StatusOr<Camera> cam = Camera::LookAt(64, 48, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
-  ASSERT_TRUE(cam.ok());
-  *h.mutable_camera() = CameraToProto(*cam);
-  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
-  h.set_colour_size_bytes(static_cast<int64_t>(colour.size()));
-  StatusOr<UploadPlan> plan = ValidateUploadHeader(h, Limits{});
-  ASSERT_TRUE(plan.ok()) << plan.status();
+  Upload u = PlaneUpload(64, 48);
+  const v1::UploadHeader& h = u.header;
+  const std::string& bytes = u.bytes;
+  const UploadPlan* plan = &u.plan;
   StatusOr<SceneStore::Reservation> reservation = store.ReserveUpload(*plan, h);
   ASSERT_TRUE(reservation.ok()) << reservation.status();
 
@@ -76,6 +92,44 @@ TEST(SceneStoreTest, LightEditsGoOnWhileAnUploadPreprocesses) {
   ASSERT_TRUE(mask.ok()) << mask.status();
   EXPECT_EQ(mask->rows, 48);
   EXPECT_GT(cv::countNonZero(*mask), 0);  // the light faces the plane: some pixels are lit
+}
+
+// An upload beyond --max-memory-mb is refused before any preprocessing (no progress is reported)
+// and leaves its id free.
+TEST(SceneStoreTest, UploadOverTheMemoryLimitIsRefusedBeforePreprocessing) {
+  Limits limits;
+  limits.max_memory_mb = 1;
+  SceneStore store(limits, SceneOptions{}, DataDir(""));
+  ASSERT_TRUE(store.CreateScene("s", "S").ok());
+  ASSERT_GT(EstimateReferenceBytes(512, 512), int64_t{1024} * 1024);
+  Upload u = PlaneUpload(512, 512);
+  StatusOr<SceneStore::Reservation> reservation = store.ReserveUpload(u.plan, u.header);
+  ASSERT_TRUE(reservation.ok()) << reservation.status();
+  int reports = 0;
+  StatusOr<v1::Reference> ref = store.CommitUpload(*reservation, u.plan, u.header, u.bytes,
+                                                   [&](PreprocessStage, double) { ++reports; });
+  EXPECT_EQ(ref.status().code(), absl::StatusCode::kResourceExhausted) << ref.status();
+  EXPECT_NE(ref.status().message().find("--max-memory-mb"), std::string::npos);
+  EXPECT_EQ(reports, 0);
+  EXPECT_TRUE(store.ReserveUpload(u.plan, u.header).ok());  // released
+}
+
+// Observers subscribed before AnnounceStopping hear KIND_SERVER_STOPPING; a subscription after it
+// is refused UNAVAILABLE, so no stream waits for an announcement it missed.
+TEST(SceneStoreTest, SubscriptionsAfterTheStopAnnouncementAreRefused) {
+  struct Recorder : SceneObserver {
+    std::vector<v1::SceneEvent::Kind> kinds;
+    void OnSceneEvent(const v1::SceneEvent& e) override { kinds.push_back(e.kind()); }
+  };
+  SceneStore store(Limits{}, SceneOptions{}, DataDir(""));
+  ASSERT_TRUE(store.CreateScene("s", "S").ok());
+  StatusOr<std::shared_ptr<SceneEntry>> entry = store.Find("s");
+  ASSERT_TRUE(entry.ok());
+  auto early = std::make_shared<Recorder>(), late = std::make_shared<Recorder>();
+  ASSERT_TRUE(store.Subscribe(**entry, early).ok());
+  store.AnnounceStopping();
+  EXPECT_EQ(early->kinds, std::vector<v1::SceneEvent::Kind>{v1::SceneEvent::KIND_SERVER_STOPPING});
+  EXPECT_EQ(store.Subscribe(**entry, late).code(), absl::StatusCode::kUnavailable);
 }
 
 }  // namespace
