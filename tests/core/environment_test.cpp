@@ -26,12 +26,10 @@ cv::Vec3f SkyColour(const Eigen::Vector3d& direction) {
                    static_cast<float>(0.5 + 0.5 * d.z()));
 }
 
-// One plane in front of a sky: the plane's pixels as RenderRects makes them, every other pixel a
-// point at infinity (disparity 0) with the sky's colour along its ray, declared an environment.
-ReferenceImage PlaneBeforeSky(const Camera& cam, double half_width = 0.6) {
-  const std::vector<Rect> plane = {
-      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, half_width, 0.5, {0.8f, 0.6f, 0.4f}}};
-  ReferenceImage ref = RenderRects(plane, cam, "sky");
+// `rects` in front of a sky: their pixels as RenderRects makes them, every other pixel a point at
+// infinity (disparity 0) with the sky's colour along its ray, declared an environment.
+ReferenceImage RectsBeforeSky(const std::vector<Rect>& rects, const Camera& cam) {
+  ReferenceImage ref = RenderRects(rects, cam, "sky");
   ref.points_at_infinity = true;
   for (int v = 0; v < cam.height(); ++v)
     for (int u = 0; u < cam.width(); ++u)
@@ -39,18 +37,18 @@ ReferenceImage PlaneBeforeSky(const Camera& cam, double half_width = 0.6) {
   return ref;
 }
 
+// One plane in front of the sky.
+ReferenceImage PlaneBeforeSky(const Camera& cam, double half_width = 0.6) {
+  return RectsBeforeSky(
+      {Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, half_width, 0.5, {0.8f, 0.6f, 0.4f}}}, cam);
+}
+
 // Two planes side by side with a gap of 0.1 (1.4 reference pixels at the test's distance) that
 // shows the sky: a gap narrower than the closing of the hole radius.
 ReferenceImage TwoPlanesBeforeSky(const Camera& cam) {
-  const std::vector<Rect> planes = {
-      Rect{{-0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.8f, 0.6f, 0.4f}},
-      Rect{{0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.4f, 0.6f, 0.8f}}};
-  ReferenceImage ref = RenderRects(planes, cam, "gap");
-  ref.points_at_infinity = true;
-  for (int v = 0; v < cam.height(); ++v)
-    for (int u = 0; u < cam.width(); ++u)
-      if (ref.disparity(v, u) == 0.0f) ref.colour(v, u) = SkyColour(cam.Ray(u, v));
-  return ref;
+  return RectsBeforeSky({Rect{{-0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.8f, 0.6f, 0.4f}},
+                         Rect{{0.35, 0, 0}, {1, 0, 0}, {0, 1, 0}, 0.3, 0.5, {0.4f, 0.6f, 0.8f}}},
+                        cam);
 }
 
 constexpr double kPi = 3.14159265358979323846;

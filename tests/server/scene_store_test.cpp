@@ -5,50 +5,13 @@
 
 #include <chrono>
 #include <future>
-#include <opencv2/imgcodecs.hpp>
 #include <string>
 #include <vector>
 
-#include "server/convert.h"
-#include "server/validation.h"
+#include "tests/server/png_upload.h"
 
 namespace relight::server {
 namespace {
-
-std::string Encode(const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  EXPECT_TRUE(cv::imencode(".png", image, bytes));
-  return std::string(bytes.begin(), bytes.end());
-}
-
-// A width x height PNG upload of reference "r" to scene "s": a plane at depth 2 (16-bit depth in
-// millimetres), its header and the validated plan.
-struct Upload {
-  std::string bytes;
-  v1::UploadHeader header;
-  UploadPlan plan;
-};
-Upload PlaneUpload(int width, int height) {
-  Upload u;
-  const std::string colour = Encode(cv::Mat3b(height, width, cv::Vec3b(90, 120, 150)));
-  u.bytes = colour + Encode(cv::Mat1w(height, width, uint16_t{2000}));
-  v1::UploadHeader& h = u.header;
-  h.set_parent("scenes/s");
-  h.set_reference_id("r");
-  h.set_size_bytes(static_cast<int64_t>(u.bytes.size()));
-  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
-  h.set_checksum("abcd");  // not checked by CommitUpload (the stream checks it)
-  h.set_depth_kind(v1::DEPTH_KIND_Z);
-  StatusOr<Camera> cam = Camera::LookAt(width, height, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
-  EXPECT_TRUE(cam.ok());
-  if (cam.ok()) *h.mutable_camera() = CameraToProto(*cam);
-  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
-  h.set_colour_size_bytes(static_cast<int64_t>(colour.size()));
-  StatusOr<UploadPlan> plan = ValidateUploadHeader(h, Limits{});
-  EXPECT_TRUE(plan.ok()) << plan.status();
-  if (plan.ok()) u.plan = *plan;
-  return u;
-}
 
 // A light is created on the scene from inside the upload's first progress report (the
 // segmentation stage). Before, CommitUpload took the mutation lock before preprocessing, so the
@@ -58,7 +21,7 @@ TEST(SceneStoreTest, LightEditsGoOnWhileAnUploadPreprocesses) {
   SceneStore store(Limits{}, SceneOptions{}, DataDir(""));
   ASSERT_TRUE(store.CreateScene("s", "S").ok());
 
-  Upload u = PlaneUpload(64, 48);
+  testing::PngUpload u = testing::MakePngUpload(cv::Mat1w(48, 64, uint16_t{2000}));  // depth 2
   const v1::UploadHeader& h = u.header;
   const std::string& bytes = u.bytes;
   const UploadPlan* plan = &u.plan;
@@ -102,7 +65,7 @@ TEST(SceneStoreTest, UploadOverTheMemoryLimitIsRefusedBeforePreprocessing) {
   SceneStore store(limits, SceneOptions{}, DataDir(""));
   ASSERT_TRUE(store.CreateScene("s", "S").ok());
   ASSERT_GT(EstimateReferenceBytes(512, 512), int64_t{1024} * 1024);
-  Upload u = PlaneUpload(512, 512);
+  testing::PngUpload u = testing::MakePngUpload(cv::Mat1w(512, 512, uint16_t{2000}));
   StatusOr<SceneStore::Reservation> reservation = store.ReserveUpload(u.plan, u.header);
   ASSERT_TRUE(reservation.ok()) << reservation.status();
   int reports = 0;
