@@ -297,6 +297,7 @@ StatusOr<PreparedReference> Scene::PrepareReference(const std::string& id, Refer
   prepared.prep = std::move(prep);
   prepared.shadow_mesh = std::move(shadow_mesh);
   prepared.mesh_origin = mesh_options.origin;
+  prepared.points_at_infinity = HasPointsAtInfinity(*prepared.image);  // a scan: not under the lock
   prepared.prepare_ms = MillisecondsSince(start);
   return prepared;
 }
@@ -329,7 +330,7 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
   ReferenceEntry entry;
   entry.id = id;
   entry.image = prepared.image;
-  entry.points_at_infinity = HasPointsAtInfinity(*entry.image);
+  entry.points_at_infinity = prepared.points_at_infinity;
   entry.prep = prep;
   entry.shadow_mesh = shadow_mesh;
   {

@@ -55,6 +55,7 @@ struct PreparedReference {
   std::shared_ptr<const PreprocessedReference> prep;      // segmentation, full mesh, normals
   std::shared_ptr<const ComponentMesh> shadow_mesh;       // simplified, veil triangles dropped
   Eigen::Vector3d mesh_origin = Eigen::Vector3d::Zero();  // the meshes' float frame (world)
+  bool points_at_infinity = false;                        // HasPointsAtInfinity(*image)
   double prepare_ms = 0;  // counted into ReferenceInfo::preprocess_ms
 };
 using ProgressFn = std::function<void(PreprocessStage stage, double fraction)>;

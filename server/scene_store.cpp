@@ -26,6 +26,14 @@ int64_t EstimateReferenceBytes(int width, int height) {
   return kReferenceBytesPerPixel * width * height;
 }
 
+Status SceneStore::CheckMemory(const std::string& what, int64_t need) const {
+  if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
+    return absl::ResourceExhaustedError(absl::StrCat(what, ": needs about ", need / (1024 * 1024),
+                                                     " MiB; the server is at --max-memory-mb ",
+                                                     limits_.max_memory_mb));
+  return absl::OkStatus();
+}
+
 int64_t SceneStore::ScenePixels(const SceneEntry& entry) {
   int64_t pixels = 0;
   for (const auto& [r, bytes] : entry.memory) pixels += bytes / kReferenceBytesPerPixel;
@@ -281,13 +289,9 @@ StatusOr<v1::Reference> SceneStore::CommitUpload(Reservation& r, const UploadPla
       std::lock_guard<std::mutex> lock(r.entry->mu);
       lights = static_cast<int64_t>(r.entry->lights.size());
     }
-    const int64_t need =
-        EstimateReferenceBytes(width, height) + lights * kLightBytesPerPixel * width * height;
-    if (limits_.max_memory_mb > 0 && MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
-      return absl::ResourceExhaustedError(absl::StrCat(
-          "reference \"", ReferenceName(plan.scene, plan.reference), "\": needs about ",
-          need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb));
-    return absl::OkStatus();
+    return CheckMemory(
+        absl::StrCat("reference \"", ReferenceName(plan.scene, plan.reference), "\""),
+        EstimateReferenceBytes(width, height) + lights * kLightBytesPerPixel * width * height);
   };
   if (Status s = check_memory(); !s.ok()) return release(s);
   // Preprocessing (segmentation, meshes, normals, the shadow mesh: most of an upload's time) reads
@@ -557,12 +561,10 @@ StatusOr<v1::LightChange> SceneStore::EditLight(const LightEditPlan& plan, bool 
     // A new light keeps a mask (and an irradiance map) per reference pixel of the scene. Checked
     // under the scene's mutation lock (its references cannot change meanwhile); MemoryBytes takes
     // each scene's entry lock itself.
-    const int64_t need = kLightBytesPerPixel * pixels;
-    if (create && limits_.max_memory_mb > 0 &&
-        MemoryBytes() + need > limits_.max_memory_mb * 1024 * 1024)
-      return absl::ResourceExhaustedError(absl::StrCat(
-          "light \"", LightName(plan.scene, plan.light_id), "\": needs about ",
-          need / (1024 * 1024), " MiB; the server is at --max-memory-mb ", limits_.max_memory_mb));
+    if (create)
+      RELIGHT_RETURN_IF_ERROR(
+          CheckMemory(absl::StrCat("light \"", LightName(plan.scene, plan.light_id), "\""),
+                      kLightBytesPerPixel * pixels));
     RELIGHT_ASSIGN_OR_RETURN(change, ApplyLight(*entry, plan, cancel));
     RELIGHT_RETURN_IF_ERROR(PersistLights(*entry));
     Emit(*entry, create ? v1::SceneEvent::KIND_LIGHT_CREATED : v1::SceneEvent::KIND_LIGHT_UPDATED,

@@ -192,6 +192,9 @@ class SceneStore {
   // mutation_mu, preempting a refinement that holds it (SceneEntry::preempt_refinement).
   static std::unique_lock<std::mutex> WaitForMutation(SceneEntry& entry);
   int64_t MemoryBytes() const;
+  // RESOURCE_EXHAUSTED ("<what>: needs about N MiB; ...") when `need` more bytes would take the
+  // server past --max-memory-mb (MemoryBytes takes each scene's entry lock: call it without).
+  Status CheckMemory(const std::string& what, int64_t need) const;
   // The scene's reference pixels (from SceneEntry::memory); call with entry.mu held.
   static int64_t ScenePixels(const SceneEntry& entry);
   StatusOr<v1::LightChange> ApplyLight(SceneEntry& entry, const LightEditPlan& plan,
