@@ -8,9 +8,13 @@ namespace relight::server {
 struct Limits {
   int64_t max_image_pixels = int64_t{4096} * 4096;  // per reference and per rendered view
   int max_scenes = 64;
-  int max_references = 32;    // per scene
-  int max_lights = 64;        // per scene
-  int max_viewers = 64;       // StreamViews streams, whole server
+  int max_references = 32;  // per scene
+  int max_lights = 64;      // per scene
+  int max_viewers = 64;     // StreamViews streams, whole server
+  // Unary mutations (light edits, deletions) waiting behind the running one on one scene's
+  // queue; one more is RESOURCE_EXHAUSTED, so a client cannot queue unbounded work (each waiting
+  // call holds its request and a light edit may trace for seconds).
+  int max_queued_edits = 256;
   int64_t max_memory_mb = 0;  // estimated scene memory, whole server
   int64_t max_upload_bytes = int64_t{1} << 30;
   // Declared bytes of the uploads held in memory at once (received, or being decoded), whole

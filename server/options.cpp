@@ -28,6 +28,7 @@ std::string ServerUsage() {
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-lights=N            per scene (default 64)
   --max-viewers=N           concurrent StreamViews (default 64)
+  --max-queued-edits=N      unary edits waiting on one scene (default 256; 0 = no limit)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)
   --max-upload-inflight-mb=N  declared bytes of the uploads in memory at once (default 2048;
                             0 = no limit)
@@ -84,6 +85,8 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_lights));
     else if (name == "max-viewers")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
+    else if (name == "max-queued-edits")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_queued_edits));
     else if (name == "max-memory-mb") {
       RELIGHT_RETURN_IF_ERROR(ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb));
       if (o.limits.max_memory_mb > (int64_t{1} << 30))  // x 2^20 stays in int64

@@ -4,15 +4,17 @@
 
 namespace relight::server {
 
-void SerialQueue::Post(WorkerPool* pool, std::function<void()> task) {
+bool SerialQueue::Post(WorkerPool* pool, std::function<void()> task, size_t max_waiting) {
   {
     std::lock_guard<std::mutex> lock(mu_);
+    if (max_waiting > 0 && tasks_.size() >= max_waiting) return false;
     tasks_.push_back(std::move(task));
     pool_ = pool;
-    if (draining_) return;  // the submitted pool task takes it in turn
+    if (draining_) return true;  // the submitted pool task takes it in turn
     draining_ = true;
   }
   pool->Submit([self = shared_from_this()] { self->RunOne(); });
+  return true;
 }
 
 size_t SerialQueue::waiting() const {

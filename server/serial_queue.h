@@ -22,7 +22,9 @@ class SerialQueue : public std::enable_shared_from_this<SerialQueue> {
  public:
   // Runs `task` after the tasks posted before it. Own it by shared_ptr (the pool task that runs
   // the queue keeps it alive). `pool` must outlive the queue's tasks; every Post names the same.
-  void Post(WorkerPool* pool, std::function<void()> task);
+  // With `max_waiting` > 0, a task that would be the (max_waiting + 1)-th waiting one is refused:
+  // false, and `task` is dropped unrun (the running task does not count). 0: no bound.
+  bool Post(WorkerPool* pool, std::function<void()> task, size_t max_waiting = 0);
   // Tasks posted and not yet started.
   size_t waiting() const;
 

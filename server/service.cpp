@@ -1,5 +1,6 @@
 #include "server/service.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstring>
@@ -76,11 +77,18 @@ grpc::ServerUnaryReactor* OnSceneQueue(WorkerPool* pool, SceneStore* store, Vali
           reactor->Finish(ToGrpcStatus(entry.status()));
           return;
         }
-        (*entry)->mutations->Post(
-            pool, [reactor, apply = std::move(apply), plan = *std::move(plan)]() mutable {
+        const int max_waiting = store->limits().max_queued_edits;
+        const bool queued = (*entry)->mutations->Post(
+            pool,
+            [reactor, apply = std::move(apply), plan = *std::move(plan)]() mutable {
               if (reactor->FinishIfCancelled()) return;
               reactor->Finish(ToGrpcStatus(apply(plan, reactor->cancelled())));
-            });
+            },
+            static_cast<size_t>(std::max(0, max_waiting)));
+        if (!queued)
+          reactor->Finish(ToGrpcStatus(absl::ResourceExhaustedError(
+              absl::StrCat("scene \"", SceneName((*entry)->id), "\" has --max-queued-edits ",
+                           max_waiting, " edits waiting; retry later"))));
       });
   return reactor;
 }

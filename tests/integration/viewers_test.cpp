@@ -588,6 +588,49 @@ TEST(Viewers, EditsWaitingForALongEditHoldNoPoolThread) {
   EXPECT_EQ(lights.lights_size(), demo_lights + 2 + (heavy_status.ok() ? 1 : 0));
 }
 
+// Unary edits queue per scene, at most --max-queued-edits of them behind the running one: the next
+// is RESOURCE_EXHAUSTED naming the flag (and changes nothing), while the queued one still runs.
+TEST(Viewers, EditsBeyondTheSceneQueueAreRefused) {
+  auto server =
+      Relightd::Start({"--demo", "--demo-size=256", "--threads=2", "--max-queued-edits=1"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  v1::ListLightsRequest list;
+  list.set_parent("scenes/teapot");
+  v1::ListLightsResponse lights;
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  const int demo_lights = lights.lights_size();
+  grpc::ClientContext heavy_ctx;
+  heavy_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+  v1::LightChange heavy_change;
+  auto heavy = std::async(std::launch::async, [&] {
+    return stub->CreateLight(&heavy_ctx, SphereLight("exact", 1024), &heavy_change);
+  });
+  ASSERT_TRUE(WaitForStats(
+      *stub, [](const v1::ServerStats& st) { return st.light_edits_running() == 1; }, 1000))
+      << "the long edit did not start\n"
+      << server->Log();
+  v1::LightChange queued_change;
+  auto queued = std::async(std::launch::async, [&] {
+    return stub->CreateLight(Ctx(60).get(), QuickPointLight("queued"), &queued_change);
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // it reaches the queue
+  v1::LightChange refused_change;
+  const grpc::Status refused =
+      stub->CreateLight(Ctx(5).get(), QuickPointLight("refused"), &refused_change);
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("--max-queued-edits"), std::string::npos)
+      << refused.error_message();
+  heavy_ctx.TryCancel();
+  const grpc::Status heavy_status = heavy.get();
+  const grpc::Status queued_status = queued.get();
+  EXPECT_TRUE(queued_status.ok()) << queued_status.error_message();
+  ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
+  EXPECT_EQ(lights.lights_size(), demo_lights + 1 + (heavy_status.ok() ? 1 : 0));
+  for (const v1::Light& l : lights.lights())
+    EXPECT_EQ(l.name().find("refused"), std::string::npos) << l.name();
+}
+
 // SIGTERM during a refinement: the exact retrace stops, so the server exits (0) after its 5 s
 // shutdown grace (measured: 5.0 s without any refinement) rather than after the retrace, which
 // at 512^2 and 1024 samples takes well over 20 s on two threads. Bound: 12 s.

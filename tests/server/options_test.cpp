@@ -12,13 +12,16 @@ TEST(OptionsTest, DefaultsAndBothSpellings) {
   EXPECT_EQ(d->listen, "127.0.0.1:50051");
   EXPECT_EQ(d->limits.max_upload_inflight_mb, 2048);
   EXPECT_EQ(d->limits.upload_idle_timeout_s, 60);
-  StatusOr<ServerOptions> o = ParseServerFlags(
-      {"--max-upload-inflight-mb=0", "--upload-idle-timeout-s", "5", "--threads=3", "--demo"});
+  EXPECT_EQ(d->limits.max_queued_edits, 256);
+  StatusOr<ServerOptions> o =
+      ParseServerFlags({"--max-upload-inflight-mb=0", "--upload-idle-timeout-s", "5", "--threads=3",
+                        "--demo", "--max-queued-edits=0"});
   ASSERT_TRUE(o.ok()) << o.status();
   EXPECT_EQ(o->limits.max_upload_inflight_mb, 0);
   EXPECT_EQ(o->limits.upload_idle_timeout_s, 5);
   EXPECT_EQ(o->threads, 3);
   EXPECT_TRUE(o->demo);
+  EXPECT_EQ(o->limits.max_queued_edits, 0);
 }
 
 TEST(OptionsTest, EachBadFlagIsNamed) {
@@ -28,6 +31,7 @@ TEST(OptionsTest, EachBadFlagIsNamed) {
       {{"--max-upload-inflight-mb=1073741825"}, "--max-upload-inflight-mb: at most"},
       {{"--upload-idle-timeout-s=86401"}, "--upload-idle-timeout-s: at most"},
       {{"--upload-idle-timeout-s=-1"}, "--upload-idle-timeout-s"},
+      {{"--max-queued-edits=-2"}, "--max-queued-edits"},
       {{"--no-such-flag=1"}, "unknown flag --no-such-flag"},
       {{"--tls-cert=a.pem"}, "--tls-cert and --tls-key"},
       {{"--listen=localhost"}, "--listen"},

@@ -10,6 +10,7 @@
 #include <functional>
 #include <future>
 #include <mutex>
+#include <thread>
 #include <vector>
 
 namespace relight::server {
@@ -65,6 +66,45 @@ TEST(SerialQueueTest, WaitingTasksHoldNoThread) {
   release.set_value();
   ASSERT_EQ(a2.wait_for(std::chrono::seconds(10)), std::future_status::ready);
   EXPECT_TRUE(a2_after_a1.load());
+}
+
+// A bounded Post refuses the task that would be the (max + 1)-th waiting one, without running it;
+// the running task does not count, and once the queue drains it accepts again.
+TEST(SerialQueueTest, ABoundedPostRefusesBeyondItsWaitingTasks) {
+  WorkerPool pool(2);
+  auto q = std::make_shared<SerialQueue>();
+  std::promise<void> release, started;
+  std::shared_future<void> released = release.get_future().share();
+  std::atomic<int> ran{0};
+  ASSERT_TRUE(q->Post(
+      &pool,
+      [&, released] {
+        started.set_value();
+        released.wait();
+        ran.fetch_add(1);
+      },
+      2));
+  started.get_future().wait();  // running: not waiting
+  EXPECT_TRUE(q->Post(
+      &pool, [&] { ran.fetch_add(1); }, 2));
+  EXPECT_TRUE(q->Post(
+      &pool, [&] { ran.fetch_add(1); }, 2));
+  EXPECT_EQ(q->waiting(), 2u);
+  bool refused_ran = false;
+  EXPECT_FALSE(q->Post(
+      &pool, [&] { refused_ran = true; }, 2));
+  EXPECT_EQ(q->waiting(), 2u);
+  EXPECT_TRUE(q->Post(&pool, [&] { ran.fetch_add(1); }));  // unbounded: accepted
+  release.set_value();
+  std::promise<void> last;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (ran.load() < 4 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  EXPECT_EQ(ran.load(), 4);
+  EXPECT_TRUE(q->Post(
+      &pool, [&] { last.set_value(); }, 1));  // drained: accepts again
+  EXPECT_EQ(last.get_future().wait_for(std::chrono::seconds(10)), std::future_status::ready);
+  EXPECT_FALSE(refused_ran);
 }
 
 // A task may post to its own queue (it runs after the task, on the same drain).
