@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 
+#include "absl/cleanup/cleanup.h"
 #include "core/bvh.h"
 #include "core/environment.h"
 #include "core/log.h"
@@ -391,10 +392,14 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
     size_t done = 0;
     for (auto& [light_id, light_entry] : next->lights) {
       report(PreprocessStage::kVisibility, static_cast<double>(done++) / next->lights.size());
+      // An approximate light's masks (an area light traced under an error target or budget) are
+      // not updated in place either: a pixel at V = 1 may have stopped before strata that the old
+      // meshes block, and tracing only the new meshes would lose them. Retraced in full, exactly.
+      const bool retrace_all = !same_offsets || light_entry.error_estimate > 0.0;
       for (size_t i = 0; i < next->references.size(); ++i) {
         const std::string& ref_id = next->references[i].id;
         StatusOr<cv::Mat1f> mask =
-            i == added || !same_offsets
+            i == added || retrace_all
                 ? ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light,
                                     options)
                 : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
@@ -404,7 +409,7 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
-      if (!same_offsets) light_entry.error_estimate = 0.0;  // every mask traced exactly
+      if (retrace_all) light_entry.error_estimate = 0.0;  // every mask traced exactly
       light_entry.AddIrradianceSlot(next->references[added].id);
     }
   }
@@ -460,8 +465,8 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
   if (id.empty()) return absl::InvalidArgumentError("light id must not be empty");
   RELIGHT_RETURN_IF_ERROR(ValidateLight(requested));
   const Light light = CanonicalLight(requested);
-  const auto start = Clock::now();
   std::lock_guard<std::mutex> write(write_mutex_);
+  const auto start = Clock::now();  // the change's own time, not the wait for the lock
   const std::shared_ptr<const SceneState> old = Snapshot();
   auto next = std::make_shared<SceneState>(*old);
   const auto previous = old->lights.find(id);
@@ -480,6 +485,13 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
   const VisibilityOptions options = PassOptions(
       trial ? tracing_tuner_.Choose(expected_rays) : tracing_tuner_.Preferred(), cancel, budget);
   const auto trace_start = Clock::now();
+  // Every trial ends with a Record, also when a pass fails or is cancelled (untimed: 0 rays),
+  // which gives its exploration slot back.
+  int64_t trial_rays = 0;
+  double trial_seconds = 0.0;
+  absl::Cleanup trial_end = [&] {
+    if (trial) tracing_tuner_.Record(options.tracing, trial_rays, trial_seconds);
+  };
   for (size_t i = 0; i < next->references.size(); ++i) {
     const std::string& ref_id = next->references[i].id;
     cv::Mat1f previous_mask;
@@ -498,9 +510,8 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
     entry.AddIrradianceSlot(ref_id);  // this light's maps only: the others' stay
     total.Add(stats);
   }
-  if (trial)
-    tracing_tuner_.Record(options.tracing, total.rays_traced,
-                          MillisecondsSince(trace_start) * 1e-3);
+  trial_rays = total.rays_traced;
+  trial_seconds = MillisecondsSince(trace_start) * 1e-3;
   // A change that traced nothing keeps the old masks, and with them their error, which is also
   // the answer's (a caller that refines approximate lights must see that this one still is).
   entry.error_estimate = total.retraced || previous_light == nullptr
@@ -516,8 +527,8 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
 
 StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id, const VisibilityBudget& budget,
                                               const std::atomic<bool>* cancel) {
-  const auto start = Clock::now();
   std::lock_guard<std::mutex> write(write_mutex_);
+  const auto start = Clock::now();  // the refinement's own time, not the wait for the lock
   const std::shared_ptr<const SceneState> old = Snapshot();
   const auto found = old->lights.find(id);
   if (found == old->lights.end())
@@ -538,11 +549,18 @@ StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id, const Visib
     entry.visibility[next->references[i].id] = *std::move(mask);
     total.Add(stats);
   }
+  total.milliseconds = MillisecondsSince(start);
+  // A refinement whose budget ran out before it reached the masks it would replace (a time budget
+  // shorter than the first batch) keeps them: refining never makes a light worse.
+  if (!(total.error_estimate <= found->second.error_estimate)) {
+    total.retraced = false;
+    total.error_estimate = found->second.error_estimate;
+    return total;
+  }
   total.retraced = true;
   entry.error_estimate = total.error_estimate;
   next->ResetShadingCache();
   Publish(std::move(next));
-  total.milliseconds = MillisecondsSince(start);
   return total;
 }
 
@@ -634,13 +652,17 @@ StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d>
                                                 std::span<const std::string> light_ids,
                                                 int64_t max_rays) const {
   const std::shared_ptr<const SceneState> state = Snapshot();
-  std::vector<const Light*> lights;
+  std::vector<Light> lights;
   int64_t samples = 0;
   for (const std::string& id : light_ids) {
     auto it = state->lights.find(id);
     if (it == state->lights.end())
       return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
-    lights.push_back(&it->second.light);
+    // Visibility does not depend on the light's intensity (a black or faint light still casts
+    // its shadows): sample a unit-intensity copy, as the mask passes do.
+    Light unit = it->second.light;
+    unit.intensity = Eigen::Vector3f::Ones();
+    lights.push_back(unit);
     samples += SampleCount(it->second.light);
   }
   const int64_t wanted = static_cast<int64_t>(points.size()) * samples;
@@ -648,9 +670,15 @@ StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d>
     return absl::ResourceExhaustedError(absl::StrCat(
         "points x light samples: at most ", max_rays, " shadow rays per call, got ", points.size(),
         " x ", samples, " = ", wanted, " (split the points over several calls)"));
-  for (size_t i = 0; i < points.size(); ++i)
+  for (size_t i = 0; i < points.size(); ++i) {
     if (!points[i].allFinite())
       return absl::InvalidArgumentError(absl::StrCat("points[", i, "] is not finite"));
+    // The bound of references and lights (CheckExtent, ValidateLight): beyond it the ray's float
+    // origin overflows or means nothing.
+    if (!(points[i].stableNorm() <= kMaxWorldExtent))
+      return absl::InvalidArgumentError(absl::StrCat("points[", i, "]: farther than ",
+                                                     kMaxWorldExtent, " from the world origin"));
+  }
   std::vector<float> out(points.size() * lights.size(), 1.0f);
   if (state->shadow_bvh == nullptr) return out;  // nothing can block
   const double max_error = state->OccluderMaxError();
@@ -661,11 +689,11 @@ StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d>
     for (size_t l = 0; l < lights.size(); ++l) {
       // A free point has no surface and no footprint: the offset covers float error and the
       // occluders' approximation error only. Samples are equally weighted.
-      const int n = SampleCount(*lights[l]);
+      const int n = SampleCount(lights[l]);
       rays.clear();
       int no_ray_lit = 0;
       for (int s = 0; s < n; ++s) {
-        const LightSample ls = SampleLight(*lights[l], points[p], s);
+        const LightSample ls = SampleLight(lights[l], points[p], s);
         // Outside a cone, beyond range, behind a one-sided emitter: this sample does not reach.
         if (ls.irradiance.isZero(0.0f)) continue;
         ShadowRay ray;

@@ -111,6 +111,8 @@ class Scene {
   // Progressive refinement: retraces light `id` with `budget` when the visibility it holds was
   // approximate (an area light traced under an error target or time budget) with an error
   // estimate above budget.error_target (0 = exact); otherwise traces nothing (retraced = false).
+  // A retrace that ends with a larger error estimate than the light's (its time budget ran out
+  // first) is dropped: the masks stay, retraced = false with the light's error estimate.
   // NOT_FOUND for an unknown id; CANCELLED (nothing changed) as SetLight.
   StatusOr<LightUpdateStats> RefineLight(const std::string& id, const VisibilityBudget& budget = {},
                                          const std::atomic<bool>* cancel = nullptr);

@@ -23,19 +23,27 @@ ShadowTracing TracingTuner::Choose(int64_t expected_rays) {
   if (expected_rays < min_rays_) return PreferredLocked();
   // Exploration: kTrials of each way, in a random order (a fixed alternation aliases with any
   // periodic workload: two lights edited in turn would each be timed one way only).
-  if (handed_[0] < kTrials || handed_[1] < kTrials) {
-    const int way = handed_[0] >= kTrials ? 1 : handed_[1] >= kTrials ? 0 : int(random_() & 1u);
-    ++handed_[way];
+  // A way needs more trials while its timed and pending ones are fewer than kTrials.
+  const bool need[2] = {timed_[0] + pending_[0] < kTrials, timed_[1] + pending_[1] < kTrials};
+  if (need[0] || need[1]) {
+    const int way = !need[0] ? 1 : !need[1] ? 0 : int(random_() & 1u);
+    ++pending_[way];
     return Way(way);
   }
+  // Every exploration trial handed out, some not yet recorded: no review until they are.
+  if (timed_[0] < kTrials || timed_[1] < kTrials) return PreferredLocked();
   const ShadowTracing preferred = PreferredLocked();
   if (random_() % kReviewEvery == 0) return Way(1 - Index(preferred));  // a review
   return preferred;
 }
 
 void TracingTuner::Record(ShadowTracing tracing, int64_t rays, double seconds) {
-  if (rays < min_rays_ || !(seconds > 0)) return;
   std::lock_guard<std::mutex> lock(mutex_);
+  // The trial ends; an exploration trial of this way frees its slot. (A concurrent review of the
+  // same way may free it instead: then one more exploration trial is handed out, harmless.)
+  int& pending = pending_[Index(tracing)];
+  if (pending > 0) --pending;
+  if (rays < min_rays_ || !(seconds > 0)) return;
   std::vector<double>& r = rates_[Index(tracing)];
   r.push_back(static_cast<double>(rays) / seconds);
   if (r.size() > static_cast<size_t>(kTrials)) r.erase(r.begin());

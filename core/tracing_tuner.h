@@ -45,8 +45,10 @@ class TracingTuner {
   // The way the next trial should trace; `expected_rays` is an upper bound of the rays it will
   // trace (its foreground points).
   ShadowTracing Choose(int64_t expected_rays);
-  // A finished trial that Choose sent: its way, the rays it traced and its wall seconds. Trials
-  // below the minimum rays or with seconds <= 0 (or NaN) are ignored.
+  // A trial that Choose sent has ended: its way, the rays it traced and its wall seconds. Call it
+  // once per Choose, also for a trial that failed or was cancelled (rays 0): an exploration trial
+  // holds its slot until then, and one that was not timed (below the minimum rays, seconds <= 0
+  // or NaN) gives it back, so that kTrials of each way are still timed.
   void Record(ShadowTracing tracing, int64_t rays, double seconds);
   // The way used outside trials: kPackets16 until both ways have been timed.
   ShadowTracing Preferred() const;
@@ -60,8 +62,8 @@ class TracingTuner {
   mutable std::mutex mutex_;
   std::array<std::vector<double>, 2> rates_;  // per way: the last kTrials rates, oldest first
   std::array<int, 2> timed_ = {0, 0};
-  std::array<int, 2> handed_ = {0, 0};  // exploration trials handed out per way
-  std::minstd_rand random_{20261221};   // trial order and reviews
+  std::array<int, 2> pending_ = {0, 0};  // exploration trials handed out, not yet recorded
+  std::minstd_rand random_{20261221};    // trial order and reviews
 };
 
 }  // namespace relight

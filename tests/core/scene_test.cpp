@@ -224,6 +224,26 @@ TEST(SceneTest, PointLightEditsAreTheTracingTunersTrials) {
             2 * TracingTuner::kTrials);
 }
 
+// Light edits that trace nothing they can time (cancelled before they start) are no trials: the
+// tuner still times kTrials edits of each way afterwards.
+TEST(SceneTest, CancelledEditsDoNotUseUpTheTunersTrials) {
+  const Fixture& f = Teapot();
+  SceneOptions options;
+  options.tracing_trial_min_rays = 1;
+  Scene scene(options);
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  const double diag = f.scene.bounds.diagonal().norm();
+  const std::atomic<bool> cancelled{true};
+  for (int k = 0; k < 2 * TracingTuner::kTrials; ++k)
+    EXPECT_EQ(
+        scene.SetLight("key", PointAbove(f.scene, 0.1 * k * diag), {}, &cancelled).status().code(),
+        absl::StatusCode::kCancelled);
+  for (int k = 0; k < 2 * TracingTuner::kTrials; ++k)
+    ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene, 0.1 * k * diag)).ok());
+  EXPECT_EQ(scene.tracing_tuner().Timed(ShadowTracing::kPackets16), TracingTuner::kTrials);
+  EXPECT_EQ(scene.tracing_tuner().Timed(ShadowTracing::kStream), TracingTuner::kTrials);
+}
+
 // Progressive refinement of an area light traced under an error target: RefineLight retraces it
 // exactly (bit-equal to an exact SetLight on a fresh scene), once; a colour change in between
 // keeps the approximate masks and so still refines.
@@ -265,6 +285,60 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
   EXPECT_FALSE(again->retraced);
   EXPECT_EQ(again->rays_traced, 0);
   EXPECT_EQ(scene.RefineLight("nope").status().code(), absl::StatusCode::kNotFound);
+}
+
+// A refinement that ends worse than the masks it would replace (its time budget runs out in the
+// first batch of strata, coarser than the light's error target reached) keeps the masks.
+TEST(SceneTest, ARefinementThatEndsWorseKeepsTheMasks) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  VisibilityBudget fine;
+  fine.error_target = 0.02;
+  auto set = scene.SetLight("soft", SphereAbove(f.scene), fine);
+  ASSERT_TRUE(set.ok()) << set.status();
+  ASSERT_GT(set->error_estimate, 0.0) << "exact already: nothing to refine";
+  const auto before = scene.VisibilityMask("r0", "soft");
+  ASSERT_TRUE(before.ok());
+  VisibilityBudget hurried;
+  hurried.error_target = 1e-7;
+  hurried.time_budget_ms = 1e-6;  // out of time after the first batch
+  auto refined = scene.RefineLight("soft", hurried);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_GT(refined->rays_traced, 0);  // it did trace a batch ...
+  EXPECT_FALSE(refined->retraced);     // ... and dropped it
+  EXPECT_EQ(refined->error_estimate, set->error_estimate);
+  const auto after = scene.VisibilityMask("r0", "soft");
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(MaxAbsDiff(*before, *after), 0.0);
+}
+
+// Adding a reference after an approximate area light: its old masks are retraced in full and
+// exactly (an in-place update against the new meshes alone would keep V = 1 pixels whose untraced
+// strata the old meshes block), equal to adding both references first.
+TEST(SceneTest, AddingAReferenceRetracesAnApproximateLightExactly) {
+  const Fixture& f = Teapot();
+  Scene scene, exact_scene;
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  VisibilityBudget coarse;
+  coarse.error_target = 0.2;
+  auto set = scene.SetLight("soft", SphereAbove(f.scene), coarse);
+  ASSERT_TRUE(set.ok()) << set.status();
+  ASSERT_GT(set->error_estimate, 0.0);
+  ASSERT_TRUE(scene.AddReference("r1", f.refs[1]).ok());
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(exact_scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(exact_scene.SetLight("soft", SphereAbove(f.scene)).ok());
+  for (const char* ref : {"r0", "r1"}) {
+    auto got = scene.VisibilityMask(ref, "soft");
+    auto want = exact_scene.VisibilityMask(ref, "soft");
+    ASSERT_TRUE(got.ok() && want.ok());
+    EXPECT_EQ(MaxAbsDiff(*got, *want), 0.0) << ref;
+  }
+  // Exact now: nothing left to refine.
+  auto refined = scene.RefineLight("soft");
+  ASSERT_TRUE(refined.ok());
+  EXPECT_FALSE(refined->retraced);
 }
 
 // The §4.5 cache keeps each area light's unshadowed irradiance per reference: moving the point
@@ -597,6 +671,32 @@ TEST(SceneTest, QueryPointsAnswersShadowAndLight) {
   EXPECT_EQ(scene.QueryPoints(points, ids, 127).status().code(),
             absl::StatusCode::kResourceExhausted);
   EXPECT_TRUE(scene.QueryPoints(points, ids, 128).ok());
+}
+
+// Visibility is geometry: a black light still answers which points it would reach (the masks do
+// not depend on intensity either), and points beyond the scene bound of 1e18 are refused, not
+// cast to float (overflow) and traced.
+TEST(SceneTest, QueryPointsIgnoresIntensityAndRefusesFarPoints) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  Light black;
+  black.kind = LightKind::kDirectional;
+  black.direction = Eigen::Vector3d(0, 0, -1);
+  black.intensity.setZero();
+  ASSERT_TRUE(scene.SetLight("black", black).ok());
+  const std::vector<std::string> ids = {"black"};
+  const std::vector<Eigen::Vector3d> above = {
+      f.scene.bounds.center() + Eigen::Vector3d(0, 0, f.scene.bounds.diagonal().norm())};
+  auto answer = scene.QueryPoints(above, ids);
+  ASSERT_TRUE(answer.ok()) << answer.status();
+  EXPECT_EQ((*answer)[0], 1.0f);
+  for (const double x : {2e18, 1e39}) {
+    const std::vector<Eigen::Vector3d> far = {Eigen::Vector3d(x, 0, 0)};
+    const auto refused = scene.QueryPoints(far, ids);
+    EXPECT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument) << x;
+    EXPECT_NE(refused.status().message().find("points[0]"), std::string::npos);
+  }
 }
 
 // A steep plane far away, stored as a disparity-kind 16-bit PNG: the quantisation steps are a few

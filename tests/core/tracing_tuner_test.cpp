@@ -108,6 +108,18 @@ TEST(TracingTuner, SmallPassesNeitherCountNorAreTimed) {
   EXPECT_EQ(Count(trials, kS), TracingTuner::kTrials);
 }
 
+// Trials that end untimed (too few rays, a failed or cancelled pass: Record with 0 rays) give
+// their exploration slots back: kTrials of each way are still timed afterwards.
+TEST(TracingTuner, UntimedTrialsGiveTheirSlotsBack) {
+  TracingTuner t(100);
+  for (int i = 0; i < 2 * TracingTuner::kTrials; ++i) t.Record(t.Choose(1000), 50, 1e-3);
+  for (int i = 0; i < 2 * TracingTuner::kTrials; ++i) t.Record(t.Choose(1000), 0, 0.0);
+  EXPECT_EQ(t.Timed(kP) + t.Timed(kS), 0);
+  for (int i = 0; i < 2 * TracingTuner::kTrials; ++i) t.Record(t.Choose(1000), 1000, 1e-3);
+  EXPECT_EQ(t.Timed(kP), TracingTuner::kTrials);
+  EXPECT_EQ(t.Timed(kS), TracingTuner::kTrials);
+}
+
 TEST(TracingTuner, BadTimesAreIgnored) {
   TracingTuner t;
   t.Record(kS, kRays, 0.0);
