@@ -29,11 +29,6 @@ constexpr double kInfD = std::numeric_limits<double>::infinity();
 // Pixels: margin of the culling rectangle (float rays and bounds, the retrace jitter).
 constexpr double kCullPadPixels = 2.0;
 
-Eigen::Vector3f Finite(Eigen::Vector3f c) {
-  if (!c.allFinite()) c.setZero();
-  return c;
-}
-
 Status ValidateRayCast(const Camera& desired, const SceneBvh& bvh,
                        std::span<const ViewSource> sources, size_t n_lights) {
   if (desired.width() <= 0 || desired.height() <= 0) {
@@ -138,7 +133,7 @@ struct RayCastContext {
       colour += ShadeSpecular(p, m, eye, lights, vis);
       ++spec_count;
     }
-    return Finite(colour);
+    return SaturateRadiance(colour);  // blends and diffuse + specular may pass FLT_MAX
   }
 
   void Write(int u, int v, const Eigen::Vector3f& colour, float depth, int source,

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace relight {
 namespace {
@@ -26,6 +27,12 @@ Eigen::Vector3f UnshadowedIrradiance(const Light& light, const SurfacePoint& poi
   return sum;
 }
 
+Eigen::Vector3f SaturateRadiance(Eigen::Vector3f c) {
+  constexpr float kMax = std::numeric_limits<float>::max();
+  for (int i = 0; i < 3; ++i) c[i] = std::isnan(c[i]) ? 0.0f : std::clamp(c[i], -kMax, kMax);
+  return c;
+}
+
 namespace {
 // ShadeViewIndependent's arithmetic, with light i's unshadowed irradiance from irradiance_of(i):
 // one definition for both entry points, so a cached irradiance gives the same bits.
@@ -34,7 +41,7 @@ Eigen::Vector3f ViewIndependent(const SurfacePoint& point, const Material& mater
                                 size_t num_lights, std::span<const float> visibility,
                                 IrradianceOf irradiance_of) {
   Eigen::Vector3f out = material.ambient * point.albedo;
-  if (point.normal.isZero(0.0f)) return out;  // no normal: ambient only
+  if (point.normal.isZero(0.0f)) return SaturateRadiance(out);  // no normal: ambient only
   Eigen::Vector3f irradiance = Eigen::Vector3f::Zero();
   for (size_t i = 0; i < num_lights; ++i) {
     const float v = i < visibility.size() ? visibility[i] : 1.0f;
@@ -42,7 +49,7 @@ Eigen::Vector3f ViewIndependent(const SurfacePoint& point, const Material& mater
     irradiance += v * irradiance_of(i);
   }
   out += (material.diffuse * kInvPi) * point.albedo.cwiseProduct(irradiance);
-  return out;
+  return SaturateRadiance(out);
 }
 }  // namespace
 
@@ -109,7 +116,7 @@ Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& materia
         static_cast<float>(std::pow(n_dot_h, static_cast<double>(material.shininess)));
     out += vis * lobe * material.specular.cwiseProduct(e);
   }
-  return out;
+  return SaturateRadiance(out);
 }
 
 uint8_t LinearToSrgb8(float linear, float exposure_stops) {

@@ -62,6 +62,12 @@ Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& materia
                               const Eigen::Vector3d& eye, std::span<const Light> lights,
                               std::span<const float> visibility);
 
+// A radiance made representable, channel by channel: NaN becomes 0 (no defined value), and
+// magnitudes past FLT_MAX (+-inf from a light near float's limit, or sums of such) saturate at
+// FLT_MAX: a light too bright for float stays the brightest pixel instead of turning black. Every
+// shading function returns saturated values, and the frames' writers saturate blends and sums.
+Eigen::Vector3f SaturateRadiance(Eigen::Vector3f c);
+
 // Linear -> 8-bit sRGB with an exposure in stops (value * 2^exposure), clamped.
 uint8_t LinearToSrgb8(float linear, float exposure_stops = 0.0f);
 float SrgbToLinear(float srgb01);

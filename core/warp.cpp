@@ -289,7 +289,6 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             colour = ShadeViewIndependent(SourceSurfacePoint(s, c.pixel),
                                           SourceMaterial(s, materials, c.pixel), lights, vis);
           }
-          if (!colour.allFinite()) colour.setZero();
           if (cands.size() == 1) {
             sum = colour;
             weight_sum = 1.0;
@@ -313,10 +312,11 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             SourceVisibility(s, cands[best].pixel, lights.size(), vis);
             Eigen::Vector3f spec =
                 ShadeSpecular(SourceSurfacePoint(s, cands[best].pixel), m, eye, lights, vis);
-            if (spec.allFinite()) rgb += spec;
+            rgb += spec;
             ++spec_count;
           }
         }
+        rgb = SaturateRadiance(rgb);  // a blend or diffuse + specular may pass FLT_MAX
         out_rgb[u] = cv::Vec3f(rgb.x(), rgb.y(), rgb.z());
         out_valid[u] = 255;
         out_depth[u] = z_min;

@@ -4,7 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "core/raycast_gather.h"  // kRayCastQualityExponent
 #include "core/shade.h"
@@ -420,6 +422,30 @@ TEST(RaycastTest, NearestSurfaceWinsAcrossReferences) {
   }
   EXPECT_LT(wrong, 0.01 * valid) << wrong << " of " << valid;  // silhouette pixels only
   EXPECT_GT(valid, 0.97 * truth);
+}
+
+// Lights at float's limit: the ray cast's diffuse + specular passes FLT_MAX; the pixel saturates
+// (it used to be zeroed to black in the middle of the highlight).
+TEST(RaycastTest, LightsAtFloatsLimitSaturateFinite) {
+  const Camera cam = MakeCamera(32, 32, 40, {0.0, 0.0, 3.0}, {0, 0, 0});
+  auto fx = Build({Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 4.0, 4.0, {1.0f, 1.0f, 1.0f}}}, {cam});
+  Light sun;
+  sun.kind = LightKind::kDirectional;
+  sun.direction = Eigen::Vector3d(0, 0, -1);
+  sun.intensity = Eigen::Vector3f::Constant(3e38f);
+  std::vector<Light> lights = {sun, sun};
+  MaterialTable glossy;
+  glossy.default_material.diffuse = 1.0f;
+  glossy.default_material.specular = {1.0f, 1.0f, 1.0f};
+  auto f = RenderRayCast(cam, *fx->bvh, fx->sources, lights, glossy, {});
+  ASSERT_TRUE(f.ok()) << f.status();
+  // std::isfinite, not cv::checkRange: that excludes FLT_MAX itself.
+  const bool finite = std::all_of(f->rgb.begin(), f->rgb.end(), [](const cv::Vec3f& p) {
+    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+  });
+  EXPECT_TRUE(finite);
+  ASSERT_EQ(f->valid(16, 16), 255);
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(f->rgb(16, 16)[c], std::numeric_limits<float>::max());
 }
 
 TEST(RaycastTest, ExtremeCamerasGiveFiniteFrames) {

@@ -5,8 +5,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <set>
 
@@ -483,6 +485,37 @@ TEST(WarpTest, ExtremeCamerasGiveFiniteFrames) {
         EXPECT_GT(cv::countNonZero(f->valid), 0);
       }
     }
+  }
+}
+
+// Lights at float's limit (irradiance 3e38, finite and accepted): diffuse + specular pass FLT_MAX.
+// Frames stay finite and the lit plane saturates instead of overflowing to +inf (which inpainting
+// spreads) or being zeroed to black.
+TEST(WarpTest, LightsAtFloatsLimitSaturateFinite) {
+  const Camera cam = MakeCamera(32, 32, 40, {0.0, 0.0, 3.0}, {0, 0, 0});
+  const std::vector<Rect> plane = {
+      Rect{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, 4.0, 4.0, {1.0f, 1.0f, 1.0f}}};
+  const ReferenceImage ref = RenderRects(plane, cam);
+  const ViewSource src = SourceOf(ref);
+  Light sun;
+  sun.kind = LightKind::kDirectional;
+  sun.direction = Eigen::Vector3d(0, 0, -1);  // along the view axis, onto the plane
+  sun.intensity = Eigen::Vector3f::Constant(3e38f);
+  std::vector<Light> lights = {sun, sun};  // two: their sum alone overflows
+  MaterialTable materials;
+  materials.default_material.diffuse = 1.0f;
+  materials.default_material.specular = {1.0f, 1.0f, 1.0f};
+  for (HoleFill fill : {HoleFill::kBackground, HoleFill::kInpaint}) {
+    RenderOptions opt;
+    opt.hole_fill = fill;
+    const Frame f = Warp(cam, std::span(&src, 1), lights, materials, opt);
+    // std::isfinite, not cv::checkRange: that excludes FLT_MAX itself.
+    const bool finite = std::all_of(f.rgb.begin(), f.rgb.end(), [](const cv::Vec3f& p) {
+      return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+    });
+    EXPECT_TRUE(finite);
+    ASSERT_EQ(f.valid(16, 16), 255);
+    for (int c = 0; c < 3; ++c) EXPECT_EQ(f.rgb(16, 16)[c], std::numeric_limits<float>::max());
   }
 }
 
