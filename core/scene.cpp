@@ -281,7 +281,9 @@ StatusOr<PreparedReference> Scene::PrepareReference(const std::string& id, Refer
   auto cancelled = [&] { return CancelledUpload(cancel, id); };
   if (id.empty()) return absl::InvalidArgumentError("reference id must not be empty");
   if (ref.name.empty()) ref.name = id;
-  RELIGHT_RETURN_IF_ERROR(ValidateReference(ref));
+  ValidationOptions validation;
+  validation.max_pixels = options_.max_reference_pixels;
+  RELIGHT_RETURN_IF_ERROR(ValidateReference(ref, validation));
   if (Snapshot()->IndexOf(id) >= 0)
     return absl::AlreadyExistsError(absl::StrCat("reference \"", id, "\" already exists"));
 

@@ -44,6 +44,10 @@ struct SceneOptions {
   // Light edits with fewer expected shadow rays are no trials of the tracing tuner (tests lower
   // it).
   int64_t tracing_trial_min_rays = TracingTuner::kMinRays;
+  // The largest reference AddReference / PrepareReference accept, in pixels (ValidationOptions::
+  // max_pixels; relightd sets its --max-image-pixels, so that what an upload decodes the scene
+  // also takes).
+  int64_t max_reference_pixels = ValidationOptions{}.max_pixels;
 };
 
 enum class PreprocessStage { kSegment, kMesh, kNormals, kSimplify, kBvh, kVisibility, kDone };

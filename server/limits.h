@@ -28,4 +28,10 @@ struct Limits {
   int viewer_open_timeout_s = 30;
 };
 
+// The largest reference in pixels: --max-image-pixels, where 0 means 2^31 - 1 (pixel indices are
+// int32). Uploads decode and scenes validate with this one value.
+inline int64_t ReferencePixelLimit(const Limits& limits) {
+  return limits.max_image_pixels > 0 ? limits.max_image_pixels : int64_t{2147483647};
+}
+
 }  // namespace relight::server

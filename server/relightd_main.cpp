@@ -80,6 +80,7 @@ int Run(int argc, char** argv) {
   std::optional<tbb::global_control> parallelism;
   if (o.threads > 0) parallelism.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
   relight::SceneOptions scene_options;
+  scene_options.max_reference_pixels = relight::server::ReferencePixelLimit(o.limits);
   relight::server::SceneStore store(o.limits, scene_options, relight::server::DataDir(o.data_dir));
   if (relight::Status s = store.Load(); !s.ok()) {
     std::cerr << "relightd: --data-dir " << o.data_dir << ": " << s.message() << "\n";

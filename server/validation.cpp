@@ -100,7 +100,7 @@ StatusOr<UploadPlan> ValidateUploadHeader(const v1::UploadHeader& h, const Limit
     return absl::InvalidArgumentError("header.request_id: at most 128 bytes");
   plan.validation.mask_non_finite = h.mask_non_finite();
   plan.points_at_infinity = h.points_at_infinity();
-  if (limits.max_image_pixels > 0) plan.validation.max_pixels = limits.max_image_pixels;
+  plan.validation.max_pixels = ReferencePixelLimit(limits);
   return plan;
 }
 

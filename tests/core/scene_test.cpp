@@ -287,6 +287,22 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
   EXPECT_EQ(scene.RefineLight("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
+// SceneOptions::max_reference_pixels is the validation's limit (relightd passes its
+// --max-image-pixels: a scene validating with the core's default refused uploads the server took).
+TEST(SceneTest, ReferenceSizeLimitComesFromTheOptions) {
+  const Fixture& f = Teapot();
+  const int64_t pixels = static_cast<int64_t>(f.refs[0].width()) * f.refs[0].height();
+  SceneOptions small;
+  small.max_reference_pixels = pixels - 1;
+  Scene tight(small);
+  const Status refused = tight.AddReference("r0", f.refs[0]);
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted) << refused;
+  EXPECT_NE(refused.message().find(absl::StrCat(pixels - 1)), std::string::npos) << refused;
+  small.max_reference_pixels = pixels;
+  Scene exact(small);
+  EXPECT_TRUE(exact.AddReference("r0", f.refs[0]).ok());
+}
+
 // A refinement that ends worse than the masks it would replace (its time budget runs out in the
 // first batch of strata, coarser than the light's error target reached) keeps the masks.
 TEST(SceneTest, ARefinementThatEndsWorseKeepsTheMasks) {

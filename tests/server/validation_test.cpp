@@ -89,6 +89,31 @@ TEST(ValidationTest, UploadDepthScaleIsBounded) {
   }
 }
 
+// The decode's pixel limit is --max-image-pixels (0: 2^31 - 1), the same value relightd gives its
+// scenes (ReferencePixelLimit), not the core's default.
+TEST(ValidationTest, UploadPixelLimitIsTheServers) {
+  v1::UploadHeader h;
+  h.set_parent("scenes/s");
+  h.set_reference_id("r");
+  h.set_size_bytes(100);
+  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
+  h.set_checksum("abcd");
+  h.set_depth_kind(v1::DEPTH_KIND_Z);
+  StatusOr<Camera> cam = Camera::LookAt(4, 2, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
+  ASSERT_TRUE(cam.ok());
+  *h.mutable_camera() = CameraToProto(*cam);
+  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
+  h.set_colour_size_bytes(50);
+  for (const int64_t limit : {int64_t{0}, int64_t{100}, int64_t{1} << 28}) {
+    Limits limits;
+    limits.max_image_pixels = limit;
+    StatusOr<UploadPlan> plan = ValidateUploadHeader(h, limits);
+    ASSERT_TRUE(plan.ok()) << plan.status();
+    EXPECT_EQ(plan->validation.max_pixels, ReferencePixelLimit(limits));
+    EXPECT_EQ(ReferencePixelLimit(limits), limit == 0 ? int64_t{2147483647} : limit);
+  }
+}
+
 // At most kMaxQueryValues answers and kMaxQueryRays shadow rays, each exactly at its limit.
 // Points at infinity are shown by default (a reference that declares them wants them seen) and
 // hidden on request.
