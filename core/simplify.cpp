@@ -160,7 +160,7 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
   std::vector<int8_t> leaf(size_t(QW) * QH, 0);
   Grid g{W, H, QW, QH, &ref, {}};
   double achieved = 0.0;
-  std::vector<std::vector<float>> level_error;  // per level, per block (merged blocks only)
+  std::vector<std::vector<double>> level_error;  // per level, per block (merged blocks only)
   if (max_error > 0.0 && QW > 0 && QH > 0) {
     g.ray_length.resize(size_t(W) * H);
     for (int v = 0; v < H; ++v)
@@ -181,7 +181,7 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
       if (nbw == 0 || nbh == 0) break;
       const std::vector<uint8_t>& prev = oks.back();
       std::vector<uint8_t> cur(size_t(nbw) * nbh, 0);
-      std::vector<float> err(size_t(nbw) * nbh, 0.0f);
+      std::vector<double> err(size_t(nbw) * nbh, 0.0);
       bool any = false;
       for (int by = 0; by < nbh; ++by)
         for (int bx = 0; bx < nbw; ++bx) {
@@ -195,7 +195,8 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
           const BlockCheck e = BlockError(g, bound, u0, v0, s, diag_ad);
           if (e.within) {
             cur[size_t(by) * nbw + bx] = 1;
-            err[size_t(by) * nbw + bx] = float(e.worst);
+            err[size_t(by) * nbw + bx] =
+                e.worst;  // in double: max_error is a bound, not rounded below it
             any = true;
           }
         }
@@ -262,7 +263,7 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
         for (int bx = 0; bx < nbw; ++bx) {
           const int u0 = bx * s, v0 = by * s;
           if (leaf[size_t(v0) * QW + u0] != k) continue;
-          achieved = std::max(achieved, double(level_error[k][size_t(by) * nbw + bx]));
+          achieved = std::max(achieved, level_error[k][size_t(by) * nbw + bx]);
           const int32_t label = seg.labels(v0, u0);
           // A side needs its midpoint when any quad beyond it is a finer leaf.
           bool mid[4] = {false, false, false, false};  // top, right, bottom, left
