@@ -79,6 +79,14 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
     if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
   }
+  // A source whose camera *is* the desired one is the only coincident source (and the nearest):
+  // several references may share a centre (a panorama rig, a wide and a tele shot from one spot),
+  // and blending another one's resampled pixels would break the identity view.
+  size_t identical = n_src;
+  for (size_t i = 0; i < n_src && identical == n_src; ++i)
+    if (coincident[i] && sources[i].ref->camera == desired) identical = i;
+  if (identical < n_src)
+    for (size_t i = 0; i < n_src; ++i) coincident[i] = i == identical;
   // The source whose centre is nearest the desired centre; a later one only when nearer by a
   // relative 1e-6, so that a view midway between two references picks the same one at any scene
   // scale or offset (float rounding would break the tie either way).
@@ -88,6 +96,7 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
     const double d = (sources[i].ref->camera.center() - desired.center()).norm();
     if (d < nearest_d * (1.0 - 1e-6)) nearest = i, nearest_d = d;
   }
+  if (identical < n_src) nearest = identical;
   // Quads an earlier source holds are left out (RenderOptions::skip_covered_quads), except by
   // the source nearest the desired centre (a coincident one reproduces its reference exactly
   // and alone; a near one dominates the blend), with point splats only, and with back-face

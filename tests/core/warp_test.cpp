@@ -122,6 +122,33 @@ TEST(WarpTest, IdentityWarpIsBitExactLitWithOtherReferences) {
   EXPECT_GT(f.specular_pixels, 0);
 }
 
+// Two references from one centre (turned apart, as a panorama rig's): the desired camera equal to
+// either reproduces that one exactly and alone, in either order of the sources. Both used to count
+// as coincident and blend, and the other one's resampled pixels entered the identity view.
+TEST(WarpTest, IdentityHoldsWithACoCentredReference) {
+  const Camera c0 = MakeCamera(64, 64, 55, {0.0, 0.3, 3.0}, {0, 0, 0});
+  const Camera c1 = MakeCamera(64, 64, 55, {0.0, 0.3, 3.0}, {0.3, 0.1, 0});  // the same eye
+  const ReferenceImage r0 = RenderRects(TwoPlanes(), c0), r1 = RenderRects(TwoPlanes(), c1);
+  MaterialTable materials;  // ambient 1: a pixel is its source's colour
+  for (const bool swapped : {false, true}) {
+    std::vector<ViewSource> src = {SourceOf(r0), SourceOf(r1)};
+    if (swapped) std::swap(src[0], src[1]);
+    const int want_source = swapped ? 0 : 1;
+    const Frame f = Warp(c1, src, {}, materials);
+    int foreground = 0;
+    for (int v = 0; v < 64; ++v) {
+      for (int u = 0; u < 64; ++u) {
+        if (!r1.IsForeground(u, v)) continue;
+        ++foreground;
+        ASSERT_EQ(f.source_reference(v, u), want_source) << u << "," << v << " swapped " << swapped;
+        ASSERT_EQ(f.source_pixel(v, u), v * 64 + u);
+        for (int c = 0; c < 3; ++c) ASSERT_EQ(f.rgb(v, u)[c], r1.colour(v, u)[c]) << u << "," << v;
+      }
+    }
+    EXPECT_GT(foreground, 64 * 64 / 2);
+  }
+}
+
 // A plane seen from a reference and warped to a closer, rotated camera (magnified ~1.5x): depth
 // equals the analytic ray-plane depth, source pixels project within the quad's reach, and the
 // plane's interior has no cracks.
