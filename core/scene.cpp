@@ -423,7 +423,8 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
   return absl::OkStatus();
 }
 
-Status Scene::RemoveReference(const std::string& id) {
+Status Scene::RemoveReference(const std::string& id, const std::atomic<bool>* cancel,
+                              const std::function<Status()>& before_publish) {
   std::lock_guard<std::mutex> write(write_mutex_);
   const std::shared_ptr<const SceneState> old = Snapshot();
   const int index = old->IndexOf(id);
@@ -433,7 +434,7 @@ Status Scene::RemoveReference(const std::string& id) {
   RELIGHT_RETURN_IF_ERROR(RebuildBvhs(*next));
   // As in AddReference: a changed error bound (the removed mesh had the largest) retraces all.
   const bool same_offsets = old->OccluderMaxError() == next->OccluderMaxError();
-  const VisibilityOptions options = PassOptions(tracing_tuner_.Preferred(), nullptr);
+  const VisibilityOptions options = PassOptions(tracing_tuner_.Preferred(), cancel);
   for (auto& [light_id, light_entry] : next->lights) {
     light_entry.visibility.erase(id);
     light_entry.irradiance.erase(id);
@@ -445,12 +446,16 @@ Status Scene::RemoveReference(const std::string& id) {
               ? UpdateForRemovedOccluders(*next->shadow_bvh, next->InputFor(i), light_entry.light,
                                           light_entry.visibility[ref_id], options)
               : ComputeVisibility(*next->shadow_bvh, next->InputFor(i), light_entry.light, options);
+      if (absl::IsCancelled(mask.status()))
+        return absl::CancelledError(
+            absl::StrCat("reference \"", id, "\": removal cancelled; nothing changed"));
       if (!mask.ok()) return mask.status();
       light_entry.visibility[ref_id] = *std::move(mask);
     }
     if (!same_offsets) light_entry.error_estimate = 0.0;  // every mask traced exactly
   }
   next->ResetShadingCache();
+  if (before_publish) RELIGHT_RETURN_IF_ERROR(before_publish());
   Publish(std::move(next));
   return absl::OkStatus();
 }

@@ -103,7 +103,13 @@ class Scene {
   // taken the id meanwhile), the BVH, every light's masks (stages kBvh .. kDone), publication.
   Status CommitReference(PreparedReference prepared, const ProgressFn& progress = {},
                          const std::atomic<bool>* cancel = nullptr);
-  Status RemoveReference(const std::string& id);
+  // Removes reference `id` and retraces what its meshes could have shadowed. When `cancel` becomes
+  // true during the retrace, nothing changes and the answer is CANCELLED. `before_publish`, when
+  // given, runs under the write lock once the new state is complete and before it replaces the
+  // old one (the server deletes the reference's files there); its error fails the call with
+  // nothing changed, so memory never differs from what the caller committed elsewhere.
+  Status RemoveReference(const std::string& id, const std::atomic<bool>* cancel = nullptr,
+                         const std::function<Status()>& before_publish = {});
   std::vector<ReferenceInfo> References() const;
 
   // Adds or replaces a light. A change that keeps the shadow geometry (colour, intensity) traces

@@ -390,7 +390,7 @@ StatusOr<v1::Reference> SceneStore::AddPreparedReference(const std::shared_ptr<S
   return ref;
 }
 
-Status SceneStore::DeleteReference(const ReferenceId& id) {
+Status SceneStore::DeleteReference(const ReferenceId& id, const std::atomic<bool>* cancel) {
   RELIGHT_ASSIGN_OR_RETURN(std::shared_ptr<SceneEntry> entry, Find(id.scene));
   RELIGHT_ASSIGN_OR_RETURN(std::unique_lock<std::mutex> mutation, LockForMutation(*entry));
   {
@@ -399,8 +399,10 @@ Status SceneStore::DeleteReference(const ReferenceId& id) {
       return absl::NotFoundError(
           absl::StrCat("reference \"", ReferenceName(id.scene, id.reference), "\" not found"));
   }
-  if (entry->persistent) RELIGHT_RETURN_IF_ERROR(data_dir_.DeleteReference(id.scene, id.reference));
-  RELIGHT_RETURN_IF_ERROR(entry->scene->RemoveReference(id.reference));
+  RELIGHT_RETURN_IF_ERROR(entry->scene->RemoveReference(id.reference, cancel, [&]() -> Status {
+    if (!entry->persistent) return absl::OkStatus();
+    return data_dir_.DeleteReference(id.scene, id.reference);
+  }));
   {
     std::lock_guard<std::mutex> lock(entry->mu);
     entry->references.erase(id.reference);

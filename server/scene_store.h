@@ -117,7 +117,9 @@ class SceneStore {
                                        const std::string& id, ReferenceImage image,
                                        int64_t masked_pixels, const ProgressFn& progress,
                                        const std::atomic<bool>* cancel = nullptr);
-  Status DeleteReference(const ReferenceId& id);
+  // The files go (DataDir) only once the scene's new state is complete, just before it is
+  // published; a failure or a cancel (`cancel`, during the retrace) changes neither.
+  Status DeleteReference(const ReferenceId& id, const std::atomic<bool>* cancel = nullptr);
   StatusOr<std::vector<v1::Reference>> ListReferences(const std::string& scene) const;
 
   // ---- Lights ----

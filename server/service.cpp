@@ -179,8 +179,8 @@ grpc::ServerUnaryReactor* RelightService::DeleteReference(grpc::CallbackServerCo
                                                           v1::DeleteReferenceResponse*) {
   return OnSceneQueue(
       pool_, store_, [request] { return ValidateDeleteReference(*request); },
-      [this](const ReferenceId& id, const std::atomic<bool>*) {
-        return store_->DeleteReference(id);
+      [this](const ReferenceId& id, const std::atomic<bool>* cancel) {
+        return store_->DeleteReference(id, cancel);
       });
 }
 

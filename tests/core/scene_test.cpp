@@ -437,6 +437,43 @@ TEST(SceneTest, IncrementalReferenceChangesEqualFromScratch) {
   EXPECT_EQ(full.RemoveReference("r2").code(), absl::StatusCode::kNotFound);
 }
 
+// A removal cancelled during its retrace, or whose before_publish step fails (the server deletes
+// the files there), changes nothing; the step runs once the new state is complete, and a removal
+// that goes through runs it exactly once.
+TEST(SceneTest, ARemovalThatIsCancelledOrCannotCommitChangesNothing) {
+  const Fixture& f = Teapot();
+  Scene scene;
+  for (size_t i = 0; i < 2; ++i)
+    ASSERT_TRUE(scene.AddReference(absl::StrCat("r", i), f.refs[i]).ok());
+  ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene)).ok());
+  const auto before = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(before.ok());
+  int commits = 0;
+  const std::atomic<bool> cancelled{true};
+  EXPECT_EQ(
+      scene.RemoveReference("r1", &cancelled, [&] { return ++commits, absl::OkStatus(); }).code(),
+      absl::StatusCode::kCancelled);
+  EXPECT_EQ(commits, 0);
+  EXPECT_EQ(scene
+                .RemoveReference("r1", nullptr,
+                                 [&] {
+                                   ++commits;
+                                   return absl::InternalError("disk full");
+                                 })
+                .code(),
+            absl::StatusCode::kInternal);
+  EXPECT_EQ(commits, 1);
+  EXPECT_EQ(scene.References().size(), 2u);
+  const auto kept = scene.VisibilityMask("r0", "key");
+  ASSERT_TRUE(kept.ok());
+  EXPECT_EQ(MaxAbsDiff(*before, *kept), 0.0);
+  EXPECT_TRUE(scene.VisibilityMask("r1", "key").ok());
+  EXPECT_TRUE(
+      scene.RemoveReference("r1", nullptr, [&] { return ++commits, absl::OkStatus(); }).ok());
+  EXPECT_EQ(commits, 2);
+  EXPECT_EQ(scene.References().size(), 1u);
+}
+
 TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
   const Fixture& f = Teapot();
   SceneOptions options;

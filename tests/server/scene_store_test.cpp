@@ -219,5 +219,59 @@ TEST(SceneStoreTest, ALightChangeThatCannotBeSavedIsAnnouncedAndSaysSo) {
   fs::remove_all(root);
 }
 
+// A reference whose files cannot be deleted stays, in memory and on disk: the files go only once
+// the scene's new state is complete, and a failure there publishes nothing (before, the files went
+// first and a later failure left a reference in memory that a restart would lose).
+TEST(SceneStoreTest, AReferenceWhoseFilesCannotBeDeletedStays) {
+  namespace fs = std::filesystem;
+  const fs::path root = fs::temp_directory_path() / ("delete_fail_" + std::to_string(getpid()));
+  fs::remove_all(root);
+  SceneStore store(Limits{}, SceneOptions{}, DataDir(root.string()));
+  ASSERT_TRUE(store.Load().ok());
+  ASSERT_TRUE(store.CreateScene("s", "S").ok());
+  testing::PngUpload u = testing::MakePngUpload(cv::Mat1w(32, 32, uint16_t{2000}));
+  StatusOr<SceneStore::Reservation> reservation = store.ReserveUpload(u.plan, u.header);
+  ASSERT_TRUE(reservation.ok()) << reservation.status();
+  ASSERT_TRUE(store.CommitUpload(*reservation, u.plan, u.header, u.bytes, {}).ok());
+  testing::PngUpload u2 = testing::MakePngUpload(cv::Mat1w(32, 32, uint16_t{1500}));
+  u2.header.set_reference_id("r2");  // a second reference: removing r retraces r2's masks
+  u2.Revalidate();
+  StatusOr<SceneStore::Reservation> reservation2 = store.ReserveUpload(u2.plan, u2.header);
+  ASSERT_TRUE(reservation2.ok()) << reservation2.status();
+  ASSERT_TRUE(store.CommitUpload(*reservation2, u2.plan, u2.header, u2.bytes, {}).ok());
+  LightEditPlan light;  // a light: the removal retraces, and can be cancelled there
+  light.scene = "s";
+  light.light_id = "key";
+  light.light.kind = LightKind::kPoint;
+  light.light.position = {0.0, -1.0, 0.5};
+  ASSERT_TRUE(store.CreateLight(light).ok());
+  fs::path ref_pb;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.path().filename() == "r.pb") ref_pb = e.path();
+  ASSERT_FALSE(ref_pb.empty());
+  ReferenceId id;
+  id.scene = "s";
+  id.reference = "r";
+  // Cancelled during the retrace: the files are still there (they used to go first).
+  const std::atomic<bool> cancelled{true};
+  EXPECT_EQ(store.DeleteReference(id, &cancelled).code(), absl::StatusCode::kCancelled);
+  EXPECT_TRUE(fs::exists(ref_pb));
+  EXPECT_TRUE(fs::exists(fs::path(ref_pb).replace_extension(".bytes")));
+  // r.pb becomes a non-empty directory: removing it fails (also for root).
+  fs::remove(ref_pb);
+  fs::create_directories(ref_pb / "blocker");
+  EXPECT_EQ(store.DeleteReference(id).code(), absl::StatusCode::kInternal);
+  StatusOr<std::vector<v1::Reference>> refs = store.ListReferences("s");
+  ASSERT_TRUE(refs.ok());
+  EXPECT_EQ(refs->size(), 2u);
+  StatusOr<std::shared_ptr<SceneEntry>> entry = store.Find("s");
+  ASSERT_TRUE(entry.ok());
+  EXPECT_EQ((*entry)->scene->References().size(), 2u);
+  fs::remove_all(ref_pb);  // unblocked: the deletion goes through
+  EXPECT_TRUE(store.DeleteReference(id).ok());
+  EXPECT_EQ((*entry)->scene->References().size(), 1u);
+  fs::remove_all(root);
+}
+
 }  // namespace
 }  // namespace relight::server
