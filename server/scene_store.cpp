@@ -728,12 +728,14 @@ v1::ServerStats SceneStore::Stats() const {
     for (const auto& [id, e] : scenes_) entries.push_back(e);
   }
   s.set_scenes(static_cast<int>(entries.size()));
-  int refs = 0, lights = 0;
+  int refs = 0, lights = 0, queued = 0;
   for (const auto& e : entries) {
+    queued += static_cast<int>(e->mutations->waiting());
     std::lock_guard<std::mutex> lock(e->mu);
     refs += static_cast<int>(e->references.size());
     lights += static_cast<int>(e->lights.size());
   }
+  s.set_mutations_queued(queued);
   s.set_references(refs);
   s.set_lights(lights);
   s.set_active_viewers(active_viewers_.load());

@@ -568,7 +568,10 @@ TEST(Viewers, EditsWaitingForALongEditHoldNoPoolThread) {
     waiting.push_back(std::async(std::launch::async, [&, i] {
       return stub->CreateLight(Ctx().get(), QuickPointLight(absl::StrCat("key", i)), &changes[i]);
     }));
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // both reach the server
+  ASSERT_TRUE(WaitForStats(
+      *stub, [](const v1::ServerStats& st) { return st.mutations_queued() == 2; }, 1000))
+      << "the waiting edits did not reach the queue\n"
+      << server->Log();
   v1::RenderViewRequest rv;
   rv.set_scene("scenes/teapot");
   *rv.mutable_camera() = refs[0].camera();
@@ -614,7 +617,10 @@ TEST(Viewers, EditsBeyondTheSceneQueueAreRefused) {
   auto queued = std::async(std::launch::async, [&] {
     return stub->CreateLight(Ctx(60).get(), QuickPointLight("queued"), &queued_change);
   });
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // it reaches the queue
+  ASSERT_TRUE(WaitForStats(
+      *stub, [](const v1::ServerStats& st) { return st.mutations_queued() == 1; }, 1000))
+      << "the second edit did not reach the queue\n"
+      << server->Log();
   v1::LightChange refused_change;
   const grpc::Status refused =
       stub->CreateLight(Ctx(5).get(), QuickPointLight("refused"), &refused_change);
