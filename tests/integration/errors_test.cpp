@@ -248,12 +248,8 @@ TEST_F(Errors, LightsAndViews) {
     req.mutable_settings()->set_refine_delay_ms(-1);
     s1->Write(req);
     // Wait until the first viewer is admitted.
-    for (int i = 0; i < 200; ++i) {
-      v1::ServerStats stats;
-      ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &stats).ok());
-      if (stats.active_viewers() >= 1) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
+    ASSERT_TRUE(
+        WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_viewers() >= 1; }));
     v1::ViewRequest req2 = req;
     req2.set_scene("scenes/empty");
     auto s2 = stub->StreamViews(ctx2.get());

@@ -61,12 +61,10 @@ TEST(Persistence, RestartKeepsScenesAndKillDuringUploadLeavesNothing) {
     auto stream = BeginUpload(*stub, ctx.get(),
                               MakeHeader("kept", "half", synth.exr[1], synth.refs[1].camera));
     ASSERT_TRUE(SendChunks(*stream, synth.exr[1].substr(0, synth.exr[1].size() / 2)));
-    for (int i = 0; i < 200; ++i) {  // until the server holds the upload
-      v1::ServerStats st;
-      ASSERT_TRUE(stub->GetServerStats(Ctx().get(), {}, &st).ok());
-      if (st.active_uploads() == 1) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
+    // The server holds the partial upload, or the kill would test nothing.
+    ASSERT_TRUE(WaitForStats(*stub, [](const v1::ServerStats& st) {
+      return st.active_uploads() == 1 && st.upload_bytes_inflight() > 0;
+    })) << server->Log();
     EXPECT_EQ(server->Stop(SIGKILL), 128 + SIGKILL);
   }
   {

@@ -14,7 +14,11 @@ Frame TestFrame(int w, int h) {
   StatusOr<Camera> cam = Camera::LookAt(w, h, 50, {0, 0, -3}, {0, 0, 0}, {0, -1, 0});
   EXPECT_TRUE(cam.ok());
   f.camera = *cam;
-  f.rgb = cv::Mat3f(h, w, cv::Vec3f(0.25f, 0.5f, 0.75f));
+  // A gradient, so that lost, repeated or reordered bytes change the data.
+  f.rgb = cv::Mat3f(h, w);
+  for (int v = 0; v < h; ++v)
+    for (int u = 0; u < w; ++u)
+      f.rgb(v, u) = cv::Vec3f(float(u) / w, float(v) / h, float((u * 7 + v * 13) % 97) / 97.0f);
   f.valid = cv::Mat1b(h, w, uchar{0});
   f.valid(cv::Rect(0, 0, w / 2, h)).setTo(255);
   f.depth = cv::Mat1f(h, w, 1.0f);
@@ -51,6 +55,11 @@ TEST(FrameEncoderTest, ChunkZeroCarriesTheCountersAndCoverage) {
     data += c.data();
   }
   EXPECT_EQ(static_cast<int64_t>(data.size()), (*many)[0].total_bytes());
+  // Joined, the chunks are the frame's bytes encoded in one piece.
+  StatusOr<std::vector<v1::Frame>> whole = EncodeFrame(TestFrame(256, 128), plan, info, 0);
+  ASSERT_TRUE(whole.ok()) << whole.status();
+  ASSERT_EQ(whole->size(), 1u);
+  EXPECT_TRUE(data == (*whole)[0].data());
 }
 
 }  // namespace

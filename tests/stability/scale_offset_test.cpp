@@ -157,7 +157,6 @@ TEST_P(ScaleOffsetTest, MasksAndFramesMatchTheUnscaledScene) {
   for (int i = 0; i < kRefs; ++i) {
     ASSERT_TRUE(MaskIsSane(got.masks[i]));
     const int d = CountDiff(got.masks[i], base.masks[i]);
-    ASSERT_GE(d, 0);
     EXPECT_LE(d, fg / 200) << "ref " << i << ": " << d << " of " << fg << " pixels differ";
     total_diff += d;
   }
