@@ -174,7 +174,7 @@ struct Throughput {
   Light light;
   std::vector<ShadowRay> rays;               // compacted, in the pass's order
   std::vector<ShadowRayPacket> packets;      // the service's packets (invalid lanes included)
-  std::vector<int64_t> packet_row_begin;     // tasks of the packet loop: the service's tile rows
+  std::vector<int64_t> packet_row_begin;     // the service's tile rows (the compacted loops' chunk)
   std::optional<VisibilitySurface> surface;  // built once, as a caller holding it would
   RTCScene scene = nullptr;                  // t.p.bvh's Embree scene
   size_t chunk = 0;                          // compacted loops: rays per task (a tile row's worth)
@@ -304,69 +304,70 @@ int64_t RunBare16Incoherent(Throughput& t) {
 int64_t RunBare8(Throughput& t) { return RunBareN<8, RTCRay8, rtcOccluded8>(t); }
 int64_t RunBare4(Throughput& t) { return RunBareN<4, RTCRay4, rtcOccluded4>(t); }
 
-// Exactly the service's packets (same lanes, same tile-row tasks): copy, trace. kCoherent = false
-// is the service's own call (SceneBvh::Occluded16: incoherent flag); true is Embree's coherent
-// packet traversal on the same packets.
+// The service's task size for point-like passes (core/visibility.cpp, kPacketsPerTask): the bare
+// packet loops split their work the same way, so that balance does not differ between them.
+constexpr int64_t kServicePacketsPerTask = 32;
+
+// Exactly the service's packets (same lanes, same ranges of packets per task): copy, trace.
+// kCoherent = false is the service's own call (SceneBvh::Occluded16: incoherent flag); true is
+// Embree's coherent packet traversal on the same packets.
 template <bool kCoherent>
 int64_t RunBarePackets(Throughput& t) {
-  const size_t rows = t.packet_row_begin.size() - 1;
+  const int64_t n = static_cast<int64_t>(t.packets.size());
   std::vector<uint8_t> occ(16 * t.packets.size());
   std::atomic<int64_t> rays{0};
-  tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, rows, 1), [&](const tbb::blocked_range<size_t>& rr) {
-        Ftz();
-        alignas(64) RTCRay16 r;
-        int64_t local = 0;
-        for (size_t row = rr.begin(); row < rr.end(); ++row)
-          for (int64_t p = t.packet_row_begin[row]; p < t.packet_row_begin[row + 1]; ++p) {
-            const ShadowRayPacket& sp = t.packets[p];
-            std::memcpy(&r, &sp.rays, sizeof(r));
-            RTCIntersectContext ctx = Context(kCoherent);
-            rtcOccluded16(sp.valid, t.scene, &ctx, &r);
-            for (int i = 0; i < 16; ++i) {
-              occ[16 * p + i] = sp.valid[i] && r.tfar[i] < 0;
-              local += sp.valid[i] != 0;
-            }
-          }
-        rays += local;
-      });
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, kServicePacketsPerTask),
+                    [&](const tbb::blocked_range<int64_t>& r) {
+                      Ftz();
+                      alignas(64) RTCRay16 ray;
+                      int64_t local = 0;
+                      for (int64_t p = r.begin(); p < r.end(); ++p) {
+                        const ShadowRayPacket& sp = t.packets[p];
+                        std::memcpy(&ray, &sp.rays, sizeof(ray));
+                        RTCIntersectContext ctx = Context(kCoherent);
+                        rtcOccluded16(sp.valid, t.scene, &ctx, &ray);
+                        for (int i = 0; i < 16; ++i) {
+                          occ[16 * p + i] = sp.valid[i] && ray.tfar[i] < 0;
+                          local += sp.valid[i] != 0;
+                        }
+                      }
+                      rays += local;
+                    });
   benchmark::DoNotOptimize(occ.data());
   return rays.load();
 }
 
-// Exactly the service's packets as one structure-of-arrays stream per tile row (rtcOccludedNM,
-// N = 16, incoherent flag): copied into a per-thread array of RTCRay16 whose invalid lanes get
-// tfar = -inf (Embree's stream filter skips rays with tnear > tfar or tfar < 0), traced in place.
+// Exactly the service's packets as one structure-of-arrays stream per task's range of packets
+// (rtcOccludedNM, N = 16, incoherent flag): copied into a per-thread array of RTCRay16 whose
+// invalid lanes get tfar = -inf (Embree's stream filter skips rays with tnear > tfar or
+// tfar < 0), traced in place.
 int64_t RunBarePacketStream(Throughput& t) {
-  const size_t rows = t.packet_row_begin.size() - 1;
+  const int64_t n = static_cast<int64_t>(t.packets.size());
   std::vector<uint8_t> occ(16 * t.packets.size());
   std::atomic<int64_t> rays{0};
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, rows, 1),
-                    [&](const tbb::blocked_range<size_t>& rr) {
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, kServicePacketsPerTask),
+                    [&](const tbb::blocked_range<int64_t>& r) {
                       Ftz();
                       thread_local std::vector<RTCRay16> buf;
                       int64_t local = 0;
-                      for (size_t row = rr.begin(); row < rr.end(); ++row) {
-                        const int64_t b = t.packet_row_begin[row], e = t.packet_row_begin[row + 1];
-                        if (e == b) continue;
-                        buf.resize(static_cast<size_t>(e - b));
-                        for (int64_t p = b; p < e; ++p) {
-                          const ShadowRayPacket& sp = t.packets[p];
-                          RTCRay16& r = buf[p - b];
-                          std::memcpy(&r, &sp.rays, sizeof(r));
-                          for (int i = 0; i < 16; ++i)
-                            if (!sp.valid[i]) r.tfar[i] = -std::numeric_limits<float>::infinity();
-                        }
-                        RTCIntersectContext ctx = Context(false);
-                        rtcOccludedNM(t.scene, &ctx, reinterpret_cast<RTCRayN*>(buf.data()), 16,
-                                      static_cast<unsigned>(e - b), sizeof(RTCRay16));
-                        for (int64_t p = b; p < e; ++p)
-                          for (int i = 0; i < 16; ++i) {
-                            const bool v = t.packets[p].valid[i] != 0;
-                            occ[16 * p + i] = v && buf[p - b].tfar[i] < 0;
-                            local += v;
-                          }
+                      const int64_t b = r.begin(), e = r.end();
+                      buf.resize(static_cast<size_t>(e - b));
+                      for (int64_t p = b; p < e; ++p) {
+                        const ShadowRayPacket& sp = t.packets[p];
+                        RTCRay16& ray = buf[p - b];
+                        std::memcpy(&ray, &sp.rays, sizeof(ray));
+                        for (int i = 0; i < 16; ++i)
+                          if (!sp.valid[i]) ray.tfar[i] = -std::numeric_limits<float>::infinity();
                       }
+                      RTCIntersectContext ctx = Context(false);
+                      rtcOccludedNM(t.scene, &ctx, reinterpret_cast<RTCRayN*>(buf.data()), 16,
+                                    static_cast<unsigned>(e - b), sizeof(RTCRay16));
+                      for (int64_t p = b; p < e; ++p)
+                        for (int i = 0; i < 16; ++i) {
+                          const bool v = t.packets[p].valid[i] != 0;
+                          occ[16 * p + i] = v && buf[p - b].tfar[i] < 0;
+                          local += v;
+                        }
                       rays += local;
                     });
   benchmark::DoNotOptimize(occ.data());
@@ -555,6 +556,24 @@ void PrintRatios(int reps) {
       "  service / one-ray-per-call = %.2f wall, %.2f CPU (target >= 2); fastest bare loop / "
       "one-ray-per-call = %.2f (the ceiling of that ratio on these rays)\n",
       svc / single, svc_cpu / single_cpu, best_bare / single);
+  // The fastest bare loop is the largest of several noisy medians, which biases it upward (and
+  // the ratio to it downward). Without that selection: the loop named in advance (Embree's
+  // incoherent stream, the fastest in every run so far), as the median of the ratios within each
+  // repetition (the two ran within one round).
+  const auto named = std::find_if(m.begin(), m.end(), [](const Method& x) {
+    return std::strcmp(x.name, "bare rtcOccluded1M incoherent") == 0;
+  });
+  if (named != m.end()) {
+    std::vector<double> to_named, to_single;
+    for (int rep = 0; rep < reps; ++rep) {
+      to_named.push_back(m[0].wall[rep] / named->wall[rep]);
+      to_single.push_back(m[0].wall[rep] / m.back().wall[rep]);
+    }
+    std::printf(
+        "  per repetition, median: service / bare rtcOccluded1M incoherent = %.3f; service / "
+        "one-ray-per-call = %.2f\n",
+        med(to_named), med(to_single));
+  }
 }
 
 // ---- Light move with 4 x 1024^2 references ---------------------------------------------------
@@ -740,6 +759,9 @@ void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
   }
 }
 
+// Samples per pixel of the area lights' ground truth in every table row (point-like lights: 1).
+constexpr int kAreaTruthSamples = 256;
+
 // One line of docs/results/visibility.csv.
 struct Row {
   std::string scene, light, method;
@@ -754,12 +776,13 @@ struct Row {
   double error_target = 0;    // area lights: VisibilityBudget::error_target (0 = all strata)
   double scale = 1;           // MakeScene scale
   double error_estimate = 0;  // area lights: the pass's mean standard error
+  int truth_samples = 1;      // samples per pixel of the truth it is scored against
 };
 
 const char* kCsvHeader =
     "scene,light,method,references,simplify,resolution,wrong_edge,wrong_elsewhere,time_ms,"
     "facing_pixels,rays,shadow_triangles,samples,error_target,scale,mean_abs_error,"
-    "error_estimate,false_shadow,acne,acne_same_object\n";
+    "error_estimate,false_shadow,acne,acne_same_object,truth_samples\n";
 
 void Emit(std::ofstream& csv, const Row& r) {
   const Score& s = r.s;
@@ -773,7 +796,7 @@ void Emit(std::ofstream& csv, const Row& r) {
     csv << s.false_shadow * f << ',' << s.acne * f << ',' << s.acne_same_object * f;
   else
     csv << ",,";
-  csv << '\n';
+  csv << ',' << r.truth_samples << '\n';
   csv.flush();
   std::printf(
       "%-8s %-14s %-11s refs=%d simplify=%.1f res=%4d samples=%d target=%g scale=%g "
@@ -799,6 +822,7 @@ Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, co
            const VisibilityOptions& options, std::vector<cv::Mat1f>* masks = nullptr) {
   Row row;
   row.method = "shadow_rays";
+  row.truth_samples = light.kind == LightKind::kArea ? kAreaTruthSamples : 1;
   row.references = static_cast<int>(p.refs.size());
   row.samples = SampleCount(light);
   row.error_target = options.budget.error_target;
@@ -846,7 +870,7 @@ void AreaRows(const std::vector<std::string>& scenes, int size, std::ofstream& c
       light.shape = shape;
       light.radius = base.half_size.x();
       std::vector<cv::Mat1f> truth;
-      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 256));
+      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
       struct Setting {
         int samples;
         double target;
@@ -928,8 +952,11 @@ void Table(int size) {
       std::vector<const ComponentMesh*> meshes;
       for (const auto& m : p.shadow) meshes.push_back(&m);
       for (const Light& light : BenchLights(p.scene)) {
+        // Area lights against a 256-sample truth (as the area_<shape> rows): a 16-sample truth
+        // on the pass's own 4 x 4 strata shared its discretisation error, which then cancelled.
         std::vector<cv::Mat1f> truth;
-        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
+        for (const auto& r : p.refs)
+          truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
         for (const Variant& var : variants) {
           Row row = RayRow(p, surfaces, *var.bvh, var.max_error, light, truth, {});
           row.scene = name;
@@ -946,6 +973,7 @@ void Table(int size) {
           row.scene = name;
           row.light = LightKindName(light.kind);
           row.method = "shadow_map";
+          row.truth_samples = light.kind == LightKind::kArea ? kAreaTruthSamples : 1;
           row.references = count;
           row.resolution = res;
           row.samples = 1;  // the map is looked up once per pixel (area: from the centre)
@@ -976,7 +1004,7 @@ void Table(int size) {
       for (const Light& light : BenchLights(p.scene)) {
         if (light.kind == LightKind::kArea) continue;
         std::vector<cv::Mat1f> truth;
-        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, 16));
+        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
         Row row = RayRow(p, surfaces, *p.bvh, 0.0, light, truth, {});
         row.scene = name;
         row.light = LightKindName(light.kind);
