@@ -870,7 +870,8 @@ void AreaRows(const std::vector<std::string>& scenes, int size, std::ofstream& c
       light.shape = shape;
       light.radius = base.half_size.x();
       std::vector<cv::Mat1f> truth;
-      for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
+      for (const auto& r : p.refs)
+        truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
       struct Setting {
         int samples;
         double target;
@@ -1004,7 +1005,8 @@ void Table(int size) {
       for (const Light& light : BenchLights(p.scene)) {
         if (light.kind == LightKind::kArea) continue;
         std::vector<cv::Mat1f> truth;
-        for (const auto& r : p.refs) truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
+        for (const auto& r : p.refs)
+          truth.push_back(p.truth->TrueVisibility(r, light, kAreaTruthSamples));
         Row row = RayRow(p, surfaces, *p.bvh, 0.0, light, truth, {});
         row.scene = name;
         row.light = LightKindName(light.kind);
