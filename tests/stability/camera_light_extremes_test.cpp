@@ -122,19 +122,33 @@ TEST_P(FovTest, PlaneAndOccluderAtEveryFieldOfView) {
 
   Scene scene;
   ASSERT_TRUE(scene.AddReference("r", ref).ok());
-  // Shadow offset proportional to the image (the light's slope capped at 60 degrees).
+  // Shadow offset proportional to the image (the light's slope capped at 60 degrees), towards -x
+  // and -y, where the occluder's shadow falls clear of the occluder's own image (towards +x half
+  // as far, it lay mostly behind it: 0-6 interior shadow pixels, a check that could hardly fail).
   const double slope = std::min(tan_half, std::tan(60 * kDeg));
-  const Light light = Directional({0.5 * slope, 0.25 * slope, 1});
+  const Light light = Directional({-slope, -0.5 * slope, 1});
   ASSERT_TRUE(scene.SetLight("l", light).ok());
   auto mask = scene.VisibilityMask("r", "l");
   ASSERT_TRUE(mask.ok());
   ASSERT_TRUE(MaskIsSane(*mask));
   const cv::Mat1f truth = TrueQuadVisibility(ref, qs, light);
   const cv::Mat1b interior = InteriorMask(truth, ref.object_id, 1);
-  int wrong = 0;
+  int wrong = 0, shadowed = 0, lit = 0;
   for (int v = 0; v < H; ++v)
-    for (int u = 0; u < W; ++u) wrong += interior(v, u) && (*mask)(v, u) != truth(v, u);
+    for (int u = 0; u < W; ++u) {
+      if (!interior(v, u)) continue;
+      wrong += (*mask)(v, u) != truth(v, u);
+      shadowed += truth(v, u) == 0.0f;
+      lit += truth(v, u) == 1.0f;
+    }
   EXPECT_EQ(wrong, 0) << "fov " << fov;
+  // Both kinds are checked away from the shadow's edges: 27-36 interior shadow pixels up to 120
+  // degrees. At 170 degrees the occluder's shadow has no interior pixel (its edges are within
+  // 2 px of each other in the image): lit pixels only there.
+  EXPECT_GT(lit, 900) << "fov " << fov;
+  if (fov <= 120) {
+    EXPECT_GE(shadowed, 20) << "fov " << fov;
+  }
 
   // A desired camera moved by 4 % of the half-width seen at the occluder and turned by 2 % of the
   // field of view.
