@@ -384,7 +384,13 @@ TEST(GroundTruthTest, ScaledScenesGiveTheSameNormalizedImages) {
   }
 }
 
-TEST(GroundTruthTest, RelitIsDeterministicAndConsistentWithTrueVisibility) {
+// A composition check, not an accuracy one: RenderRelit is shade.h applied to TrueVisibility (the
+// same function on both sides, by design). The parts are checked independently elsewhere:
+// RenderRelit against a hand-written Lambert term with an analytic shadow
+// (BoxCastsTheAnalyticShadowOfAPointLight), area-light sampling against closed forms
+// (Lights.RectangleLightMatchesTheClosedFormIrradianceNearby, ...AnalyticIrradiance...,
+// ShadeTest.SphereLightIrradianceMatchesTheAnalyticCap).
+TEST(GroundTruthTest, RelitIsDeterministicAndShadesTheTrueVisibility) {
   auto scene = MakeScene("maze");
   ASSERT_TRUE(scene.ok());
   auto gt = GroundTruth::Create(*scene);

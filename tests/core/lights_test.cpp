@@ -174,6 +174,29 @@ TEST(Lights, AreaLightSamplesSumToTheAnalyticIrradianceOfASmallDistantEmitter) {
   EXPECT_EQ(SampleCount(rect), 9);
 }
 
+// Near field, against the closed form (the form factor of a parallel rectangle from a point below
+// its corner, four times): a rectangle 2 x 1 at height 1, seen under wide angles, so that neither
+// distance nor cosines are small. The ground truth's area lights sample the same way; this checks
+// that sampling against geometry alone.
+TEST(Lights, RectangleLightMatchesTheClosedFormIrradianceNearby) {
+  const double L = 2.0, a = 1.0, b = 0.5, d = 1.0;
+  Light rect = DownwardRectangle(d, {a, b}, Eigen::Vector3f::Constant(static_cast<float>(L)));
+  const double A = a / d, B = b / d;
+  const double corner = A / std::sqrt(1 + A * A) * std::atan(B / std::sqrt(1 + A * A)) +
+                        B / std::sqrt(1 + B * B) * std::atan(A / std::sqrt(1 + B * B));
+  const double exact = 4 * 0.5 * L * corner;  // E = pi L F per corner, F = corner / (2 pi)
+  double previous = 1e9;
+  for (int samples : {16, 256, 4096}) {
+    rect.samples = samples;
+    const double err =
+        std::abs(Irradiance(rect, Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitZ()) - exact) /
+        exact;
+    EXPECT_LT(err, samples >= 256 ? 0.002 : 0.03) << samples;  // measured 1.4 %, 0.09 %, 0.005 %
+    EXPECT_LE(err, previous) << samples;
+    previous = err;
+  }
+}
+
 TEST(Lights, ZeroSizeAreaLightEqualsThePointLight) {
   Light point;
   point.kind = LightKind::kPoint;
