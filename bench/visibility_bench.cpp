@@ -759,6 +759,9 @@ void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
   }
 }
 
+// Timed passes per table row (after one untimed pass); the row's time is their median.
+constexpr int kTableRepeats = 3;
+
 // Samples per pixel of the area lights' ground truth in every table row (point-like lights: 1).
 constexpr int kAreaTruthSamples = 256;
 
@@ -832,10 +835,19 @@ Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, co
   for (size_t i = 0; i < p.refs.size(); ++i) {
     VisibilityInput in{&p.refs[i], &p.pre[i].normals, max_error};
     in.surface = &surfaces[i];
+    // Timed as the median of kTableRepeats passes after an untimed one (caches, TBB workers):
+    // a single cold pass was up to 1.4x slower than the next. The passes are deterministic.
     LightUpdateStats st;
-    const double t0 = NowMs();
     auto v = ComputeVisibility(bvh, in, light, options, &st);
-    row.ms += NowMs() - t0;
+    std::vector<double> ms;
+    for (int rep = 0; rep < kTableRepeats; ++rep) {
+      const double t0 = NowMs();
+      auto again = ComputeVisibility(bvh, in, light, options);
+      ms.push_back(NowMs() - t0);
+      benchmark::DoNotOptimize(again);
+    }
+    std::sort(ms.begin(), ms.end());
+    row.ms += ms[ms.size() / 2];
     row.rays += st.rays_traced;
     se += st.error_estimate;
     AddScore(p.refs[i], *v, truth[i], light, &row.s);
@@ -969,7 +981,14 @@ void Table(int size) {
         for (int res : {256, 512, 1024, 2048, 4096}) {
           ShadowMapOptions o;
           o.resolution = res;
+          // Build timed as the median of kTableRepeats builds after an untimed one (as the rays).
           auto map = ShadowMap::Build(meshes, light, o);
+          std::vector<double> build_ms;
+          for (int rep = 0; rep < kTableRepeats; ++rep) {
+            auto again = ShadowMap::Build(meshes, light, o);
+            build_ms.push_back(again->build_ms());
+          }
+          std::sort(build_ms.begin(), build_ms.end());
           Row row;
           row.scene = name;
           row.light = LightKindName(light.kind);
@@ -983,12 +1002,19 @@ void Table(int size) {
           double lookup = 0;
           for (size_t i = 0; i < p.refs.size(); ++i) {
             VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
-            const double t1 = NowMs();
             auto v = ShadowMapVisibility(*map, in, light);
-            lookup += NowMs() - t1;
+            std::vector<double> ms;
+            for (int rep = 0; rep < kTableRepeats; ++rep) {
+              const double t1 = NowMs();
+              auto again = ShadowMapVisibility(*map, in, light);
+              ms.push_back(NowMs() - t1);
+              benchmark::DoNotOptimize(again);
+            }
+            std::sort(ms.begin(), ms.end());
+            lookup += ms[ms.size() / 2];
             AddScore(p.refs[i], *v, truth[i], light, &row.s);
           }
-          row.ms = map->build_ms() + lookup;
+          row.ms = build_ms[build_ms.size() / 2] + lookup;
           Emit(csv, row);
         }
       }
