@@ -711,21 +711,35 @@ TEST(Viewers, UnreadLightResultsStopTheReads) {
       ++written;
     }
   });
-  // Let the server apply what it reads; then the last intensity it applied.
-  float applied = 0, previous = -1;
-  for (int i = 0; i < 40 && applied != previous; ++i) {
-    previous = applied;
-    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+  // The last intensity the server applied.
+  auto applied_now = [&] {
     v1::ListLightsRequest list;
     list.set_parent("scenes/teapot");
     v1::ListLightsResponse lights;
-    ASSERT_TRUE(d.stub->ListLights(Ctx().get(), list, &lights).ok());
+    EXPECT_TRUE(d.stub->ListLights(Ctx().get(), list, &lights).ok());
     for (const v1::Light& l : lights.lights())
-      if (l.name() == change.light().name()) applied = l.point().intensity().r();
+      if (l.name() == change.light().name()) return l.point().intensity().r();
+    return 0.0f;
+  };
+  // First until the server has applied some (a slow start is no stop), then until the value
+  // holds for a whole second (four readings 250 ms apart; a server that keeps reading slowly
+  // changes it).
+  float applied = 0;
+  for (int i = 0; i < 400 && applied == 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(25));
+    applied = applied_now();
+  }
+  ASSERT_GT(applied, 0.0f) << "no edit applied in 10 s";
+  int unchanged = 0;
+  for (int i = 0; i < 80 && unchanged < 4; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    const float now = applied_now();
+    unchanged = now == applied ? unchanged + 1 : 0;
+    applied = now;
   }
   std::fprintf(stderr, "applied %.0f of %d edits, %d messages written\n", applied,
                kMessages * kEdits, written.load());
-  EXPECT_GT(applied, 0.0f);
+  EXPECT_EQ(unchanged, 4) << "the server kept applying edits";
   EXPECT_LT(applied, 0.5f * kMessages * kEdits);
   v.ctx->TryCancel();
   writer.join();
