@@ -667,23 +667,29 @@ TEST(SceneTest, RendersStayValidWhileLightsChange) {
   ASSERT_TRUE(scene.SetLight("key", PointAbove(f.scene)).ok());
   std::atomic<bool> stop{false};
   std::atomic<int> bad{0}, frames{0};
+  std::atomic<bool> rendering{false};
   std::thread viewer([&] {
     while (!stop) {
+      rendering = true;
       auto frame = scene.Render(f.refs[1].camera);
+      rendering = false;
       if (!frame.ok() || cv::checkRange(frame->rgb) == false) ++bad;
       ++frames;
     }
   });
-  // Interleave: each edit waits until the viewer has finished another frame, so renders and
-  // retraces overlap on every round.
-  for (int k = 0; k < 6; ++k) {
+  // Interleave: each edit waits until the viewer has finished another frame, so that renders and
+  // retraces can overlap; a render in progress when an edit starts or ends shows that they did.
+  int overlapped = 0;
+  for (int k = 0; k < 12; ++k) {
     while (frames.load() <= k) std::this_thread::yield();
-    EXPECT_TRUE(scene.SetLight("key", PointAbove(f.scene, 0.1 * k)).ok());  // no ASSERT: join first
+    const bool at_start = rendering.load();
+    EXPECT_TRUE(scene.SetLight("key", PointAbove(f.scene, 0.05 * k)).ok());  // no ASSERT: join
+    overlapped += at_start || rendering.load();
   }
   stop = true;
   viewer.join();
   EXPECT_EQ(bad.load(), 0);
-  EXPECT_GT(frames.load(), 0);
+  EXPECT_GT(overlapped, 0) << "no render overlapped an edit: the test showed nothing";
 }
 
 TEST(SceneTest, QueryPointsAnswersShadowAndLight) {
