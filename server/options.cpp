@@ -40,6 +40,8 @@ std::string ServerUsage() {
   --tls-cert=PEM --tls-key=PEM   serve TLS
   --demo                    serve the built-in "teapot" scene (4 references, no upload)
   --demo-size=N             demo reference size in pixels (default 256)
+  --refine-delay-ms=N       refine an approximate area light once it is still this long
+                            (default 300)
 )";
 }
 
@@ -115,7 +117,11 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       o.demo = value != "false" && value != "0";
     else if (name == "demo-size")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 8, &o.demo_size));
-    else
+    else if (name == "refine-delay-ms") {
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.refine_delay_ms));
+      if (o.refine_delay_ms > 86400000)
+        return absl::InvalidArgumentError("--refine-delay-ms: at most 86400000");
+    } else
       return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name, " (see --help)"));
   }
   if (o.tls_cert.empty() != o.tls_key.empty())

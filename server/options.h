@@ -19,6 +19,8 @@ struct ServerOptions {
   bool demo = false;              // serve the built-in "teapot" scene
   int demo_size = 256;            // demo reference images are demo_size^2
   int demo_references = 4;
+  // An approximate area light is refined (retraced exactly) once it has been still this long.
+  int refine_delay_ms = 300;
   bool help = false;
 };
 

@@ -102,7 +102,7 @@ int Run(int argc, char** argv) {
       [&pool](std::chrono::milliseconds delay, std::function<void()> task) {
         pool.SubmitAfter(delay, std::move(task));
       },
-      std::chrono::milliseconds(300));
+      std::chrono::milliseconds(o.refine_delay_ms));
   relight::server::RelightService service(&store, &pool);
 
   relight::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds = MakeCredentials(o);

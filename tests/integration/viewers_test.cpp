@@ -383,7 +383,10 @@ bool WaitForRunningRefinement(v1::Relight::Stub& stub) {
 // with approximate visibility; once it is still, the server retraces it exactly, tells watchers
 // (KIND_LIGHT_UPDATED, no client edit) and the mask changes.
 TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
-  auto server = Relightd::Start({"--demo", "--demo-size=96", "--threads=2"});
+  // A 2 s refinement delay: the coarse mask below is read long before it, however slow the
+  // machine (with the default 300 ms a stalled test thread could read the refined one).
+  auto server =
+      Relightd::Start({"--demo", "--demo-size=96", "--threads=2", "--refine-delay-ms=2000"});
   ASSERT_TRUE(server);
   auto stub = server->Stub();
   Watcher w = OpenWatcher(*stub, "teapot");
@@ -407,8 +410,8 @@ TEST(Viewers, ApproximateAreaLightIsRefinedWhenStill) {
   ASSERT_TRUE(s.ok()) << s.error_message();
   EXPECT_FALSE(recoloured.stats().retraced());
   EXPECT_EQ(recoloured.stats().error_estimate(), change.stats().error_estimate());
-  // The coarse mask, read after the colour change, which keeps it: the 300 ms refinement delay
-  // runs from the colour change, so the mask is read well before it.
+  // The coarse mask, read after the colour change, which keeps it: the refinement delay runs
+  // from the colour change, so the mask is read well before it.
   v1::GetVisibilityMaskRequest mreq;
   mreq.set_reference("scenes/teapot/references/ref0");
   mreq.set_light("scenes/teapot/lights/soft");

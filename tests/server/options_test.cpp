@@ -32,6 +32,7 @@ TEST(OptionsTest, EachBadFlagIsNamed) {
       {{"--upload-idle-timeout-s=86401"}, "--upload-idle-timeout-s: at most"},
       {{"--upload-idle-timeout-s=-1"}, "--upload-idle-timeout-s"},
       {{"--max-queued-edits=-2"}, "--max-queued-edits"},
+      {{"--refine-delay-ms=86400001"}, "--refine-delay-ms: at most"},
       {{"--no-such-flag=1"}, "unknown flag --no-such-flag"},
       {{"--tls-cert=a.pem"}, "--tls-cert and --tls-key"},
       {{"--listen=localhost"}, "--listen"},
