@@ -68,14 +68,23 @@ void FillHoles(Frame& frame, const RenderOptions& options, const cv::Mat1b& hole
     cv::Mat1f channels[3];
     cv::split(frame.rgb, channels);
     for (cv::Mat1f& c : channels) {
+      // Telea's weighted sums of neighbours overflow near FLT_MAX (saturated radiance,
+      // core/shade.h): a channel that bright is inpainted scaled to its maximum, then scaled back.
+      double lo = 0, hi = 0;
+      cv::minMaxLoc(c, &lo, &hi);
+      const double scale = hi > 1e30 ? hi : 1.0;
+      if (scale != 1.0) c *= 1.0 / scale;
       cv::Mat1f filled;
       cv::inpaint(c, holes, filled, r, cv::INPAINT_TELEA);
       filled.copyTo(c, holes);
+      if (scale != 1.0) c *= scale;
     }
     cv::merge(channels, 3, frame.rgb);
-    // Inpainting can overshoot on float data in principle; keep outputs finite and >= 0.
+    // Inpainting can overshoot on float data in principle, and its weighted sums of neighbours
+    // near FLT_MAX (saturated radiance, core/shade.h) overflow: keep outputs finite and >= 0.
     cv::patchNaNs(frame.rgb, 0.0);
     cv::max(frame.rgb, cv::Scalar::all(0.0), frame.rgb);
+    cv::min(frame.rgb, cv::Scalar::all(std::numeric_limits<float>::max()), frame.rgb);
   }
 }
 

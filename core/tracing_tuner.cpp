@@ -23,11 +23,14 @@ ShadowTracing TracingTuner::Choose(int64_t expected_rays) {
   if (expected_rays < min_rays_) return PreferredLocked();
   // Exploration: kTrials of each way, in a random order (a fixed alternation aliases with any
   // periodic workload: two lights edited in turn would each be timed one way only).
-  // A way needs more trials while its timed and pending ones are fewer than kTrials.
+  // A way needs more trials while its timed and pending ones are fewer than kTrials; at most
+  // kMaxExploration are handed out in all (a scene whose edits all trace too few rays to be
+  // timed would otherwise explore, at random, for ever).
   const bool need[2] = {timed_[0] + pending_[0] < kTrials, timed_[1] + pending_[1] < kTrials};
-  if (need[0] || need[1]) {
+  if ((need[0] || need[1]) && explored_ < kMaxExploration) {
     const int way = !need[0] ? 1 : !need[1] ? 0 : int(random_() & 1u);
     ++pending_[way];
+    ++explored_;
     return Way(way);
   }
   // Every exploration trial handed out, some not yet recorded: no review until they are.

@@ -32,12 +32,15 @@ enum class ShadowTracing {
 // a counted trial uses the other way with probability 1 / kReviewEvery (a review), so that a
 // change of load or scene can turn the choice. Random (from a fixed seed: runs repeat), not
 // periodic: a periodic rule aliases with periodic work (lights or references edited in turn)
-// and then compares the work instead of the two ways.
+// and then compares the work instead of the two ways. Exploration hands out at most
+// kMaxExploration trials (trials that end untimed give their slot back, so a scene whose edits
+// are never timed would otherwise explore for ever).
 class TracingTuner {
  public:
   static constexpr int64_t kMinRays = 16384;
   static constexpr int kTrials = 4;
   static constexpr int kReviewEvery = 16;
+  static constexpr int kMaxExploration = 8 * kTrials;  // exploration trials handed out, at most
 
   // min_rays replaces kMinRays (tests with small scenes).
   explicit TracingTuner(int64_t min_rays = kMinRays) : min_rays_(min_rays) {}
@@ -63,6 +66,7 @@ class TracingTuner {
   std::array<std::vector<double>, 2> rates_;  // per way: the last kTrials rates, oldest first
   std::array<int, 2> timed_ = {0, 0};
   std::array<int, 2> pending_ = {0, 0};  // exploration trials handed out, not yet recorded
+  int explored_ = 0;                     // exploration trials handed out in all
   std::minstd_rand random_{20261221};    // trial order and reviews
 };
 

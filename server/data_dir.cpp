@@ -193,7 +193,10 @@ Status DataDir::DeleteReference(const std::string& scene, const std::string& ref
   std::error_code ec;
   fs::remove(base + ".pb", ec);  // the reference is gone from here on
   if (ec) return absl::InternalError(absl::StrCat("remove ", base, ".pb: ", ec.message()));
-  RELIGHT_RETURN_IF_ERROR(FsyncDir(SceneDir(scene) + "/references"));
+  // Removed: from here the deletion has happened and is reported as done (the caller publishes
+  // it). A failed directory fsync only risks the entry's reappearing after a power loss.
+  if (Status s = FsyncDir(SceneDir(scene) + "/references"); !s.ok())
+    LogWarning(absl::StrCat("delete reference ", base, ": ", s.message()));
   fs::remove(base + ".bytes", ec);
   return absl::OkStatus();
 }

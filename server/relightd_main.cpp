@@ -79,8 +79,7 @@ int Run(int argc, char** argv) {
   // process; without it they took every core whatever the flag said.
   std::optional<tbb::global_control> parallelism;
   if (o.threads > 0) parallelism.emplace(tbb::global_control::max_allowed_parallelism, o.threads);
-  relight::SceneOptions scene_options;
-  scene_options.max_reference_pixels = relight::server::ReferencePixelLimit(o.limits);
+  relight::SceneOptions scene_options;  // max_reference_pixels: the store sets it from o.limits
   relight::server::SceneStore store(o.limits, scene_options, relight::server::DataDir(o.data_dir));
   if (relight::Status s = store.Load(); !s.ok()) {
     std::cerr << "relightd: --data-dir " << o.data_dir << ": " << s.message() << "\n";

@@ -60,7 +60,10 @@ std::shared_ptr<SceneEntry> SceneStore::NewEntry(const std::string& id,
                                                  const SceneOptions& options) const {
   auto entry = std::make_shared<SceneEntry>();
   entry->id = id;
-  entry->scene = std::make_unique<Scene>(options);
+  // The scene validates references with the server's pixel limit, as uploads decode with it.
+  SceneOptions scene_options = options;
+  scene_options.max_reference_pixels = ReferencePixelLimit(limits_);
+  entry->scene = std::make_unique<Scene>(scene_options);
   entry->meta.set_name(SceneName(id));
   entry->meta.set_display_name(display_name);
   entry->meta.set_create_time_unix(create_time);

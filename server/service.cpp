@@ -57,39 +57,45 @@ const std::string& SceneOf(const Plan& plan) {
   return plan.scene;
 }
 
+// Which bound a queued mutation gets: light edits wait behind at most --max-queued-edits others;
+// deletions behind twice as many, so that a flood of edits never locks out deleting their scene,
+// reference or light (the bound counts every waiting mutation, a viewer's edits included).
+enum class QueueBound { kEdit, kDeletion };
+
 // A unary mutation of one scene: `validate` (returning a plan that names the scene) runs on the
 // pool; `apply(plan, cancel)` then runs on the scene's SerialQueue after the scene's earlier
 // mutations, so that a mutation waiting for another holds no pool thread.
 template <typename Validate, typename Apply>
-grpc::ServerUnaryReactor* OnSceneQueue(WorkerPool* pool, SceneStore* store, Validate validate,
-                                       Apply apply) {
+grpc::ServerUnaryReactor* OnSceneQueue(WorkerPool* pool, SceneStore* store, QueueBound bound,
+                                       Validate validate, Apply apply) {
   auto* reactor = new PoolReactor;
-  pool->Submit(
-      [reactor, pool, store, validate = std::move(validate), apply = std::move(apply)]() mutable {
-        if (reactor->FinishIfCancelled()) return;
-        auto plan = validate();
-        if (!plan.ok()) {
-          reactor->Finish(ToGrpcStatus(plan.status()));
-          return;
-        }
-        StatusOr<std::shared_ptr<SceneEntry>> entry = store->Find(SceneOf(*plan));
-        if (!entry.ok()) {
-          reactor->Finish(ToGrpcStatus(entry.status()));
-          return;
-        }
-        const int max_waiting = store->limits().max_queued_edits;
-        const bool queued = (*entry)->mutations->Post(
-            pool,
-            [reactor, apply = std::move(apply), plan = *std::move(plan)]() mutable {
-              if (reactor->FinishIfCancelled()) return;
-              reactor->Finish(ToGrpcStatus(apply(plan, reactor->cancelled())));
-            },
-            static_cast<size_t>(std::max(0, max_waiting)));
-        if (!queued)
-          reactor->Finish(ToGrpcStatus(absl::ResourceExhaustedError(
-              absl::StrCat("scene \"", SceneName((*entry)->id), "\" has --max-queued-edits ",
-                           max_waiting, " edits waiting; retry later"))));
-      });
+  pool->Submit([reactor, pool, store, bound, validate = std::move(validate),
+                apply = std::move(apply)]() mutable {
+    if (reactor->FinishIfCancelled()) return;
+    auto plan = validate();
+    if (!plan.ok()) {
+      reactor->Finish(ToGrpcStatus(plan.status()));
+      return;
+    }
+    StatusOr<std::shared_ptr<SceneEntry>> entry = store->Find(SceneOf(*plan));
+    if (!entry.ok()) {
+      reactor->Finish(ToGrpcStatus(entry.status()));
+      return;
+    }
+    const int64_t limit = std::max(0, store->limits().max_queued_edits);
+    const int64_t max_waiting = bound == QueueBound::kDeletion ? 2 * limit : limit;
+    const bool queued = (*entry)->mutations->Post(
+        pool,
+        [reactor, apply = std::move(apply), plan = *std::move(plan)]() mutable {
+          if (reactor->FinishIfCancelled()) return;
+          reactor->Finish(ToGrpcStatus(apply(plan, reactor->cancelled())));
+        },
+        static_cast<size_t>(max_waiting));
+    if (!queued)
+      reactor->Finish(ToGrpcStatus(absl::ResourceExhaustedError(
+          absl::StrCat("scene \"", SceneName((*entry)->id), "\" has ", max_waiting,
+                       " mutations waiting (--max-queued-edits ", limit, "); retry later"))));
+  });
   return reactor;
 }
 
@@ -154,7 +160,7 @@ grpc::ServerUnaryReactor* RelightService::DeleteScene(grpc::CallbackServerContex
                                                       const v1::DeleteSceneRequest* request,
                                                       v1::DeleteSceneResponse*) {
   return OnSceneQueue(
-      pool_, store_, [request] { return ValidateDeleteScene(*request); },
+      pool_, store_, QueueBound::kDeletion, [request] { return ValidateDeleteScene(*request); },
       [this](const std::string& id, const std::atomic<bool>*) { return store_->DeleteScene(id); });
 }
 
@@ -178,7 +184,7 @@ grpc::ServerUnaryReactor* RelightService::DeleteReference(grpc::CallbackServerCo
                                                           const v1::DeleteReferenceRequest* request,
                                                           v1::DeleteReferenceResponse*) {
   return OnSceneQueue(
-      pool_, store_, [request] { return ValidateDeleteReference(*request); },
+      pool_, store_, QueueBound::kDeletion, [request] { return ValidateDeleteReference(*request); },
       [this](const ReferenceId& id, const std::atomic<bool>* cancel) {
         return store_->DeleteReference(id, cancel);
       });
@@ -188,7 +194,7 @@ grpc::ServerUnaryReactor* RelightService::CreateLight(grpc::CallbackServerContex
                                                       const v1::CreateLightRequest* request,
                                                       v1::LightChange* response) {
   return OnSceneQueue(
-      pool_, store_, [request] { return ValidateCreateLight(*request); },
+      pool_, store_, QueueBound::kEdit, [request] { return ValidateCreateLight(*request); },
       [this, response](const LightEditPlan& plan, const std::atomic<bool>* cancel) -> Status {
         RELIGHT_ASSIGN_OR_RETURN(*response, store_->CreateLight(plan, cancel));
         return absl::OkStatus();
@@ -199,7 +205,7 @@ grpc::ServerUnaryReactor* RelightService::UpdateLight(grpc::CallbackServerContex
                                                       const v1::UpdateLightRequest* request,
                                                       v1::LightChange* response) {
   return OnSceneQueue(
-      pool_, store_, [request] { return ValidateUpdateLight(*request); },
+      pool_, store_, QueueBound::kEdit, [request] { return ValidateUpdateLight(*request); },
       [this, response](const LightEditPlan& plan, const std::atomic<bool>* cancel) -> Status {
         RELIGHT_ASSIGN_OR_RETURN(*response, store_->UpdateLight(plan, cancel));
         return absl::OkStatus();
@@ -210,7 +216,7 @@ grpc::ServerUnaryReactor* RelightService::DeleteLight(grpc::CallbackServerContex
                                                       const v1::DeleteLightRequest* request,
                                                       v1::DeleteLightResponse*) {
   return OnSceneQueue(
-      pool_, store_, [request] { return ValidateDeleteLight(*request); },
+      pool_, store_, QueueBound::kDeletion, [request] { return ValidateDeleteLight(*request); },
       [this](const LightId& id, const std::atomic<bool>*) { return store_->DeleteLight(id); });
 }
 

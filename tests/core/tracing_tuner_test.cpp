@@ -120,6 +120,19 @@ TEST(TracingTuner, UntimedTrialsGiveTheirSlotsBack) {
   EXPECT_EQ(t.Timed(kS), TracingTuner::kTrials);
 }
 
+// Trials that are never timed do not keep the tuner exploring for ever: after kMaxExploration
+// exploration trials it stays with its preference (packets, neither way timed).
+TEST(TracingTuner, ExplorationEndsEvenIfNoTrialIsTimed) {
+  TracingTuner t(100);
+  for (int i = 0; i < TracingTuner::kMaxExploration; ++i) t.Record(t.Choose(1000), 50, 1e-3);
+  std::vector<ShadowTracing> after;
+  for (int i = 0; i < 32; ++i) {
+    after.push_back(t.Choose(1000));
+    t.Record(after.back(), 50, 1e-3);
+  }
+  EXPECT_EQ(Count(after, kP), 32);
+}
+
 TEST(TracingTuner, BadTimesAreIgnored) {
   TracingTuner t;
   t.Record(kS, kRays, 0.0);

@@ -630,12 +630,26 @@ TEST(Viewers, EditsBeyondTheSceneQueueAreRefused) {
   EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
   EXPECT_NE(refused.error_message().find("--max-queued-edits"), std::string::npos)
       << refused.error_message();
+  // A deletion still gets in line (deletions wait behind up to twice the bound): a flood of edits
+  // does not lock out deleting.
+  ASSERT_GT(demo_lights, 0);
+  v1::DeleteLightRequest del;
+  del.set_name(lights.lights(0).name());
+  v1::DeleteLightResponse deleted;
+  auto deletion = std::async(std::launch::async,
+                             [&] { return stub->DeleteLight(Ctx(60).get(), del, &deleted); });
+  ASSERT_TRUE(WaitForStats(
+      *stub, [](const v1::ServerStats& st) { return st.mutations_queued() == 2; }, 1000))
+      << "the deletion was not queued\n"
+      << server->Log();
   heavy_ctx.TryCancel();
   const grpc::Status heavy_status = heavy.get();
   const grpc::Status queued_status = queued.get();
   EXPECT_TRUE(queued_status.ok()) << queued_status.error_message();
+  const grpc::Status deletion_status = deletion.get();
+  EXPECT_TRUE(deletion_status.ok()) << deletion_status.error_message();
   ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
-  EXPECT_EQ(lights.lights_size(), demo_lights + 1 + (heavy_status.ok() ? 1 : 0));
+  EXPECT_EQ(lights.lights_size(), demo_lights - 1 + 1 + (heavy_status.ok() ? 1 : 0));
   for (const v1::Light& l : lights.lights())
     EXPECT_EQ(l.name().find("refused"), std::string::npos) << l.name();
 }
@@ -727,12 +741,14 @@ TEST(Viewers, UnreadLightResultsStopTheReads) {
   // First until the server has applied some (a slow start is no stop), then until the value
   // holds for a whole second (four readings 250 ms apart; a server that keeps reading slowly
   // changes it).
+  // (The light was created with intensity 1; the edits set 1, 2, 3, ...: above 1, some edit
+  // after the first was applied.)
   float applied = 0;
-  for (int i = 0; i < 400 && applied == 0; ++i) {
+  for (int i = 0; i < 400 && applied <= 1.0f; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(25));
     applied = applied_now();
   }
-  ASSERT_GT(applied, 0.0f) << "no edit applied in 10 s";
+  ASSERT_GT(applied, 1.0f) << "no edit applied in 10 s";
   int unchanged = 0;
   for (int i = 0; i < 80 && unchanged < 4; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(250));

@@ -219,6 +219,22 @@ TEST(SceneStoreTest, ALightChangeThatCannotBeSavedIsAnnouncedAndSaysSo) {
   fs::remove_all(root);
 }
 
+// The store's scenes validate references with its --max-image-pixels (uploads decode with the
+// same limit; a scene with the core's default refused what the server had accepted, or took what
+// it should refuse).
+TEST(SceneStoreTest, ScenesTakeTheStoresPixelLimit) {
+  Limits limits;
+  limits.max_image_pixels = 1000;
+  SceneStore store(limits, SceneOptions{}, DataDir(""));
+  ASSERT_TRUE(store.CreateScene("s", "S").ok());
+  testing::PngUpload u = testing::MakePngUpload(cv::Mat1w(32, 32, uint16_t{2000}));  // 1024 px
+  StatusOr<SceneStore::Reservation> reservation = store.ReserveUpload(u.plan, u.header);
+  ASSERT_TRUE(reservation.ok()) << reservation.status();
+  StatusOr<v1::Reference> ref = store.CommitUpload(*reservation, u.plan, u.header, u.bytes, {});
+  EXPECT_EQ(ref.status().code(), absl::StatusCode::kResourceExhausted) << ref.status();
+  EXPECT_NE(ref.status().message().find("1000"), std::string::npos) << ref.status();
+}
+
 // A reference whose files cannot be deleted stays, in memory and on disk: the files go only once
 // the scene's new state is complete, and a failure there publishes nothing (before, the files went
 // first and a later failure left a reference in memory that a restart would lose).
