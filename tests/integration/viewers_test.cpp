@@ -539,6 +539,23 @@ TEST(Viewers, TwoRefinementsStillLetAnEditThrough) {
   EXPECT_GE(Stats(*stub).refinements_preempted(), 1);
 }
 
+// An exact 1024-sample sphere light ("exact") being created on the demo scene: seconds of tracing
+// on its scene's mutation queue. Start returns once it runs (light_edits_running == 1; false if
+// not within 10 s); ctx.TryCancel() stops it, `status` is its answer.
+struct LongEdit {
+  grpc::ClientContext ctx;
+  v1::LightChange change;
+  std::future<grpc::Status> status;
+  bool Start(v1::Relight::Stub& stub) {
+    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+    status = std::async(std::launch::async, [this, &stub] {
+      return stub.CreateLight(&ctx, SphereLight("exact", 1024), &change);
+    });
+    return WaitForStats(
+        stub, [](const v1::ServerStats& st) { return st.light_edits_running() == 1; }, 1000);
+  }
+};
+
 // A light edit that waits for another edit of its scene (an exact 1024-sample area light, seconds
 // of tracing) must not hold a pool thread: on a two-thread pool, the long edit on one thread and
 // two waiting edits used to take the other, and a RenderView (which never waits for the scene's
@@ -555,16 +572,8 @@ TEST(Viewers, EditsWaitingForALongEditHoldNoPoolThread) {
   v1::ListLightsResponse lights;
   ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
   const int demo_lights = lights.lights_size();
-  grpc::ClientContext heavy_ctx;
-  heavy_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
-  v1::LightChange heavy_change;
-  auto heavy = std::async(std::launch::async, [&] {
-    return stub->CreateLight(&heavy_ctx, SphereLight("exact", 1024), &heavy_change);
-  });
-  ASSERT_TRUE(WaitForStats(
-      *stub, [](const v1::ServerStats& st) { return st.light_edits_running() == 1; }, 1000))
-      << "the long edit did not start\n"
-      << server->Log();
+  LongEdit heavy;
+  ASSERT_TRUE(heavy.Start(*stub)) << "the long edit did not start\n" << server->Log();
   std::vector<std::future<grpc::Status>> waiting;
   std::vector<v1::LightChange> changes(2);
   for (int i = 0; i < 2; ++i)
@@ -581,8 +590,8 @@ TEST(Viewers, EditsWaitingForALongEditHoldNoPoolThread) {
   v1::Frame frame;
   const grpc::Status rendered = stub->RenderView(Ctx(3).get(), rv, &frame);
   EXPECT_TRUE(rendered.ok()) << rendered.error_message() << "\n" << server->Log();
-  heavy_ctx.TryCancel();  // the long edit stops (CANCELLED, nothing changed) if still tracing
-  const grpc::Status heavy_status = heavy.get();
+  heavy.ctx.TryCancel();  // the long edit stops (CANCELLED, nothing changed) if still tracing
+  const grpc::Status heavy_status = heavy.status.get();
   EXPECT_TRUE(heavy_status.ok() || heavy_status.error_code() == grpc::StatusCode::CANCELLED)
       << heavy_status.error_message();
   for (int i = 0; i < 2; ++i) {
@@ -606,16 +615,8 @@ TEST(Viewers, EditsBeyondTheSceneQueueAreRefused) {
   v1::ListLightsResponse lights;
   ASSERT_TRUE(stub->ListLights(Ctx().get(), list, &lights).ok());
   const int demo_lights = lights.lights_size();
-  grpc::ClientContext heavy_ctx;
-  heavy_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
-  v1::LightChange heavy_change;
-  auto heavy = std::async(std::launch::async, [&] {
-    return stub->CreateLight(&heavy_ctx, SphereLight("exact", 1024), &heavy_change);
-  });
-  ASSERT_TRUE(WaitForStats(
-      *stub, [](const v1::ServerStats& st) { return st.light_edits_running() == 1; }, 1000))
-      << "the long edit did not start\n"
-      << server->Log();
+  LongEdit heavy;
+  ASSERT_TRUE(heavy.Start(*stub)) << "the long edit did not start\n" << server->Log();
   v1::LightChange queued_change;
   auto queued = std::async(std::launch::async, [&] {
     return stub->CreateLight(Ctx(60).get(), QuickPointLight("queued"), &queued_change);
@@ -642,8 +643,8 @@ TEST(Viewers, EditsBeyondTheSceneQueueAreRefused) {
       *stub, [](const v1::ServerStats& st) { return st.mutations_queued() == 2; }, 1000))
       << "the deletion was not queued\n"
       << server->Log();
-  heavy_ctx.TryCancel();
-  const grpc::Status heavy_status = heavy.get();
+  heavy.ctx.TryCancel();
+  const grpc::Status heavy_status = heavy.status.get();
   const grpc::Status queued_status = queued.get();
   EXPECT_TRUE(queued_status.ok()) << queued_status.error_message();
   const grpc::Status deletion_status = deletion.get();

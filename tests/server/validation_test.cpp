@@ -61,9 +61,8 @@ TEST(ValidationTest, ViewRequestLightEditsAreBounded) {
               absl::StatusCode::kResourceExhausted, "light_edits: 65 edits in one message");
 }
 
-// header.depth_scale of a PNG upload: 0 (= 1000) or within the range whose depths stay normal
-// floats; outside it the field is named.
-TEST(ValidationTest, UploadDepthScaleIsBounded) {
+// A valid header of a 4 x 2 PNG upload (the fields' values are not checked against any bytes).
+v1::UploadHeader PngHeader() {
   v1::UploadHeader h;
   h.set_parent("scenes/s");
   h.set_reference_id("r");
@@ -72,10 +71,17 @@ TEST(ValidationTest, UploadDepthScaleIsBounded) {
   h.set_checksum("abcd");
   h.set_depth_kind(v1::DEPTH_KIND_Z);
   StatusOr<Camera> cam = Camera::LookAt(4, 2, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
-  ASSERT_TRUE(cam.ok());
-  *h.mutable_camera() = CameraToProto(*cam);
+  EXPECT_TRUE(cam.ok());
+  if (cam.ok()) *h.mutable_camera() = CameraToProto(*cam);
   h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
   h.set_colour_size_bytes(50);
+  return h;
+}
+
+// header.depth_scale of a PNG upload: 0 (= 1000) or within the range whose depths stay normal
+// floats; outside it the field is named.
+TEST(ValidationTest, UploadDepthScaleIsBounded) {
+  v1::UploadHeader h = PngHeader();
   for (double ok : {0.0, 1e-30, 1000.0, 1e30}) {
     h.set_depth_scale(ok);
     StatusOr<UploadPlan> plan = ValidateUploadHeader(h, Limits{});
@@ -92,18 +98,7 @@ TEST(ValidationTest, UploadDepthScaleIsBounded) {
 // The decode's pixel limit is --max-image-pixels (0: 2^31 - 1), the same value relightd gives its
 // scenes (ReferencePixelLimit), not the core's default.
 TEST(ValidationTest, UploadPixelLimitIsTheServers) {
-  v1::UploadHeader h;
-  h.set_parent("scenes/s");
-  h.set_reference_id("r");
-  h.set_size_bytes(100);
-  h.set_checksum_kind(v1::CHECKSUM_KIND_CRC32C);
-  h.set_checksum("abcd");
-  h.set_depth_kind(v1::DEPTH_KIND_Z);
-  StatusOr<Camera> cam = Camera::LookAt(4, 2, 60, {0, 0, 0}, {0, 0, 1}, {0, -1, 0});
-  ASSERT_TRUE(cam.ok());
-  *h.mutable_camera() = CameraToProto(*cam);
-  h.set_format(v1::REFERENCE_FORMAT_PNG_DEPTH16);
-  h.set_colour_size_bytes(50);
+  v1::UploadHeader h = PngHeader();
   for (const int64_t limit : {int64_t{0}, int64_t{100}, int64_t{1} << 28}) {
     Limits limits;
     limits.max_image_pixels = limit;
