@@ -1,5 +1,7 @@
 #include "server/options.h"
 
+#include <limits>
+
 #include "absl/strings/numbers.h"
 
 namespace relight::server {
@@ -11,6 +13,10 @@ Status ParseNumber(const std::string& flag, const std::string& value, T min, T* 
   if (!absl::SimpleAtoi(value, &v) || v < static_cast<int64_t>(min))
     return absl::InvalidArgumentError(
         absl::StrCat("--", flag, ": expected an integer >= ", min, ", got \"", value, "\""));
+  // No silent truncation: 4294967296 into an int was 0 ("no limit").
+  if (v > static_cast<int64_t>(std::numeric_limits<T>::max()))
+    return absl::InvalidArgumentError(
+        absl::StrCat("--", flag, ": at most ", std::numeric_limits<T>::max(), ", got ", value));
   *out = static_cast<T>(v);
   return absl::OkStatus();
 }
@@ -24,11 +30,13 @@ std::string ServerUsage() {
   --data-dir=DIR            persist scenes, references and lights here (default: none)
   --threads=N               worker threads, and the parallelism of every pass (default: hardware
                             threads)
-  --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0 = 2^31 - 1)
+  --max-image-pixels=N      largest reference / view, pixels (default 16777216; 0: references
+                            2^31 - 1, views no limit)
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-lights=N            per scene (default 64)
   --max-viewers=N           concurrent StreamViews (default 64)
-  --max-queued-edits=N      unary edits waiting on one scene (default 256; 0 = no limit)
+  --max-queued-edits=N      light edits waiting on one scene (deletions: twice as many; default
+                            256; 0 = no limit)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)
   --max-upload-inflight-mb=N  declared bytes of the uploads in memory at once (default 2048;
                             0 = no limit)

@@ -13,6 +13,7 @@ TEST(OptionsTest, DefaultsAndBothSpellings) {
   EXPECT_EQ(d->limits.max_upload_inflight_mb, 2048);
   EXPECT_EQ(d->limits.upload_idle_timeout_s, 60);
   EXPECT_EQ(d->limits.max_queued_edits, 256);
+  EXPECT_EQ(d->refine_delay_ms, 300);
   StatusOr<ServerOptions> o =
       ParseServerFlags({"--max-upload-inflight-mb=0", "--upload-idle-timeout-s", "5", "--threads=3",
                         "--demo", "--max-queued-edits=0"});
@@ -33,6 +34,9 @@ TEST(OptionsTest, EachBadFlagIsNamed) {
       {{"--upload-idle-timeout-s=-1"}, "--upload-idle-timeout-s"},
       {{"--max-queued-edits=-2"}, "--max-queued-edits"},
       {{"--refine-delay-ms=86400001"}, "--refine-delay-ms: at most"},
+      {{"--refine-delay-ms=-1"}, "--refine-delay-ms"},
+      {{"--max-queued-edits=4294967296"}, "--max-queued-edits: at most 2147483647"},
+      {{"--refine-delay-ms=4294967296"}, "--refine-delay-ms: at most"},
       {{"--no-such-flag=1"}, "unknown flag --no-such-flag"},
       {{"--tls-cert=a.pem"}, "--tls-cert and --tls-key"},
       {{"--listen=localhost"}, "--listen"},
