@@ -298,6 +298,9 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
             colour = ShadeViewIndependent(SourceSurfacePoint(s, c.pixel),
                                           SourceMaterial(s, materials, c.pixel), lights, vis);
           }
+          // A cache a caller filled may hold non-finite values: one candidate must not make the
+          // blend NaN (a no-op for shading's own, already saturated, colours).
+          colour = SaturateRadiance(colour);
           if (cands.size() == 1) {
             sum = colour;
             weight_sum = 1.0;
