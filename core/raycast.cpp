@@ -381,8 +381,14 @@ StatusOr<Frame> RenderRayCast(const Camera& desired, const SceneBvh& bvh,
   (void)workspace;
   Frame frame = MakeEmptyFrame(desired, options);
   const bool specular = materials.any_specular();
-  const std::vector<RayCastSource> views =
+  std::vector<RayCastSource> views =
       MakeRayCastSources(sources, lights.size(), options.use_shading_cache, specular);
+  for (size_t j = 0; j < views.size(); ++j) {
+    if (sources[j].ref->camera == desired) {
+      views[j].is_desired_camera = true;
+      break;
+    }
+  }
   const Eigen::Vector3d eye = desired.center();
   const RayCastContext ctx{.desired = desired,
                            .bvh = bvh,

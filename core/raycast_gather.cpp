@@ -223,6 +223,12 @@ bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
     weight[j] = blend ? QualityWeight(quality[j], q_best) : 1.0;
     any_weight |= seen[j] && weight[j] > kRayCastMinWeight;
   }
+  for (size_t j = 0; j < n_src; ++j) {
+    if (!(views[j].is_desired_camera && seen[j])) continue;
+    for (size_t k = 0; k < n_src; ++k) weight[k] = k == j ? 1.0 : 0.0;  // the identity view
+    any_weight = true;
+    break;
+  }
   int best = static_cast<int>(i);
   double best_w = -1;
   double w_sum = 0;

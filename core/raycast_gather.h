@@ -88,6 +88,10 @@ struct RayCastSource {
   // Every source has its cache and no material is specular: shading reads only the cached
   // colour (and the normal for the blend), so albedo and visibility are not gathered.
   bool cached_only = false;
+  // This source's camera is the desired camera (the first such source only): where it sees the
+  // point it alone is used, so that the identity view reproduces it although another reference
+  // from the same centre sees the point with equal quality (RenderRayCast sets it).
+  bool is_desired_camera = false;
 };
 
 // The per-frame view of each source: its camera, planes and per-light masks; the cache only when

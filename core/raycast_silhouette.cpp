@@ -144,10 +144,15 @@ SilhouetteSplat FindSilhouetteSplat(std::span<const RayCastSource> views,
           double t = 0;
           if (!BorderSquareHit(sj, pixel, eye, ray, kRayCastSplatHalfSize, t)) continue;
           // Nearest wins; within 1e-3 relative (coincident sheets of several
-          // references, whose order flips with rounding) the lower source, then pixel.
+          // references, whose order flips with rounding) the source whose camera is the
+          // desired one (the identity view), else the lower source, then pixel.
           const bool tie = best_j >= 0 && std::abs(t - best_t) <= 1e-3 * best_t;
-          const bool better = tie ? (static_cast<int>(j) < best_j ||
-                                     (static_cast<int>(j) == best_j && pixel < best_pixel))
+          const bool j_desired = sj.is_desired_camera;
+          const bool best_desired = best_j >= 0 && views[best_j].is_desired_camera;
+          const bool better = tie ? (j_desired != best_desired
+                                         ? j_desired
+                                         : (static_cast<int>(j) < best_j ||
+                                            (static_cast<int>(j) == best_j && pixel < best_pixel)))
                                   : t < best_t;
           if (!better) continue;
           if (!SilhouetteSplatHolds(views, sj, pixel, eye, ray)) continue;

@@ -153,6 +153,32 @@ TEST(RaycastTest, ReferenceCameraReproducesReference) {
   EXPECT_GT(checked, 2000);
 }
 
+// A second reference from the same centre (turned, as a panorama rig's) sees every point with the
+// same quality as the desired one; the reference whose camera is the desired one is still used
+// alone there, in either order of the sources (they used to blend half and half).
+TEST(RaycastTest, ReferenceCameraReproducesReferenceBesideACoCentredOne) {
+  const Camera c0 = MakeCamera(64, 48, 55, {0.3, 0.2, 3.0}, {0, 0, 0});
+  const Camera c1 = MakeCamera(64, 48, 55, {0.3, 0.2, 3.0}, {0.25, 0.1, 0});  // the same eye
+  for (const bool swapped : {false, true}) {
+    auto fx = swapped ? Build(TwoPlanes(), {c1, c0}) : Build(TwoPlanes(), {c0, c1});
+    const int want = swapped ? 0 : 1;
+    auto f = RenderRayCast(c1, *fx->bvh, fx->sources, {}, MaterialTable{}, {});
+    ASSERT_TRUE(f.ok()) << f.status();
+    const ReferenceImage& ref = fx->refs[want];
+    int checked = 0;
+    for (int v = 0; v < 48; ++v) {
+      for (int u = 0; u < 64; ++u) {
+        if (!f->valid(v, u)) continue;
+        EXPECT_EQ(f->source_reference(v, u), want) << u << "," << v << " swapped " << swapped;
+        EXPECT_EQ(f->source_pixel(v, u), v * 64 + u);
+        for (int c = 0; c < 3; ++c) EXPECT_NEAR(f->rgb(v, u)[c], ref.colour(v, u)[c], 1e-3f);
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 2000);
+  }
+}
+
 // Every reference pixel, border pixels included (their centres lie on the mesh's outer edge, so
 // primary rays may miss them), is covered when the desired camera is the reference camera.
 TEST(RaycastTest, ReferenceCameraCoversEveryForegroundPixel) {
