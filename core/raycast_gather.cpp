@@ -223,6 +223,11 @@ bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
     weight[j] = blend ? QualityWeight(quality[j], q_best) : 1.0;
     any_weight |= seen[j] && weight[j] > kRayCastMinWeight;
   }
+  // Whether another source confirms the hit (the skirt test below), decided on the blend's own
+  // weights, before the identity view may give one source all of them.
+  bool confirmed = false;
+  for (size_t j = 0; j < n_src; ++j)
+    confirmed |= j != i && seen[j] && (any_weight ? weight[j] : 1.0) > kRayCastMinWeight;
   for (size_t j = 0; j < n_src; ++j) {
     if (!(views[j].is_desired_camera && seen[j])) continue;
     for (size_t k = 0; k < n_src; ++k) weight[k] = k == j ? 1.0 : 0.0;  // the identity view
@@ -255,11 +260,7 @@ bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
   // An edge-on triangle that no other source confirms is most likely a skirt across a
   // depth step that the segmentation kept (a steep slope next to a jump looks alike): look
   // behind it first (the caller retraces from just past it).
-  if (may_skip && cos_own < kRayCastGrazingCos) {
-    bool confirmed = false;
-    for (size_t j = 0; j < n_src; ++j) confirmed |= j != i && seen[j];
-    if (!confirmed) return false;
-  }
+  if (may_skip && cos_own < kRayCastGrazingCos && !confirmed) return false;
   const float inv = static_cast<float>(1.0 / w_sum);  // w_sum > 0: the hit source is seen
   blended.normal *= inv;
   blended.albedo *= inv;

@@ -159,9 +159,10 @@ struct GatherResult {
 };
 
 // Blends the data of every source that sees the surface point X = eye + hit.t * ray of a usable
-// hit of views[hit.mesh_id]'s mesh into scratch.blended (normalised; see the header comment).
+// hit of views[hit.mesh_id]'s mesh into scratch.blended (normalised; see the header comment); a
+// source marked is_desired_camera that sees X takes all the weight (the identity view).
 // False, with nothing decided, when may_skip and the hit is an edge-on triangle of its source that
-// no other source confirms (a probable skirt: the caller looks behind it).
+// no other source confirms by its blend weight (a probable skirt: the caller looks behind it).
 bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
                  const Eigen::Vector3d& eye, const Eigen::Vector3d& X, size_t num_lights,
                  bool may_skip, GatherScratch& scratch, GatherResult& result);

@@ -17,8 +17,9 @@
 // sample, a background pixel or one whose surface lies beyond its ray's crossing of the plane
 // being free space at the crossing, one in front saying nothing; the nearest foreground sample
 // must lie within kRayCastOutlineBias times the distance of the nearest free-space crossing (3D).
-// The nearest candidate that holds (smallest t; within 1e-3 relative the lower source, then
-// pixel index, as coincident sheets' order flips with rounding) shades the pixel from that
+// The nearest candidate that holds (smallest t; within 1e-3 relative the source whose camera is
+// the desired one, else the lower source, then pixel index, as coincident sheets' order flips
+// with rounding) shades the pixel from that
 // reference pixel alone, depth t. Seeds come from the hits only, never from pixels the fallback
 // filled (no dependence on row or thread order). Why: the meshes stop up to a reference pixel short
 // of the outline, and each reference's splats alone, OR-ed over several references, put it beyond
