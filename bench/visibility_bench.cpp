@@ -28,6 +28,7 @@
 #include <xmmintrin.h>
 
 #include <algorithm>
+#include <functional>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -762,8 +763,20 @@ void AddAcne(const ReferenceImage& ref, const cv::Mat3f& normals,
 // Timed passes per table row (after one untimed pass); the row's time is their median.
 constexpr int kTableRepeats = 3;
 
+// The median of kTableRepeats values of `one()` (a timed run's milliseconds), which the caller
+// runs after one untimed run: a single cold pass was up to 1.4x slower than the next.
+double MedianOfRepeats(const std::function<double()>& one) {
+  std::vector<double> ms;
+  for (int rep = 0; rep < kTableRepeats; ++rep) ms.push_back(one());
+  std::sort(ms.begin(), ms.end());
+  return ms[ms.size() / 2];
+}
+
 // Samples per pixel of the area lights' ground truth in every table row (point-like lights: 1).
 constexpr int kAreaTruthSamples = 256;
+int TruthSamples(const Light& light) {
+  return light.kind == LightKind::kArea ? kAreaTruthSamples : 1;
+}
 
 // One line of docs/results/visibility.csv.
 struct Row {
@@ -825,7 +838,7 @@ Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, co
            const VisibilityOptions& options, std::vector<cv::Mat1f>* masks = nullptr) {
   Row row;
   row.method = "shadow_rays";
-  row.truth_samples = light.kind == LightKind::kArea ? kAreaTruthSamples : 1;
+  row.truth_samples = TruthSamples(light);
   row.references = static_cast<int>(p.refs.size());
   row.samples = SampleCount(light);
   row.error_target = options.budget.error_target;
@@ -835,19 +848,15 @@ Row RayRow(const Prepared& p, const std::vector<VisibilitySurface>& surfaces, co
   for (size_t i = 0; i < p.refs.size(); ++i) {
     VisibilityInput in{&p.refs[i], &p.pre[i].normals, max_error};
     in.surface = &surfaces[i];
-    // Timed as the median of kTableRepeats passes after an untimed one (caches, TBB workers):
-    // a single cold pass was up to 1.4x slower than the next. The passes are deterministic.
+    // The untimed pass gives the mask and counts (the passes are deterministic).
     LightUpdateStats st;
     auto v = ComputeVisibility(bvh, in, light, options, &st);
-    std::vector<double> ms;
-    for (int rep = 0; rep < kTableRepeats; ++rep) {
+    row.ms += MedianOfRepeats([&] {
       const double t0 = NowMs();
       auto again = ComputeVisibility(bvh, in, light, options);
-      ms.push_back(NowMs() - t0);
       benchmark::DoNotOptimize(again);
-    }
-    std::sort(ms.begin(), ms.end());
-    row.ms += ms[ms.size() / 2];
+      return NowMs() - t0;
+    });
     row.rays += st.rays_traced;
     se += st.error_estimate;
     AddScore(p.refs[i], *v, truth[i], light, &row.s);
@@ -981,19 +990,14 @@ void Table(int size) {
         for (int res : {256, 512, 1024, 2048, 4096}) {
           ShadowMapOptions o;
           o.resolution = res;
-          // Build timed as the median of kTableRepeats builds after an untimed one (as the rays).
-          auto map = ShadowMap::Build(meshes, light, o);
-          std::vector<double> build_ms;
-          for (int rep = 0; rep < kTableRepeats; ++rep) {
-            auto again = ShadowMap::Build(meshes, light, o);
-            build_ms.push_back(again->build_ms());
-          }
-          std::sort(build_ms.begin(), build_ms.end());
+          auto map = ShadowMap::Build(meshes, light, o);  // untimed, as the rays' first pass
+          const double build_ms =
+              MedianOfRepeats([&] { return ShadowMap::Build(meshes, light, o)->build_ms(); });
           Row row;
           row.scene = name;
           row.light = LightKindName(light.kind);
           row.method = "shadow_map";
-          row.truth_samples = light.kind == LightKind::kArea ? kAreaTruthSamples : 1;
+          row.truth_samples = TruthSamples(light);
           row.references = count;
           row.resolution = res;
           row.samples = 1;  // the map is looked up once per pixel (area: from the centre)
@@ -1003,18 +1007,15 @@ void Table(int size) {
           for (size_t i = 0; i < p.refs.size(); ++i) {
             VisibilityInput in{&p.refs[i], &p.pre[i].normals, 0.0};
             auto v = ShadowMapVisibility(*map, in, light);
-            std::vector<double> ms;
-            for (int rep = 0; rep < kTableRepeats; ++rep) {
+            lookup += MedianOfRepeats([&] {
               const double t1 = NowMs();
               auto again = ShadowMapVisibility(*map, in, light);
-              ms.push_back(NowMs() - t1);
               benchmark::DoNotOptimize(again);
-            }
-            std::sort(ms.begin(), ms.end());
-            lookup += ms[ms.size() / 2];
+              return NowMs() - t1;
+            });
             AddScore(p.refs[i], *v, truth[i], light, &row.s);
           }
-          row.ms = build_ms[build_ms.size() / 2] + lookup;
+          row.ms = build_ms + lookup;
           Emit(csv, row);
         }
       }

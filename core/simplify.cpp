@@ -195,8 +195,8 @@ ComponentMesh SimplifyGrid(const ComponentMesh& full, const Segmentation& seg,
           const BlockCheck e = BlockError(g, bound, u0, v0, s, diag_ad);
           if (e.within) {
             cur[size_t(by) * nbw + bx] = 1;
-            err[size_t(by) * nbw + bx] =
-                e.worst;  // in double: max_error is a bound, not rounded below it
+            // In double: max_error is a bound, not rounded below it.
+            err[size_t(by) * nbw + bx] = e.worst;
             any = true;
           }
         }

@@ -11,9 +11,9 @@ struct Limits {
   int max_references = 32;  // per scene
   int max_lights = 64;      // per scene
   int max_viewers = 64;     // StreamViews streams, whole server
-  // Unary mutations (light edits, deletions) waiting behind the running one on one scene's
-  // queue; one more is RESOURCE_EXHAUSTED, so a client cannot queue unbounded work (each waiting
-  // call holds its request and a light edit may trace for seconds).
+  // Mutations waiting behind the running one on one scene's queue: a unary light edit beyond it
+  // is RESOURCE_EXHAUSTED (a deletion beyond twice it), so a client cannot queue unbounded work
+  // (each waiting call holds its request and a light edit may trace for seconds). 0: no bound.
   int max_queued_edits = 256;
   int64_t max_memory_mb = 0;  // estimated scene memory, whole server
   int64_t max_upload_bytes = int64_t{1} << 30;

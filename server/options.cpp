@@ -7,16 +7,17 @@
 namespace relight::server {
 namespace {
 
+// An integer in [min, max] (max: the type's largest by default); INVALID_ARGUMENT naming the flag
+// otherwise, never truncated (4294967296 into an int was 0, "no limit").
 template <typename T>
-Status ParseNumber(const std::string& flag, const std::string& value, T min, T* out) {
+Status ParseNumber(const std::string& flag, const std::string& value, T min, T* out,
+                   T max = std::numeric_limits<T>::max()) {
   int64_t v = 0;
   if (!absl::SimpleAtoi(value, &v) || v < static_cast<int64_t>(min))
     return absl::InvalidArgumentError(
         absl::StrCat("--", flag, ": expected an integer >= ", min, ", got \"", value, "\""));
-  // No silent truncation: 4294967296 into an int was 0 ("no limit").
-  if (v > static_cast<int64_t>(std::numeric_limits<T>::max()))
-    return absl::InvalidArgumentError(
-        absl::StrCat("--", flag, ": at most ", std::numeric_limits<T>::max(), ", got ", value));
+  if (v > static_cast<int64_t>(max))
+    return absl::InvalidArgumentError(absl::StrCat("--", flag, ": at most ", max, ", got ", value));
   *out = static_cast<T>(v);
   return absl::OkStatus();
 }
@@ -97,24 +98,17 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
     else if (name == "max-queued-edits")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_queued_edits));
-    else if (name == "max-memory-mb") {
-      RELIGHT_RETURN_IF_ERROR(ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb));
-      if (o.limits.max_memory_mb > (int64_t{1} << 30))  // x 2^20 stays in int64
-        return absl::InvalidArgumentError("--max-memory-mb: at most 1073741824");
-    } else if (name == "max-upload-inflight-mb") {
+    else if (name == "max-memory-mb")  // x 2^20 stays in int64
       RELIGHT_RETURN_IF_ERROR(
-          ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb));
-      if (o.limits.max_upload_inflight_mb > (int64_t{1} << 30))  // x 2^20 stays in int64
-        return absl::InvalidArgumentError("--max-upload-inflight-mb: at most 1073741824");
-    } else if (name == "viewer-open-timeout-s") {
-      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.viewer_open_timeout_s));
-      if (o.limits.viewer_open_timeout_s > 86400)
-        return absl::InvalidArgumentError("--viewer-open-timeout-s: at most 86400");
-    } else if (name == "upload-idle-timeout-s") {
-      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.upload_idle_timeout_s));
-      if (o.limits.upload_idle_timeout_s > 86400)  // an int, and a day is long enough
-        return absl::InvalidArgumentError("--upload-idle-timeout-s: at most 86400");
-    } else if (name == "auth-token") {
+          ParseNumber<int64_t>(name, value, 0, &o.limits.max_memory_mb, int64_t{1} << 30));
+    else if (name == "max-upload-inflight-mb")  // x 2^20 stays in int64
+      RELIGHT_RETURN_IF_ERROR(
+          ParseNumber<int64_t>(name, value, 0, &o.limits.max_upload_inflight_mb, int64_t{1} << 30));
+    else if (name == "viewer-open-timeout-s")  // a day is long enough
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.viewer_open_timeout_s, 86400));
+    else if (name == "upload-idle-timeout-s")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.upload_idle_timeout_s, 86400));
+    else if (name == "auth-token") {
       if (value.empty()) return absl::InvalidArgumentError("--auth-token: must not be empty");
       o.auth_token = value;
     } else if (name == "tls-cert")
@@ -125,11 +119,9 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       o.demo = value != "false" && value != "0";
     else if (name == "demo-size")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 8, &o.demo_size));
-    else if (name == "refine-delay-ms") {
-      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.refine_delay_ms));
-      if (o.refine_delay_ms > 86400000)
-        return absl::InvalidArgumentError("--refine-delay-ms: at most 86400000");
-    } else
+    else if (name == "refine-delay-ms")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.refine_delay_ms, 86400000));
+    else
       return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name, " (see --help)"));
   }
   if (o.tls_cert.empty() != o.tls_key.empty())
