@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "core/mesh.h"
-#include "core/packet_layout.h"  // ShadowPacket16
+#include "core/packet_layout.h"  // ShadowPacket16, ShadowRay1
 #include "core/status.h"
 
 struct RTCDeviceTy;
@@ -47,18 +47,7 @@ struct ShadowRay {
   float tfar;
 };
 
-// One shadow ray in Embree's RTCRay layout (checked in bvh.cpp), for streams: SceneBvh::
-// OccludedStream traces an array of them in place (tfar < 0 on return: blocked).
-struct ShadowRay1 {
-  float org_x, org_y, org_z;
-  float tnear;
-  float dir_x, dir_y, dir_z;
-  float time;
-  float tfar;
-  uint32_t mask;  // all ones
-  uint32_t id;
-  uint32_t flags;
-};
+// ShadowRay1 (one ray in RTCRay layout, for streams) is in core/packet_layout.h.
 
 struct RayHit {
   bool hit = false;

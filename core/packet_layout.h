@@ -23,6 +23,19 @@ struct alignas(64) ShadowPacket16 {
   uint32_t flags[16];
 };
 
+// One shadow ray in Embree's RTCRay layout (checked in bvh.cpp), for streams: SceneBvh::
+// OccludedStream traces an array of them in place (tfar < 0 on return: blocked).
+struct ShadowRay1 {
+  float org_x, org_y, org_z;
+  float tnear;
+  float dir_x, dir_y, dir_z;
+  float time;
+  float tfar;
+  uint32_t mask;  // all ones
+  uint32_t id;
+  uint32_t flags;
+};
+
 // Sixteen foreground points in structure-of-arrays form: one shadow-ray packet of a point-like
 // light (16 SSE lanes = 4 x 4). Lanes past the end of a tile row have pixel = -1.
 struct alignas(64) PointPacket16 {

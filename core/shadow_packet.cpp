@@ -2,6 +2,8 @@
 
 #include <emmintrin.h>  // SSE2 (baseline x86-64)
 
+#include <bit>
+
 namespace relight {
 namespace {
 
@@ -61,6 +63,13 @@ Generator Selected() {
       HasAvx512() ? internal::GeneratePacketAvx512 : internal::GeneratePacketSse2;
   return g;
 }
+using Appender = size_t (*)(const ShadowPacket16&, const int32_t*, unsigned, ShadowRay1*, int32_t*,
+                            size_t);
+Appender SelectedAppender() {
+  static const Appender a =
+      HasAvx512() ? internal::AppendToStreamAvx512 : internal::AppendToStreamSse2;
+  return a;
+}
 Storer SelectedStorer() {
   static const Storer s =
       HasAvx512() ? internal::StorePacketVisibilityAvx512 : internal::StorePacketVisibilityScalar;
@@ -84,7 +93,47 @@ void StorePacketVisibilityScalar(const PointPacket16& in, const float* tfar, con
     out[in.pixel[i]] = lit ? 1.0f : 0.0f;
   }
 }
+
+// Each group of four lanes is transposed from structure-of-arrays into three 16-byte rows per ray
+// (org+tnear, dir+time, tfar+mask+id+flags), and the rows of the appended lanes are stored at the
+// stream's end, one lane at a time.
+size_t AppendToStreamSse2(const ShadowPacket16& r, const int32_t* pixel, unsigned lanes,
+                          ShadowRay1* out, int32_t* out_pixel, size_t n) {
+  static_assert(sizeof(ShadowRay1) == 12 * sizeof(float));
+  lanes &= 0xFFFFu;
+  for (int g = 0; g < 16 && (lanes >> g) != 0; g += 4) {
+    const unsigned group = (lanes >> g) & 0xFu;
+    if (group == 0) continue;
+    __m128 a0 = _mm_load_ps(r.org_x + g), a1 = _mm_load_ps(r.org_y + g),
+           a2 = _mm_load_ps(r.org_z + g), a3 = _mm_load_ps(r.tnear + g);
+    __m128 b0 = _mm_load_ps(r.dir_x + g), b1 = _mm_load_ps(r.dir_y + g),
+           b2 = _mm_load_ps(r.dir_z + g), b3 = _mm_load_ps(r.time + g);
+    __m128 c0 = _mm_load_ps(r.tfar + g),
+           c1 = _mm_load_ps(reinterpret_cast<const float*>(r.mask + g)),
+           c2 = _mm_load_ps(reinterpret_cast<const float*>(r.id + g)),
+           c3 = _mm_load_ps(reinterpret_cast<const float*>(r.flags + g));
+    _MM_TRANSPOSE4_PS(a0, a1, a2, a3);
+    _MM_TRANSPOSE4_PS(b0, b1, b2, b3);
+    _MM_TRANSPOSE4_PS(c0, c1, c2, c3);
+    const __m128 rows[4][3] = {{a0, b0, c0}, {a1, b1, c1}, {a2, b2, c2}, {a3, b3, c3}};
+    for (unsigned l = group; l != 0; l &= l - 1) {
+      const int j = std::countr_zero(l);
+      float* dst = reinterpret_cast<float*>(out + n);
+      _mm_storeu_ps(dst, rows[j][0]);
+      _mm_storeu_ps(dst + 4, rows[j][1]);
+      _mm_storeu_ps(dst + 8, rows[j][2]);
+      out_pixel[n] = pixel[g + j];
+      ++n;
+    }
+  }
+  return n;
+}
 }  // namespace internal
+
+size_t AppendToStream(const ShadowPacket16& rays, const int32_t* pixel, unsigned lanes,
+                      ShadowRay1* out, int32_t* out_pixel, size_t n) {
+  return SelectedAppender()(rays, pixel, lanes, out, out_pixel, n);
+}
 
 PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
                              const int32_t* enable, ShadowPacket16* out, int32_t* valid) {

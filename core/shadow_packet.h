@@ -5,6 +5,7 @@
 // CPU picks at run time. Both give the same bits (IEEE add, mul, div and sqrt; no FMA contraction).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
 #include "core/packet_layout.h"  // no other project header: see there
@@ -50,6 +51,14 @@ PacketOutcome GeneratePacket(const PointLikeConsts& k, const PointPacket16& in,
 void StorePacketVisibility(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
                            float* out);
 
+// Appends the lanes `lanes` (bit i = lane i) of a generated packet to a ray stream in RTCRay
+// layout, in lane order, and their pixels to `out_pixel`; returns n + the number of lanes. The
+// rays' bits are copied unchanged (the stream traces the packet path's very rays). `out` and
+// `out_pixel` must have room for n + 16 entries: the AVX-512 build stores whole groups of four
+// rays and all sixteen pixels, and what lies past the returned count is scratch.
+size_t AppendToStream(const ShadowPacket16& rays, const int32_t* pixel, unsigned lanes,
+                      ShadowRay1* out, int32_t* out_pixel, size_t n);
+
 // The instruction set GeneratePacket runs on this CPU: "avx512" or "sse2".
 const char* ShadowPacketIsa();
 
@@ -64,6 +73,10 @@ void StorePacketVisibilityScalar(const PointPacket16& in, const float* tfar, con
                                  float* out);
 void StorePacketVisibilityAvx512(const PointPacket16& in, const float* tfar, const PacketOutcome& o,
                                  float* out);
+size_t AppendToStreamSse2(const ShadowPacket16& rays, const int32_t* pixel, unsigned lanes,
+                          ShadowRay1* out, int32_t* out_pixel, size_t n);
+size_t AppendToStreamAvx512(const ShadowPacket16& rays, const int32_t* pixel, unsigned lanes,
+                            ShadowRay1* out, int32_t* out_pixel, size_t n);
 }  // namespace internal
 
 }  // namespace relight

@@ -50,6 +50,17 @@ struct Avx512 {
   static unsigned Bits(M m) { return static_cast<unsigned>(m); }
 };
 
+// The rows of rays 4Q .. 4Q + 3 (quarter Q of the transposed field vectors) at dst + 12 (4Q + j).
+template <int Q>
+void StoreQuarter(const __m512 a[4], const __m512 b[4], const __m512 c[4], float* dst) {
+  for (int j = 0; j < 4; ++j) {
+    float* ray = dst + 12 * (4 * Q + j);
+    _mm_storeu_ps(ray, _mm512_maskz_extractf32x4_ps(0xF, a[j], Q));
+    _mm_storeu_ps(ray + 4, _mm512_maskz_extractf32x4_ps(0xF, b[j], Q));
+    _mm_storeu_ps(ray + 8, _mm512_maskz_extractf32x4_ps(0xF, c[j], Q));
+  }
+}
+
 }  // namespace
 
 namespace internal {
@@ -69,6 +80,49 @@ void StorePacketVisibilityAvx512(const PointPacket16& in, const float* tfar, con
   const __mmask16 lit = static_cast<__mmask16>(o.lit | (o.trace & ~blocked));
   const __m512 value = _mm512_maskz_mov_ps(lit, _mm512_set1_ps(1.0f));
   _mm512_mask_i32scatter_ps(out, written, _mm512_load_si512(in.pixel), value, 4);
+}
+
+// The appended lanes are compressed to the front of each of the twelve field vectors (so lane j
+// of every vector belongs to the j-th appended ray), each 128-bit quarter is transposed 4 x 4 into
+// the three 16-byte rows of four rays, and whole groups of four rays are stored: about a third of
+// the SSE2 build's shuffles and no branch per lane.
+size_t AppendToStreamAvx512(const ShadowPacket16& r, const int32_t* pixel, unsigned lanes,
+                            ShadowRay1* out, int32_t* out_pixel, size_t n) {
+  const __mmask16 m = static_cast<__mmask16>(lanes);
+  // Inline bit arithmetic: -mavx512f does not enable POPCNT.
+  unsigned x = lanes & 0xFFFFu;
+  x = x - ((x >> 1) & 0x5555u);
+  x = (x & 0x3333u) + ((x >> 2) & 0x3333u);
+  x = (x + (x >> 4)) & 0x0F0Fu;
+  const int count = static_cast<int>((x + (x >> 8)) & 0x1Fu);
+  if (count == 0) return n;
+  auto take = [m](const void* field) {
+    return _mm512_maskz_compress_ps(m, _mm512_load_ps(static_cast<const float*>(field)));
+  };
+  // (The zero-masked forms with full masks: GCC 12's plain ones trip -Wmaybe-uninitialized, as
+  // with Sqrt above.) Rows of four rays per 128-bit quarter q: row j of quarter q is ray 4q + j.
+  auto transpose = [](__m512 x0, __m512 x1, __m512 x2, __m512 x3, __m512 rows[4]) {
+    const __m512 t0 = _mm512_maskz_unpacklo_ps(0xFFFF, x0, x1),
+                 t1 = _mm512_maskz_unpacklo_ps(0xFFFF, x2, x3);
+    const __m512 t2 = _mm512_maskz_unpackhi_ps(0xFFFF, x0, x1),
+                 t3 = _mm512_maskz_unpackhi_ps(0xFFFF, x2, x3);
+    rows[0] = _mm512_maskz_shuffle_ps(0xFFFF, t0, t1, 0x44);
+    rows[1] = _mm512_maskz_shuffle_ps(0xFFFF, t0, t1, 0xEE);
+    rows[2] = _mm512_maskz_shuffle_ps(0xFFFF, t2, t3, 0x44);
+    rows[3] = _mm512_maskz_shuffle_ps(0xFFFF, t2, t3, 0xEE);
+  };
+  __m512 a[4], b[4], c[4];
+  transpose(take(r.org_x), take(r.org_y), take(r.org_z), take(r.tnear), a);
+  transpose(take(r.dir_x), take(r.dir_y), take(r.dir_z), take(r.time), b);
+  transpose(take(r.tfar), take(r.mask), take(r.id), take(r.flags), c);
+  float* dst = reinterpret_cast<float*>(out + n);
+  // Quarter by quarter, up to the last appended ray's group of four.
+  StoreQuarter<0>(a, b, c, dst);
+  if (count > 4) StoreQuarter<1>(a, b, c, dst);
+  if (count > 8) StoreQuarter<2>(a, b, c, dst);
+  if (count > 12) StoreQuarter<3>(a, b, c, dst);
+  _mm512_storeu_si512(out_pixel + n, _mm512_maskz_compress_epi32(m, _mm512_loadu_si512(pixel)));
+  return n + static_cast<size_t>(count);
 }
 
 }  // namespace internal

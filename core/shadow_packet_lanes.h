@@ -40,12 +40,16 @@ PacketOutcome GenerateLanes(const PointLikeConsts& k, const PointPacket16& in,
     } else {
       wx = S::Sub(lx, px), wy = S::Sub(ly, py), wz = S::Sub(lz, pz);
       const V r2 = Dot3<S>(wx, wy, wz, wx, wy, wz);
-      const V dist = S::Sqrt(r2);
-      range_m = S::Gt(dist, S::Set(k.range));
       at_m = S::Ngt(r2, zero);  // at the light: no direction, no irradiance
-      if (k.spot)
-        cone_m = S::Ngt(S::Neg(Dot3<S>(S::Set(k.ax), S::Set(k.ay), S::Set(k.az), wx, wy, wz)),
-                        S::Mul(S::Set(k.cos_outer), dist));
+      // The distance only where a test reads it: no float exceeds an infinite range (NaN > inf
+      // is false as well), so a light without range or cone skips the square root exactly.
+      if (k.spot || k.range < __builtin_inff()) {
+        const V dist = S::Sqrt(r2);
+        range_m = S::Gt(dist, S::Set(k.range));
+        if (k.spot)
+          cone_m = S::Ngt(S::Neg(Dot3<S>(S::Set(k.ax), S::Set(k.ay), S::Set(k.az), wx, wy, wz)),
+                          S::Mul(S::Set(k.cos_outer), dist));
+      }
     }
     const M facing_m = S::Ngt(Dot3<S>(nx, ny, nz, wx, wy, wz), zero);
     // SpawnShadowRay: origin moved by `offset` along the normal (toward the light), tnear =

@@ -1,6 +1,6 @@
 #include "core/visibility.h"
 
-#include <emmintrin.h>  // SSE2 (baseline x86-64): AppendLanes' transposes
+#include <emmintrin.h>  // SSE2 (baseline x86-64): StreamZeros' non-temporal stores, prefetches
 #include <tbb/blocked_range.h>
 #include <tbb/combinable.h>
 #include <tbb/enumerable_thread_specific.h>
@@ -255,6 +255,18 @@ PointLikeConsts MakePointLikeConsts(const LightPlan& plan, double footprint_fact
   return k;
 }
 
+// Zeros with non-temporal stores: the result is several MB per reference, written once here and
+// read back only where a lane writes a pixel, so ordinary stores would read every line in first
+// and push the BVH out of the caches the traversal runs from.
+void StreamZeros(float* p, size_t n) {
+  size_t i = 0;
+  for (; i < n && (reinterpret_cast<uintptr_t>(p + i) & 15u) != 0; ++i) p[i] = 0.0f;
+  const __m128 zero = _mm_setzero_ps();
+  for (; i + 4 <= n; i += 4) _mm_stream_ps(p + i, zero);
+  for (; i < n; ++i) p[i] = 0.0f;
+  _mm_sfence();  // the streamed zeros are ordered before the lanes' stores to the same lines
+}
+
 // Initialises the image rows of one tile row of the result: the previous mask (incremental
 // updates) or zeros (background and left-out pixels are 0). Called from TBB tasks (area lights:
 // the row's own task; point-like lights: a parallel loop before tracing), so the 4-byte-per-pixel
@@ -266,7 +278,7 @@ void InitRows(const Pass& pass, int tile_row) {
   if (pass.previous != nullptr)
     std::copy_n(pass.previous + begin, count, pass.out + begin);
   else
-    std::fill_n(pass.out + begin, count, 0.0f);
+    StreamZeros(pass.out + begin, count);
 }
 
 // Set lanes of a 16-lane mask. Inline bit arithmetic: the build targets baseline x86-64 (no
@@ -277,6 +289,18 @@ inline int CountLanes(unsigned mask) {
   x = (x & 0x3333u) + ((x >> 2) & 0x3333u);
   x = (x + (x >> 4)) & 0x0F0Fu;
   return static_cast<int>((x + (x >> 8)) & 0x1Fu);
+}
+
+// Generation waits on memory, not on arithmetic (perf: a third of its samples on the first load
+// of a packet): the points are read once per pass, 576 bytes per packet, in bursts between
+// traversals that the hardware prefetcher does not follow far enough. Packets this far ahead are
+// requested while the current one is generated (past the task's range too: the next range's
+// first packets, whichever thread takes them).
+constexpr int64_t kPrefetchPackets = 2;
+inline void PrefetchPacket(const PointPacket16& packet) {
+  const char* bytes = reinterpret_cast<const char*>(&packet);
+  for (size_t line = 0; line < sizeof(PointPacket16); line += 64)
+    _mm_prefetch(bytes + line, _MM_HINT_T0);
 }
 
 // One packet of an update pass: `mode` (null: a full pass) enables the lanes to retrace and marks
@@ -307,12 +331,14 @@ PacketOutcome GenerateCountedPacket(const PointLikeConsts& k, const PointPacket1
 void TracePackets(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e,
                   LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();
+  const int64_t npackets = static_cast<int64_t>(packets.size());
   alignas(64) ShadowPacket16 rays;
   alignas(64) int32_t valid[16];
   alignas(64) int32_t enable[16];
   alignas(64) int32_t secondary[16];
   const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
   for (int64_t p = b; p < e; ++p) {
+    if (p + kPrefetchPackets < npackets) PrefetchPacket(packets[p + kPrefetchPackets]);
     const PointPacket16& in = packets[p];
     unsigned secondary_bits = 0;
     const PacketOutcome o =
@@ -423,54 +449,22 @@ void EnsureStreamCapacity(RowBuffers* buf, size_t rays) {
   buf->stream_capacity = rays;
 }
 
-// Appends the traced lanes `bits` of a generated packet to a stream in RTCRay layout: each group
-// of four lanes is transposed from structure-of-arrays into three 16-byte rows per ray
-// (org+tnear, dir+time, tfar+mask+id+flags), and the rows of traced lanes are stored at the
-// stream's end. Bits are copied unchanged (the same rays as the packet path).
-size_t AppendLanes(const ShadowPacket16& r, const PointPacket16& in, unsigned bits, ShadowRay1* out,
-                   int32_t* out_pixel, size_t n) {
-  static_assert(sizeof(ShadowRay1) == 12 * sizeof(float));
-  for (int g = 0; g < 16 && (bits >> g) != 0; g += 4) {
-    const unsigned lanes = (bits >> g) & 0xFu;
-    if (lanes == 0) continue;
-    __m128 a0 = _mm_load_ps(r.org_x + g), a1 = _mm_load_ps(r.org_y + g),
-           a2 = _mm_load_ps(r.org_z + g), a3 = _mm_load_ps(r.tnear + g);
-    __m128 b0 = _mm_load_ps(r.dir_x + g), b1 = _mm_load_ps(r.dir_y + g),
-           b2 = _mm_load_ps(r.dir_z + g), b3 = _mm_load_ps(r.time + g);
-    __m128 c0 = _mm_load_ps(r.tfar + g),
-           c1 = _mm_load_ps(reinterpret_cast<const float*>(r.mask + g)),
-           c2 = _mm_load_ps(reinterpret_cast<const float*>(r.id + g)),
-           c3 = _mm_load_ps(reinterpret_cast<const float*>(r.flags + g));
-    _MM_TRANSPOSE4_PS(a0, a1, a2, a3);
-    _MM_TRANSPOSE4_PS(b0, b1, b2, b3);
-    _MM_TRANSPOSE4_PS(c0, c1, c2, c3);
-    const __m128 rows[4][3] = {{a0, b0, c0}, {a1, b1, c1}, {a2, b2, c2}, {a3, b3, c3}};
-    for (unsigned l = lanes; l != 0; l &= l - 1) {
-      const int j = std::countr_zero(l);
-      float* dst = reinterpret_cast<float*>(out + n);
-      _mm_storeu_ps(dst, rows[j][0]);
-      _mm_storeu_ps(dst + 4, rows[j][1]);
-      _mm_storeu_ps(dst + 8, rows[j][2]);
-      out_pixel[n] = in.pixel[g + j];
-      ++n;
-    }
-  }
-  return n;
-}
-
 // Point-like lights, ShadowTracing::kStream: the row's packets are generated as in
 // TracePackets, their traced lanes compacted into one stream per BVH, traced by
 // rtcOccluded1M.
 void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e, RowBuffers* buf,
                  LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();
+  const int64_t npackets = static_cast<int64_t>(packets.size());
   alignas(64) ShadowPacket16 rays;
   alignas(64) int32_t valid[16];
   alignas(64) int32_t enable[16];
   const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
-  EnsureStreamCapacity(buf, static_cast<size_t>(16 * (e - b)));
+  // 16 rays per packet, and AppendToStream's scratch of 16 past the end.
+  EnsureStreamCapacity(buf, static_cast<size_t>(16 * (e - b) + 16));
   size_t n[3] = {0, 0, 0};
   for (int64_t p = b; p < e; ++p) {
+    if (p + kPrefetchPackets < npackets) PrefetchPacket(packets[p + kPrefetchPackets]);
     const PointPacket16& in = packets[p];
     unsigned secondary_bits = 0;
     const PacketOutcome o =
@@ -482,12 +476,12 @@ void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t 
     }
     const unsigned to_secondary = o.trace & secondary_bits;
     n[kTracePrimary] =
-        AppendLanes(rays, in, o.trace & ~to_secondary, buf->stream[kTracePrimary].get(),
-                    buf->stream_pixel[kTracePrimary].get(), n[kTracePrimary]);
+        AppendToStream(rays, in.pixel, o.trace & ~to_secondary, buf->stream[kTracePrimary].get(),
+                       buf->stream_pixel[kTracePrimary].get(), n[kTracePrimary]);
     if (to_secondary != 0)
       n[kTraceSecondary] =
-          AppendLanes(rays, in, to_secondary, buf->stream[kTraceSecondary].get(),
-                      buf->stream_pixel[kTraceSecondary].get(), n[kTraceSecondary]);
+          AppendToStream(rays, in.pixel, to_secondary, buf->stream[kTraceSecondary].get(),
+                         buf->stream_pixel[kTraceSecondary].get(), n[kTraceSecondary]);
   }
   for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
     if (n[m] == 0) continue;

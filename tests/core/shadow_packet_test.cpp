@@ -1,7 +1,8 @@
 // The SSE2 and AVX-512 builds of the shadow-packet generator give the same bits, lane for lane,
 // for every kind of point-like light and every decision (traced, lit without a ray, out of range,
-// outside the cone, facing away, at the light, empty and disabled lanes), and both stores of a
-// packet's answers write what the rule says.
+// outside the cone, facing away, at the light, empty and disabled lanes), both stores of a
+// packet's answers write what the rule says, and both stream writers copy the lanes they are
+// given.
 #include "core/shadow_packet.h"
 
 #include <gtest/gtest.h>
@@ -56,7 +57,8 @@ Generated Generate(F f, const PointLikeConsts& k, const PointPacket16& in, const
 PointLikeConsts Light(const std::string& kind) {
   PointLikeConsts k;
   k.lx = 0.3f, k.ly = -0.2f, k.lz = 1.5f;
-  k.range = kind == "range" ? 2.0f : 3.4e38f;
+  // "unbounded": no range at all (the generator then skips the distance's square root).
+  k.range = kind == "range" ? 2.0f : kind == "unbounded" ? INFINITY : 3.4e38f;
   k.light_error = 1e-6f;
   k.factor = 0.5f;
   k.max_error = 1e-5f;
@@ -76,7 +78,7 @@ TEST(ShadowPacket, Avx512BuildEqualsSse2BuildBitForBit) {
   if (std::string(ShadowPacketIsa()) != "avx512") GTEST_SKIP() << "no AVX-512F on this CPU";
   std::mt19937 rng(20261214);
   PacketOutcome seen;  // every decision must occur at least once over the packets
-  for (const char* kind : {"point", "range", "spot", "directional"}) {
+  for (const char* kind : {"point", "unbounded", "range", "spot", "directional"}) {
     const PointLikeConsts k = Light(kind);
     for (int trial = 0; trial < 200; ++trial) {
       const PointPacket16 in = RandomPacket(rng, k);
@@ -153,6 +155,58 @@ TEST(ShadowPacket, StoreWritesEachDecidedLaneAtItsPixel) {
   }
   EXPECT_GT(ones, 100);
   EXPECT_GT(zeros, 100);
+}
+
+// The stream writer: the chosen lanes, in lane order, each ray's twelve fields bit for bit as in
+// the packet and its pixel; what lies before the stream's end is not touched. Every build, on
+// random packets (distinct bit patterns per field and lane) and lane sets (none, all, one, any).
+TEST(ShadowPacket, AppendToStreamCopiesTheChosenLanesInOrder) {
+  std::mt19937 rng(20261222);
+  std::uniform_int_distribution<uint32_t> bits;
+  using Append =
+      size_t (*)(const ShadowPacket16&, const int32_t*, unsigned, ShadowRay1*, int32_t*, size_t);
+  std::vector<Append> builds{internal::AppendToStreamSse2, AppendToStream};
+  if (std::string(ShadowPacketIsa()) == "avx512") builds.push_back(internal::AppendToStreamAvx512);
+  int appended = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    alignas(64) ShadowPacket16 rays;
+    uint32_t* words = reinterpret_cast<uint32_t*>(&rays);
+    for (size_t w = 0; w < sizeof(rays) / 4; ++w) words[w] = bits(rng);
+    alignas(64) int32_t pixel[16];
+    for (int i = 0; i < 16; ++i) pixel[i] = static_cast<int32_t>(bits(rng) >> 1);
+    const unsigned lanes = trial == 0   ? 0u
+                           : trial == 1 ? 0xFFFFu
+                           : trial < 18 ? 1u << (trial - 2)
+                                        : bits(rng) & 0xFFFFu;
+    const size_t start = static_cast<size_t>(trial % 7);
+    for (Append append : builds) {
+      ShadowRay1 out[7 + 16 + 16];
+      int32_t out_pixel[7 + 16 + 16];
+      std::memset(out, 0xCD, sizeof(out));
+      std::memset(out_pixel, 0xCD, sizeof(out_pixel));
+      const size_t end = append(rays, pixel, lanes, out, out_pixel, start);
+      size_t k = start;
+      for (int i = 0; i < 16; ++i) {
+        if (!((lanes >> i) & 1u)) continue;
+        const ShadowRay1& r = out[k];
+        // Field f of RTCRay layout is word f of the ray; in the packet, word 16 f + lane.
+        const uint32_t* got = reinterpret_cast<const uint32_t*>(&r);
+        for (int f = 0; f < 12; ++f)
+          ASSERT_EQ(got[f], words[16 * f + i])
+              << "trial " << trial << " lane " << i << " field " << f;
+        ASSERT_EQ(out_pixel[k], pixel[i]);
+        ++k;
+        ++appended;
+      }
+      ASSERT_EQ(end, k) << "trial " << trial;
+      for (size_t j = 0; j < start; ++j) {
+        const uint8_t* b = reinterpret_cast<const uint8_t*>(&out[j]);
+        for (size_t x = 0; x < sizeof(ShadowRay1); ++x) ASSERT_EQ(b[x], 0xCD);
+        ASSERT_EQ(static_cast<uint32_t>(out_pixel[j]), 0xCDCDCDCDu);
+      }
+    }
+  }
+  EXPECT_GT(appended, 1000);
 }
 
 }  // namespace
