@@ -28,17 +28,19 @@
 #include <xmmintrin.h>
 
 #include <algorithm>
-#include <functional>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <map>
 #include <memory>
 #include <numbers>
+#include <numeric>
 #include <optional>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -482,10 +484,16 @@ void PrintRatios(int reps) {
   std::vector<Method> m = Methods();
   const double load0 = LoadAverage();
   for (auto& x : m) x.run(t);  // warm-up (page in buffers, TBB workers)
+  // Interleaved, in a new random order each round (fixed seed): with a fixed cyclic order each
+  // method always ran after the same one and inherited its state (the heap's top, freshly mapped
+  // pages: the "page faults per call" stuck to one method per run).
+  std::mt19937 order_rng(20261222);
+  std::vector<size_t> order(m.size());
+  std::iota(order.begin(), order.end(), size_t{0});
   for (int rep = 0; rep < reps; ++rep) {
-    // Interleaved, rotating the start so that no method always runs first.
-    for (size_t j = 0; j < m.size(); ++j) {
-      Method& x = m[(j + rep) % m.size()];
+    std::shuffle(order.begin(), order.end(), order_rng);
+    for (size_t j : order) {
+      Method& x = m[j];
       const double t0 = NowMs(), c0 = CpuMs();
       const int64_t f0 = MinorFaults();
       const int64_t rays = x.run(t);

@@ -449,9 +449,11 @@ void EnsureStreamCapacity(RowBuffers* buf, size_t rays) {
   buf->stream_capacity = rays;
 }
 
-// Point-like lights, ShadowTracing::kStream: the row's packets are generated as in
-// TracePackets, their traced lanes compacted into one stream per BVH, traced by
-// rtcOccluded1M.
+// Point-like lights, ShadowTracing::kStream: packets are generated as in TracePackets, their
+// traced lanes compacted into one stream per BVH, traced by rtcOccluded1M. In chunks of
+// kPacketsPerTask packets whatever range TBB hands out (the auto partitioner's first ranges hold
+// hundreds of packets): a chunk's stream (about 24 KB) stays in L1/L2 from its generation to its
+// traversal, where a whole range's streams (MB) went out to memory and back.
 void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e, RowBuffers* buf,
                  LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();
@@ -461,34 +463,37 @@ void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t 
   alignas(64) int32_t enable[16];
   const uint8_t* mode = pass.mode != nullptr ? pass.mode->ptr<uint8_t>(0) : nullptr;
   // 16 rays per packet, and AppendToStream's scratch of 16 past the end.
-  EnsureStreamCapacity(buf, static_cast<size_t>(16 * (e - b) + 16));
-  size_t n[3] = {0, 0, 0};
-  for (int64_t p = b; p < e; ++p) {
-    if (p + kPrefetchPackets < npackets) PrefetchPacket(packets[p + kPrefetchPackets]);
-    const PointPacket16& in = packets[p];
-    unsigned secondary_bits = 0;
-    const PacketOutcome o =
-        GenerateCountedPacket(k, in, mode, enable, &rays, valid, &secondary_bits, c);
-    const unsigned decided = o.lit | o.range | o.cone | o.facing;
-    for (unsigned bits = decided; bits != 0; bits &= bits - 1) {
-      const int i = std::countr_zero(bits);
-      pass.out[in.pixel[i]] = (o.lit >> i) & 1u ? 1.0f : 0.0f;
+  EnsureStreamCapacity(buf, static_cast<size_t>(16 * kPacketsPerTask + 16));
+  for (int64_t chunk = b; chunk < e; chunk += kPacketsPerTask) {
+    const int64_t chunk_end = std::min(e, chunk + kPacketsPerTask);
+    size_t n[3] = {0, 0, 0};
+    for (int64_t p = chunk; p < chunk_end; ++p) {
+      if (p + kPrefetchPackets < npackets) PrefetchPacket(packets[p + kPrefetchPackets]);
+      const PointPacket16& in = packets[p];
+      unsigned secondary_bits = 0;
+      const PacketOutcome o =
+          GenerateCountedPacket(k, in, mode, enable, &rays, valid, &secondary_bits, c);
+      const unsigned decided = o.lit | o.range | o.cone | o.facing;
+      for (unsigned bits = decided; bits != 0; bits &= bits - 1) {
+        const int i = std::countr_zero(bits);
+        pass.out[in.pixel[i]] = (o.lit >> i) & 1u ? 1.0f : 0.0f;
+      }
+      const unsigned to_secondary = o.trace & secondary_bits;
+      n[kTracePrimary] =
+          AppendToStream(rays, in.pixel, o.trace & ~to_secondary, buf->stream[kTracePrimary].get(),
+                         buf->stream_pixel[kTracePrimary].get(), n[kTracePrimary]);
+      if (to_secondary != 0)
+        n[kTraceSecondary] =
+            AppendToStream(rays, in.pixel, to_secondary, buf->stream[kTraceSecondary].get(),
+                           buf->stream_pixel[kTraceSecondary].get(), n[kTraceSecondary]);
     }
-    const unsigned to_secondary = o.trace & secondary_bits;
-    n[kTracePrimary] =
-        AppendToStream(rays, in.pixel, o.trace & ~to_secondary, buf->stream[kTracePrimary].get(),
-                       buf->stream_pixel[kTracePrimary].get(), n[kTracePrimary]);
-    if (to_secondary != 0)
-      n[kTraceSecondary] =
-          AppendToStream(rays, in.pixel, to_secondary, buf->stream[kTraceSecondary].get(),
-                         buf->stream_pixel[kTraceSecondary].get(), n[kTraceSecondary]);
-  }
-  for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
-    if (n[m] == 0) continue;
-    ShadowRay1* s = buf->stream[m].get();
-    pass.bvh[m]->OccludedStream(std::span<ShadowRay1>(s, n[m]));
-    const int32_t* pix = buf->stream_pixel[m].get();
-    for (size_t i = 0; i < n[m]; ++i) pass.out[pix[i]] = s[i].tfar < 0.0f ? 0.0f : 1.0f;
+    for (int m = kTracePrimary; m <= kTraceSecondary; ++m) {
+      if (n[m] == 0) continue;
+      ShadowRay1* s = buf->stream[m].get();
+      pass.bvh[m]->OccludedStream(std::span<ShadowRay1>(s, n[m]));
+      const int32_t* pix = buf->stream_pixel[m].get();
+      for (size_t i = 0; i < n[m]; ++i) pass.out[pix[i]] = s[i].tfar < 0.0f ? 0.0f : 1.0f;
+    }
   }
 }
 
