@@ -37,12 +37,13 @@ struct ShadowRay1 {
 };
 
 // Sixteen foreground points in structure-of-arrays form: one shadow-ray packet of a point-like
-// light (16 SSE lanes = 4 x 4). Lanes past the end of a tile row have pixel = -1.
+// light (16 SSE lanes = 4 x 4). Lanes past the end of a tile row have pixel = -1. 512 bytes: the
+// offset's float part, gamma(8) |p|_1, is not stored but recomputed by the generator from the
+// point (a pass reads every packet once and waits on memory, not on arithmetic).
 struct alignas(64) PointPacket16 {
   float px[16], py[16], pz[16];  // VisibilityPoint::p
   float nx[16], ny[16], nz[16];  // VisibilityPoint::n
   float footprint[16];           // VisibilityPoint::footprint
-  float float_error[16];         // gamma(8) (|px| + |py| + |pz|), in float: the offset's float part
   int32_t pixel[16];             // VisibilityPoint::pixel, -1 = empty lane
 };
 

@@ -65,8 +65,9 @@ struct ValidationOptions {
 // Checks sizes, finiteness and ranges of every plane. `ref` is modified in two cases only: a
 // denormal disparity (depth beyond ~8.5e37) becomes 0, background, always (tracing threads run
 // with denormals-are-zero); and with options.mask_non_finite the masked pixels. (cv::Mat planes
-// share their data: a caller that keeps a copy of the planes sees the change.) Errors are INVALID_ARGUMENT (bad data) or
-// RESOURCE_EXHAUSTED (size limits) and name the image, the plane and the first bad pixel.
+// share their data: a caller that keeps a copy of the planes sees the change.) Errors are
+// INVALID_ARGUMENT (bad data) or RESOURCE_EXHAUSTED (size limits) and name the image, the plane and
+// the first bad pixel.
 Status ValidateReference(ReferenceImage& ref, const ValidationOptions& options = {},
                          int* masked_pixels = nullptr);
 

@@ -23,6 +23,7 @@ struct Sse2 {
   static V Div(V a, V b) { return _mm_div_ps(a, b); }
   static V Sqrt(V a) { return _mm_sqrt_ps(a); }
   static V Neg(V a) { return _mm_xor_ps(a, _mm_set1_ps(-0.0f)); }
+  static V Abs(V a) { return _mm_andnot_ps(_mm_set1_ps(-0.0f), a); }
   static M Gt(V a, V b) { return _mm_cmpgt_ps(a, b); }
   static M Ngt(V a, V b) { return _mm_cmpngt_ps(a, b); }
   static M None() { return _mm_setzero_ps(); }

@@ -23,6 +23,7 @@ struct PointLikeConsts {
   float light_error = 0;         // float error bound of the light point (SpawnShadowRay's rule)
   float factor = 0;              // VisibilityOptions::footprint_factor
   float max_error = 0;           // VisibilityInput::occluder_max_error
+  float gamma8 = 0;              // FloatGamma(8) in float: the offset's float part is gamma8 |p|_1
 };
 
 // Per-lane outcome of one packet, as 16-bit lane masks (bit i = lane i).

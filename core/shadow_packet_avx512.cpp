@@ -29,6 +29,10 @@ struct Avx512 {
     return _mm512_castsi512_ps(
         _mm512_xor_epi32(_mm512_castps_si512(a), _mm512_set1_epi32(INT32_MIN)));
   }
+  static V Abs(V a) {
+    return _mm512_castsi512_ps(
+        _mm512_and_epi32(_mm512_castps_si512(a), _mm512_set1_epi32(INT32_MAX)));
+  }
   static M Gt(V a, V b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
   static M Ngt(V a, V b) { return _mm512_cmp_ps_mask(a, b, _CMP_NGT_UQ); }
   static M None() { return 0; }
@@ -89,12 +93,9 @@ void StorePacketVisibilityAvx512(const PointPacket16& in, const float* tfar, con
 size_t AppendToStreamAvx512(const ShadowPacket16& r, const int32_t* pixel, unsigned lanes,
                             ShadowRay1* out, int32_t* out_pixel, size_t n) {
   const __mmask16 m = static_cast<__mmask16>(lanes);
-  // Inline bit arithmetic: -mavx512f does not enable POPCNT.
-  unsigned x = lanes & 0xFFFFu;
-  x = x - ((x >> 1) & 0x5555u);
-  x = (x & 0x3333u) + ((x >> 2) & 0x3333u);
-  x = (x + (x >> 4)) & 0x0F0Fu;
-  const int count = static_cast<int>((x + (x >> 8)) & 0x1Fu);
+  // The builtin, not <bit> (no standard header here, core/packet_layout.h): -mavx512f implies
+  // POPCNT in GCC, so it is one instruction.
+  const int count = __builtin_popcount(lanes & 0xFFFFu);
   if (count == 0) return n;
   auto take = [m](const void* field) {
     return _mm512_maskz_compress_ps(m, _mm512_load_ps(static_cast<const float*>(field)));

@@ -4,6 +4,7 @@
 // meet at link time.
 //
 // S provides: Zero, Set(float), Load(const float*), Add, Sub, Mul, Div, Sqrt, Neg (sign flip),
+// Abs (sign cleared),
 // Gt (ordered >), Ngt (not >, true for NaN), None (empty mask), And, AndNot(a, b) = ~a & b,
 // Or, Occupied(const int32_t*) (lanes with pixel >= 0), Enabled(const int32_t*) (lanes = -1),
 // Keep(M, V) (V in the mask's lanes, +0 elsewhere), Store(float*, V), StoreInt(uint32_t*, int),
@@ -23,7 +24,7 @@ PacketOutcome GenerateLanes(const PointLikeConsts& k, const PointPacket16& in,
   PacketOutcome o;
   const V zero = S::Zero();
   const V lx = S::Set(k.lx), ly = S::Set(k.ly), lz = S::Set(k.lz);
-  const V factor = S::Set(k.factor), max_error = S::Set(k.max_error);
+  const V factor = S::Set(k.factor), max_error = S::Set(k.max_error), gamma8 = S::Set(k.gamma8);
   for (int g = 0; g < 16; g += S::kWidth) {
     M on = S::Occupied(in.pixel + g);
     if (enable != nullptr) on = S::And(on, S::Enabled(enable + g));
@@ -54,8 +55,11 @@ PacketOutcome GenerateLanes(const PointLikeConsts& k, const PointPacket16& in,
     const M facing_m = S::Ngt(Dot3<S>(nx, ny, nz, wx, wy, wz), zero);
     // SpawnShadowRay: origin moved by `offset` along the normal (toward the light), tnear =
     // offset, the ray stops short of the light by offset + the light point's float error.
-    const V offset = S::Add(S::Add(S::Mul(factor, S::Load(in.footprint + g)), max_error),
-                            S::Load(in.float_error + g));
+    // The float part as VisibilitySurface computed it before (and FloatErrorBound, in float):
+    // gamma(8) * ((|px| + |py|) + |pz|).
+    const V float_error = S::Mul(gamma8, S::Add(S::Add(S::Abs(px), S::Abs(py)), S::Abs(pz)));
+    const V offset =
+        S::Add(S::Add(S::Mul(factor, S::Load(in.footprint + g)), max_error), float_error);
     const V ox = S::Add(px, S::Mul(offset, nx));
     const V oy = S::Add(py, S::Mul(offset, ny));
     const V oz = S::Add(pz, S::Mul(offset, nz));

@@ -23,8 +23,9 @@ namespace relight {
 namespace {
 
 constexpr int kTile = kVisibilityTile;  // one coherent packet of 16 per sample index
-// Point-like passes: the smallest range of packets one TBB task traces (about 512 rays; a task
-// costs ~1 us, a packet ~1 us).
+// Point-like passes: the grain of the packet loop (about 512 rays; a task costs ~1 us, a packet
+// ~1 us). TBB's auto partitioner stops splitting where it sees no need, so a task's range is
+// often larger (60 and 120 packets measured on 2 threads); streams are cut to this size anyway.
 constexpr int64_t kPacketsPerTask = 32;
 constexpr int kExactBatchStrata = 64;  // strata per batch of an exact area-light pass
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -249,6 +250,7 @@ PointLikeConsts MakePointLikeConsts(const LightPlan& plan, double footprint_fact
   k.az = f(plan.axis.z());
   k.cos_outer = f(plan.cos_outer);
   k.range = FloatAtMost(plan.unit.range);
+  k.gamma8 = static_cast<float>(FloatGamma(8));
   k.light_error = f(FloatErrorBound(plan.local_position));
   k.factor = f(footprint_factor);
   k.max_error = f(occluder_max_error);
@@ -264,7 +266,9 @@ void StreamZeros(float* p, size_t n) {
   const __m128 zero = _mm_setzero_ps();
   for (; i + 4 <= n; i += 4) _mm_stream_ps(p + i, zero);
   for (; i < n; ++i) p[i] = 0.0f;
-  _mm_sfence();  // the streamed zeros are ordered before the lanes' stores to the same lines
+  // Non-temporal stores are weakly ordered: fenced before the task ends, so the zeros are visible
+  // to whichever thread then writes the lanes' answers to the same lines (after TBB's join).
+  _mm_sfence();
 }
 
 // Initialises the image rows of one tile row of the result: the previous mask (incremental
@@ -294,8 +298,8 @@ inline int CountLanes(unsigned mask) {
 // Generation waits on memory, not on arithmetic (perf: a third of its samples on the first load
 // of a packet): the points are read once per pass, 576 bytes per packet, in bursts between
 // traversals that the hardware prefetcher does not follow far enough. Packets this far ahead are
-// requested while the current one is generated (past the task's range too: the next range's
-// first packets, whichever thread takes them).
+// requested while the current one is generated (past the task's range too: the next packets are
+// often this thread's next range).
 constexpr int64_t kPrefetchPackets = 2;
 inline void PrefetchPacket(const PointPacket16& packet) {
   const char* bytes = reinterpret_cast<const char*>(&packet);
@@ -451,9 +455,9 @@ void EnsureStreamCapacity(RowBuffers* buf, size_t rays) {
 
 // Point-like lights, ShadowTracing::kStream: packets are generated as in TracePackets, their
 // traced lanes compacted into one stream per BVH, traced by rtcOccluded1M. In chunks of
-// kPacketsPerTask packets whatever range TBB hands out (the auto partitioner's first ranges hold
-// hundreds of packets): a chunk's stream (about 24 KB) stays in L1/L2 from its generation to its
-// traversal, where a whole range's streams (MB) went out to memory and back.
+// kPacketsPerTask packets whatever range TBB hands out (ranges of 120 packets, 92 KB of rays,
+// measured on 2 threads): a chunk's stream (about 24 KB) stays in L1/L2 from its generation to
+// its traversal.
 void TraceStream(const Pass& pass, const PointLikeConsts& k, int64_t b, int64_t e, RowBuffers* buf,
                  LightUpdateStats* c) {
   const std::vector<PointPacket16>& packets = pass.surface->packets();

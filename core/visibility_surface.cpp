@@ -9,7 +9,6 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/log.h"
-#include "core/shadow_ray.h"  // FloatGamma: the packets' float error bound
 
 namespace relight {
 namespace {
@@ -131,7 +130,6 @@ StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& inpu
     s.packet_row_begin_[r + 1] =
         s.packet_row_begin_[r] + (s.row_begin_[r + 1] - s.row_begin_[r] + 15) / 16;
   s.packets_.resize(static_cast<size_t>(s.packet_row_begin_.back()));
-  const float g8 = static_cast<float>(FloatGamma(8));
   tbb::parallel_for(
       tbb::blocked_range<int>(0, tile_rows, 1), [&](const tbb::blocked_range<int>& rr) {
         for (int r = rr.begin(); r < rr.end(); ++r) {
@@ -149,8 +147,6 @@ StatusOr<VisibilitySurface> VisibilitySurface::Build(const VisibilityInput& inpu
               pk.px[i] = sp.p[0], pk.py[i] = sp.p[1], pk.pz[i] = sp.p[2];
               pk.nx[i] = sp.n[0], pk.ny[i] = sp.n[1], pk.nz[i] = sp.n[2];
               pk.footprint[i] = sp.footprint;
-              // As the scalar form: g8 * (|x| + |y| + |z|) in float.
-              pk.float_error[i] = g8 * (std::abs(sp.p[0]) + std::abs(sp.p[1]) + std::abs(sp.p[2]));
               pk.pixel[i] = sp.pixel;
             }
           }

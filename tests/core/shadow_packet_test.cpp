@@ -29,7 +29,6 @@ PointPacket16 RandomPacket(std::mt19937& rng, const PointLikeConsts& k) {
     if (len > 0) nx /= len, ny /= len, nz /= len;
     p.nx[i] = nx, p.ny[i] = ny, p.nz[i] = nz;
     p.footprint[i] = fp(rng);
-    p.float_error[i] = 1e-6f * (std::abs(p.px[i]) + std::abs(p.py[i]) + std::abs(p.pz[i]));
     p.pixel[i] = i;
   }
   p.pixel[5] = -1;  // an empty lane
@@ -37,6 +36,12 @@ PointPacket16 RandomPacket(std::mt19937& rng, const PointLikeConsts& k) {
   p.px[7] = k.lx, p.py[7] = k.ly, p.pz[7] = k.lz;
   p.px[9] = k.lx + 1e-4f, p.py[9] = k.ly, p.pz[9] = k.lz;
   return p;
+}
+
+int CountBits(unsigned x) {
+  int n = 0;
+  for (; x != 0; x &= x - 1) ++n;
+  return n;
 }
 
 struct Generated {
@@ -62,6 +67,7 @@ PointLikeConsts Light(const std::string& kind) {
   k.light_error = 1e-6f;
   k.factor = 0.5f;
   k.max_error = 1e-5f;
+  k.gamma8 = 1e-6f;  // larger than FloatGamma(8), so that the float part moves the rays visibly
   if (kind == "directional") {
     k.directional = true;
     k.tx = 0.0f, k.ty = 0.6f, k.tz = 0.8f;
@@ -107,6 +113,37 @@ TEST(ShadowPacket, Avx512BuildEqualsSse2BuildBitForBit) {
   EXPECT_NE(seen.range, 0u);
   EXPECT_NE(seen.cone, 0u);
   EXPECT_NE(seen.facing, 0u);
+}
+
+// A light without range skips the distance's square root: exactly the packets of a light whose
+// range no point reaches (3.4e38, where the square root is taken and compared), bit for bit, in
+// the build every CPU runs (SSE2) and, where present, the AVX-512 one.
+TEST(ShadowPacket, UnboundedLightEqualsOneOfHugeRange) {
+  std::mt19937 rng(20261223);
+  std::vector<PacketOutcome (*)(const PointLikeConsts&, const PointPacket16&, const int32_t*,
+                                ShadowPacket16*, int32_t*)>
+      builds{internal::GeneratePacketSse2};
+  if (std::string(ShadowPacketIsa()) == "avx512") builds.push_back(internal::GeneratePacketAvx512);
+  int traced = 0;
+  for (auto* build : builds) {
+    const PointLikeConsts unbounded = Light("unbounded"), huge = Light("point");
+    ASSERT_TRUE(std::isinf(unbounded.range));
+    ASSERT_FALSE(std::isinf(huge.range));
+    for (int trial = 0; trial < 200; ++trial) {
+      const PointPacket16 in = RandomPacket(rng, unbounded);
+      const Generated a = Generate(build, unbounded, in, nullptr);
+      const Generated b = Generate(build, huge, in, nullptr);
+      ASSERT_EQ(a.o.trace, b.o.trace) << "trial " << trial;
+      ASSERT_EQ(a.o.lit, b.o.lit);
+      ASSERT_EQ(a.o.range, 0u);
+      ASSERT_EQ(b.o.range, 0u);
+      ASSERT_EQ(a.o.facing, b.o.facing);
+      ASSERT_EQ(std::memcmp(&a.rays, &b.rays, sizeof(a.rays)), 0) << "trial " << trial;
+      ASSERT_EQ(std::memcmp(a.valid, b.valid, sizeof(a.valid)), 0);
+      traced += CountBits(a.o.trace);
+    }
+  }
+  EXPECT_GT(traced, 1000);
 }
 
 // The result store: every decided lane writes 1 (lit without a ray, or traced and not blocked) or
@@ -158,7 +195,8 @@ TEST(ShadowPacket, StoreWritesEachDecidedLaneAtItsPixel) {
 }
 
 // The stream writer: the chosen lanes, in lane order, each ray's twelve fields bit for bit as in
-// the packet and its pixel; what lies before the stream's end is not touched. Every build, on
+// the packet and its pixel; nothing before the stream's start (n) nor from n + 16 on is touched
+// (the scratch a caller must provide is 16 entries). Every build, on
 // random packets (distinct bit patterns per field and lane) and lane sets (none, all, one, any).
 TEST(ShadowPacket, AppendToStreamCopiesTheChosenLanesInOrder) {
   std::mt19937 rng(20261222);
@@ -199,10 +237,11 @@ TEST(ShadowPacket, AppendToStreamCopiesTheChosenLanesInOrder) {
         ++appended;
       }
       ASSERT_EQ(end, k) << "trial " << trial;
-      for (size_t j = 0; j < start; ++j) {
+      for (size_t j = 0; j < std::size(out); ++j) {
+        if (j >= start && j < start + 16) continue;
         const uint8_t* b = reinterpret_cast<const uint8_t*>(&out[j]);
-        for (size_t x = 0; x < sizeof(ShadowRay1); ++x) ASSERT_EQ(b[x], 0xCD);
-        ASSERT_EQ(static_cast<uint32_t>(out_pixel[j]), 0xCDCDCDCDu);
+        for (size_t x = 0; x < sizeof(ShadowRay1); ++x) ASSERT_EQ(b[x], 0xCD) << "ray " << j;
+        ASSERT_EQ(static_cast<uint32_t>(out_pixel[j]), 0xCDCDCDCDu) << "pixel " << j;
       }
     }
   }

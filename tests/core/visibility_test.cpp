@@ -3,6 +3,7 @@
 #include "core/visibility.h"
 
 #include <gtest/gtest.h>
+#include <tbb/task_arena.h>
 
 #include <cmath>
 #include <numbers>
@@ -185,9 +186,6 @@ TEST(VisibilitySurface, PacketsHoldThePointsInTileOrder) {
       EXPECT_EQ(pk.ny[lane], sp.n[1]);
       EXPECT_EQ(pk.nz[lane], sp.n[2]);
       EXPECT_EQ(pk.footprint[lane], sp.footprint);
-      const double l1 =
-          std::abs(double{sp.p[0]}) + std::abs(double{sp.p[1]}) + std::abs(double{sp.p[2]});
-      EXPECT_NEAR(pk.float_error[lane], 8 * 0x1p-24 * l1, 1e-6 * 8 * 0x1p-24 * l1 + 1e-30);
       ++checked;
     }
   }
@@ -868,6 +866,31 @@ TEST(Visibility, StreamAndPacketTracingGiveTheSameMasks) {
     EXPECT_EQ(Differences(*up, *us), 0);
     EXPECT_EQ(Differences(*us, *a), 0);
   }
+}
+
+// Stream tracing splits whatever range of packets TBB hands a task into streams of at most
+// kPacketsPerTask packets (core/visibility.cpp). On one thread TBB hands out ranges of hundreds of
+// packets (the small scenes above never give a task more than one stream); the masks must still
+// equal the packet path's, bit for bit, with the same counts.
+TEST(Visibility, StreamTracingOfLargeRangesEqualsPackets) {
+  const AnalyticScene scene = PlaneAndSphere();
+  const RenderedReference r = testing::RenderReference(scene, Look({2.5, 0, 2}, {0, 0, 0.5}, 256));
+  const ComponentMesh mesh = testing::MeshFromReference(r);
+  const auto bvh = Bvh({&mesh});
+  VisibilityOptions packets, stream;
+  packets.tracing = ShadowTracing::kPackets16;
+  stream.tracing = ShadowTracing::kStream;
+  tbb::task_arena one_thread(1);
+  one_thread.execute([&] {
+    LightUpdateStats sp, ss;
+    auto a = ComputeVisibility(*bvh, Input(r), PointLight({-3, 0, 3}), packets, &sp);
+    auto b = ComputeVisibility(*bvh, Input(r), PointLight({-3, 0, 3}), stream, &ss);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(Differences(*a, *b), 0);
+    EXPECT_EQ(sp.rays_traced, ss.rays_traced);
+    EXPECT_GT(ss.rays_traced, 20000);         // > 1250 packets: several ranges of many streams each
+    EXPECT_GT(CountBelow(*a, r, 0.5f), 500);  // the sphere's shadow on the plane
+  });
 }
 
 // VisibilityOptions::cancel: set before the pass, every kind of pass answers CANCELLED; present
