@@ -266,6 +266,12 @@ StatusOr<Camera> CameraFromOpenGL(int width, int height, const Eigen::Matrix3d& 
                                   const Eigen::Matrix4d& camera_to_world_gl) {
   if (!camera_to_world_gl.allFinite())
     return absl::InvalidArgumentError("camera.camera_to_world has a NaN or Inf entry");
+  // A transposed (column-major) matrix still has an orthonormal top-left block; only its last row
+  // tells: it would put the camera at the origin with the inverse rotation, silently.
+  if (camera_to_world_gl(3, 0) != 0 || camera_to_world_gl(3, 1) != 0 ||
+      camera_to_world_gl(3, 2) != 0 || camera_to_world_gl(3, 3) != 1)
+    return absl::InvalidArgumentError(
+        "camera.camera_to_world last row must be [0, 0, 0, 1] (is the matrix transposed?)");
   // X_world = R_c2w X_gl + C, and X_gl = F X_cv with F = diag(1, -1, -1).
   const Eigen::Matrix3d F = Eigen::Vector3d(1, -1, -1).asDiagonal();
   const Eigen::Matrix3d R_c2w = camera_to_world_gl.topLeftCorner<3, 3>();

@@ -26,10 +26,11 @@ double SpotFalloff(const Light& l, const Eigen::Vector3d& from_light) {
 
 // Irradiance in float: a value beyond FLT_MAX (a huge emitter, a point next to a light) is
 // FLT_MAX, not an out-of-range conversion (undefined behaviour).
+// NaN (0 * inf upstream) is 0: no light, rather than a NaN that blanks the pixel's other terms.
 Eigen::Vector3f SaturateToFloat(const Eigen::Vector3d& e) {
-  constexpr double kMax = std::numeric_limits<float>::max();
-  return Eigen::Vector3d(std::min(e.x(), kMax), std::min(e.y(), kMax), std::min(e.z(), kMax))
-      .cast<float>();
+  static constexpr double kMax = std::numeric_limits<float>::max();
+  auto one = [](double x) { return std::isnan(x) ? 0.0 : std::min(x, kMax); };
+  return Eigen::Vector3d(one(e.x()), one(e.y()), one(e.z())).cast<float>();
 }
 
 // Any unit vector orthogonal to n.
@@ -48,6 +49,8 @@ Eigen::Vector3d Orthogonal(const Eigen::Vector3d& n) {
 // from the BVH's frame stays below 2e18. For a scene near the origin (within 1e15) a light
 // farther than 1e18 is a directional light to 1e-3 rad: the error suggests one.
 constexpr double kMaxLightDistance = 1e18;
+// Rectangle tangents and normal: |cos| between any two at most this (the server's tolerance).
+constexpr double kMaxTangentCosine = 1e-6;
 
 Status ValidateLight(const Light& l) {
   if (!Finite(l.position)) return absl::InvalidArgumentError("light.position must be finite");
@@ -79,6 +82,14 @@ Status ValidateLight(const Light& l) {
       if (!Finite(l.tangent_u) || !Finite(l.tangent_v) || !(l.tangent_u.stableNorm() > 0) ||
           !(l.tangent_v.stableNorm() > 0))
         return absl::InvalidArgumentError("light.tangent_u/tangent_v must be finite and non-zero");
+      // The emitter is the rectangle they span, its area 4 hx hy: parallel tangents would collapse
+      // it to a segment that still emits with the full area.
+      const Eigen::Vector3d u = l.tangent_u.stableNormalized(), v = l.tangent_v.stableNormalized(),
+                            nl = l.direction.stableNormalized();
+      if (std::abs(u.dot(v)) > kMaxTangentCosine || std::abs(u.dot(nl)) > kMaxTangentCosine ||
+          std::abs(v.dot(nl)) > kMaxTangentCosine)
+        return absl::InvalidArgumentError(
+            "light.tangent_u/tangent_v must be orthogonal to each other and to light.direction");
       if (!(l.position.stableNorm() + l.half_size.stableNorm() <= kMaxLightDistance))
         return absl::InvalidArgumentError(
             absl::StrCat("light.half_size: the emitter reaches beyond ", kMaxLightDistance,
@@ -109,13 +120,13 @@ bool SameShadowGeometry(const Light& a, const Light& b) {
   if (a.kind != b.kind) return false;
   switch (a.kind) {
     case LightKind::kDirectional:
-      return a.direction.normalized() == b.direction.normalized();
+      return a.direction.stableNormalized() == b.direction.stableNormalized();
     case LightKind::kPoint:
       return a.position == b.position && a.range == b.range;
     case LightKind::kSpot:
       // The inner cone shapes the falloff (shading) only: rays are left out beyond the outer.
       return a.position == b.position && a.range == b.range &&
-             a.direction.normalized() == b.direction.normalized() &&
+             a.direction.stableNormalized() == b.direction.stableNormalized() &&
              a.spot_outer_deg == b.spot_outer_deg;
     case LightKind::kArea:
       // Samples as traced: floor(sqrt(samples))^2 strata (SampleCount), so 16 and 20 are equal.
@@ -164,9 +175,11 @@ LightSample SampleLight(const Light& l, const Eigen::Vector3d& p, int index,
     const double r = std::sqrt(r2);
     s.wi = d / r;
     s.distance = r;
-    double scale = 1.0 / r2;
-    if (l.kind == LightKind::kSpot) scale *= SpotFalloff(l, -s.wi);
-    s.irradiance = SaturateToFloat(l.intensity.cast<double>() * scale);
+    // I / r^2 per channel, not I * (1 / r^2): below r ~ 1e-154 the reciprocal is inf, and a zero
+    // channel (or a zero falloff) times inf was NaN.
+    const double falloff = l.kind == LightKind::kSpot ? SpotFalloff(l, -s.wi) : 1.0;
+    if (falloff == 0) return s;  // outside the cone
+    s.irradiance = SaturateToFloat(l.intensity.cast<double>() * falloff / r2);
     return s;
   }
 

@@ -46,7 +46,8 @@ struct Light {
 
 // INVALID_ARGUMENT naming the field (light.position, light.direction, light.intensity, ...):
 // non-finite values, zero direction, negative intensity, inner > outer, outer >= 90 degrees,
-// non-positive range, negative sizes, samples < 1.
+// non-positive range, negative sizes, rectangle tangents not orthogonal (to each other and to the
+// direction, |cos| <= 1e-6), samples < 1.
 Status ValidateLight(const Light& light);
 
 // The light with unit direction and tangents (scaled without overflow, so 1e200 * d is d). The
@@ -57,9 +58,12 @@ Light CanonicalLight(const Light& light);
 // intensity: a change between them needs no re-trace.
 bool SameShadowGeometry(const Light& a, const Light& b);
 
-// True when the light has zero emitting area. Convention: a zero-size area light is sampled as a
-// point light at its centre whose intensity (W/sr) is the area light's `intensity` value, so that
-// shrinking an area light converges to the point light that a user would expect.
+// True when the light has zero emitting area (a half size or the radius exactly 0). Convention
+// (issue 4: "a zero-size area light equals the point light"): it is sampled as a point light at
+// its centre whose intensity (W/sr) is the area light's `intensity` value. This is not the limit
+// of shrinking the emitter: radiance L over area A delivers about L A cos / r^2, which goes to 0
+// with A (a caller that shrinks an area light toward a point and wants its power kept scales the
+// radiance by 1 / A).
 bool IsDegenerateArea(const Light& light);
 
 struct LightSample {
@@ -67,9 +71,9 @@ struct LightSample {
       Eigen::Vector3d::Zero();  // unit direction from the surface point to the light
   double distance = 0;          // to the sampled light point; +inf for directional light
   // Unoccluded irradiance the sample delivers to a surface with normal n, *without* the n.wi cosine
-  // (callers multiply by max(0, n.wi)): point I/r^2 (times spot falloff), directional E, area
-  // L cos(theta_light) A / (N r^2). Zero when the point is outside the cone, beyond range, or
-  // behind a one-sided emitter.
+  // (callers multiply by max(0, n.wi)): point I/r^2 (times spot falloff), directional E, flat area
+  // L cos(theta_light) A / (N r^2), sphere L Omega / N (Omega: the solid angle it subtends). Zero
+  // when the point is outside the cone, beyond range, or behind a one-sided emitter.
   Eigen::Vector3f irradiance = Eigen::Vector3f::Zero();
 };
 
@@ -82,8 +86,8 @@ int SampleCount(const Light& light);
 LightSample SampleLight(const Light& light, const Eigen::Vector3d& p, int index,
                         const Eigen::Vector2d& jitter = Eigen::Vector2d(0.5, 0.5));
 
-// Distance from p to the nearest point of the light's geometry (0 for directional), used for the
-// range test.
+// Distance from p to the light's position (an area light's centre; 0 for directional), used for
+// the range test.
 double DistanceToLight(const Light& light, const Eigen::Vector3d& p);
 
 std::string LightKindName(LightKind kind);

@@ -97,7 +97,9 @@ Eigen::Vector3f ShadeSpecular(const SurfacePoint& point, const Material& materia
         const LightSample ls = SampleLight(lights[i], point.position, s);
         if (!(n.dot(ls.wi) > 0)) continue;
         e += ls.irradiance;
-        wi += static_cast<double>(ls.irradiance.sum()) * ls.wi;
+        // Summed in double: three channels at FLT_MAX overflow a float sum to inf (and wi to NaN).
+        wi += (static_cast<double>(ls.irradiance.x()) + ls.irradiance.y() + ls.irradiance.z()) *
+              ls.wi;
       }
       const double len = wi.norm();
       if (!(len > 0) || !std::isfinite(len)) continue;  // nothing above the horizon

@@ -6,7 +6,7 @@
 // V_l in [0, 1] is the visibility the shadow rays computed. For area lights the diffuse term sums
 // over the light's stratified samples (SampleLight) and V_l is the irradiance-weighted fraction of
 // unblocked samples, so that rho/pi * V_l * sum_s E_s cos_s equals the per-sample sum exactly; the
-// specular term uses the light's centre direction.
+// specular term uses the irradiance-weighted mean direction of the samples above the horizon.
 // Split into a view-independent part (ambient + diffuse, cacheable per reference, the paper's §4.5)
 // and a view-dependent part (specular), which is skipped when no material has specular.
 #pragma once

@@ -106,8 +106,9 @@ void RasteriseTriangle(const V3 (&tri)[3], bool ortho, double half, int res, dou
 }  // namespace
 
 StatusOr<ShadowMap> ShadowMap::Build(std::span<const ComponentMesh* const> meshes,
-                                     const Light& light, const ShadowMapOptions& options) {
-  RELIGHT_RETURN_IF_ERROR(ValidateLight(light));
+                                     const Light& requested, const ShadowMapOptions& options) {
+  RELIGHT_RETURN_IF_ERROR(ValidateLight(requested));
+  const Light light = CanonicalLight(requested);  // unit direction: 1e200 * d is d
   if (options.resolution < 16 || options.resolution > 8192)
     return absl::InvalidArgumentError("shadow_map.resolution must be in [16, 8192]");
   if (!(options.bias_world >= 0) || !(options.bias_texels >= 0))
@@ -210,12 +211,13 @@ float ShadowMap::Lookup(const Eigen::Vector3d& p, const Eigen::Vector3d& n) cons
 }
 
 StatusOr<cv::Mat1f> ShadowMapVisibility(const ShadowMap& map, const VisibilityInput& input,
-                                        const Light& light, LightUpdateStats* stats) {
+                                        const Light& requested, LightUpdateStats* stats) {
   if (input.reference == nullptr || input.normals == nullptr ||
       input.normals->size() != input.reference->disparity.size())
     return absl::InvalidArgumentError(
         "shadow map visibility: reference or normals plane missing or mis-sized");
-  RELIGHT_RETURN_IF_ERROR(ValidateLight(light));
+  RELIGHT_RETURN_IF_ERROR(ValidateLight(requested));
+  const Light light = CanonicalLight(requested);
   const auto start = std::chrono::steady_clock::now();
   const int W = input.reference->width(), H = input.reference->height();
   cv::Mat1f out(H, W, 0.0f);

@@ -557,10 +557,12 @@ StatusOr<const VisibilitySurface*> SurfaceFor(const VisibilityInput& in, const S
 
 // The one engine behind every entry point. `mode` null = full pass against `primary`.
 StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
-                        const VisibilityInput& in, const Light& light,
+                        const VisibilityInput& in, const Light& requested,
                         const VisibilityOptions& options, const cv::Mat1b* mode,
                         const cv::Mat1f* previous, LightUpdateStats* stats) {
-  RELIGHT_RETURN_IF_ERROR(CheckInput(in, light));
+  RELIGHT_RETURN_IF_ERROR(CheckInput(in, requested));
+  // Sampling assumes unit directions and tangents (lights.h); a caller's 1e200 * d is d here.
+  const Light light = CanonicalLight(requested);
   if (secondary != nullptr && secondary->origin() != primary.origin())
     return absl::InvalidArgumentError(
         "visibility: the two BVHs of an update have different frames");
@@ -757,8 +759,9 @@ double AreaReportedError(double sum_w, double sum_wu, double sum_w2, int n, int 
   return std::sqrt(2.0 / std::numbers::pi) * std::sqrt(std::max(0.0, p * (1 - p) / m * fpc));
 }
 
-PixelSkip ClassifyPoint(const Light& light, const Eigen::Vector3d& p_world,
+PixelSkip ClassifyPoint(const Light& requested, const Eigen::Vector3d& p_world,
                         const Eigen::Vector3d& n) {
+  const Light light = CanonicalLight(requested);
   const LightPlan plan = MakePlan(light, Eigen::Vector3d::Zero(), /*with_order=*/false);
   return Classify(light, plan, p_world, n);
 }
@@ -771,9 +774,10 @@ StatusOr<cv::Mat1f> ComputeVisibility(const SceneBvh& bvh, const VisibilityInput
 
 StatusOr<std::vector<ShadowRayPacket>> GenerateShadowPackets(const SceneBvh& bvh,
                                                              const VisibilityInput& input,
-                                                             const Light& light,
+                                                             const Light& requested,
                                                              const VisibilityOptions& options) {
-  RELIGHT_RETURN_IF_ERROR(CheckInput(input, light));
+  RELIGHT_RETURN_IF_ERROR(CheckInput(input, requested));
+  const Light light = CanonicalLight(requested);
   const LightPlan plan = MakePlan(light, bvh.origin(), /*with_order=*/false);
   if (plan.area)
     return absl::InvalidArgumentError("GenerateShadowRays: point-like lights only (not area)");

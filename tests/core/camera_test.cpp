@@ -201,6 +201,11 @@ TEST(CameraTest, OpenGLConventionKnownValue) {
   // World +y (OpenGL up) appears above the centre: smaller v.
   EXPECT_LT(cam->Project({0, 1, 0}).y(), 49.5);
   EXPECT_TRUE(CameraToWorldOpenGL(*cam).isApprox(c2w, 1e-15));
+  // A transposed (column-major) matrix: its rotation block is still orthonormal, so only the last
+  // row can tell; it would put the camera at the origin with the inverse rotation.
+  const auto transposed = CameraFromOpenGL(100, 100, K, Eigen::Matrix4d(c2w.transpose()));
+  EXPECT_EQ(transposed.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(std::string(transposed.status().message()).find("last row"), std::string::npos);
   // Through JSON with the "opengl" convention.
   auto json = CameraFromJson(R"({"width": 100, "height": 100, "convention": "opengl",
       "K": [[100,0,49.5],[0,100,49.5],[0,0,1]],

@@ -308,6 +308,45 @@ TEST(Lights, IrradianceBeyondFloatSaturates) {
   EXPECT_EQ(p.irradiance.x(), std::numeric_limits<float>::max());
 }
 
+// Points nearer a light than 1e-154 (1 / r^2 overflows): the irradiance is I / r^2 saturated per
+// channel, never 0 * inf = NaN (a zero channel of a point light, a spot's point outside its cone).
+TEST(Lights, TinyDistancesGiveNoNaN) {
+  Light point;
+  point.position = {0, 0, 1e-160};
+  point.intensity = {1, 0, 0};
+  const LightSample p = SampleLight(point, Eigen::Vector3d::Zero(), 0);
+  EXPECT_EQ(p.irradiance.x(), std::numeric_limits<float>::max());
+  EXPECT_EQ(p.irradiance.y(), 0.0f);
+  EXPECT_EQ(p.irradiance.z(), 0.0f);
+  Light spot = point;
+  spot.kind = LightKind::kSpot;
+  spot.intensity = {1, 1, 1};
+  spot.direction = {0, 0, 1};  // pointing away from the point below it: outside the cone
+  ASSERT_TRUE(ValidateLight(spot).ok());
+  const LightSample s = SampleLight(spot, Eigen::Vector3d::Zero(), 0);
+  EXPECT_TRUE(s.irradiance.isZero(0.0f)) << s.irradiance.transpose();
+}
+
+// Rectangle tangents that span no rectangle (parallel, or along the normal) are refused by the
+// core as they were by the server: the emitter would collapse to a segment emitting with 4 hx hy.
+TEST(Lights, RectangleTangentsMustBeOrthogonal) {
+  Light l = DownwardRectangle(1, {0.5, 0.5}, {1, 1, 1});
+  ASSERT_TRUE(ValidateLight(l).ok());
+  for (const auto& [u, v] : {std::pair<Eigen::Vector3d, Eigen::Vector3d>{{1, 0, 0}, {1, 0, 0}},
+                             {{1, 0, 0}, {0, 1, 0.01}},
+                             {{0, 0, 1}, {0, 1, 0}}}) {
+    l.tangent_u = u;
+    l.tangent_v = v;
+    const Status s = ValidateLight(l);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument)
+        << u.transpose() << " / " << v.transpose();
+    EXPECT_NE(std::string(s.message()).find("orthogonal"), std::string::npos) << s;
+  }
+  l.tangent_u = {3, 0, 0};  // lengths do not matter
+  l.tangent_v = {0, 1e-9, 0};
+  EXPECT_TRUE(ValidateLight(l).ok());
+}
+
 TEST(Lights, SameShadowGeometryIgnoresColourOnly) {
   for (LightKind kind :
        {LightKind::kPoint, LightKind::kDirectional, LightKind::kSpot, LightKind::kArea}) {
@@ -326,6 +365,10 @@ TEST(Lights, SameShadowGeometryIgnoresColourOnly) {
     if (kind == LightKind::kDirectional) {
       b.direction = {0, 0, -7};  // same direction, another length
       EXPECT_TRUE(SameShadowGeometry(a, b));
+      b.direction = {0, 0, -1e200};  // normalized() of this is 0, whatever the direction
+      EXPECT_TRUE(SameShadowGeometry(a, b));
+      b.direction = {0, 1e200, 0};
+      EXPECT_FALSE(SameShadowGeometry(a, b));
       b.direction = {0, 0.1, -1};
     } else {
       b.position.x() += 1e-9;

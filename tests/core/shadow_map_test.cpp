@@ -86,6 +86,18 @@ TEST(ShadowMap, DirectionalOrthographicMapMatchesTruth) {
   auto vis = ShadowMapVisibility(*map, f.input, light);
   ASSERT_TRUE(vis.ok());
   EXPECT_LE(WrongElsewhere(f.scene, f.r, *vis, to_light, true), 0.01);
+  // ValidateLight accepts any finite non-zero direction: 2^+-700 times it is the same light (a
+  // plain normalize() of it overflows to 0 or keeps it tiny: the face had no rotation and every
+  // point was lit). Powers of two: the canonical unit vector is the same, bit for bit.
+  for (double scale : {0x1p700, 0x1p-700}) {
+    Light scaled = light;
+    scaled.direction = light.direction * scale;
+    auto m = ShadowMap::Build(f.meshes, scaled, o);
+    ASSERT_TRUE(m.ok()) << m.status();
+    auto v = ShadowMapVisibility(*m, f.input, scaled);
+    ASSERT_TRUE(v.ok());
+    EXPECT_EQ(cv::countNonZero(*v != *vis), 0) << scale;
+  }
 }
 
 TEST(ShadowMap, ZeroBiasShowsAcneAndBadResolutionIsAnError) {

@@ -868,6 +868,39 @@ TEST(Visibility, StreamAndPacketTracingGiveTheSameMasks) {
   }
 }
 
+// ValidateLight accepts any finite non-zero direction, and the passes take the light as given:
+// 2^+-700 times a directional light's direction or a spot's axis is the same light (normalize()
+// of them overflowed to 0 or stayed tiny: every pixel "facing away" or "outside the cone").
+// Powers of two, so the canonical unit vector is the same bit for bit.
+TEST(Visibility, DirectionLengthDoesNotMatter) {
+  AddRemoveFixture f;
+  const auto bvh = Bvh({&f.ma, &f.mb});
+  Light dir;
+  dir.kind = LightKind::kDirectional;
+  dir.direction = Eigen::Vector3d(1, 0.2, -1);
+  Light spot = PointLight({-3, 0, 3});
+  spot.kind = LightKind::kSpot;
+  spot.direction = Eigen::Vector3d(3, 0, -3);
+  spot.spot_outer_deg = 30;
+  spot.spot_inner_deg = 20;
+  for (const Light& light : {dir, spot}) {
+    SCOPED_TRACE(LightKindName(light.kind));
+    LightUpdateStats unit_stats;
+    auto unit = ComputeVisibility(*bvh, Input(f.a), light, {}, &unit_stats);
+    ASSERT_TRUE(unit.ok());
+    EXPECT_GT(unit_stats.rays_traced, 1000);
+    for (double scale : {0x1p700, 0x1p-700}) {
+      Light scaled = light;
+      scaled.direction *= scale;
+      LightUpdateStats stats;
+      auto v = ComputeVisibility(*bvh, Input(f.a), scaled, {}, &stats);
+      ASSERT_TRUE(v.ok()) << v.status();
+      EXPECT_EQ(Differences(*v, *unit), 0) << scale;
+      EXPECT_EQ(stats.rays_traced, unit_stats.rays_traced) << scale;
+    }
+  }
+}
+
 // Stream tracing splits whatever range of packets TBB hands a task into streams of at most
 // kPacketsPerTask packets (core/visibility.cpp). On one thread TBB hands out ranges of hundreds of
 // packets (the small scenes above never give a task more than one stream); the masks must still
