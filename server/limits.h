@@ -1,6 +1,7 @@
 // Server limits (flags --max-*); exceeding one is RESOURCE_EXHAUSTED. Zero means unlimited.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 
 namespace relight::server {
@@ -27,6 +28,11 @@ struct Limits {
   // frees its --max-viewers slot. Zero: never. (Later silence is normal: a still viewer.)
   int viewer_open_timeout_s = 30;
 };
+
+// A viewer or watcher whose stream is to end (its scene deleted, the watcher too far behind, an
+// error) ends after the write in flight; a client that reads nothing never completes that write.
+// This long after the end was decided such a call is cancelled, and frees its slot and the scene.
+inline constexpr std::chrono::milliseconds kStalledWriteGrace{2000};
 
 // The largest reference in pixels: --max-image-pixels, where 0 means 2^31 - 1 (pixel indices are
 // int32). Uploads decode and scenes validate with this one value.

@@ -29,8 +29,9 @@ std::atomic<int64_t> g_next_viewer_id{1};
 
 class ViewSession final : public SceneObserver, public std::enable_shared_from_this<ViewSession> {
  public:
-  ViewSession(SceneStore* store, WorkerPool* pool, Reactor* reactor)
-      : store_(store), pool_(pool), id_(g_next_viewer_id++), reactor_(reactor) {}
+  ViewSession(SceneStore* store, WorkerPool* pool, Reactor* reactor,
+              grpc::CallbackServerContext* ctx)
+      : store_(store), pool_(pool), id_(g_next_viewer_id++), ctx_(ctx), reactor_(reactor) {}
 
   // Admission against --max-viewers happens when the stream opens, before its first message: a
   // stream beyond it ends RESOURCE_EXHAUSTED at once; an admitted one holds its slot until it ends.
@@ -364,6 +365,25 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     if (!finish_) finish_ = std::move(status);
     pending_.clear();
     Pump();
+    // The status goes out after the write in flight, which a client that reads nothing never
+    // completes: the stream, its viewer slot and (after DeleteScene) the deleted scene would be
+    // held for ever. Past the grace the call is cancelled (the client sees CANCELLED).
+    if (write_in_flight_ && !finished_ && !stall_timer_armed_) {
+      stall_timer_armed_ = true;
+      pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
+        if (auto self = weak.lock()) self->CancelStalledWrite();
+      });
+    }
+  }
+
+  void CancelStalledWrite() {
+    std::lock_guard<std::mutex> lock(mu_);
+    // reactor_ is cleared in OnDone, under mu_: while it is set the call (and ctx_) is alive.
+    if (!reactor_ || finished_ || !write_in_flight_) return;
+    LogInfo(absl::StrCat("viewer ", id_, ": its last write was not read ",
+                         kStalledWriteGrace.count(), " ms after the stream was to end (",
+                         finish_->error_message(), "); cancelled"));
+    ctx_->TryCancel();
   }
 
   // Starts the next write: the rest of the frame being written, then light-change results, then
@@ -402,6 +422,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   SceneStore* const store_;
   WorkerPool* const pool_;
   const int64_t id_;
+  grpc::CallbackServerContext* const ctx_;
   std::shared_ptr<SceneEntry> entry_;  // set once by the first message
   bool admitted_ = false;
   std::atomic<bool> cancelled_{false};  // the client cancelled, or the stream is done
@@ -437,12 +458,13 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   bool write_in_flight_ = false;
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
+  bool stall_timer_armed_ = false;
 };
 
 class ViewReactor final : public Reactor {
  public:
-  ViewReactor(SceneStore* store, WorkerPool* pool)
-      : session_(std::make_shared<ViewSession>(store, pool, this)) {
+  ViewReactor(SceneStore* store, WorkerPool* pool, grpc::CallbackServerContext* ctx)
+      : session_(std::make_shared<ViewSession>(store, pool, this, ctx)) {
     session_->Start();
   }
   void OnReadDone(bool ok) override { session_->OnRead(ok); }
@@ -460,8 +482,8 @@ class ViewReactor final : public Reactor {
 }  // namespace
 
 grpc::ServerBidiReactor<v1::ViewRequest, v1::ViewResponse>* NewViewReactor(
-    grpc::CallbackServerContext*, SceneStore* store, WorkerPool* pool) {
-  return new ViewReactor(store, pool);
+    grpc::CallbackServerContext* ctx, SceneStore* store, WorkerPool* pool) {
+  return new ViewReactor(store, pool, ctx);
 }
 
 }  // namespace relight::server

@@ -15,7 +15,9 @@ constexpr size_t kMaxQueued = 256;
 
 class WatchSession final : public SceneObserver, public std::enable_shared_from_this<WatchSession> {
  public:
-  WatchSession(SceneStore* store, Reactor* reactor) : store_(store), reactor_(reactor) {}
+  WatchSession(SceneStore* store, WorkerPool* pool, Reactor* reactor,
+               grpc::CallbackServerContext* ctx)
+      : store_(store), pool_(pool), ctx_(ctx), reactor_(reactor) {}
 
   void Start(const v1::WatchSceneRequest& request) {
     StatusOr<std::string> id = ValidateWatchScene(request);
@@ -88,9 +90,25 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       finished_ = true;
       reactor_->Finish(*finish_);
     }
+    // As for viewers (view_stream.cpp): a client that reads nothing never completes the write in
+    // flight, and the stream would hold the (perhaps deleted) scene for ever.
+    if (finish_ && write_in_flight_ && !finished_ && !stall_timer_armed_) {
+      stall_timer_armed_ = true;
+      pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
+        if (auto self = weak.lock()) self->CancelStalledWrite();
+      });
+    }
+  }
+
+  void CancelStalledWrite() {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!reactor_ || finished_ || !write_in_flight_) return;  // reactor_: the call is alive
+    ctx_->TryCancel();
   }
 
   SceneStore* const store_;
+  WorkerPool* const pool_;
+  grpc::CallbackServerContext* const ctx_;
   std::shared_ptr<SceneEntry> entry_;
   std::mutex mu_;
   Reactor* reactor_;
@@ -99,12 +117,14 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   bool write_in_flight_ = false;
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
+  bool stall_timer_armed_ = false;
 };
 
 class WatchReactor final : public Reactor {
  public:
-  WatchReactor(SceneStore* store, const v1::WatchSceneRequest& request)
-      : store_(store), session_(std::make_shared<WatchSession>(store, this)) {
+  WatchReactor(SceneStore* store, WorkerPool* pool, grpc::CallbackServerContext* ctx,
+               const v1::WatchSceneRequest& request)
+      : store_(store), session_(std::make_shared<WatchSession>(store, pool, this, ctx)) {
     ++store_->active_watchers;
     session_->Start(request);
   }
@@ -123,10 +143,10 @@ class WatchReactor final : public Reactor {
 
 }  // namespace
 
-grpc::ServerWriteReactor<v1::SceneEvent>* NewWatchReactor(grpc::CallbackServerContext*,
+grpc::ServerWriteReactor<v1::SceneEvent>* NewWatchReactor(grpc::CallbackServerContext* ctx,
                                                           const v1::WatchSceneRequest* request,
-                                                          SceneStore* store, WorkerPool*) {
-  return new WatchReactor(store, *request);
+                                                          SceneStore* store, WorkerPool* pool) {
+  return new WatchReactor(store, pool, ctx, *request);
 }
 
 }  // namespace relight::server

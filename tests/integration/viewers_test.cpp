@@ -277,6 +277,41 @@ TEST(Viewers, DeletingTheSceneAbortsEveryViewer) {
   }
 }
 
+// A viewer that reads nothing: it moves its camera until frames are dropped (newest-frame-wins:
+// the server's write no longer completes, the transport's window is full), so a write stays in
+// flight for good. DeleteScene must still end it (after kStalledWriteGrace, by cancelling the
+// call) and free its slot; before, it stayed open with the deleted scene in memory for as long as
+// the client kept the call.
+TEST(Viewers, DeletingTheSceneEndsAViewerThatReadsNothing) {
+  auto [server, stub, refs] = StartDemo();
+  ASSERT_TRUE(server);
+  ASSERT_FALSE(refs.empty());
+  v1::Camera big = refs[0].camera();
+  big.set_width(8 * big.width());
+  big.set_height(8 * big.height());
+  for (int i : {0, 2, 4, 5}) big.set_k(i, 8 * big.k(i));  // fx, cx, fy, cy
+  Viewer v = OpenViewer(*stub, big);
+  bool dropping = false;
+  for (int k = 1; k < 200 && !dropping; ++k) {
+    v1::ViewRequest move;
+    *move.mutable_camera() = big;
+    move.mutable_camera()->set_world_to_camera(3, big.world_to_camera(3) + 1e-3 * k);
+    ASSERT_TRUE(v.stream->Write(move));
+    dropping = WaitForStats(
+        *stub, [](const v1::ServerStats& st) { return st.frames_dropped() > 2; }, 5);
+  }
+  ASSERT_TRUE(dropping) << "the transport took every frame: no write is stalled";
+  v1::DeleteSceneRequest del;
+  del.set_name("scenes/teapot");
+  v1::DeleteSceneResponse dr;
+  ASSERT_TRUE(stub->DeleteScene(Ctx().get(), del, &dr).ok());
+  EXPECT_TRUE(WaitForStats(
+      *stub, [](const v1::ServerStats& st) { return st.active_viewers() == 0; }, 1000))
+      << "the viewer that reads nothing is still open 10 s after its scene was deleted";
+  v.ctx->TryCancel();
+  v.stream->Finish();
+}
+
 // Progressive: a still viewer gets a fast frame, then one refined frame, which is the ray-cast
 // view at JPEG quality 98 (byte-equal to RenderView asking for exactly that).
 TEST(Viewers, StillViewerGetsARefinedRayCastFrame) {
