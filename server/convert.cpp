@@ -1,7 +1,9 @@
 #include "server/convert.h"
 
+#include <cctype>
 #include <cmath>
 #include <limits>
+#include <string_view>
 
 namespace relight::server {
 namespace {
@@ -106,6 +108,45 @@ v1::Camera CameraToProto(const Camera& camera) {
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) out.add_world_to_camera(M(r, c));
   return out;
+}
+
+// The proto path of a core Light member for the kind set: ValidateLight names members
+// ("light.position is 2e+18 ..."), the client knows its message (light.point.position,
+// light.area.center, ...).
+std::string ProtoLightPath(const Light& l, std::string_view member) {
+  const bool area = l.kind == LightKind::kArea;
+  const std::string kind = l.kind == LightKind::kPoint         ? "point"
+                           : l.kind == LightKind::kDirectional ? "directional"
+                           : l.kind == LightKind::kSpot        ? "spot"
+                                                               : "area";
+  if (member == "range") return "range";
+  if (member == "position") return area ? "area.center" : kind + ".position";
+  if (member == "direction") return area ? "area.normal" : kind + ".direction";
+  if (member == "intensity")
+    return area                                ? "area.radiance"
+           : l.kind == LightKind::kDirectional ? "directional.irradiance"
+                                               : kind + ".intensity";
+  if (member == "spot_outer_deg") return "spot.outer_deg";
+  if (member == "spot_inner_deg") return "spot.inner_deg";
+  if (member == "half_size") return "area.half_size_u/half_size_v";
+  if (member == "tangent_u/tangent_v" || member == "tangent_u") return "area.tangent_u/tangent_v";
+  return "area." + std::string(member);  // radius, samples
+}
+
+// A core ValidateLight error as INVALID_ARGUMENT naming the proto field.
+Status CoreLightError(const Light& l, const std::string& field, const Status& core) {
+  const std::string text(core.message());
+  std::string_view msg = text;
+  if (msg.rfind("light.", 0) != 0) return Invalid(field, std::string(msg));
+  msg.remove_prefix(6);
+  size_t end = 0;
+  while (end < msg.size() &&
+         (std::islower(static_cast<unsigned char>(msg[end])) || msg[end] == '_' || msg[end] == '/'))
+    ++end;
+  const std::string_view member = msg.substr(0, end);
+  std::string_view rest = msg.substr(end);
+  while (!rest.empty() && (rest.front() == ':' || rest.front() == ' ')) rest.remove_prefix(1);
+  return Invalid(field + "." + ProtoLightPath(l, member), std::string(rest));
 }
 
 StatusOr<Light> LightFromProto(const v1::Light& p, const std::string& field) {
@@ -217,11 +258,7 @@ StatusOr<Light> LightFromProto(const v1::Light& p, const std::string& field) {
       return Invalid(field, "one of point, directional, spot, area must be set");
   }
   Status core = ValidateLight(l);
-  if (!core.ok()) {
-    std::string msg(core.message());
-    if (msg.rfind("light.", 0) == 0) msg = msg.substr(6);
-    return Invalid(field, msg);
-  }
+  if (!core.ok()) return CoreLightError(l, field, core);
   return l;
 }
 

@@ -232,6 +232,32 @@ TEST(ConvertTest, EachBadFieldIsNamed) {
          return l;
        },
        "light.area.radiance"},
+      // The core's checks (ValidateLight) name its members; the client sees its own fields.
+      {[] {
+         v1::Light l = Point();
+         l.mutable_point()->mutable_position()->set_x(2e18);
+         return l;
+       },
+       "light.point.position: is 2e+18 scene units"},
+      {[] {
+         v1::Light l = Area(v1::AREA_SHAPE_SPHERE);
+         l.mutable_area()->mutable_center()->set_x(2e18);
+         return l;
+       },
+       "light.area.center: is 2e+18 scene units"},
+      {[] {
+         v1::Light l = Area(v1::AREA_SHAPE_RECTANGLE);
+         l.mutable_area()->set_half_size_u(1e200);
+         l.mutable_area()->set_half_size_v(1e200);
+         return l;
+       },
+       "light.area.half_size_u/half_size_v: the area 4 hx hy overflows"},
+      {[] {
+         v1::Light l = Area(v1::AREA_SHAPE_SPHERE);
+         l.mutable_area()->set_radius(2e18);
+         return l;
+       },
+       "light.area.radius: the emitter reaches beyond"},
   };
   for (const Case& c : cases) {
     StatusOr<Light> l = LightFromProto(c.make(), "light");
