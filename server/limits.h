@@ -12,6 +12,9 @@ struct Limits {
   int max_references = 32;  // per scene
   int max_lights = 64;      // per scene
   int max_viewers = 64;     // StreamViews streams, whole server
+  // WatchScene streams, whole server: each one gets every event of its scene under the scene's
+  // mutation lock, so without a bound a client opening many slowed every edit for everyone.
+  int max_watchers = 1024;
   // Mutations waiting behind the running one on one scene's queue: a unary light edit beyond it
   // is RESOURCE_EXHAUSTED (a deletion beyond twice it), so a client cannot queue unbounded work
   // (each waiting call holds its request and a light edit may trace for seconds). 0: no bound.

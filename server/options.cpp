@@ -36,6 +36,7 @@ std::string ServerUsage() {
   --max-scenes=N            (default 64)     --max-references=N   per scene (default 32)
   --max-lights=N            per scene (default 64)
   --max-viewers=N           concurrent StreamViews (default 64)
+  --max-watchers=N          concurrent WatchScene streams (default 1024)
   --max-queued-edits=N      light edits waiting on one scene (deletions: twice as many; default
                             256; 0 = no limit)
   --max-memory-mb=N         estimated scene memory (default 0 = no limit)
@@ -96,6 +97,8 @@ StatusOr<ServerOptions> ParseServerFlags(const std::vector<std::string>& args) {
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_lights));
     else if (name == "max-viewers")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_viewers));
+    else if (name == "max-watchers")
+      RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_watchers));
     else if (name == "max-queued-edits")
       RELIGHT_RETURN_IF_ERROR(ParseNumber(name, value, 0, &o.limits.max_queued_edits));
     else if (name == "max-memory-mb")  // x 2^20 stays in int64

@@ -718,6 +718,18 @@ Status SceneStore::AcquireViewer() {
 
 void SceneStore::ReleaseViewer() { --active_viewers_; }
 
+Status SceneStore::AcquireWatcher() {
+  const int now = ++active_watchers;
+  if (limits_.max_watchers > 0 && now > limits_.max_watchers) {
+    --active_watchers;
+    return absl::ResourceExhaustedError(absl::StrCat("the server streams events to --max-watchers ",
+                                                     limits_.max_watchers, " watchers"));
+  }
+  return absl::OkStatus();
+}
+
+void SceneStore::ReleaseWatcher() { --active_watchers; }
+
 void SceneStore::ViewerJoined(SceneEntry& entry, int delta) {
   std::lock_guard<std::mutex> lock(entry.mu);
   entry.viewers += delta;

@@ -165,6 +165,9 @@ class SceneStore {
   // Viewer admission against --max-viewers; every successful Acquire needs one Release.
   Status AcquireViewer();
   void ReleaseViewer();
+  // Watcher admission against --max-watchers; likewise.
+  Status AcquireWatcher();
+  void ReleaseWatcher();
   void ViewerJoined(SceneEntry& entry, int delta);
 
   const Limits& limits() const { return limits_; }

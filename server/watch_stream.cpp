@@ -20,6 +20,16 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       : store_(store), pool_(pool), ctx_(ctx), reactor_(reactor) {}
 
   void Start(const v1::WatchSceneRequest& request) {
+    {
+      Status admitted = store_->AcquireWatcher();
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!admitted.ok()) {
+        finish_ = ToGrpcStatus(admitted);
+        Pump();
+        return;
+      }
+      admitted_ = true;
+    }
     StatusOr<std::string> id = ValidateWatchScene(request);
     StatusOr<std::shared_ptr<SceneEntry>> entry =
         id.ok() ? store_->Find(*id) : StatusOr<std::shared_ptr<SceneEntry>>(id.status());
@@ -76,6 +86,7 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       reactor_ = nullptr;
     }
     if (entry_) store_->Unsubscribe(*entry_, this);
+    if (admitted_) store_->ReleaseWatcher();
   }
 
  private:
@@ -118,26 +129,24 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
   bool stall_timer_armed_ = false;
+  bool admitted_ = false;  // holds a --max-watchers slot
 };
 
 class WatchReactor final : public Reactor {
  public:
   WatchReactor(SceneStore* store, WorkerPool* pool, grpc::CallbackServerContext* ctx,
                const v1::WatchSceneRequest& request)
-      : store_(store), session_(std::make_shared<WatchSession>(store, pool, this, ctx)) {
-    ++store_->active_watchers;
+      : session_(std::make_shared<WatchSession>(store, pool, this, ctx)) {
     session_->Start(request);
   }
   void OnWriteDone(bool ok) override { session_->OnWrite(ok); }
   void OnCancel() override { session_->OnCancelled(); }
   void OnDone() override {
     session_->OnDone();
-    --store_->active_watchers;
     delete this;
   }
 
  private:
-  SceneStore* store_;
   std::shared_ptr<WatchSession> session_;
 };
 

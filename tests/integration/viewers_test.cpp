@@ -735,6 +735,43 @@ TEST(Viewers, ShutdownEndsViewersAndWatchersAtOnce) {
   EXPECT_LT(seconds, 2.0) << "the streams waited for the grace";
 }
 
+// --max-watchers bounds the WatchScene streams of the whole server (every watcher gets each event
+// of its scene under the scene's mutation lock): one more ends RESOURCE_EXHAUSTED at once naming
+// the flag, and a closed watcher frees its slot.
+TEST(Viewers, WatchersBeyondTheLimitAreRefused) {
+  auto server = Relightd::Start({"--demo", "--demo-size=48", "--threads=2", "--max-watchers=2"});
+  ASSERT_TRUE(server);
+  auto stub = server->Stub();
+  auto open = [&] {
+    Watcher w;
+    w.ctx = Ctx(60);
+    v1::WatchSceneRequest req;
+    req.set_name("scenes/teapot");
+    w.stream = stub->WatchScene(w.ctx.get(), req);
+    return w;
+  };
+  Watcher a = open(), b = open();
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 2; }));
+  Watcher c = open();
+  v1::SceneEvent e;
+  EXPECT_FALSE(c.stream->Read(&e));
+  const grpc::Status refused = c.stream->Finish();
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("--max-watchers 2"), std::string::npos);
+  a.ctx->TryCancel();
+  a.stream->Finish();
+  ASSERT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 1; }));
+  Watcher d = open();  // the freed slot
+  EXPECT_TRUE(
+      WaitForStats(*stub, [](const v1::ServerStats& st) { return st.active_watchers() == 2; }));
+  for (Watcher* w : {&b, &d}) {
+    w->ctx->TryCancel();
+    w->stream->Finish();
+  }
+}
+
 // A viewer that sends light edits and reads nothing: the server stops reading its messages once
 // results pile up (at most 256 queued beyond what the transport holds), so it does not apply,
 // and queue the results of, everything the client sends. Measured by the last intensity applied
