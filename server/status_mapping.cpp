@@ -1,6 +1,34 @@
 #include "server/status_mapping.h"
 
+#include <string_view>
+
+#include "core/log.h"
+
 namespace relight::server {
+
+std::string WithoutServerPaths(std::string_view message) {
+  std::string out;
+  out.reserve(message.size());
+  size_t i = 0;
+  while (i < message.size()) {
+    const bool path_start =
+        message[i] == '/' && (i == 0 || message[i - 1] == ' ' || message[i - 1] == '"' ||
+                              message[i - 1] == '(' || message[i - 1] == '\'');
+    if (!path_start) {
+      out += message[i++];
+      continue;
+    }
+    size_t end = i;
+    while (end < message.size() && message[end] != ' ' && message[end] != ':' &&
+           message[end] != '"' && message[end] != '\'' && message[end] != ')' &&
+           message[end] != ',')
+      ++end;
+    const std::string_view path = message.substr(i, end - i);
+    out += path.substr(path.find_last_of('/') + 1);
+    i = end;
+  }
+  return out;
+}
 
 grpc::Status ToGrpcStatus(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
@@ -59,6 +87,15 @@ grpc::Status ToGrpcStatus(const absl::Status& status) {
     default:
       code = grpc::StatusCode::UNKNOWN;
       break;
+  }
+  // Internal failures carry server file paths (DataDir: "create /var/lib/relight/...: No space
+  // left on device"): the client gets the file names, the log the whole message.
+  if (status.code() == absl::StatusCode::kInternal ||
+      status.code() == absl::StatusCode::kDataLoss || status.code() == absl::StatusCode::kUnknown) {
+    const std::string original(status.message());
+    std::string message = WithoutServerPaths(original);
+    if (message != original) LogError(absl::StrCat("internal error: ", original));
+    return grpc::Status(code, message);
   }
   return grpc::Status(code, std::string(status.message()));
 }

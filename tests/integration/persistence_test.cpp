@@ -277,6 +277,8 @@ TEST(Persistence, FailedSaveTakesTheReferenceBackAndSaysSo) {
   UploadResult up =
       Upload(*stub, MakeHeader("s", "r0", synth.exr[0], synth.refs[0].camera), synth.exr[0]);
   ASSERT_FALSE(up.status.ok());
+  // The error says what failed, not where the server keeps its files.
+  EXPECT_EQ(up.status.error_message().find(dir), std::string::npos) << up.status.error_message();
   std::vector<v1::SceneEvent::Kind> kinds;
   v1::SceneEvent ev;
   while (kinds.size() < 2 && watch->Read(&ev))
