@@ -1,6 +1,7 @@
 #include "core/camera.h"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <opencv2/core.hpp>
@@ -159,6 +160,10 @@ double Camera::focal_pixels() const { return std::sqrt(fx()) * std::sqrt(fy()); 
 
 bool Camera::operator==(const Camera& o) const {
   return width_ == o.width_ && height_ == o.height_ && K_ == o.K_ && R_ == o.R_ && t_ == o.t_;
+}
+
+bool CentresCoincide(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return (a - b).norm() <= 1e-13 * std::max({1.0, a.norm(), b.norm()});
 }
 
 double FocalFromFov(int width, double fov_deg) {

@@ -97,6 +97,13 @@ class Camera {
   Eigen::Matrix3d Pinv_ = Eigen::Matrix3d::Identity();
 };
 
+// True when two camera centres are one point up to the double rounding of C = -R^T t: |a - b| <=
+// 1e-13 max(1, |a|, |b|) (C carries a few ulps of |t|, about 1e-16 relative). The warp treats a
+// coincident reference specially (it alone fills the pixels it reaches; no back-face culling).
+// The bound was 1e-9 (1 + |C|): 1e-4 units at 1e5 from the origin, a real baseline in a scene
+// of scale 1e-4 there (the stability suite's far-offset tabletop).
+bool CentresCoincide(const Eigen::Vector3d& a, const Eigen::Vector3d& b);
+
 // ---- Camera JSON sidecar -------------------------------------------------------------------
 // {"width": W, "height": H, "K": [[fx,s,cx],[0,fy,cy],[0,0,1]], "world_to_camera": [[..] x4]}
 // Row-major matrices. Optional "convention": "opencv" (default), "opengl" (then the matrix key is

@@ -261,7 +261,9 @@ bool GatherAtHit(std::span<const RayCastSource> views, const RayHit& hit,
   // depth step that the segmentation kept (a steep slope next to a jump looks alike): look
   // behind it first (the caller retraces from just past it).
   if (may_skip && cos_own < kRayCastGrazingCos && !confirmed) return false;
-  const float inv = static_cast<float>(1.0 / w_sum);  // w_sum > 0: the hit source is seen
+  // w_sum > 0: at least one candidate that sees the point survives the filters above (the side
+  // filter, the weights, the identity rule), whether or not it is the hit source.
+  const float inv = static_cast<float>(1.0 / w_sum);
   blended.normal *= inv;
   blended.albedo *= inv;
   blended.cached *= inv;

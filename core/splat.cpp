@@ -91,12 +91,9 @@ void RasteriseTriangle(const WarpedPoint& a, int32_t a_source, const WarpedPoint
   }
 }
 
-// False when no desired pixel centre lies in the bounding box of the quad's corners (clipped to
-// the image's columns and the band's rows), so neither of its triangles covers one there. q11 may
-// be dropped (delta = 0: its coordinates are unspecified); then the box is the first triangle's,
-// the only one rasterised.
-// The bounding box of the live corners (delta > 0; at least three) holds a desired pixel centre
-// within the band.
+// False when no desired pixel centre lies in the bounding box of the quad's live corners (delta >
+// 0; at least three: any one corner may be dropped, its coordinates then unspecified), clipped to
+// the image's columns and the band's rows, so none of its triangles covers one there.
 inline bool QuadMayCoverACentre(const WarpedPoint& q00, const WarpedPoint& q10,
                                 const WarpedPoint& q01, const WarpedPoint& q11, int width,
                                 RowBand band) {
@@ -427,7 +424,7 @@ void SplatReference(const Camera& desired, const ViewSource& source, const Splat
   const cv::Mat3f* normals = source.normals != nullptr ? source.normals : &source.ref->normals;
   const Eigen::Vector3d b = desired.center() - ref.center();
   if (options.cull_back_faces && !normals->empty() && normals->isContinuous() &&
-      b.norm() > 1e-9 * (1.0 + desired.center().norm())) {
+      !CentresCoincide(desired.center(), ref.center())) {
     cull.normals = normals;
     cull.P1 = ref.P();
     cull.b = b;

@@ -76,8 +76,8 @@ StatusOr<Frame> RenderForwardWarp(const Camera& desired, std::span<const ViewSou
   std::vector<uint8_t> coincident(n_src, 0);
   bool any_coincident = false;
   for (size_t i = 0; i < n_src; ++i) {
-    const Eigen::Vector3d d = sources[i].ref->camera.center() - desired.center();
-    if (d.norm() <= 1e-9 * (1.0 + desired.center().norm())) coincident[i] = any_coincident = 1;
+    if (CentresCoincide(sources[i].ref->camera.center(), desired.center()))
+      coincident[i] = any_coincident = 1;
   }
   // A source whose camera *is* the desired one is the only coincident source (and the nearest):
   // several references may share a centre (a panorama rig, a wide and a tele shot from one spot),

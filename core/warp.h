@@ -17,7 +17,7 @@
 // measured by its chord 2 sin(theta / 2) (= theta to 1 % below 28 degrees; no acos),
 // d = distance from the reference centre to the point (a nearer reference samples the surface
 // more finely), as RVS/TMIV weigh by ray angle and distance. When a reference's centre coincides
-// with the desired centre (|C_ref - C_des| <= 1e-9 (1 + |C_des|)), its candidates alone are used,
+// with the desired centre (CentresCoincide, core/camera.h), its candidates alone are used,
 // so a desired camera equal to a reference reproduces it exactly. The frame's source_* name the
 // highest-weight candidate. The view-independent shading (ambient + diffuse, cached or not) is
 // blended; the view-dependent specular is evaluated once, at the highest-weight candidate.

@@ -184,6 +184,25 @@ TEST(CameraTest, JsonErrorsNameTheField) {
   EXPECT_NE(bad_fx.status().message().find("fx"), std::string::npos);
 }
 
+// Coincident centres: equal up to the rounding of C = -R^T t, at any distance from the origin;
+// never a real baseline. 1e-4 beside a centre 1.4e5 from the origin is a whole unit of a scene of
+// scale 1e-4 (the stability suite's far offset): the old bound, 1e-9 (1 + |C|), called it the
+// same point.
+TEST(CameraTest, CentresCoincideOnlyUpToRounding) {
+  const Eigen::Vector3d far(-6e4, 8e4, 1e-4), near(0.3, -0.2, 2.0);
+  EXPECT_FALSE(CentresCoincide(far, far + Eigen::Vector3d(1e-4, 0, 0)));
+  EXPECT_FALSE(CentresCoincide(far, far + Eigen::Vector3d(0, 0, 1e-6)));
+  EXPECT_FALSE(CentresCoincide(near, near + Eigen::Vector3d(1e-9, 0, 0)));
+  EXPECT_TRUE(CentresCoincide(far, far));
+  // The same camera built two ways (centre from -R^T t after a round trip through JSON).
+  const Camera c = *Camera::LookAt(64, 48, 50, far, far + Eigen::Vector3d(1e-3, 2e-3, -1e-3),
+                                   Eigen::Vector3d(0, 0, 1));
+  const auto back = CameraFromJson(CameraToJson(c));
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_TRUE(CentresCoincide(c.center(), back->center()));
+  EXPECT_TRUE(CentresCoincide(c.center(), far));
+}
+
 TEST(CameraTest, OpenGLConventionKnownValue) {
   // An OpenGL camera at (0, 0, 5) with identity rotation looks down world -z, y up.
   Eigen::Matrix4d c2w = Eigen::Matrix4d::Identity();
