@@ -635,7 +635,8 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
       sources[i].view_independent = &slot.view_independent;
     }
   }
-  if (options.mode == ViewMode::kRayCast && state->primary_bvh != nullptr)
+  if (options.mode == ViewMode::kRayCast && state->primary_bvh != nullptr &&
+      camera.focal_pixels() <= kMaxRayCastFocalPixels)
     return RenderRayCast(camera, *state->primary_bvh, sources, lights, options_.materials, options);
   return RenderForwardWarp(camera, sources, lights, options_.materials, options);
 }

@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "core/image_io.h"
+#include "core/raycast.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
 
@@ -472,6 +473,33 @@ TEST(SceneTest, ARemovalThatIsCancelledOrCannotCommitChangesNothing) {
       scene.RemoveReference("r1", nullptr, [&] { return ++commits, absl::OkStatus(); }).ok());
   EXPECT_EQ(commits, 2);
   EXPECT_EQ(scene.References().size(), 1u);
+}
+
+// A very narrow field of view (f = 3e9 px: a 96-px view of 2e-6 degrees) is beyond what float
+// rays resolve (kMaxRayCastFocalPixels): a ray-cast request is drawn by the forward warp, bit for
+// bit, instead of hits ~180 px off. At an ordinary focal length the two modes differ.
+TEST(SceneTest, RayCastBeyondFloatResolutionIsTheForwardWarp) {
+  const Fixture& f = Teapot();
+  SceneOptions options;
+  options.materials = f.scene.materials;
+  Scene scene(options);
+  ASSERT_TRUE(scene.AddReference("r0", f.refs[0]).ok());
+  const Camera& ref = f.refs[0].camera;
+  for (const double focal : {1.3 * ref.focal_pixels(), 3e9}) {  // not the identity view
+    Eigen::Matrix3d K = ref.K();
+    K(0, 0) = K(1, 1) = focal;
+    auto cam = Camera::Create(ref.width(), ref.height(), K, ref.world_to_camera());
+    ASSERT_TRUE(cam.ok()) << cam.status();
+    RenderOptions warp, cast;
+    warp.mode = ViewMode::kForwardWarp;
+    cast.mode = ViewMode::kRayCast;
+    auto a = scene.Render(*cam, warp), b = scene.Render(*cam, cast);
+    ASSERT_TRUE(a.ok() && b.ok());
+    const bool same =
+        cv::countNonZero(a->valid != b->valid) == 0 && cv::norm(a->rgb, b->rgb, cv::NORM_INF) == 0;
+    EXPECT_EQ(same, focal > kMaxRayCastFocalPixels) << "f = " << focal;
+    EXPECT_GT(cv::countNonZero(a->valid), 100) << "f = " << focal;
+  }
 }
 
 TEST(SceneTest, RenderFromAReferenceCameraMatchesTheTruth) {
