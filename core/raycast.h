@@ -42,9 +42,9 @@ inline constexpr int kRayCastMaxRetraces = 3;        // rounds of looking behind
 inline constexpr float kRayCastRetraceStep = 1e-4f;  // relative tnear step behind a hit
 
 // Rays are traced in float: a direction's rounding (about 6e-8 rad) must stay well below a
-// pixel's angle 1 / f. Beyond this focal length (0.06 px of error at it; a 512-px view of 0.03
-// degrees) Scene::Render draws ray-cast requests with the forward warp, which is in double (a
-// fov of 1e-5 degrees put hits ~180 px off, silently).
+// pixel's angle 1 / f. Beyond this focal length (the larger of fx, fy; 0.06 px of error at it; a
+// 512-px view of 0.03 degrees) Scene::Render draws ray-cast requests with the forward warp, which
+// is in double (a fov of 1e-5 degrees put hits ~180 px off, silently).
 inline constexpr double kMaxRayCastFocalPixels = 1e6;
 
 // `bvh` holds sources[i].mesh as its mesh i (every source must have a full-resolution mesh).

@@ -636,7 +636,7 @@ StatusOr<Frame> Scene::Render(const Camera& camera, const RenderOptions& options
     }
   }
   if (options.mode == ViewMode::kRayCast && state->primary_bvh != nullptr &&
-      camera.focal_pixels() <= kMaxRayCastFocalPixels)
+      std::max(camera.K()(0, 0), camera.K()(1, 1)) <= kMaxRayCastFocalPixels)
     return RenderRayCast(camera, *state->primary_bvh, sources, lights, options_.materials, options);
   return RenderForwardWarp(camera, sources, lights, options_.materials, options);
 }

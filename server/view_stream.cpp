@@ -115,6 +115,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   void OnWrite(bool ok) {
     std::lock_guard<std::mutex> lock(mu_);
     write_in_flight_ = false;
+    ++writes_done_;
     if (!ok) {
       RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "viewer went away"));
       return;
@@ -230,7 +231,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     info.jpeg_quality = job.refined ? std::max(job.plan.jpeg_quality, 98) : job.plan.jpeg_quality;
     info.render_start_unix_us = NowUnixUs();
     // The refined frame at rest is ray cast (no holes, exact occlusion: docs/views.md), whatever
-    // mode the fast frames use.
+    // mode the fast frames use; above kMaxRayCastFocalPixels Scene::Render warps it instead.
     RenderOptions options = job.plan.options;
     if (job.refined) options.mode = ViewMode::kRayCast;
     // Fast frames first (issue 6): while the camera or the lights move, a stream that will refine
@@ -365,24 +366,32 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     if (!finish_) finish_ = std::move(status);
     pending_.clear();
     Pump();
-    // The status goes out after the write in flight, which a client that reads nothing never
+    // The status goes out after the writes still queued, which a client that reads nothing never
     // completes: the stream, its viewer slot and (after DeleteScene) the deleted scene would be
-    // held for ever. Past the grace the call is cancelled (the client sees CANCELLED).
+    // held for ever. A whole grace without one write completing cancels the call (the client
+    // sees CANCELLED); a client that still reads, however slowly, gets its results and status.
     if (write_in_flight_ && !finished_ && !stall_timer_armed_) {
       stall_timer_armed_ = true;
-      pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
-        if (auto self = weak.lock()) self->CancelStalledWrite();
-      });
+      ArmStallTimer();
     }
+  }
+
+  void ArmStallTimer() {
+    writes_at_stall_check_ = writes_done_;
+    pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
+      if (auto self = weak.lock()) self->CancelStalledWrite();
+    });
   }
 
   void CancelStalledWrite() {
     std::lock_guard<std::mutex> lock(mu_);
-    // reactor_ is cleared in OnDone, under mu_: while it is set the call (and ctx_) is alive.
+    // reactor_ is cleared in OnDone, under mu_: while it is set the call (and ctx_) is alive, so
+    // TryCancel stays under the lock (gRPC runs OnCancel on its executor, never inline here).
     if (!reactor_ || finished_ || !write_in_flight_) return;
-    LogInfo(absl::StrCat("viewer ", id_, ": its last write was not read ",
-                         kStalledWriteGrace.count(), " ms after the stream was to end (",
-                         finish_->error_message(), "); cancelled"));
+    if (writes_done_ != writes_at_stall_check_) return ArmStallTimer();  // still draining
+    LogInfo(absl::StrCat("viewer ", id_, ": no write completed in ", kStalledWriteGrace.count(),
+                         " ms after the stream was to end (", finish_->error_message(),
+                         "); cancelled"));
     ctx_->TryCancel();
   }
 
@@ -459,6 +468,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
   bool stall_timer_armed_ = false;
+  int64_t writes_done_ = 0, writes_at_stall_check_ = 0;  // completed writes: progress of a drain
 };
 
 class ViewReactor final : public Reactor {

@@ -66,6 +66,7 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   void OnWrite(bool ok) {
     std::lock_guard<std::mutex> lock(mu_);
     write_in_flight_ = false;
+    ++writes_done_;
     if (!ok && !finish_) {
       queue_.clear();
       finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "watcher went away");
@@ -101,20 +102,27 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       finished_ = true;
       reactor_->Finish(*finish_);
     }
-    // As for viewers (view_stream.cpp): a client that reads nothing never completes the write in
-    // flight, and the stream would hold the (perhaps deleted) scene for ever.
+    // As for viewers (view_stream.cpp): a client that reads nothing never completes the writes
+    // still queued, and the stream would hold the (perhaps deleted) scene for ever; a whole grace
+    // without one write completing cancels the call.
     if (finish_ && write_in_flight_ && !finished_ && !stall_timer_armed_) {
       stall_timer_armed_ = true;
-      pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
-        if (auto self = weak.lock()) self->CancelStalledWrite();
-      });
+      ArmStallTimer();
     }
+  }
+
+  void ArmStallTimer() {  // caller holds mu_
+    writes_at_stall_check_ = writes_done_;
+    pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
+      if (auto self = weak.lock()) self->CancelStalledWrite();
+    });
   }
 
   void CancelStalledWrite() {
     std::lock_guard<std::mutex> lock(mu_);
     if (!reactor_ || finished_ || !write_in_flight_) return;  // reactor_: the call is alive
-    ctx_->TryCancel();
+    if (writes_done_ != writes_at_stall_check_) return ArmStallTimer();  // still draining
+    ctx_->TryCancel();  // under mu_ (ctx_'s lifetime); gRPC runs OnCancel on its executor
   }
 
   SceneStore* const store_;
@@ -129,7 +137,8 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
   bool stall_timer_armed_ = false;
-  bool admitted_ = false;  // holds a --max-watchers slot
+  int64_t writes_done_ = 0, writes_at_stall_check_ = 0;  // completed writes: progress of a drain
+  bool admitted_ = false;                                // holds a --max-watchers slot
 };
 
 class WatchReactor final : public Reactor {
