@@ -719,16 +719,16 @@ Status SceneStore::AcquireViewer() {
 void SceneStore::ReleaseViewer() { --active_viewers_; }
 
 Status SceneStore::AcquireWatcher() {
-  const int now = ++active_watchers;
+  const int now = ++watchers_admitted_;
   if (limits_.max_watchers > 0 && now > limits_.max_watchers) {
-    --active_watchers;
+    --watchers_admitted_;
     return absl::ResourceExhaustedError(absl::StrCat("the server streams events to --max-watchers ",
                                                      limits_.max_watchers, " watchers"));
   }
   return absl::OkStatus();
 }
 
-void SceneStore::ReleaseWatcher() { --active_watchers; }
+void SceneStore::ReleaseWatcher() { --watchers_admitted_; }
 
 void SceneStore::ViewerJoined(SceneEntry& entry, int delta) {
   std::lock_guard<std::mutex> lock(entry.mu);

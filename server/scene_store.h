@@ -174,6 +174,8 @@ class SceneStore {
   v1::ServerStats Stats() const;
   std::atomic<int64_t> frames_sent{0};
   std::atomic<int64_t> frames_dropped{0};
+  // Watchers subscribed to their scene now (ServerStats.active_watchers: a test that sees it may
+  // rely on the watcher getting the next event); admission counts separately, from the opening.
   std::atomic<int> active_watchers{0};
   std::atomic<int> active_uploads{0};
   std::atomic<int64_t> upload_bytes_inflight{0};
@@ -229,6 +231,7 @@ class SceneStore {
   mutable std::mutex mu_;
   std::map<std::string, std::shared_ptr<SceneEntry>> scenes_;
   std::atomic<int> active_viewers_{0};
+  std::atomic<int> watchers_admitted_{0};  // --max-watchers slots held
 };
 
 // Memory estimates for --max-memory-mb, per reference pixel: what a reference holds once

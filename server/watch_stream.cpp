@@ -44,7 +44,10 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
     if (!subscribed.ok()) {  // deleted between Find and Subscribe
       finish_ = ToGrpcStatus(subscribed);
       Pump();
+      return;
     }
+    subscribed_ = true;
+    ++store_->active_watchers;  // counted once it gets events (tests wait on it)
   }
 
   void OnSceneEvent(const v1::SceneEvent& event) override {
@@ -87,6 +90,7 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       reactor_ = nullptr;
     }
     if (entry_) store_->Unsubscribe(*entry_, this);
+    if (subscribed_) --store_->active_watchers;
     if (admitted_) store_->ReleaseWatcher();
   }
 
@@ -139,6 +143,7 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   bool stall_timer_armed_ = false;
   int64_t writes_done_ = 0, writes_at_stall_check_ = 0;  // completed writes: progress of a drain
   bool admitted_ = false;                                // holds a --max-watchers slot
+  bool subscribed_ = false;                              // counted in active_watchers
 };
 
 class WatchReactor final : public Reactor {
