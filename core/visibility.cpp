@@ -296,7 +296,7 @@ inline int CountLanes(unsigned mask) {
 }
 
 // Generation waits on memory, not on arithmetic (perf: a third of its samples on the first load
-// of a packet): the points are read once per pass, 576 bytes per packet, in bursts between
+// of a packet): the points are read once per pass, 512 bytes per packet, in bursts between
 // traversals that the hardware prefetcher does not follow far enough. Packets this far ahead are
 // requested while the current one is generated (past the task's range too: the next packets are
 // often this thread's next range).
