@@ -20,10 +20,15 @@ struct LightUpdateStats {
   // Area lights under an error target / time budget: the mean expected absolute error of the
   // pixels' visibility (AreaReportedError, core/visibility.h); 0 = exact.
   double error_estimate = 0;
+  // Some pixel's sampling stopped before all its strata (error target, time budget): the mask is
+  // an estimate even where error_estimate reads 0 (a pixel whose few samples all agreed reports
+  // no error). False for exact passes.
+  bool approximate = false;
   bool retraced = false;  // false when the change needed no shadow rays
 
   // Folds in the stats of another part of the same change (another reference, another tile row):
-  // counts and milliseconds add up, error_estimate is the worse of the two, retraced if either.
+  // counts and milliseconds add up, error_estimate is the worse of the two, approximate and
+  // retraced if either.
   void Add(const LightUpdateStats& o) {
     rays_traced += o.rays_traced;
     pixels_lit_tested += o.pixels_lit_tested;
@@ -34,6 +39,7 @@ struct LightUpdateStats {
     skipped_unchanged += o.skipped_unchanged;
     milliseconds += o.milliseconds;
     error_estimate = error_estimate > o.error_estimate ? error_estimate : o.error_estimate;
+    approximate = approximate || o.approximate;
     retraced = retraced || o.retraced;
   }
 };

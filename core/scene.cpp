@@ -69,8 +69,11 @@ struct ReferenceEntry {
 
 struct LightEntry {
   Light light;
-  // The largest error estimate the visibility below reached (0 = exact); see Scene::RefineLight.
+  // The largest error estimate the visibility below reached; see Scene::RefineLight. `approximate`
+  // says whether it is an estimate at all (error_estimate can read 0 for a budgeted mask whose
+  // pixels' few samples all agreed: LightUpdateStats::approximate).
   double error_estimate = 0;
+  bool approximate = false;
   // Visibility per reference id: one value per reference pixel in [0, 1].
   std::map<std::string, cv::Mat1f> visibility;
   // Per reference id, for lights with CachesIrradiance only: the unshadowed irradiance map.
@@ -397,7 +400,7 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
       // An approximate light's masks (an area light traced under an error target or budget) are
       // not updated in place either: a pixel at V = 1 may have stopped before strata that the old
       // meshes block, and tracing only the new meshes would lose them. Retraced in full, exactly.
-      const bool retrace_all = !same_offsets || light_entry.error_estimate > 0.0;
+      const bool retrace_all = !same_offsets || light_entry.approximate;
       for (size_t i = 0; i < next->references.size(); ++i) {
         const std::string& ref_id = next->references[i].id;
         StatusOr<cv::Mat1f> mask =
@@ -411,7 +414,10 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
-      if (retrace_all) light_entry.error_estimate = 0.0;  // every mask traced exactly
+      if (retrace_all) {  // every mask traced exactly
+        light_entry.error_estimate = 0.0;
+        light_entry.approximate = false;
+      }
       light_entry.AddIrradianceSlot(next->references[added].id);
     }
   }
@@ -452,7 +458,12 @@ Status Scene::RemoveReference(const std::string& id, const std::atomic<bool>* ca
       if (!mask.ok()) return mask.status();
       light_entry.visibility[ref_id] = *std::move(mask);
     }
-    if (!same_offsets) light_entry.error_estimate = 0.0;  // every mask traced exactly
+    // Every mask traced exactly, or none left (no reference: nothing is approximate, and a later
+    // RefineLight would report a retrace of nothing).
+    if (!same_offsets || next->references.empty()) {
+      light_entry.error_estimate = 0.0;
+      light_entry.approximate = false;
+    }
   }
   next->ResetShadingCache();
   if (before_publish) RELIGHT_RETURN_IF_ERROR(before_publish());
@@ -521,10 +532,11 @@ StatusOr<LightUpdateStats> Scene::SetLight(const std::string& id, const Light& r
   trial_seconds = MillisecondsSince(trace_start) * 1e-3;
   // A change that traced nothing keeps the old masks, and with them their error, which is also
   // the answer's (a caller that refines approximate lights must see that this one still is).
-  entry.error_estimate = total.retraced || previous_light == nullptr
-                             ? total.error_estimate
-                             : previous->second.error_estimate;
+  const bool traced = total.retraced || previous_light == nullptr;
+  entry.error_estimate = traced ? total.error_estimate : previous->second.error_estimate;
+  entry.approximate = traced ? total.approximate : previous->second.approximate;
   total.error_estimate = entry.error_estimate;
+  total.approximate = entry.approximate;
   next->lights[id] = std::move(entry);
   next->ResetShadingCache();  // colour changes still change the cached shading
   Publish(std::move(next));
@@ -541,7 +553,14 @@ StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id, const Visib
   if (found == old->lights.end())
     return absl::NotFoundError(absl::StrCat("light \"", id, "\" not found"));
   LightUpdateStats total;
-  if (!(found->second.error_estimate > std::max(0.0, budget.error_target))) return total;
+  // Nothing to do for an exact light, or one whose estimate meets the target asked for (a target
+  // of 0 asks for exact masks); the answer is then the light's own estimate.
+  const LightEntry& now = found->second;
+  if (!now.approximate || (budget.error_target > 0 && now.error_estimate <= budget.error_target)) {
+    total.error_estimate = now.error_estimate;
+    total.approximate = now.approximate;
+    return total;
+  }
   auto next = std::make_shared<SceneState>(*old);
   LightEntry& entry = next->lights[id];
   const VisibilityOptions options = PassOptions(tracing_tuner_.Preferred(), cancel, budget);
@@ -559,13 +578,15 @@ StatusOr<LightUpdateStats> Scene::RefineLight(const std::string& id, const Visib
   total.milliseconds = MillisecondsSince(start);
   // A refinement whose budget ran out before it reached the masks it would replace (a time budget
   // shorter than the first batch) keeps them: refining never makes a light worse.
-  if (!(total.error_estimate <= found->second.error_estimate)) {
+  if (total.approximate && !(total.error_estimate <= found->second.error_estimate)) {
     total.retraced = false;
     total.error_estimate = found->second.error_estimate;
+    total.approximate = found->second.approximate;
     return total;
   }
   total.retraced = true;
   entry.error_estimate = total.error_estimate;
+  entry.approximate = total.approximate;
   next->ResetShadingCache();
   Publish(std::move(next));
   return total;

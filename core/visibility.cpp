@@ -711,8 +711,10 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   // away.
   double se_sum = 0;
   int64_t se_count = 0, all_dark = 0;
+  bool stopped_early = false;  // a point converged, or the budget ended, before all strata
   for (size_t i = 0; i < (plan.area ? npts : 0); ++i) {
     if (active[i] == 0) continue;  // kept or skipped: already written
+    if (active[i] == 2 || taken < strata) stopped_early = true;
     const Accum& a = accum[i];
     float& o = out.ptr<float>(0)[surface->points()[i].pixel];
     if (a.sum_w > 0) {
@@ -729,6 +731,7 @@ StatusOr<cv::Mat1f> Run(const SceneBvh& primary, const SceneBvh* secondary,
   total.skipped_facing_away += all_dark;
   total.skipped_background = surface->background_pixels();
   total.error_estimate = se_count > 0 ? se_sum / static_cast<double>(se_count) : 0.0;
+  total.approximate = stopped_early;
   total.retraced = true;
   total.milliseconds = elapsed_ms();
   if (stats != nullptr) *stats = total;

@@ -335,6 +335,7 @@ v1::VisibilityStats StatsToProto(const LightUpdateStats& s) {
   out.set_milliseconds(s.milliseconds);
   out.set_error_estimate(s.error_estimate);
   out.set_retraced(s.retraced);
+  out.set_approximate(s.approximate);
   return out;
 }
 

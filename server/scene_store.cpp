@@ -465,7 +465,7 @@ void SceneStore::SetRefinementScheduler(Scheduler schedule, std::chrono::millise
 void SceneStore::MaybeScheduleRefinement(const std::shared_ptr<SceneEntry>& entry,
                                          const std::string& light_id,
                                          const v1::LightChange& change) {
-  if (!schedule_ || !(change.stats().error_estimate() > 0)) return;
+  if (!schedule_ || !change.stats().approximate()) return;
   int64_t edit = 0;
   {
     std::lock_guard<std::mutex> lock(entry->mu);

@@ -14,6 +14,7 @@
 #include "core/raycast.h"
 #include "core/synth/ground_truth.h"
 #include "core/synth/scenes.h"
+#include "tests/core/visibility_test_scene.h"
 
 namespace relight {
 namespace {
@@ -286,6 +287,42 @@ TEST(SceneTest, RefineLightMakesAnApproximateAreaLightExact) {
   EXPECT_FALSE(again->retraced);
   EXPECT_EQ(again->rays_traced, 0);
   EXPECT_EQ(scene.RefineLight("nope").status().code(), absl::StatusCode::kNotFound);
+}
+
+// A budgeted pass whose samples all agree reports no error although it traced 4 of 64 strata (an
+// unoccluded plane under a rectangle light, out of time after the first batch): the scene must
+// still treat the masks as approximate. It treated error 0 as exact: RefineLight traced nothing
+// (the server schedules no refinement), and an added reference kept them.
+TEST(SceneTest, ABudgetedMaskWithoutErrorIsStillApproximate) {
+  testing::AnalyticScene plane;
+  plane.shapes.push_back(testing::Shape{});  // z = 0, facing +z
+  auto cam = Camera::LookAt(48, 48, 50, {0.3, -2, 3}, {0, 0, 0}, {0, 0, 1});
+  ASSERT_TRUE(cam.ok());
+  const testing::RenderedReference r = testing::RenderReference(plane, *cam);
+  Scene scene;
+  ASSERT_TRUE(scene.AddReference("r0", r.ref).ok());
+  Light area;
+  area.kind = LightKind::kArea;
+  area.position = {0, 0, 2};
+  area.direction = {0, 0, -1};
+  area.half_size = {0.3, 0.3};
+  area.samples = 64;
+  VisibilityBudget hurried;
+  hurried.time_budget_ms = 1e-6;
+  auto set = scene.SetLight("soft", area, hurried);
+  ASSERT_TRUE(set.ok()) << set.status();
+  EXPECT_EQ(set->error_estimate, 0.0);  // every traced sample agreed ...
+  EXPECT_TRUE(set->approximate);        // ... but most strata were never traced
+  const int64_t first_batch = set->rays_traced;
+  auto refined = scene.RefineLight("soft");
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_TRUE(refined->retraced);
+  EXPECT_FALSE(refined->approximate);
+  EXPECT_GT(refined->rays_traced, 8 * first_batch);  // 64 strata against the first 4 or so
+  auto again = scene.RefineLight("soft");
+  ASSERT_TRUE(again.ok());
+  EXPECT_FALSE(again->retraced);
+  EXPECT_EQ(again->rays_traced, 0);
 }
 
 // SceneOptions::max_reference_pixels is the validation's limit (relightd passes its
