@@ -410,7 +410,11 @@ Status Scene::CommitReference(PreparedReference prepared, const ProgressFn& prog
                 : UpdateForAddedOccluders(*next->shadow_bvh, *added_bvh, next->InputFor(i),
                                           light_entry.light, light_entry.visibility[ref_id],
                                           options);
-        if (absl::IsCancelled(mask.status())) return cancelled();
+        if (absl::IsCancelled(mask.status())) {
+          // CANCELLED whatever the flag reads now (a caller may clear it again): nothing added.
+          const Status c = cancelled();
+          return c.ok() ? mask.status() : c;
+        }
         if (!mask.ok()) return mask.status();
         light_entry.visibility[ref_id] = *std::move(mask);
       }
@@ -694,7 +698,9 @@ StatusOr<std::vector<float>> Scene::QueryPoints(std::span<const Eigen::Vector3d>
     lights.push_back(unit);
     samples += SampleCount(it->second.light);
   }
-  const int64_t wanted = static_cast<int64_t>(points.size()) * samples;
+  int64_t wanted = 0;  // saturating: light ids may repeat, core Lights have no samples bound
+  if (__builtin_mul_overflow(static_cast<int64_t>(points.size()), samples, &wanted))
+    wanted = std::numeric_limits<int64_t>::max();
   if (max_rays > 0 && wanted > max_rays)
     return absl::ResourceExhaustedError(absl::StrCat(
         "points x light samples: at most ", max_rays, " shadow rays per call, got ", points.size(),
