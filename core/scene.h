@@ -5,9 +5,9 @@
 // Frame. Preprocessing happens once per reference, visibility once per light change, warping and
 // shading once per frame.
 //
-// Thread safety: all methods may be called concurrently. Renders take a shared lock on a snapshot;
-// mutations (references, lights) are serialised and swap in new state when done, so a render never
-// sees half an update.
+// Thread safety: all methods may be called concurrently. Renders copy a shared_ptr to the current
+// immutable snapshot (under a short mutex) and read it unlocked; mutations (references, lights)
+// are serialised and swap in new state when done, so a render never sees half an update.
 #pragma once
 
 #include <Eigen/Core>
@@ -94,7 +94,7 @@ class Scene {
                       const std::atomic<bool>* cancel = nullptr);
   // The first half of AddReference, which reads only the new reference and the scene's options
   // and takes no lock: validation, segmentation, meshes, normals, the shadow mesh (progress stages
-  // kSegment .. kSimplify). A caller that serialises the scene's mutations can run it before
+  // kSegment at 0, kNormals at 1 once segmentation, meshes and normals are done, kSimplify). A caller that serialises the scene's mutations can run it before
   // taking its own lock, so that edits are not held up by preprocessing.
   StatusOr<PreparedReference> PrepareReference(const std::string& id, ReferenceImage ref,
                                                const ProgressFn& progress = {},
