@@ -94,8 +94,9 @@ class Scene {
                       const std::atomic<bool>* cancel = nullptr);
   // The first half of AddReference, which reads only the new reference and the scene's options
   // and takes no lock: validation, segmentation, meshes, normals, the shadow mesh (progress stages
-  // kSegment at 0, kNormals at 1 once segmentation, meshes and normals are done, kSimplify). A caller that serialises the scene's mutations can run it before
-  // taking its own lock, so that edits are not held up by preprocessing.
+  // kSegment at 0, kNormals at 1 once segmentation, meshes and normals are done, kSimplify). A
+  // caller that serialises the scene's mutations can run it before taking its own lock, so that
+  // edits are not held up by preprocessing.
   StatusOr<PreparedReference> PrepareReference(const std::string& id, ReferenceImage ref,
                                                const ProgressFn& progress = {},
                                                const std::atomic<bool>* cancel = nullptr) const;
