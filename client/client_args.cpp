@@ -1,6 +1,7 @@
 #include "client/client_args.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <sstream>
 
@@ -25,6 +26,18 @@ Args ParseArgs(int argc, char** argv, const std::vector<std::string>& booleans) 
     }
   }
   return out;
+}
+
+std::optional<double> NumberFlag(const Args& a, const std::string& name, double fallback,
+                                 double min, double max, bool integral) {
+  if (!a.Has(name)) return fallback;
+  const std::string text = a.Get(name);
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || end == nullptr || *end != '\0' || !std::isfinite(v) || v < min || v > max)
+    return std::nullopt;
+  if (integral && std::floor(v) != v) return std::nullopt;
+  return v;
 }
 
 std::optional<std::vector<double>> ParseDoubles(const std::string& text, size_t count) {

@@ -23,6 +23,12 @@ struct Args {
 // Flags in `booleans` take no value.
 Args ParseArgs(int argc, char** argv, const std::vector<std::string>& booleans);
 
+// Number option `name`: `fallback` when absent; nullopt when its value is not one number (strtod
+// must read every character: "abc", "0,5", "" and a bare --name are refused), is not finite, lies
+// outside [min, max], or, with `integral`, has a fractional part.
+std::optional<double> NumberFlag(const Args& a, const std::string& name, double fallback,
+                                 double min, double max, bool integral);
+
 // "x,y,z" -> 3 doubles; nullopt on a malformed list.
 std::optional<std::vector<double>> ParseDoubles(const std::string& text, size_t count);
 

@@ -128,6 +128,24 @@ int Usage(const std::string& message) {
   return kExitUsage;
 }
 
+// Number option `name` in [min, max] (`fallback` when absent) into *out; false after a usage
+// error naming it (atoi/atof turned "abc", "0,5" or a missing value into 0, often a valid default
+// on the server, and the command went on).
+bool NumberOption(const Args& a, const std::string& name, double fallback, double min, double max,
+                  bool integral, double* out) {
+  const std::optional<double> v =
+      relight::client::NumberFlag(a, name, fallback, min, max, integral);
+  if (!v) {
+    std::ostringstream what;
+    what << "--" << name << ": expected " << (integral ? "an integer" : "a number") << " in ["
+         << min << ", " << max << "], got \"" << a.Get(name) << "\"";
+    Usage(what.str());
+    return false;
+  }
+  *out = *v;
+  return true;
+}
+
 int FileError(const std::string& message) {
   std::cerr << "relight: " << message << "\n";
   return kExitFile;
@@ -421,23 +439,36 @@ int BuildLight(const Args& a, v1::Light* light, v1::VisibilityBudget* budget) {
     *s->mutable_position() = Vec(*p);
     *s->mutable_direction() = Vec(*d);
     *s->mutable_intensity() = Rgb(intensity);
-    s->set_inner_deg(std::atof(a.Get("inner", "0").c_str()));
-    s->set_outer_deg(std::atof(a.Get("outer", "0").c_str()));
+    double inner = 0, outer = 0;
+    if (!NumberOption(a, "inner", 0, 0, 90, false, &inner) ||
+        !NumberOption(a, "outer", 0, 0, 90, false, &outer))
+      return kExitUsage;
+    s->set_inner_deg(inner);
+    s->set_outer_deg(outer);
   } else if (a.Has("area-sphere")) {
     auto p = vec("area-sphere");
     if (!p) return Usage("--area-sphere: expected X,Y,Z");
     auto* s = light->mutable_area();
     s->set_shape(v1::AREA_SHAPE_SPHERE);
     *s->mutable_center() = Vec(*p);
-    s->set_radius(std::atof(a.Get("radius", "0.1").c_str()));
+    double radius = 0.1, samples = 0;
+    if (!NumberOption(a, "radius", 0.1, 0, 1e18, false, &radius) ||
+        !NumberOption(a, "samples", 0, 0, 1024, true, &samples))
+      return kExitUsage;
+    s->set_radius(radius);
     *s->mutable_radiance() = Rgb(intensity);
-    s->set_samples(std::atoi(a.Get("samples", "0").c_str()));
+    s->set_samples(static_cast<int>(samples));
   } else {
     return Usage("light add: one of --point, --directional, --spot, --area-sphere");
   }
-  if (a.Has("range")) light->set_range(std::atof(a.Get("range").c_str()));
-  budget->set_error_target(std::atof(a.Get("error-target", "0").c_str()));
-  budget->set_time_budget_ms(std::atof(a.Get("time-budget-ms", "0").c_str()));
+  double range = 0, error_target = 0, time_budget_ms = 0;
+  if (!NumberOption(a, "range", 0, 0, 1e300, false, &range) ||
+      !NumberOption(a, "error-target", 0, 0, 1, false, &error_target) ||
+      !NumberOption(a, "time-budget-ms", 0, 0, 1e9, false, &time_budget_ms))
+    return kExitUsage;
+  if (range > 0) light->set_range(range);
+  budget->set_error_target(error_target);
+  budget->set_time_budget_ms(time_budget_ms);
   return kExitOk;
 }
 
@@ -632,8 +663,9 @@ int CmdRender(Client& c, const Args& a) {
   req.set_scene(Scene(a.positional[1]));
   if (int rc = ResolveCamera(c, a, a.positional[1], req.mutable_camera()); rc != kExitOk) return rc;
   req.mutable_settings()->set_encoding(enc);
-  req.mutable_settings()->set_exposure(
-      static_cast<float>(std::atof(a.Get("exposure", "0").c_str())));
+  double exposure = 0;
+  if (!NumberOption(a, "exposure", 0, -64, 64, false, &exposure)) return kExitUsage;
+  req.mutable_settings()->set_exposure(static_cast<float>(exposure));
   req.mutable_settings()->set_hole_fill(fill == "nearest"   ? v1::HOLE_FILL_NEAREST
                                         : fill == "inpaint" ? v1::HOLE_FILL_INPAINT
                                                             : v1::HOLE_FILL_BACKGROUND);
@@ -682,7 +714,12 @@ int Stalled(double timeout_s, int received, int frames) {
 int CmdStream(Client& c, const Args& a) {
   if (a.positional.size() != 2) return Usage("stream: needs SCENE");
   const std::string scene = a.positional[1];
-  const int frames = std::max(1, std::atoi(a.Get("frames", "100").c_str()));
+  double frames_flag = 100, quality = 0, max_message_bytes = 0;
+  if (!NumberOption(a, "frames", 100, 1, 1e7, true, &frames_flag) ||
+      !NumberOption(a, "quality", 0, 0, 100, true, &quality) ||
+      !NumberOption(a, "max-message-bytes", 0, 0, 2147483647, true, &max_message_bytes))
+    return kExitUsage;
+  const int frames = static_cast<int>(frames_flag);
   if (const std::string e = a.Get("encoding", "jpeg");
       e != "jpeg" && e != "png" && e != "raw" && e != "exr")
     return Usage("stream: --encoding=jpeg|png|raw|exr");
@@ -694,9 +731,9 @@ int CmdStream(Client& c, const Args& a) {
                         : enc == "raw" ? v1::ENCODING_RAW
                         : enc == "exr" ? v1::ENCODING_EXR
                                        : v1::ENCODING_JPEG);
-  settings.set_jpeg_quality(std::atoi(a.Get("quality", "0").c_str()));
+  settings.set_jpeg_quality(static_cast<int>(quality));
   settings.set_refine_delay_ms(-1);
-  settings.set_max_message_bytes(std::atoi(a.Get("max-message-bytes", "0").c_str()));
+  settings.set_max_message_bytes(static_cast<int>(max_message_bytes));
   if (int rc = ParseViewMode(a, &settings); rc != kExitOk) return rc;
   std::optional<v1::Light> moving;
   if (a.Has("move-light")) {
@@ -868,7 +905,8 @@ int main(int argc, char** argv) {
   Client c;
   c.token = a.Get("token");
   if (const char* env = std::getenv("RELIGHT_TOKEN"); c.token.empty() && env) c.token = env;
-  c.timeout_s = std::max(0.1, std::atof(a.Get("timeout", "120").c_str()));
+  // Capped at a day: 1e10 s overflowed the deadline's clock arithmetic (every call failed at once).
+  if (!NumberOption(a, "timeout", 120, 0.1, 86400, false, &c.timeout_s)) return kExitUsage;
   const std::string server = a.Get("server", "127.0.0.1:50051");
   std::shared_ptr<grpc::ChannelCredentials> creds;
   if (a.Has("tls-ca")) {

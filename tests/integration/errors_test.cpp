@@ -286,6 +286,19 @@ TEST_F(Errors, ClientExitCodes) {
   run = RunClient(*server_, "stream empty --ref=x --encoding=jpg");
   EXPECT_EQ(run.exit_code, 2) << run.output;
   EXPECT_NE(run.output.find("--encoding=jpeg|png|raw|exr"), std::string::npos) << run.output;
+  // Numbers too: atoi/atof made "abc", a decimal comma or a missing value 0 (one frame, a radius
+  // 0 = a point light, a deadline in the past) and the command went on, exit 0.
+  for (const auto& [args, flag] : std::vector<std::pair<std::string, std::string>>{
+           {"stream empty --ref=x --frames=abc", "--frames: expected an integer in [1, 1e+07]"},
+           {"stream empty --ref=x --frames", "--frames: expected an integer"},
+           {"light add empty l --area-sphere=0,0,3 --radius=0,5", "--radius: expected a number"},
+           {"light add empty l --area-sphere=0,0,3 --samples=2.5",
+            "--samples: expected an integer"},
+           {"--timeout=1e10 scenes list", "--timeout: expected a number in [0.1, 86400]"}}) {
+    run = RunClient(*server_, args);
+    EXPECT_EQ(run.exit_code, 2) << args << ": " << run.output;
+    EXPECT_NE(run.output.find(flag), std::string::npos) << args << ": " << run.output;
+  }
   ClientRun down;
   {
     const std::string cmd =
