@@ -23,6 +23,7 @@
 #include "client/client_args.h"
 #include "core/camera.h"
 #include "core/image_io.h"
+#include "core/io_boundary.h"
 #include "relight/v1/relight.grpc.pb.h"
 
 namespace fs = std::filesystem;
@@ -160,10 +161,11 @@ bool ReadFile(const std::string& path, std::string* out) {
   return !in.bad();
 }
 
+// Through a temporary file and a rename (core's WriteFileBytes): a failed write leaves any earlier
+// file whole, and an error that shows only when the buffer is flushed or closed is reported (the
+// stream was checked before its buffer reached the disk).
 bool WriteFile(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  return static_cast<bool>(out);
+  return relight::io::WriteFileBytes(path, bytes).ok();
 }
 
 std::string Scene(const std::string& id) { return "scenes/" + id; }

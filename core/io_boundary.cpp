@@ -38,7 +38,7 @@ Status WriteFileBytes(const std::string& path, std::string_view bytes) {
       return absl::InternalError(
           absl::StrCat(path, ": cannot open for writing: ", std::strerror(errno)));
     out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
+    out.close();  // flushes; an error that shows only here (quota, NFS) fails the write too
     if (!out) {
       std::error_code ec;
       fs::remove(tmp, ec);
