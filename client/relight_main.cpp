@@ -361,10 +361,19 @@ int CmdUpload(Client& c, const Args& a) {
         relight::StatusOr<relight::Camera> cam = relight::CameraFromJson(json, sidecar);
         if (!cam.ok()) return FileError(std::string(cam.status().message()));
         item.camera = *cam;
+      } else if (a.Has("camera")) {  // the sidecar next to the image is optional; --camera is not
+        return FileError("cannot read " + sidecar);
       }
       items.push_back(std::move(item));
     }
   }
+  // Ids come from sanitised file names: "Ref0" and "ref0" are one id, and the second upload would
+  // fail (or, with --request-id, be answered with the first image) after the first went up.
+  for (size_t i = 0; i < items.size(); ++i)
+    for (size_t j = 0; j < i; ++j)
+      if (items[i].id == items[j].id)
+        return Usage("upload: two of the paths give the reference id \"" + items[i].id +
+                     "\"; rename one");
   for (size_t i = 0; i < items.size(); ++i) {
     const std::string rid = a.Has("request-id")
                                 ? a.Get("request-id") + (items.size() > 1 ? "-" + items[i].id : "")

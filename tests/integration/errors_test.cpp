@@ -299,6 +299,20 @@ TEST_F(Errors, ClientExitCodes) {
     EXPECT_EQ(run.exit_code, 2) << args << ": " << run.output;
     EXPECT_NE(run.output.find(flag), std::string::npos) << args << ": " << run.output;
   }
+  // Two paths, one id (ids are sanitised file names): refused before anything is uploaded (the
+  // second upload failed, or with --request-id was answered with the first image, after the
+  // first had gone up).
+  {
+    const std::string dir = TempDir("dupids");
+    std::filesystem::create_directories(dir + "/x");
+    std::filesystem::create_directories(dir + "/y");
+    std::ofstream(dir + "/x/Ref0.exr") << "x";
+    std::ofstream(dir + "/y/ref0.exr") << "y";
+    run = RunClient(*server_, "upload a " + dir + "/x/Ref0.exr " + dir + "/y/ref0.exr");
+    EXPECT_EQ(run.exit_code, 2) << run.output;
+    EXPECT_NE(run.output.find("two of the paths give the reference id \"ref0\""), std::string::npos)
+        << run.output;
+  }
   ClientRun down;
   {
     const std::string cmd =
