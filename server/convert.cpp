@@ -129,7 +129,7 @@ std::string ProtoLightPath(const Light& l, std::string_view member) {
   if (member == "spot_outer_deg") return "spot.outer_deg";
   if (member == "spot_inner_deg") return "spot.inner_deg";
   if (member == "half_size") return "area.half_size_u/half_size_v";
-  if (member == "tangent_u/tangent_v" || member == "tangent_u") return "area.tangent_u/tangent_v";
+  if (member == "tangent_u/tangent_v") return "area.tangent_u/tangent_v";
   return "area." + std::string(member);  // radius, samples
 }
 

@@ -11,6 +11,7 @@
 #include "core/log.h"
 #include "server/frame_encoder.h"
 #include "server/names.h"
+#include "server/stalled_write.h"
 #include "server/status_mapping.h"
 
 namespace relight::server {
@@ -115,7 +116,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   void OnWrite(bool ok) {
     std::lock_guard<std::mutex> lock(mu_);
     write_in_flight_ = false;
-    ++writes_done_;
+    stall_.WriteDone();
     if (!ok) {
       RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "viewer went away"));
       return;
@@ -171,6 +172,19 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     // edits): from when it was received; any other change from now.
     const bool own = applying_edits_ && edited_lights_.count(event.resource()) > 0;
     BumpLocked(own ? edits_received_ : Clock::now());
+  }
+
+  // After a grace once the stream was to end with a write in flight (server/stalled_write.h).
+  void CheckStalledWrite() {
+    std::lock_guard<std::mutex> lock(mu_);
+    // reactor_ is cleared in OnDone, under mu_: while it is set the call (and ctx_) is alive, so
+    // TryCancel stays under the lock (gRPC runs OnCancel on its executor, never inline here).
+    if (!reactor_ || finished_ || !write_in_flight_) return;
+    if (!stall_.Stalled(pool_, weak_from_this())) return;  // still draining
+    LogInfo(absl::StrCat("viewer ", id_, ": no write completed in ", kStalledWriteGrace.count(),
+                         " ms after the stream was to end (", finish_->error_message(),
+                         "); cancelled"));
+    ctx_->TryCancel();
   }
 
  private:
@@ -366,33 +380,9 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
     if (!finish_) finish_ = std::move(status);
     pending_.clear();
     Pump();
-    // The status goes out after the writes still queued, which a client that reads nothing never
-    // completes: the stream, its viewer slot and (after DeleteScene) the deleted scene would be
-    // held for ever. A whole grace without one write completing cancels the call (the client
-    // sees CANCELLED); a client that still reads, however slowly, gets its results and status.
-    if (write_in_flight_ && !finished_ && !stall_timer_armed_) {
-      stall_timer_armed_ = true;
-      ArmStallTimer();
-    }
-  }
-
-  void ArmStallTimer() {
-    writes_at_stall_check_ = writes_done_;
-    pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
-      if (auto self = weak.lock()) self->CancelStalledWrite();
-    });
-  }
-
-  void CancelStalledWrite() {
-    std::lock_guard<std::mutex> lock(mu_);
-    // reactor_ is cleared in OnDone, under mu_: while it is set the call (and ctx_) is alive, so
-    // TryCancel stays under the lock (gRPC runs OnCancel on its executor, never inline here).
-    if (!reactor_ || finished_ || !write_in_flight_) return;
-    if (writes_done_ != writes_at_stall_check_) return ArmStallTimer();  // still draining
-    LogInfo(absl::StrCat("viewer ", id_, ": no write completed in ", kStalledWriteGrace.count(),
-                         " ms after the stream was to end (", finish_->error_message(),
-                         "); cancelled"));
-    ctx_->TryCancel();
+    // The status goes out after the writes still queued (server/stalled_write.h: a client that
+    // reads nothing is cancelled after a grace without progress, and sees CANCELLED).
+    if (write_in_flight_ && !finished_) stall_.Start(pool_, weak_from_this());
   }
 
   // Starts the next write: the rest of the frame being written, then light-change results, then
@@ -467,8 +457,7 @@ class ViewSession final : public SceneObserver, public std::enable_shared_from_t
   bool write_in_flight_ = false;
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
-  bool stall_timer_armed_ = false;
-  int64_t writes_done_ = 0, writes_at_stall_check_ = 0;  // completed writes: progress of a drain
+  StalledWriteWatch stall_;
 };
 
 class ViewReactor final : public Reactor {

@@ -4,6 +4,7 @@
 #include <mutex>
 #include <optional>
 
+#include "server/stalled_write.h"
 #include "server/status_mapping.h"
 #include "server/validation.h"
 
@@ -69,7 +70,7 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   void OnWrite(bool ok) {
     std::lock_guard<std::mutex> lock(mu_);
     write_in_flight_ = false;
-    ++writes_done_;
+    stall_.WriteDone();
     if (!ok && !finish_) {
       queue_.clear();
       finish_ = grpc::Status(grpc::StatusCode::CANCELLED, "watcher went away");
@@ -94,6 +95,14 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
     if (admitted_) store_->ReleaseWatcher();
   }
 
+  // After a grace once the stream was to end with a write in flight (server/stalled_write.h).
+  void CheckStalledWrite() {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!reactor_ || finished_ || !write_in_flight_) return;  // reactor_: the call is alive
+    if (!stall_.Stalled(pool_, weak_from_this())) return;     // still draining
+    ctx_->TryCancel();  // under mu_ (ctx_'s lifetime); gRPC runs OnCancel on its executor
+  }
+
  private:
   void Pump() {  // caller holds mu_
     if (!reactor_ || write_in_flight_ || finished_) return;
@@ -106,27 +115,8 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
       finished_ = true;
       reactor_->Finish(*finish_);
     }
-    // As for viewers (view_stream.cpp): a client that reads nothing never completes the writes
-    // still queued, and the stream would hold the (perhaps deleted) scene for ever; a whole grace
-    // without one write completing cancels the call.
-    if (finish_ && write_in_flight_ && !finished_ && !stall_timer_armed_) {
-      stall_timer_armed_ = true;
-      ArmStallTimer();
-    }
-  }
-
-  void ArmStallTimer() {  // caller holds mu_
-    writes_at_stall_check_ = writes_done_;
-    pool_->SubmitAfter(kStalledWriteGrace, [weak = weak_from_this()] {
-      if (auto self = weak.lock()) self->CancelStalledWrite();
-    });
-  }
-
-  void CancelStalledWrite() {
-    std::lock_guard<std::mutex> lock(mu_);
-    if (!reactor_ || finished_ || !write_in_flight_) return;  // reactor_: the call is alive
-    if (writes_done_ != writes_at_stall_check_) return ArmStallTimer();  // still draining
-    ctx_->TryCancel();  // under mu_ (ctx_'s lifetime); gRPC runs OnCancel on its executor
+    // The status waits for the writes still queued (server/stalled_write.h).
+    if (finish_ && write_in_flight_ && !finished_) stall_.Start(pool_, weak_from_this());
   }
 
   SceneStore* const store_;
@@ -140,10 +130,9 @@ class WatchSession final : public SceneObserver, public std::enable_shared_from_
   bool write_in_flight_ = false;
   std::optional<grpc::Status> finish_;
   bool finished_ = false;
-  bool stall_timer_armed_ = false;
-  int64_t writes_done_ = 0, writes_at_stall_check_ = 0;  // completed writes: progress of a drain
-  bool admitted_ = false;                                // holds a --max-watchers slot
-  bool subscribed_ = false;                              // counted in active_watchers
+  StalledWriteWatch stall_;
+  bool admitted_ = false;    // holds a --max-watchers slot
+  bool subscribed_ = false;  // counted in active_watchers
 };
 
 class WatchReactor final : public Reactor {
